@@ -1,0 +1,111 @@
+"""Throughput of raw MJX physics vs the full 500 Hz stack (estimator + WBC + QP + physics) on one device.
+
+Usage:  python benchmarks/throughput.py --envs 1024 4096 16384 --steps 500 --out benchmarks/results/throughput.json
+
+Raw physics = our scene (same MJX model and solver options) stepped with `physics.step` under a joint PD servo
+computed inside the step (the cheapest controller that keeps the robot standing); full stack = `Stack.step`
+under the standing command, all states on device, one jitted `lax.scan` of `--steps` steps per call.
+Compile time = first call (trace + compile + one run) minus one timed run. Steps/s counts env-steps.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import sys
+import time
+
+import jax
+import jax.numpy as jnp
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+from mjx_jump import physics  # noqa: E402
+from mjx_jump.config import stack_preset  # noqa: E402
+from mjx_jump.rollout import SineCommand  # noqa: E402
+from mjx_jump.stack import Stack  # noqa: E402
+
+
+def make_raw(stack: Stack, n_steps: int):
+    mx = stack.mjx_model
+    q0 = jnp.asarray(stack.stand_qpos())[7:]
+
+    def run(states):
+        def one(d):
+            def body(d, _):
+                ctrl = 100.0 * (q0 - d.qpos[7:]) - 2.0 * d.qvel[6:]
+                return physics.step(mx, d, ctrl), None
+            return jax.lax.scan(body, d, None, length=n_steps)[0]
+        return jax.vmap(one)(states)
+    return jax.jit(run)
+
+
+def make_full(stack: Stack, n_steps: int):
+    cmd = SineCommand.stand(0.27)
+    z43 = jnp.zeros((4, 3))
+    ones = jnp.ones(4)
+
+    def run(states):
+        def one(s):
+            def body(s, _):
+                s, _info = stack.step(s, cmd(s.step * stack.dt), z43, z43, ones)
+                return s, None
+            return jax.lax.scan(body, s, None, length=n_steps)[0]
+        return jax.vmap(one)(states)
+    return jax.jit(run)
+
+
+def time_fn(fn, states, n_steps, n_envs, repeats):
+    t0 = time.perf_counter()
+    out = jax.block_until_ready(fn(states))
+    first = time.perf_counter() - t0
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        out = jax.block_until_ready(fn(out))
+        times.append(time.perf_counter() - t0)
+    best = min(times)
+    return {"steps_per_s": n_envs * n_steps / best, "compile_s": max(first - best, 0.0), "run_s": best}
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--envs", type=int, nargs="+", default=[64])
+    p.add_argument("--steps", type=int, default=200, help="steps per jitted call")
+    p.add_argument("--repeats", type=int, default=3)
+    p.add_argument("--preset", default="default", help="stack preset (mjx_jump.config.STACK_PRESETS)")
+    p.add_argument("--only", choices=["raw", "full", "both"], default="both")
+    p.add_argument("--out", default=None, help="JSON file for the results")
+    a = p.parse_args(argv)
+    stack = Stack(stack_preset(a.preset))
+    dev = jax.devices()[0]
+    rows = []
+    print(f"device: {dev.device_kind} ({dev.platform}), jax {jax.__version__}, preset {a.preset}", flush=True)
+    print(f"{'envs':>7} {'raw steps/s':>14} {'full steps/s':>14} {'ratio':>7} {'raw compile':>12} {'full compile':>13}")
+    for n in a.envs:
+        # Built under jit so the pytree matches what the jitted step returns (else the 2nd call recompiles).
+        states = jax.jit(lambda: jax.tree.map(lambda x: jnp.broadcast_to(x, (n,) + x.shape),
+                                              stack.init(stack.stand_qpos())))()
+        row = {"envs": n, "steps_per_call": a.steps}
+        if a.only in ("raw", "both"):
+            row["raw"] = time_fn(make_raw(stack, a.steps), states.data, a.steps, n, a.repeats)
+        if a.only in ("full", "both"):
+            row["full"] = time_fn(make_full(stack, a.steps), states, a.steps, n, a.repeats)
+        if "raw" in row and "full" in row:
+            row["ratio"] = row["full"]["steps_per_s"] / row["raw"]["steps_per_s"]
+        rows.append(row)
+        g = lambda k, f: row.get(k, {}).get(f, float("nan"))
+        print(f"{n:>7} {g('raw', 'steps_per_s'):>14,.0f} {g('full', 'steps_per_s'):>14,.0f} "
+              f"{row.get('ratio', float('nan')):>7.3f} {g('raw', 'compile_s'):>11.1f}s {g('full', 'compile_s'):>12.1f}s",
+              flush=True)
+    result = {"device": dev.device_kind, "platform": dev.platform, "jax": jax.__version__,
+              "host": platform.node(), "date": time.strftime("%Y-%m-%d"), "preset": a.preset, "rows": rows}
+    if a.out:
+        os.makedirs(os.path.dirname(os.path.abspath(a.out)), exist_ok=True)
+        with open(a.out, "w") as f:
+            json.dump(result, f, indent=1)
+    return result
+
+
+if __name__ == "__main__":
+    main()

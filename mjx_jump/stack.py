@@ -1,0 +1,120 @@
+"""The 500 Hz control stack on one simulated Go1: physics, IMU, Kalman filter, whole-body controller, motors."""
+from __future__ import annotations
+
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+from flax import struct
+from mujoco import mjx
+from mujoco.mjx._src import support as _support
+
+from mjx_jump import estimator, kinematics, physics, robot
+from mjx_jump.config import StackConfig
+from mjx_jump.wbc import BodyCommand, RobotView, WBCOutput, wbc
+
+
+@struct.dataclass
+class StackState:
+    data: mjx.Data  # physics state (after the last advance)
+    est: estimator.EstimatorState
+    step: jax.Array  # () int32 control steps taken
+
+
+@struct.dataclass
+class StepInfo:
+    """Per-step quantities for metrics, rewards and tests (ground truth alongside what the controller saw)."""
+
+    wbc: WBCOutput
+    tau: jax.Array  # (12,) applied motor torques
+    true_pos: jax.Array  # (3,)
+    true_vel: jax.Array  # (3,) world
+    true_rpy: jax.Array  # (3,)
+    true_ang_vel: jax.Array  # (3,) trunk frame
+    est_pos: jax.Array  # (3,)
+    est_vel: jax.Array  # (3,)
+    foot_contact: jax.Array  # (4,) bool, foot sphere touching the floor
+    body_clearance: jax.Array  # () lowest non-foot primitive above the floor, m (< 0: touching)
+    finite: jax.Array  # () bool: the physics state stayed finite
+
+
+def _sensor_slice(m: mujoco.MjModel, name: str) -> slice:
+    i = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SENSOR, name)
+    if i < 0:
+        raise ValueError(f"sensor {name!r} missing from the model")
+    return slice(int(m.sensor_adr[i]), int(m.sensor_adr[i] + m.sensor_dim[i]))
+
+
+class Stack:
+    """Static description of the stack (models, config); its methods are pure functions of StackState."""
+
+    def __init__(self, cfg: StackConfig = StackConfig()):
+        self.cfg = cfg.validate()
+        self.mj_model, self.mjx_model = robot.load_models(cfg.sim)
+        m = self.mj_model
+        self.dt = float(m.opt.timestep)
+        self.s_gyro = _sensor_slice(m, "gyro")
+        self.s_acc = _sensor_slice(m, "accelerometer")
+        self.s_quat = _sensor_slice(m, "orientation")
+        self.ground = robot.GroundCheck.from_model(m)
+        self.foot_geoms = robot.foot_geom_ids(m)
+
+    # ------------------------------------------------------------------ reset
+    def stand_qpos(self, height: float = robot.STAND_HEIGHT) -> np.ndarray:
+        """qpos standing level at `height` with the feet under the hips, just touching the floor."""
+        feet = robot.HIP_OFFSETS + np.stack([np.zeros(4), robot.THIGH_OFFSET_Y, np.zeros(4)], 1)
+        feet[:, 2] = -height + robot.FOOT_RADIUS
+        with jax.ensure_compile_time_eval():
+            q = np.asarray(kinematics.inverse_kinematics(jnp.asarray(feet)))
+        return robot.stand_qpos(height, q)
+
+    def init(self, qpos, qvel=None) -> StackState:
+        """State at a given configuration; the estimator starts at the true base position and zero velocity."""
+        m = self.mjx_model
+        d = mjx.make_data(m)
+        qpos = jnp.asarray(qpos, d.qpos.dtype)
+        qvel = jnp.zeros_like(d.qvel) if qvel is None else jnp.asarray(qvel, d.qvel.dtype)
+        d = d.replace(qpos=qpos, qvel=qvel)
+        d = mjx.forward(m, d)  # fills the accelerometer for the first filter step
+        est = estimator.init(qpos[0:3], qpos[3:7], qpos[7:], self.cfg.estimator)
+        return StackState(data=d, est=est, step=jnp.zeros((), jnp.int32))
+
+    # ------------------------------------------------------------------ step
+    def step(self, state: StackState, cmd: BodyCommand, foot_pos_des, foot_vel_des, contact):
+        """One 500 Hz step: sense, estimate, whole-body control, motors, physics. Returns (state, StepInfo)."""
+        cfg = self.cfg
+        m = self.mjx_model
+        d = physics.sense(m, state.data)
+        sd = d.sensordata
+        quat, gyro = sd[self.s_quat], sd[self.s_gyro]
+        accel = sd[self.s_acc]  # from the previous advance (sensor_acc is not recomputed by sense)
+        q, qd = d.qpos[7:], d.qvel[6:]
+        contact = jnp.asarray(contact, q.dtype)
+        est = estimator.update(state.est, cfg.estimator, self.dt, quat, gyro, accel, q, qd, contact)
+        if cfg.estimator.use_ground_truth:
+            base_pos, base_vel = d.qpos[0:3], d.qvel[0:3]
+        else:
+            base_pos, base_vel = est.position, est.velocity
+        view = RobotView(base_pos=base_pos, base_vel=base_vel, base_quat=quat, gyro=gyro, q=q, qd=qd,
+                         mass_matrix=_support.full_m(m, d), bias=d.qfrc_bias - d.qfrc_passive)
+        out = wbc(cfg.wbc, view, cmd, foot_pos_des, foot_vel_des, contact)
+        tau = robot.motor_torque(cfg.motor, q, qd, out.q_des, out.qd_des, out.tau_ff)
+        d = physics.advance(m, d, tau)
+
+        finite = jnp.all(jnp.isfinite(d.qpos)) & jnp.all(jnp.isfinite(d.qvel))
+        R = robot.quat_to_rot(d.qpos[3:7])
+        foot_z = d.geom_xpos[self.foot_geoms, 2]  # poses from this step's sense (before integration)
+        info = StepInfo(
+            wbc=out, tau=tau, true_pos=d.qpos[0:3], true_vel=d.qvel[0:3], true_rpy=robot.rot_to_rpy(R),
+            true_ang_vel=d.qvel[3:6], est_pos=est.position, est_vel=est.velocity,
+            foot_contact=foot_z < robot.FOOT_RADIUS + 2e-3,
+            body_clearance=jnp.min(self.ground.clearance(d.geom_xpos, d.geom_xmat)), finite=finite)
+        return StackState(data=d, est=est, step=state.step + 1), info
+
+    def with_config(self, **overrides) -> "Stack":
+        from mjx_jump.config import replace
+        return Stack(replace(self.cfg, **overrides))
+
+
+__all__ = ["Stack", "StackState", "StepInfo", "BodyCommand"]
