@@ -14,7 +14,7 @@ from mjx_jump.robot import FOOT_RADIUS, GRAVITY, quat_to_rot
 #   p - p_foot_i = -R r_i                    (leg kinematics, r_i = foot in trunk frame)
 #   v            = -R (w x r_i + J_i qd_i)   (leg odometry: a stance foot does not move)
 #   p_foot_i,z   = FOOT_RADIUS               (a stance foot is on the floor)
-# Swing feet get inflated measurement noise, so only stance legs correct the state. The filter reads the
+# Swing feet give no measurement, so only stance legs correct the state. The filter reads the
 # accelerometer of the previous step (the one that integrated into the current velocity), as a real IMU lags.
 NX = 18
 
@@ -78,6 +78,12 @@ def update(state: EstimatorState, cfg: EstimatorConfig, dt: float, base_quat, gy
     y_pos = -(r @ R.T)  # (4, 3)
     y_vel = -((jnp.cross(gyro[None, :], r) + rv) @ R.T)
     y = jnp.concatenate([y_pos.reshape(12), y_vel.reshape(12), jnp.full(4, FOOT_RADIUS)])
+    # Feet with contact < 0.5 give no measurement (their rows of C are zeroed: an exact "not measured");
+    # contact in [0.5, 1) (e.g. the edges of stance) inflates the measurement noise.
+    used = (contact >= 0.5).astype(x.dtype)
+    rows = jnp.concatenate([jnp.repeat(used, 3), jnp.repeat(used, 3), used])
+    C = C * rows[:, None]
+    y = y * rows
     trust = 1.0 + (cfg.swing_measurement_scale - 1.0) * swing  # noise variance multiplier per foot
     Rn = jnp.diag(jnp.concatenate([
         jnp.repeat(trust, 3) * cfg.foot_position_noise**2,

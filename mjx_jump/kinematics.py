@@ -1,6 +1,8 @@
 """Analytic Go1 leg kinematics in JAX: forward kinematics, foot Jacobians and closed-form inverse kinematics."""
 from __future__ import annotations
 
+import math
+
 import jax
 import jax.numpy as jnp
 
@@ -44,11 +46,20 @@ def foot_bias_accelerations(q, qd):
     return jax.jvp(f, (q,), (qd,))[1]
 
 
+KNEE_RANGE = (float(JOINT_LOWER[2]), float(JOINT_UPPER[2]))
+
+
+def _reach(knee: float) -> float:
+    """Hip-pitch-joint-to-foot distance at a knee angle (law of cosines)."""
+    return math.sqrt(THIGH_LENGTH**2 + CALF_LENGTH**2 + 2 * THIGH_LENGTH * CALF_LENGTH * math.cos(knee))
+
+
 def leg_ik_hip(p, offset_y):
     """Joint angles (3,) that put the foot at p (hip frame); closest reachable point if out of reach.
 
     Knee-backward branch (knee angle < 0), as the Go1 stands. Unreachable targets are projected onto the
-    workspace (the leg's length is clipped to [|l1-l2|, l1+l2] minus a small margin), so the output is finite.
+    workspace along the hip-foot line: the hip-foot distance is clipped to what the knee's range allows, so the
+    output is finite and the foot ends as close to the target as the knee permits.
     """
     l1, l2 = THIGH_LENGTH, CALF_LENGTH
     py, pz = p[1], p[2]
@@ -60,7 +71,7 @@ def leg_ik_hip(p, offset_y):
     # sagittal plane: foot at (x, -L) from the hip pitch joint
     x = p[0]
     d2 = x * x + L * L
-    dmin, dmax = abs(l1 - l2) + 1e-3, (l1 + l2) * 0.999
+    dmin, dmax = _reach(KNEE_RANGE[0]), _reach(KNEE_RANGE[1])  # most bent, most extended
     d = jnp.clip(jnp.sqrt(d2), dmin, dmax)
     scale = d / jnp.sqrt(jnp.clip(d2, 1e-12, None))
     x, zz = x * scale, -L * scale

@@ -5,7 +5,6 @@ from typing import Callable
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 from flax import struct
 
 from mjx_jump.robot import TORQUE_LIMIT
@@ -25,12 +24,21 @@ class SineCommand:
     freq_hz: jax.Array  # ()
 
     @staticmethod
-    def stand(height: float = 0.27, **amps) -> "SineCommand":
-        z = np.zeros(3)
-        return SineCommand(center_pos=jnp.array([0.0, 0.0, height]), center_rpy=jnp.zeros(3),
-                           amp_pos=jnp.asarray(amps.get("amp_pos", z), jnp.float32),
-                           amp_rpy=jnp.asarray(amps.get("amp_rpy", z), jnp.float32),
-                           freq_hz=jnp.asarray(amps.get("freq_hz", 1.0), jnp.float32))
+    def stand(height: float = 0.27, amp_pos=(0.0, 0.0, 0.0), amp_rpy=(0.0, 0.0, 0.0),
+              freq_hz: float = 1.0) -> "SineCommand":
+        """Level stance at `height` plus optional sinusoids (amplitudes in m and rad)."""
+        f32 = lambda x: jnp.asarray(x, jnp.float32)
+        cmd = SineCommand(center_pos=f32([0.0, 0.0, height]), center_rpy=f32([0.0, 0.0, 0.0]),
+                          amp_pos=f32(amp_pos), amp_rpy=f32(amp_rpy), freq_hz=f32(freq_hz))
+        for name in ("amp_pos", "amp_rpy"):
+            if getattr(cmd, name).shape != (3,):
+                raise ValueError(f"SineCommand.{name} must have 3 entries, got {getattr(cmd, name).shape}")
+        return cmd
+
+    @staticmethod
+    def batch(commands: "list[SineCommand]") -> "SineCommand":
+        """Stack commands along a new leading (env) axis."""
+        return jax.tree.map(lambda *xs: jnp.stack(xs), *commands)
 
     def __call__(self, t) -> BodyCommand:
         w = 2.0 * jnp.pi * self.freq_hz
@@ -61,40 +69,85 @@ def step_metrics(info: StepInfo, cmd: BodyCommand, friction_coef: float) -> dict
     }
 
 
-def rollout(stack: Stack, command: Callable[[jax.Array], BodyCommand] | SineCommand, n_envs: int, n_steps: int,
-            key: jax.Array, *, init_height: float = 0.27, init_noise: float = 0.0,
-            metrics_fn: Callable | None = None, jit: bool = True):
-    """Run `n_envs` Go1s for `n_steps` 500 Hz steps under one jit; returns (final states, metrics (T, N, ...)).
+def make_rollout(stack: Stack, n_steps: int, *, init_height: float = 0.27,
+                 metrics_fn: Callable | None = None) -> Callable:
+    """Jitted `run(commands, keys, init_noise) -> (final states, metrics)` for `n_steps` 500 Hz steps.
 
-    `command(t)` gives the body command at time t (a pytree such as SineCommand, or a closure); all feet stance.
-    `init_noise` perturbs the initial joint angles (rad, uniform) per env. `metrics_fn(info, cmd)` overrides the
-    default `step_metrics`; return {} to keep only the final states (benchmarks).
+    `commands` is a pytree of per-env commands with a leading batch axis (e.g. a batched SineCommand), called as
+    `command(t) -> BodyCommand`; `keys` (N, 2) seed the per-env initial joint perturbation, uniform in
+    +-`init_noise` rad. Metrics come back as (T, N, ...) arrays. Compile once, call with any commands/keys of
+    the same shapes. `metrics_fn(info, cmd)` overrides `step_metrics`; return {} to keep only final states.
     """
-    if n_envs < 1 or n_steps < 1:
-        raise ValueError(f"n_envs and n_steps must be >= 1, got {n_envs}, {n_steps}")
+    if n_steps < 1:
+        raise ValueError(f"n_steps must be >= 1, got {n_steps}")
     metrics_fn = metrics_fn or (lambda info, cmd: step_metrics(info, cmd, stack.cfg.wbc.friction_coef))
     qpos0 = jnp.asarray(stack.stand_qpos(init_height))
     contact = jnp.ones(4)
     zeros43 = jnp.zeros((4, 3))
 
-    def one_env(k):
-        dq = jax.random.uniform(k, (12,), minval=-init_noise, maxval=init_noise)
+    def one_env(command, k, init_noise):
+        dq = jax.random.uniform(k, (12,), minval=-1.0, maxval=1.0) * init_noise
         state = stack.init(qpos0.at[7:].add(dq))
 
         def body(s: StackState, _):
-            t = s.step * stack.dt
-            cmd = command(t)
+            cmd = command(s.step * stack.dt)
             s, info = stack.step(s, cmd, zeros43, zeros43, contact)
             return s, metrics_fn(info, cmd)
 
         return jax.lax.scan(body, state, None, length=n_steps)
 
-    def run(keys):
-        final, metrics = jax.vmap(one_env)(keys)
+    @jax.jit
+    def run(commands, keys, init_noise=0.0):
+        final, metrics = jax.vmap(one_env, in_axes=(0, 0, None))(commands, keys, init_noise)
         return final, jax.tree.map(lambda x: jnp.swapaxes(x, 0, 1), metrics)
 
-    keys = jax.random.split(key, n_envs)
-    return (jax.jit(run) if jit else run)(keys)
+    return run
 
 
-__all__ = ["rollout", "SineCommand", "step_metrics"]
+def rollout(stack: Stack, command, n_envs: int, n_steps: int, key: jax.Array, *, init_noise: float = 0.0,
+            **kwargs):
+    """Run `n_envs` Go1s for `n_steps` steps under one jit with the same `command` (unbatched); see make_rollout."""
+    if n_envs < 1:
+        raise ValueError(f"n_envs must be >= 1, got {n_envs}")
+    commands = jax.tree.map(lambda x: jnp.broadcast_to(jnp.asarray(x), (n_envs,) + jnp.shape(x)), command)
+    return make_rollout(stack, n_steps, **kwargs)(commands, jax.random.split(key, n_envs), init_noise)
+
+
+__all__ = ["rollout", "make_rollout", "SineCommand", "step_metrics"]
+
+
+def main(argv=None):
+    """CLI: track a stand / sine command with N envs and print tracking, estimator and QP statistics."""
+    import argparse
+    import time
+
+    import numpy as np
+
+    p = argparse.ArgumentParser(prog="python -m mjx_jump.rollout", description=main.__doc__)
+    p.add_argument("--envs", type=int, default=4, help="parallel Go1s (default 4: CPU-sized)")
+    p.add_argument("--steps", type=int, default=1000, help="500 Hz steps (default 1000 = 2 s)")
+    p.add_argument("--height", type=float, default=0.27, help="commanded base height, m")
+    p.add_argument("--z-amp", type=float, default=0.03, help="vertical sine amplitude, m")
+    p.add_argument("--pitch-amp", type=float, default=0.1, help="pitch sine amplitude, rad")
+    p.add_argument("--freq", type=float, default=1.0, help="sine frequency, Hz")
+    p.add_argument("--seed", type=int, default=0)
+    a = p.parse_args(argv)
+    if not (0.18 <= a.height <= 0.34):
+        p.error(f"--height {a.height}: allowed range is [0.18, 0.34] m")
+    stack = Stack()
+    cmd = SineCommand.stand(a.height, amp_pos=(0.0, 0.0, a.z_amp), amp_rpy=(0.0, a.pitch_amp, 0.0), freq_hz=a.freq)
+    t0 = time.perf_counter()
+    _, m = rollout(stack, cmd, a.envs, a.steps, jax.random.PRNGKey(a.seed), init_noise=0.03)
+    m = jax.tree.map(np.asarray, jax.block_until_ready(m))
+    wall = time.perf_counter() - t0
+    rms = lambda x: float(np.sqrt(np.mean(np.square(x))))
+    print(f"{a.envs} envs x {a.steps} steps in {wall:.1f} s (compile included) on {jax.devices()[0].device_kind}")
+    print(f"height RMS error   {rms(m['pos'][50:, :, 2] - m['pos_cmd'][50:, :, 2]) * 1e3:8.2f} mm")
+    print(f"pitch RMS error    {rms(m['rpy'][50:, :, 1] - m['rpy_cmd'][50:, :, 1]) * 1e3:8.2f} mrad")
+    print(f"estimator vel RMS  {rms(m['est_vel_err']):8.3f} m/s")
+    print(f"QP solved          {np.mean(m['qp_status'] == 0) * 100:8.1f} % of steps")
+    print(f"max |tau|/limit    {m['tau_ratio'].max():8.3f}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,58 @@
+"""Kalman filter: converges on leg odometry in stance, integrates the IMU in flight, survives bad input."""
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from mjx_jump import estimator, kinematics
+from mjx_jump.config import EstimatorConfig
+from mjx_jump.robot import STAND_JOINTS
+
+CFG = EstimatorConfig()
+DT = 0.002
+QUAT = jnp.array([1.0, 0.0, 0.0, 0.0])
+G = jnp.array([0.0, 0.0, 9.81])
+
+
+def _run(state, n, accel, q, qd, contact):
+    upd = jax.jit(lambda s: estimator.update(s, CFG, DT, QUAT, jnp.zeros(3), accel, q, qd, contact))
+    for _ in range(n):
+        state = upd(state)
+    return state
+
+
+def test_stance_corrects_a_wrong_velocity():
+    q = jnp.asarray(STAND_JOINTS, jnp.float32)
+    s = estimator.init(jnp.array([0.0, 0.0, 0.27]), QUAT, q, CFG)
+    s = s.replace(x=s.x.at[3:6].set(jnp.array([0.5, -0.3, 0.2])))  # wrong initial velocity guess
+    s = _run(s, 100, G, q, jnp.zeros(12), jnp.ones(4))  # standing still, accelerometer reads +g
+    assert np.linalg.norm(np.asarray(s.velocity)) < 0.02
+    assert np.all(np.isfinite(np.asarray(s.P))) and np.all(np.linalg.eigvalsh(np.asarray(s.P)) > 0)
+
+
+def test_leg_odometry_measures_body_velocity():
+    # joints moving so that the feet (in stance) push the body forward at 0.3 m/s
+    q = jnp.asarray(STAND_JOINTS, jnp.float32)
+    J = kinematics.leg_jacobians(q)
+    foot_vel = jnp.tile(jnp.array([-0.3, 0.0, 0.0]), (4, 1))  # feet move backwards relative to the body
+    qd = kinematics.solve_legs(J, foot_vel, 0.0).reshape(12)
+    s = estimator.init(jnp.array([0.0, 0.0, 0.27]), QUAT, q, CFG)
+    s = _run(s, 200, G, q, qd, jnp.ones(4))
+    np.testing.assert_allclose(np.asarray(s.velocity), [0.3, 0.0, 0.0], atol=0.02)
+
+
+def test_flight_integrates_accelerometer():
+    q = jnp.asarray(STAND_JOINTS, jnp.float32)
+    s = estimator.init(jnp.array([0.0, 0.0, 0.4]), QUAT, q, CFG)
+    s = s.replace(x=s.x.at[3:6].set(jnp.array([1.0, 0.0, 2.0])))
+    s = _run(s, 100, jnp.zeros(3), q, jnp.zeros(12), jnp.zeros(4))  # free fall: accelerometer reads 0
+    t = 100 * DT
+    np.testing.assert_allclose(np.asarray(s.velocity), [1.0, 0.0, 2.0 - 9.81 * t], atol=0.02)
+    np.testing.assert_allclose(np.asarray(s.position), [t, 0.0, 0.4 + 2.0 * t - 0.5 * 9.81 * t * t], atol=0.02)
+
+
+def test_nonfinite_sensor_keeps_previous_estimate():
+    q = jnp.asarray(STAND_JOINTS, jnp.float32)
+    s = estimator.init(jnp.array([0.0, 0.0, 0.27]), QUAT, q, CFG)
+    bad = estimator.update(s, CFG, DT, QUAT, jnp.zeros(3), jnp.array([jnp.nan, 0.0, 9.81]), q, jnp.zeros(12),
+                           jnp.ones(4))
+    np.testing.assert_array_equal(np.asarray(bad.x), np.asarray(s.x))
