@@ -186,3 +186,146 @@ def stack_preset(name: str = "default", **overrides) -> StackConfig:
     if name not in STACK_PRESETS:
         raise ConfigError(f"stack preset {name!r} unknown; allowed: {sorted(STACK_PRESETS)}")
     return replace(STACK_PRESETS[name], **overrides).validate()
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# Jumping: gait schedule, acceleration controller, swing controller, environment.
+
+@dataclasses.dataclass(frozen=True)
+class GaitConfig:
+    """Open-loop pronking schedule: every cycle is `stance` s with all feet down, then `swing` s in the air."""
+
+    stance: float = 0.5
+    swing: float = 0.5
+
+    def validate(self) -> "GaitConfig":
+        n = type(self).__name__
+        _check(n, "stance", self.stance, 0.1, 2.0)
+        _check(n, "swing", self.swing, 0.1, 2.0)
+        return self
+
+
+@dataclasses.dataclass(frozen=True)
+class AccelConfig:
+    """Point-mass acceleration controller (paper, Manually-designed Acceleration Controller)."""
+
+    min_time_left: float = 0.05  # s; a_des = (v_liftoff - v) / max(t_left, min_time_left)
+    max_lin_acc: tuple[float, float, float] = (15.0, 15.0, 25.0)  # |a_des| clip per axis, m/s^2
+    max_yaw_acc: float = 60.0  # rad/s^2
+    # Kinematic bounding box for the predicted lift-off position, relative to the centre of the stance feet.
+    box_xy: tuple[float, float] = (0.12, 0.08)
+    box_z: tuple[float, float] = (0.14, 0.32)  # top below full leg extension (0.385 m): legs keep pushing
+    prep_height: float = 0.17  # low-standing preparation pose, m
+    prep_kp: float = 100.0
+    prep_kd: float = 20.0
+
+    def validate(self) -> "AccelConfig":
+        n = type(self).__name__
+        _check(n, "min_time_left", self.min_time_left, 0.002, 0.5)
+        _check_len(n, "max_lin_acc", self.max_lin_acc, 3)
+        _check(n, "max_lin_acc", self.max_lin_acc, 0.1, 200.0)
+        _check(n, "max_yaw_acc", self.max_yaw_acc, 0.1, 1000.0)
+        _check_len(n, "box_xy", self.box_xy, 2)
+        _check(n, "box_xy", self.box_xy, 0.0, 0.5)
+        _check_len(n, "box_z", self.box_z, 2)
+        _check(n, "box_z", self.box_z, 0.05, 0.5)
+        if self.box_z[0] >= self.box_z[1]:
+            raise ConfigError(f"{n}.box_z = {self.box_z}: lower bound must be below upper bound")
+        _check(n, "prep_height", self.prep_height, self.box_z[0], self.box_z[1])
+        _check(n, "prep_kp", self.prep_kp, 0.0, 1e4)
+        _check(n, "prep_kd", self.prep_kd, 0.0, 1e3)
+        return self
+
+
+@dataclasses.dataclass(frozen=True)
+class SwingConfig:
+    """Raibert-heuristic foot placement and the swing trajectory (trunk yaw frame)."""
+
+    landing_height: float = 0.26  # trunk height above the feet planned for touch-down, m
+    raibert_gain: float = 0.05  # s; foot offset k (v - v_des) on top of v * t_stance / 2
+    clearance: float = 0.04  # extra retraction of the foot at mid-flight, m
+    reach_fraction: float = 0.6  # the foot reaches its landing point after this fraction of the flight
+
+    def validate(self) -> "SwingConfig":
+        n = type(self).__name__
+        _check(n, "landing_height", self.landing_height, 0.15, 0.36)
+        _check(n, "raibert_gain", self.raibert_gain, 0.0, 1.0)
+        _check(n, "clearance", self.clearance, 0.0, 0.15)
+        _check(n, "reach_fraction", self.reach_fraction, 0.1, 1.0)
+        return self
+
+
+@dataclasses.dataclass(frozen=True)
+class EnvConfig:
+    """The paper's jumping environment."""
+
+    stack: StackConfig = StackConfig()
+    gait: GaitConfig = GaitConfig()
+    accel: AccelConfig = AccelConfig()
+    swing: SwingConfig = SwingConfig()
+    # Jump sequence: (dx forward, dy left, dyaw) per jump, in the trunk's yaw frame at the start of the jump.
+    tasks: tuple[tuple[float, float, float], ...] = ((0.0, 0.0, 0.0), (1.0, 0.0, 0.0), (-0.5, 0.0, 0.0),
+                                                     (0.0, 0.2, 0.0), (0.0, -0.2, 0.0))
+    use_controller: bool = True  # False: the action is the whole 6-D stance command (policy-only ablation)
+    # Residual/command scale: action in [-1, 1]^6 times this = (ax, ay, az [m/s^2], yaw acc [rad/s^2], roll, pitch [rad])
+    action_scale: tuple[float, ...] = (5.0, 5.0, 5.0, 10.0, 0.2, 0.2)
+    init_height: float = 0.27
+    init_joint_noise: float = 0.05  # rad, uniform per joint at reset
+    init_yaw_range: float = 3.14159  # rad, uniform initial heading
+    # Reward (paper): alive 4, w_p 1, w_o 5, w_c 0.4.
+    alive_bonus: float = 4.0
+    w_position: float = 1.0
+    w_orientation: float = 5.0
+    w_contact: float = 0.4
+    min_jump_distance: float = 0.2  # m; normaliser of the position term for short (in-place) jumps
+    # Early termination (paper).
+    min_height: float = 0.08
+    min_upright: float = 0.6
+
+    @property
+    def episode_steps(self) -> int:
+        cycle = self.gait.stance + self.gait.swing
+        return int(round((len(self.tasks) * cycle + self.gait.stance) / self.stack.sim.timestep))
+
+    def validate(self) -> "EnvConfig":
+        n = type(self).__name__
+        for sub in (self.stack, self.gait, self.accel, self.swing):
+            sub.validate()
+        if not isinstance(self.tasks, tuple) or len(self.tasks) < 1:
+            raise ConfigError(f"{n}.tasks = {self.tasks!r}: must be a non-empty tuple of (dx, dy, dyaw)")
+        for i, t in enumerate(self.tasks):
+            _check_len(n, f"tasks[{i}]", t, 3)
+            _check(n, f"tasks[{i}][0:2]", tuple(t[:2]), -2.0, 2.0)
+            _check(n, f"tasks[{i}][2]", t[2], -3.2, 3.2)
+        _check_len(n, "action_scale", self.action_scale, 6)
+        _check(n, "action_scale", self.action_scale, 0.0, 100.0)
+        _check(n, "init_height", self.init_height, 0.18, 0.34)
+        _check(n, "init_joint_noise", self.init_joint_noise, 0.0, 0.3)
+        _check(n, "init_yaw_range", self.init_yaw_range, 0.0, 3.2)
+        for f in ("alive_bonus", "w_position", "w_orientation", "w_contact"):
+            _check(n, f, getattr(self, f), 0.0, 100.0)
+        _check(n, "min_jump_distance", self.min_jump_distance, 0.01, 2.0)
+        _check(n, "min_height", self.min_height, 0.0, 0.3)
+        _check(n, "min_upright", self.min_upright, -1.0, 1.0)
+        for step_ratio, name in ((self.gait.stance, "gait.stance"), (self.gait.swing, "gait.swing")):
+            k = step_ratio / self.stack.sim.timestep
+            if abs(k - round(k)) > 1e-6:
+                raise ConfigError(f"{n}.{name} = {step_ratio}: must be a multiple of the timestep "
+                                  f"{self.stack.sim.timestep}")
+        return self
+
+
+ENV_PRESETS: dict[str, EnvConfig] = {
+    # The hand-designed controller alone (zero residual): evaluation baseline.
+    "controller_only": EnvConfig(),
+    # Controller + learned residual (the paper's method); same env, the policy's action is the residual.
+    "residual": EnvConfig(),
+    # Ablation: no acceleration controller, the policy outputs the 6-D stance command alone.
+    "policy_only": EnvConfig(use_controller=False),
+}
+
+
+def env_preset(name: str = "residual", **overrides) -> EnvConfig:
+    if name not in ENV_PRESETS:
+        raise ConfigError(f"env preset {name!r} unknown; allowed: {sorted(ENV_PRESETS)}")
+    return replace(ENV_PRESETS[name], **overrides).validate()

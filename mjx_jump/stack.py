@@ -23,6 +23,16 @@ class StackState:
 
 
 @struct.dataclass
+class Sensed:
+    """A sensed state: physics data after the position/velocity stages, updated filter, controller's view."""
+
+    data: mjx.Data
+    est: estimator.EstimatorState
+    view: RobotView
+    step: jax.Array
+
+
+@struct.dataclass
 class StepInfo:
     """Per-step quantities for metrics, rewards and tests (ground truth alongside what the controller saw)."""
 
@@ -81,8 +91,8 @@ class Stack:
         return StackState(data=d, est=est, step=jnp.zeros((), jnp.int32))
 
     # ------------------------------------------------------------------ step
-    def step(self, state: StackState, cmd: BodyCommand, foot_pos_des, foot_vel_des, contact):
-        """One 500 Hz step: sense, estimate, whole-body control, motors, physics. Returns (state, StepInfo)."""
+    def sense(self, state: StackState, contact) -> Sensed:
+        """Sense the current state (one forward pass) and update the Kalman filter. contact: (4,) trusted legs."""
         cfg = self.cfg
         m = self.mjx_model
         d = physics.sense(m, state.data)
@@ -98,23 +108,36 @@ class Stack:
             base_pos, base_vel = est.position, est.velocity
         view = RobotView(base_pos=base_pos, base_vel=base_vel, base_quat=quat, gyro=gyro, q=q, qd=qd,
                          mass_matrix=_support.full_m(m, d), bias=d.qfrc_bias - d.qfrc_passive)
+        return Sensed(data=d, est=est, view=view, step=state.step)
+
+    def act(self, sensed: Sensed, cmd: BodyCommand, foot_pos_des, foot_vel_des, contact):
+        """Whole-body control, motors and physics for a sensed state. Returns (next state, StepInfo)."""
+        cfg = self.cfg
+        m = self.mjx_model
+        d, est, view = sensed.data, sensed.est, sensed.view
+        contact = jnp.asarray(contact, view.q.dtype)
         out = wbc(cfg.wbc, view, cmd, foot_pos_des, foot_vel_des, contact)
-        tau = robot.motor_torque(cfg.motor, q, qd, out.q_des, out.qd_des, out.tau_ff)
+        tau = robot.motor_torque(cfg.motor, view.q, view.qd, out.q_des, out.qd_des, out.tau_ff)
+        # Poses from this step's sense (before integration), for contact and ground checks.
+        foot_z = d.geom_xpos[self.foot_geoms, 2]
+        clearance = jnp.min(self.ground.clearance(d.geom_xpos, d.geom_xmat))
         d = physics.advance(m, d, tau)
 
         finite = jnp.all(jnp.isfinite(d.qpos)) & jnp.all(jnp.isfinite(d.qvel))
         R = robot.quat_to_rot(d.qpos[3:7])
-        foot_z = d.geom_xpos[self.foot_geoms, 2]  # poses from this step's sense (before integration)
         info = StepInfo(
             wbc=out, tau=tau, true_pos=d.qpos[0:3], true_vel=d.qvel[0:3], true_rpy=robot.rot_to_rpy(R),
             true_ang_vel=d.qvel[3:6], est_pos=est.position, est_vel=est.velocity,
-            foot_contact=foot_z < robot.FOOT_RADIUS + 2e-3,
-            body_clearance=jnp.min(self.ground.clearance(d.geom_xpos, d.geom_xmat)), finite=finite)
-        return StackState(data=d, est=est, step=state.step + 1), info
+            foot_contact=foot_z < robot.FOOT_RADIUS + 2e-3, body_clearance=clearance, finite=finite)
+        return StackState(data=d, est=est, step=sensed.step + 1), info
+
+    def step(self, state: StackState, cmd: BodyCommand, foot_pos_des, foot_vel_des, contact):
+        """One 500 Hz step: sense, estimate, whole-body control, motors, physics. Returns (state, StepInfo)."""
+        return self.act(self.sense(state, contact), cmd, foot_pos_des, foot_vel_des, contact)
 
     def with_config(self, **overrides) -> "Stack":
         from mjx_jump.config import replace
         return Stack(replace(self.cfg, **overrides))
 
 
-__all__ = ["Stack", "StackState", "StepInfo", "BodyCommand"]
+__all__ = ["Stack", "StackState", "Sensed", "StepInfo", "BodyCommand"]

@@ -1,0 +1,70 @@
+"""Point-mass acceleration controller of the paper: lift-off velocity tracking with a preparation-pose fallback."""
+from __future__ import annotations
+
+import jax.numpy as jnp
+from flax import struct
+
+from mjx_jump.config import AccelConfig
+from mjx_jump.robot import GRAVITY
+
+# The paper's 6-D stance action: linear acceleration (3, world frame), yaw acceleration (1), roll, pitch (2).
+ACTION_SIZE = 6
+
+
+@struct.dataclass
+class AccelOutput:
+    action: jnp.ndarray  # (6,) [ax, ay, az, yaw_acc, roll, pitch]
+    v_liftoff: jnp.ndarray  # (4,) desired lift-off velocity (vx, vy, vz, v_yaw)
+    liftoff_pos: jnp.ndarray  # (3,) predicted lift-off position under a_des
+    use_prep: jnp.ndarray  # () bool: the prediction left the kinematic box, preparation pose used
+
+
+def liftoff_velocity(displacement, t_swing: float):
+    """(vx, vy, vz, v_yaw) for a landing displacement (px, py, p_yaw) after a flight of t_swing seconds.
+
+    Planar and yaw: the average flight speed p / t_swing. Vertical: v_z = g t_swing / 2, the minimum take-off
+    speed for a ballistic flight of t_swing (paper, Computing the Lift-off Velocity).
+    """
+    px, py, pyaw = displacement[0], displacement[1], displacement[2]
+    return jnp.array([px / t_swing, py / t_swing, 0.5 * GRAVITY * t_swing, pyaw / t_swing])
+
+
+def predict_liftoff(pos, vel, acc, t_left):
+    """Point-mass position after t_left seconds at constant acceleration.
+
+    The paper integrates the point mass numerically under its own control law; with a_des = (v_lo - v) / t
+    recomputed along the way the acceleration stays constant, so this closed form is that integral, exactly.
+    """
+    return pos + vel * t_left + 0.5 * acc * t_left**2
+
+
+def accel_controller(cfg: AccelConfig, pos, vel, yaw_rate, feet_center, displacement, t_left, t_swing: float,
+                     stance) -> AccelOutput:
+    """6-D stance action from the estimated base state (world frame) and the remaining landing displacement.
+
+    pos, vel: base position and velocity; yaw_rate: world z angular velocity; feet_center: mean stance-foot
+    position (world); displacement: (dx, dy, dyaw) from the current pose to the landing target, world frame;
+    t_left: time left in stance; stance: whether the schedule is in stance (in flight the output is zero, since
+    the whole-body controller has no contact to act through).
+    """
+    v_lo = liftoff_velocity(displacement, t_swing)
+    t = jnp.maximum(t_left, cfg.min_time_left)
+    a_lin = (v_lo[0:3] - vel) / t
+    a_yaw = (v_lo[3] - yaw_rate) / t
+    lim = jnp.asarray(cfg.max_lin_acc)
+    a_lin = jnp.clip(a_lin, -lim, lim)
+    a_yaw = jnp.clip(a_yaw, -cfg.max_yaw_acc, cfg.max_yaw_acc)
+
+    # Kinematic feasibility of the predicted lift-off position: a box around the stance feet's centre.
+    p_lo = predict_liftoff(pos, vel, a_lin, t_left)
+    rel = p_lo - feet_center
+    bxy = jnp.asarray(cfg.box_xy)
+    inside = jnp.all(jnp.abs(rel[0:2]) <= bxy) & (rel[2] >= cfg.box_z[0]) & (rel[2] <= cfg.box_z[1])
+    # Otherwise: PD toward a low-standing preparation pose above the feet, no yaw acceleration.
+    prep = jnp.array([feet_center[0], feet_center[1], feet_center[2] + cfg.prep_height])
+    a_prep = jnp.clip(cfg.prep_kp * (prep - pos) - cfg.prep_kd * vel, -lim, lim)
+    a = jnp.where(inside, a_lin, a_prep)
+    ay = jnp.where(inside, a_yaw, 0.0)
+    action = jnp.concatenate([a, ay[None], jnp.zeros(2)])
+    action = jnp.where(stance, action, 0.0)
+    return AccelOutput(action=action, v_liftoff=v_lo, liftoff_pos=p_lo, use_prep=~inside & stance)

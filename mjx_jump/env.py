@@ -1,0 +1,253 @@
+"""The paper's continuous-jumping environment: `reset(rng) -> State`, `step(state, action) -> State` at 500 Hz."""
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+
+from mjx_jump import accel, gait, kinematics, swing
+from mjx_jump.config import EnvConfig, env_preset
+from mjx_jump.robot import FOOT_RADIUS, quat_to_rot, rot_to_rpy
+from mjx_jump.stack import Stack, StackState
+from mjx_jump.wbc import BodyCommand
+
+OBS_SIZE = 29
+
+
+@struct.dataclass
+class State:
+    """Brax/Playground-style env state; `stack` is the pipeline state (physics + estimator)."""
+
+    stack: StackState
+    obs: jax.Array
+    reward: jax.Array
+    done: jax.Array  # 1.0 once terminated (latched)
+    metrics: dict
+    info: dict
+
+
+def _rz(yaw):
+    c, s = jnp.cos(yaw), jnp.sin(yaw)
+    return jnp.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def _wrap(a):
+    return jnp.arctan2(jnp.sin(a), jnp.cos(a))
+
+
+def _yaw_of(quat):
+    return rot_to_rpy(quat_to_rot(quat))[2]
+
+
+class JumpEnv:
+    """Pronking Go1 jumping through a task sequence (default: in place, 1 m forward, 0.5 m back, 0.2 m left,
+    0.2 m right). One step = one 500 Hz control step of the whole stack.
+
+    Action (6,), in [-1, 1] (clipped) times `action_scale`: with the acceleration controller (presets
+    `controller_only`, `residual`) a residual added to its [ax, ay, az, yaw_acc, roll, pitch]; without it
+    (`policy_only`) the stance command itself. Zero action = the controller alone.
+    """
+
+    def __init__(self, cfg: EnvConfig):
+        self.cfg = cfg.validate()
+        self.stack = Stack(cfg.stack)
+        self.dt = self.stack.dt
+        self.n_jumps = len(cfg.tasks)
+        self.episode_steps = cfg.episode_steps
+        self.tasks = np.asarray(cfg.tasks, np.float32)
+
+    @property
+    def action_size(self) -> int:
+        return accel.ACTION_SIZE
+
+    @property
+    def observation_size(self) -> int:
+        return OBS_SIZE
+
+    # ----------------------------------------------------------------------------------------------- reset
+    def reset(self, rng, tasks=None) -> State:
+        """New episode. `tasks` (n_jumps, 3) of (dx, dy, dyaw) overrides the configured sequence."""
+        cfg = self.cfg
+        tasks = jnp.asarray(self.tasks if tasks is None else tasks, jnp.float32)
+        if tasks.shape != (self.n_jumps, 3):
+            raise ValueError(f"tasks must have shape ({self.n_jumps}, 3) = (n_jumps, [dx, dy, dyaw]), got {tasks.shape}")
+        k_q, k_yaw, rng = jax.random.split(rng, 3)
+        qpos = jnp.asarray(self.stack.stand_qpos(cfg.init_height))
+        dq = jax.random.uniform(k_q, (12,), minval=-1.0, maxval=1.0) * cfg.init_joint_noise
+        yaw = jax.random.uniform(k_yaw, (), minval=-1.0, maxval=1.0) * cfg.init_yaw_range
+        quat = jnp.array([jnp.cos(yaw / 2), 0.0, 0.0, jnp.sin(yaw / 2)])
+        qpos = qpos.at[3:7].set(quat).at[7:].add(dq)
+        st = self.stack.init(qpos)
+        nj = self.n_jumps
+        zeros3 = jnp.zeros(3)
+        info = {
+            "step": jnp.zeros((), jnp.int32),
+            "tasks": tasks,
+            # landing target of the current jump: (x, y, yaw), in the true and in the estimator's frame
+            "target": zeros3, "target_est": zeros3, "jump_start": zeros3, "jump_start_est": zeros3,
+            "liftoff_feet": jnp.zeros((4, 3)),
+            "apex": jnp.zeros(nj), "flight_time": jnp.zeros(nj), "landing_error": jnp.full(nj, jnp.nan),
+            "yaw_change": jnp.full(nj, jnp.nan), "jump_completed": jnp.zeros(nj),
+            "used_prep": jnp.zeros(nj),
+        }
+        metrics = {k: jnp.zeros(()) for k in ("contact_mismatch", "flight", "height", "landing_error",
+                                                "yaw_change", "r_position", "r_orientation", "r_contact",
+                                                "nonfinite")}
+        state = State(stack=st, obs=jnp.zeros(OBS_SIZE), reward=jnp.zeros(()), done=jnp.zeros(()),
+                      metrics=metrics, info=info)
+        return state.replace(obs=self._obs_at_reset(st, info))
+
+    def _foot_touching(self, st: StackState):
+        """Foot contact sensor: foot sphere within 2 mm of the floor (poses of the last sensed step)."""
+        return st.data.geom_xpos[self.stack.foot_geoms, 2] < FOOT_RADIUS + 2e-3
+
+    def _obs_at_reset(self, st: StackState, info):
+        quat = st.data.qpos[3:7]
+        return self._observe(st.est.position, st.est.velocity, quat, st.data.qvel[3:6], st.data.qpos[7:],
+                             info["jump_start_est"].at[:2].set(st.est.position[:2]),
+                             jnp.concatenate([st.est.position[:2] + jnp.asarray(self.tasks[0, :2]) @ _rz(_yaw_of(quat))[:2, :2].T,
+                                              _yaw_of(quat)[None] + self.tasks[0, 2]]),
+                             gait.phase(0, self.dt, self.cfg.gait))
+
+    def _observe(self, pos, vel, quat, gyro, q, jump_start_est, target_est, ph):
+        R = quat_to_rot(quat)
+        rpy = rot_to_rpy(R)
+        Rz = _rz(rpy[2])
+        rel = Rz.T @ (pos - jump_start_est.at[2].set(0.0))
+        to_target = Rz.T @ jnp.concatenate([target_est[:2] - pos[:2], jnp.zeros(1)])
+        return jnp.concatenate([
+            rel[0:2], pos[2:3], rpy, Rz.T @ vel, gyro, kinematics.foot_positions(q).reshape(12),
+            to_target[0:2], _wrap(target_est[2] - rpy[2])[None], ph.cycle_time_left[None],
+            ph.stance.astype(jnp.float32)[None]])
+
+    # ----------------------------------------------------------------------------------------------- step
+    def step(self, state: State, action) -> State:
+        cfg = self.cfg
+        info = dict(state.info)
+        k = info["step"]
+        ph = gait.phase(k, self.dt, cfg.gait)
+        jump = jnp.minimum(ph.cycle, self.n_jumps - 1)
+        in_episode_jump = ph.cycle < self.n_jumps
+
+        # Early touch-down: a foot that touches the ground in the second half of the flight is treated as in
+        # stance (by the WBC, and by the acceleration controller, which then plans for the next lift-off)
+        # rather than held stiffly as a swing leg. The filter trusts only legs that are in stance and touching.
+        touching = self._foot_touching(state.stack)
+        late_swing = (~ph.stance) & (ph.phase_time >= 0.5 * cfg.gait.swing)
+        contact = jnp.maximum(ph.contact, (touching & late_swing).astype(jnp.float32))
+        sensed = self.stack.sense(state.stack, contact * touching)
+        v = sensed.view
+        d = sensed.data
+        R = quat_to_rot(v.base_quat)
+        rpy = rot_to_rpy(R)
+        true_pos = d.qpos[0:3]
+        true_yaw = _yaw_of(d.qpos[3:7])
+
+        # New cycle: score the jump that just landed, then record the next target from the current pose.
+        prev = ph.cycle - 1
+        has_prev = ph.cycle_start & (prev >= 0) & (prev < self.n_jumps)
+        prev_i = jnp.clip(prev, 0, self.n_jumps - 1)
+        err = jnp.linalg.norm(true_pos[:2] - info["target"][:2])
+        info["landing_error"] = jnp.where(has_prev, info["landing_error"].at[prev_i].set(err), info["landing_error"])
+        yaw_chg = _wrap(true_yaw - info["jump_start"][2])
+        info["yaw_change"] = jnp.where(has_prev, info["yaw_change"].at[prev_i].set(yaw_chg), info["yaw_change"])
+        alive = 1.0 - state.done
+        info["jump_completed"] = jnp.where(has_prev, info["jump_completed"].at[prev_i].set(alive),
+                                           info["jump_completed"])
+        task = jnp.where(in_episode_jump, info["tasks"][jump], 0.0)  # after the last jump: stand in place
+        disp_w = _rz(rpy[2])[:2, :2] @ task[:2]
+        new_target = jnp.concatenate([true_pos[:2] + _rz(true_yaw)[:2, :2] @ task[:2], (true_yaw + task[2])[None]])
+        new_target_est = jnp.concatenate([v.base_pos[:2] + disp_w, (rpy[2] + task[2])[None]])
+        for key, val in (("target", new_target), ("target_est", new_target_est),
+                         ("jump_start", jnp.concatenate([true_pos[:2], true_yaw[None]])),
+                         ("jump_start_est", jnp.concatenate([v.base_pos[:2], rpy[2][None]]))):
+            info[key] = jnp.where(ph.cycle_start, val, info[key])
+
+        # Stance: acceleration controller (+ residual). Displacement left to the target, world frame.
+        r_feet = kinematics.foot_positions(v.q)
+        feet_center = v.base_pos + R @ jnp.mean(r_feet, axis=0)
+        disp = jnp.concatenate([info["target_est"][:2] - v.base_pos[:2], _wrap(info["target_est"][2] - rpy[2])[None]])
+        yaw_rate = (R @ v.gyro)[2]
+        early = jnp.any(contact > 0.5) & ~ph.stance
+        t_left = jnp.where(early, ph.time_left + cfg.gait.stance, ph.time_left)  # to the next scheduled lift-off
+        ctrl = accel.accel_controller(cfg.accel, v.base_pos, v.base_vel, yaw_rate, feet_center, disp,
+                                      t_left, cfg.gait.swing, ph.stance | early)
+        a = jnp.clip(jnp.asarray(action, jnp.float32), -1.0, 1.0) * jnp.asarray(cfg.action_scale)
+        a = jnp.where(jnp.isfinite(a), a, 0.0)
+        act6 = ctrl.action + a if cfg.use_controller else a
+        info["used_prep"] = info["used_prep"].at[jump].max(ctrl.use_prep.astype(jnp.float32))
+
+        # Interface with the WBC (paper): 4 accelerations and roll/pitch from the action; pose and linear
+        # velocity = current, angular velocity 0, roll/pitch accelerations 0.
+        cmd = BodyCommand(pos=v.base_pos, rpy=jnp.array([act6[4], act6[5], rpy[2]]), lin_vel=v.base_vel,
+                          ang_vel=jnp.zeros(3), lin_acc=act6[0:3], ang_acc=jnp.array([0.0, 0.0, act6[3]]))
+
+        # Swing: Raibert landing points, min-jerk flight trajectory (yaw frame -> trunk frame).
+        Rz = _rz(rpy[2])
+        R_rp = Rz.T @ R  # trunk orientation relative to the yaw frame
+        feet_yaw = r_feet @ R_rp.T
+        liftoff = ph.phase_time < 0.5 * self.dt
+        info["liftoff_feet"] = jnp.where((~ph.stance) & liftoff, feet_yaw, info["liftoff_feet"])
+        vel_yaw = Rz.T @ v.base_vel
+        v_des_yaw = Rz.T @ jnp.concatenate([ctrl.v_liftoff[0:2], jnp.zeros(1)])
+        landing = swing.raibert_landing(cfg.swing, vel_yaw, v_des_yaw, cfg.gait.stance)
+        sw_pos, sw_vel = swing.swing_trajectory(cfg.swing, info["liftoff_feet"], landing, ph.phase_time,
+                                                cfg.gait.swing)
+        foot_pos_des = sw_pos @ R_rp  # R_rp^T p per row
+        foot_vel_des = sw_vel @ R_rp
+
+        st, sinfo = self.stack.act(sensed, cmd, foot_pos_des, foot_vel_des, contact)
+
+        new_R = quat_to_rot(st.data.qpos[3:7])
+        r = reward_terms(cfg, sinfo.true_pos[:2], info["target"][:2], task[:2], sinfo.true_rpy,
+                         sinfo.foot_contact, ph.contact)
+        z = sinfo.true_pos[2]
+        fell = terminated(cfg, z, new_R[2, 2], sinfo.body_clearance)
+        nonfinite = ~sinfo.finite | ~jnp.isfinite(r["reward"])
+        done = jnp.maximum(state.done, (fell | nonfinite).astype(jnp.float32))
+        reward = jnp.where(nonfinite | (state.done > 0), 0.0, r["reward"])
+        mismatch, r_pos, r_ori, r_contact = -r["r_contact"], r["r_position"], r["r_orientation"], r["r_contact"]
+
+        flight = jnp.all(~sinfo.foot_contact)
+        live = (state.done == 0) & in_episode_jump
+        info["apex"] = jnp.where(live, info["apex"].at[jump].max(z), info["apex"])
+        info["flight_time"] = jnp.where(live & flight, info["flight_time"].at[jump].add(self.dt), info["flight_time"])
+        info["step"] = k + 1
+        metrics = {"contact_mismatch": mismatch.astype(jnp.float32), "flight": flight.astype(jnp.float32),
+                   "height": z, "landing_error": jnp.where(has_prev, err, jnp.nan),
+                   "yaw_change": jnp.where(has_prev, yaw_chg, jnp.nan), "r_position": r_pos,
+                   "r_orientation": r_ori, "r_contact": r_contact.astype(jnp.float32),
+                   "nonfinite": nonfinite.astype(jnp.float32)}
+        ph_next = gait.phase(k + 1, self.dt, cfg.gait)
+        obs = self._observe(st.est.position, st.est.velocity, st.data.qpos[3:7], st.data.qvel[3:6],
+                            st.data.qpos[7:], info["jump_start_est"], info["target_est"], ph_next)
+        obs = jnp.where(jnp.isfinite(obs), obs, 0.0)
+        return State(stack=st, obs=obs, reward=reward, done=done, metrics=metrics, info=info)
+
+
+def reward_terms(cfg: EnvConfig, pos_xy, target_xy, jump_xy, rpy, foot_contact, desired_contact) -> dict:
+    """The paper's reward: r = r_alive + w_p r_position + w_o r_orientation + w_c r_contact.
+
+    r_position = -|p_xy - target_xy|^2 / D, D = the jump's desired distance (at least `min_jump_distance`,
+    so the in-place jump has a finite normaliser); r_orientation = -(roll^2 + pitch^2);
+    r_contact = -sum_i 1(c_i != c_hat_i) over the four feet (actual vs scheduled contact).
+    """
+    dist = jnp.maximum(jnp.linalg.norm(jump_xy), cfg.min_jump_distance)
+    r_pos = -jnp.sum((pos_xy - target_xy) ** 2) / dist
+    r_ori = -(rpy[0] ** 2 + rpy[1] ** 2)
+    r_contact = -jnp.sum(jnp.asarray(foot_contact, jnp.float32) != jnp.asarray(desired_contact, jnp.float32))
+    reward = cfg.alive_bonus + cfg.w_position * r_pos + cfg.w_orientation * r_ori + cfg.w_contact * r_contact
+    return {"reward": reward, "r_position": r_pos, "r_orientation": r_ori, "r_contact": r_contact}
+
+
+def terminated(cfg: EnvConfig, height, upright_cos, body_clearance):
+    """Early termination (paper): base below `min_height`, the trunk's up axis more than acos(min_upright) from
+    vertical, or any non-foot body touching the ground (geometric clearance < 0)."""
+    return (height < cfg.min_height) | (upright_cos < cfg.min_upright) | (body_clearance < 0.0)
+
+
+def make_env(preset: str = "residual", **overrides) -> JumpEnv:
+    """A JumpEnv from a named preset (`controller_only`, `residual`, `policy_only`) and field overrides,
+    e.g. make_env("residual", **{"stack.wbc.qp_iterations": 15, "tasks": ((0.3, 0.0, 0.0),)})."""
+    return JumpEnv(env_preset(preset, **overrides))

@@ -1,0 +1,49 @@
+"""Swing controller: Raibert-heuristic landing points and a smooth flight trajectory for each foot."""
+from __future__ import annotations
+
+import jax.numpy as jnp
+
+from mjx_jump.config import SwingConfig
+from mjx_jump.robot import FOOT_RADIUS, HIP_OFFSETS, THIGH_OFFSET_Y
+
+
+def nominal_feet(height: float):
+    """Feet under the hips (at the thigh's lateral offset), `height` below the trunk origin, trunk frame (4,3)."""
+    feet = jnp.asarray(HIP_OFFSETS) + jnp.stack([jnp.zeros(4), jnp.asarray(THIGH_OFFSET_Y), jnp.zeros(4)], 1)
+    return feet.at[:, 2].set(-height + FOOT_RADIUS)
+
+
+def raibert_landing(cfg: SwingConfig, vel_yaw, vel_des_yaw, t_stance: float):
+    """Landing points in the trunk yaw frame (4, 3): hip + v t_stance / 2 + k (v - v_des) (Raibert).
+
+    vel_yaw: base velocity in the yaw frame; vel_des_yaw: the velocity the jump asked for (the foot is placed
+    further ahead when the body flies faster than planned, which brakes it in the next stance).
+    """
+    offset = vel_yaw[0:2] * t_stance / 2.0 + cfg.raibert_gain * (vel_yaw[0:2] - vel_des_yaw[0:2])
+    feet = nominal_feet(cfg.landing_height)
+    return feet.at[:, 0:2].add(offset[None, :])
+
+
+def _min_jerk(s):
+    """Minimum-jerk blend 10s^3 - 15s^4 + 6s^5 and its derivative, s in [0, 1]."""
+    s = jnp.clip(s, 0.0, 1.0)
+    return s**3 * (10 - 15 * s + 6 * s * s), 30 * s * s * (1 - s) ** 2
+
+
+def swing_trajectory(cfg: SwingConfig, liftoff_feet, landing_feet, phase_time, t_swing: float):
+    """Foot positions and velocities (trunk yaw frame, (4, 3) each) during flight.
+
+    Minimum-jerk interpolation from the lift-off positions to the landing points over `reach_fraction` of the
+    flight (then held, legs ready for touch-down), with a sin-shaped extra retraction of `clearance` at
+    mid-flight so the feet clear the ground while the legs swing.
+    """
+    T = cfg.reach_fraction * t_swing
+    s, ds = _min_jerk(phase_time / T)
+    pos = liftoff_feet + (landing_feet - liftoff_feet) * s
+    vel = (landing_feet - liftoff_feet) * ds / T
+    tau = jnp.clip(phase_time / t_swing, 0.0, 1.0)
+    lift = cfg.clearance * jnp.sin(jnp.pi * tau)
+    dlift = cfg.clearance * jnp.pi / t_swing * jnp.cos(jnp.pi * tau) * (phase_time < t_swing)
+    pos = pos.at[:, 2].add(lift)
+    vel = vel.at[:, 2].add(dlift)
+    return pos, vel

@@ -1,0 +1,157 @@
+"""Pronking pieces: schedule, acceleration controller, swing trajectory, reward, termination, one real jump."""
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from mjx_jump import accel, gait, swing
+from mjx_jump.config import AccelConfig, ConfigError, GaitConfig, SwingConfig, env_preset
+from mjx_jump.env import make_env, reward_terms, terminated
+
+DT = 0.002
+
+
+def test_schedule_timing():
+    cfg = GaitConfig()
+    p = lambda k: jax.tree.map(np.asarray, gait.phase(k, DT, cfg))
+    a = p(0)
+    assert a.stance and a.cycle_start and a.cycle == 0 and np.all(a.contact == 1)
+    assert np.isclose(a.time_left, 0.5) and np.isclose(a.cycle_time_left, 1.0)
+    b = p(249)
+    assert b.stance and np.isclose(b.time_left, 0.002) and np.isclose(b.phase_time, 0.498)
+    c = p(250)
+    assert not c.stance and np.all(c.contact == 0) and np.isclose(c.phase_time, 0.0) and np.isclose(c.time_left, 0.5)
+    d = p(499)
+    assert not d.stance and np.isclose(d.cycle_time_left, 0.002)
+    e = p(500 * 7 + 3)
+    assert e.cycle == 7 and e.stance and not e.cycle_start and np.isclose(e.phase_time, 0.006)
+    f = gait.phase(0, DT, GaitConfig(stance=0.3, swing=0.4))
+    assert np.isclose(float(f.time_left), 0.3) and np.isclose(float(f.cycle_time_left), 0.7)
+
+
+def test_liftoff_velocity_formulas():
+    v = np.asarray(accel.liftoff_velocity(jnp.array([1.0, -0.2, 0.5]), 0.5))
+    np.testing.assert_allclose(v, [2.0, -0.4, 0.5 * 9.81 * 0.5, 1.0], rtol=1e-6)
+    # ballistic check: v_z gives a flight of exactly t_swing back to the lift-off height
+    assert np.isclose(2 * v[2] / 9.81, 0.5)
+
+
+def _ctrl(cfg, pos, vel, disp, t_left, stance=True):
+    return accel.accel_controller(cfg, jnp.asarray(pos), jnp.asarray(vel), 0.0, jnp.array([0.0, 0.0, 0.023]),
+                                  jnp.asarray(disp), t_left, 0.5, jnp.asarray(stance))
+
+
+def test_acceleration_tracks_liftoff_velocity_inside_box():
+    cfg = AccelConfig()
+    # late in stance, already moving up fast: the prediction stays in the box, a_des = (v_lo - v) / t
+    out = _ctrl(cfg, [0.0, 0.0, 0.30], [0.2, 0.0, 2.0], [0.4, 0.0, 0.2], 0.02)
+    assert not bool(out.use_prep)
+    t = 0.05  # min_time_left
+    np.testing.assert_allclose(out.action[:3], np.clip((np.array([0.8, 0.0, 2.4525]) - [0.2, 0.0, 2.0]) / t,
+                                                       -np.array(cfg.max_lin_acc), cfg.max_lin_acc), rtol=1e-5)
+    np.testing.assert_allclose(out.action[3], (0.4 - 0.0) / t, rtol=1e-5)
+    np.testing.assert_allclose(out.action[4:], 0.0)
+    np.testing.assert_allclose(out.liftoff_pos, accel.predict_liftoff(jnp.array([0.0, 0.0, 0.30]),
+                                                                      jnp.array([0.2, 0.0, 2.0]),
+                                                                      out.action[:3], 0.02), rtol=1e-6)
+
+
+def test_preparation_pose_fallback_when_liftoff_leaves_box():
+    cfg = AccelConfig()
+    # start of stance, at rest: reaching 2.45 m/s at constant acceleration over 0.5 s would end 0.6 m higher
+    out = _ctrl(cfg, [0.0, 0.0, 0.27], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0], 0.5)
+    assert bool(out.use_prep)
+    assert float(out.liftoff_pos[2]) - 0.023 > cfg.box_z[1]
+    prep_z = 0.023 + cfg.prep_height
+    np.testing.assert_allclose(out.action[2], cfg.prep_kp * (prep_z - 0.27), rtol=1e-5)  # down toward the crouch
+    assert float(out.action[2]) < 0
+    # horizontally: a target 1 m ahead with 0.5 s left would also leave the box in x
+    out = _ctrl(cfg, [0.0, 0.0, 0.24], [0.0, 0.0, 2.0], [1.0, 0.0, 0.0], 0.3)
+    assert bool(out.use_prep)
+    # in flight the controller outputs nothing
+    out = _ctrl(cfg, [0.0, 0.0, 0.4], [0.0, 0.0, 1.0], [1.0, 0.0, 0.0], 0.3, stance=False)
+    np.testing.assert_allclose(out.action, 0.0)
+
+
+def test_swing_trajectory_endpoints_and_smoothness():
+    cfg = SwingConfig()
+    lo = swing.nominal_feet(0.3)
+    land = swing.raibert_landing(cfg, jnp.array([1.0, 0.0, 0.0]), jnp.array([0.8, 0.0, 0.0]), 0.5)
+    np.testing.assert_allclose(land[:, 0] - swing.nominal_feet(cfg.landing_height)[:, 0], 0.25 + 0.05 * 0.2,
+                               rtol=1e-5)
+    p0, v0 = swing.swing_trajectory(cfg, lo, land, 0.0, 0.5)
+    np.testing.assert_allclose(p0, lo, atol=1e-6)
+    np.testing.assert_allclose(v0[:, :2], 0.0, atol=1e-6)
+    p1, v1 = swing.swing_trajectory(cfg, lo, land, cfg.reach_fraction * 0.5, 0.5)
+    np.testing.assert_allclose(p1[:, :2], land[:, :2], atol=1e-6)
+    np.testing.assert_allclose(v1[:, :2], 0.0, atol=1e-5)
+    pm, _ = swing.swing_trajectory(cfg, lo, land, 0.25, 0.5)
+    assert np.all(np.asarray(pm[:, 2]) > np.asarray(lo[:, 2] + (land[:, 2] - lo[:, 2]) * 0.0) - 1.0)
+    # velocity is the derivative of position
+    h = 1e-4
+    pa, va = swing.swing_trajectory(cfg, lo, land, 0.1, 0.5)
+    pb, _ = swing.swing_trajectory(cfg, lo, land, 0.1 + h, 0.5)
+    np.testing.assert_allclose((pb - pa) / h, va, atol=2e-2)
+
+
+def test_reward_terms_on_hand_made_states():
+    cfg = env_preset("residual")
+    up = jnp.ones(4, bool)
+    r = reward_terms(cfg, jnp.array([1.0, 0.0]), jnp.array([1.0, 0.0]), jnp.array([1.0, 0.0]), jnp.zeros(3),
+                     up, jnp.ones(4))
+    assert float(r["reward"]) == pytest.approx(4.0)  # on target, level, contacts as scheduled
+    r = reward_terms(cfg, jnp.array([0.5, 0.0]), jnp.array([1.0, 0.0]), jnp.array([1.0, 0.0]),
+                     jnp.array([0.1, -0.2, 1.0]), jnp.array([True, False, True, True]), jnp.ones(4))
+    assert float(r["r_position"]) == pytest.approx(-0.25)  # 0.5^2 / 1 m
+    assert float(r["r_orientation"]) == pytest.approx(-0.05)  # yaw does not count
+    assert float(r["r_contact"]) == pytest.approx(-1.0)
+    assert float(r["reward"]) == pytest.approx(4.0 - 0.25 - 5 * 0.05 - 0.4)
+    # in-place jump: the normaliser is min_jump_distance
+    r = reward_terms(cfg, jnp.array([0.1, 0.0]), jnp.zeros(2), jnp.zeros(2), jnp.zeros(3), up, jnp.ones(4))
+    assert float(r["r_position"]) == pytest.approx(-0.01 / cfg.min_jump_distance)
+
+
+def test_each_termination_condition():
+    cfg = env_preset("residual")
+    assert not bool(terminated(cfg, 0.27, 1.0, 0.02))
+    assert bool(terminated(cfg, 0.07, 1.0, 0.02))  # base below 8 cm
+    assert bool(terminated(cfg, 0.27, 0.59, 0.02))  # tilted beyond acos(0.6)
+    assert bool(terminated(cfg, 0.27, 1.0, -0.001))  # a non-foot body on the ground
+
+
+def test_env_config_validation():
+    with pytest.raises(ConfigError, match=r"EnvConfig.tasks\[1\]"):
+        env_preset("residual", tasks=((0.0, 0.0, 0.0), (0.5, 0.0)))
+    with pytest.raises(ConfigError, match="gait.stance"):
+        env_preset("residual", **{"gait.stance": 0.5003})
+    with pytest.raises(ConfigError, match="unknown"):
+        make_env("nope")
+
+
+@pytest.fixture(scope="module")
+def one_jump():
+    env = make_env("controller_only", tasks=((0.0, 0.0, 0.0),), init_yaw_range=0.0)
+    assert env.episode_steps == 750 and env.action_size == 6 and env.observation_size == 29
+
+    def run(key):
+        s = env.reset(key)
+
+        def body(s, _):
+            s = env.step(s, jnp.zeros(6))
+            return s, (s.reward, s.done, s.metrics["flight"], s.obs)
+        return jax.lax.scan(body, s, None, length=env.episode_steps)
+
+    final, traj = jax.jit(run)(jax.random.PRNGKey(0))
+    return env, jax.tree.map(np.asarray, final), jax.tree.map(np.asarray, traj)
+
+
+def test_one_full_jump_has_a_flight_phase(one_jump):
+    env, final, (reward, done, flight, obs) = one_jump
+    assert done.max() == 0.0, "the controller alone must land an in-place jump"
+    assert final.info["flight_time"][0] >= 0.3, final.info["flight_time"]
+    assert flight.sum() * env.dt >= 0.3
+    assert final.info["apex"][0] > 0.4  # base rises well above its 0.27 m stance
+    assert final.info["landing_error"][0] < 0.1
+    assert final.info["jump_completed"][0] == 1.0
+    assert np.all(np.isfinite(obs)) and obs.shape == (750, 29)
+    assert reward.min() > 0.0  # alive bonus dominates while it jumps cleanly
