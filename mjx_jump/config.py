@@ -241,14 +241,16 @@ class AccelConfig:
 class SwingConfig:
     """Raibert-heuristic foot placement and the swing trajectory (trunk yaw frame)."""
 
-    landing_height: float = 0.26  # trunk height above the feet planned for touch-down, m
-    raibert_gain: float = 0.05  # s; foot offset k (v - v_des) on top of v * t_stance / 2
+    landing_height: float = 0.30  # hip height above the feet planned for touch-down (long landing stroke), m
+    raibert_time: float = 0.08  # s; neutral foot offset v * raibert_time (see swing.raibert_landing)
+    raibert_gain: float = 0.05  # s; foot offset k (v - v_des) on top of the neutral offset
     clearance: float = 0.04  # extra retraction of the foot at mid-flight, m
     reach_fraction: float = 0.6  # the foot reaches its landing point after this fraction of the flight
 
     def validate(self) -> "SwingConfig":
         n = type(self).__name__
         _check(n, "landing_height", self.landing_height, 0.15, 0.36)
+        _check(n, "raibert_time", self.raibert_time, 0.0, 1.0)
         _check(n, "raibert_gain", self.raibert_gain, 0.0, 1.0)
         _check(n, "clearance", self.clearance, 0.0, 0.15)
         _check(n, "reach_fraction", self.reach_fraction, 0.1, 1.0)

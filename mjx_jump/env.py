@@ -13,6 +13,7 @@ from mjx_jump.stack import Stack, StackState
 from mjx_jump.wbc import BodyCommand
 
 OBS_SIZE = 29
+TERM_REASONS = ("none", "height", "upright", "body_contact", "nonfinite")
 
 
 @struct.dataclass
@@ -90,6 +91,8 @@ class JumpEnv:
             "apex": jnp.zeros(nj), "flight_time": jnp.zeros(nj), "landing_error": jnp.full(nj, jnp.nan),
             "yaw_change": jnp.full(nj, jnp.nan), "jump_completed": jnp.zeros(nj),
             "used_prep": jnp.zeros(nj),
+            # why and when the episode terminated: TERM_REASONS index (0 = not terminated), control step
+            "term_reason": jnp.zeros((), jnp.int32), "term_step": jnp.full((), -1, jnp.int32),
         }
         metrics = {k: jnp.zeros(()) for k in ("contact_mismatch", "flight", "height", "landing_error",
                                                 "yaw_change", "r_position", "r_orientation", "r_contact",
@@ -191,7 +194,7 @@ class JumpEnv:
         info["liftoff_feet"] = jnp.where((~ph.stance) & liftoff, feet_yaw, info["liftoff_feet"])
         vel_yaw = Rz.T @ v.base_vel
         v_des_yaw = Rz.T @ jnp.concatenate([ctrl.v_liftoff[0:2], jnp.zeros(1)])
-        landing = swing.raibert_landing(cfg.swing, vel_yaw, v_des_yaw, cfg.gait.stance)
+        landing = swing.raibert_landing(cfg.swing, vel_yaw, v_des_yaw, R_rp)
         sw_pos, sw_vel = swing.swing_trajectory(cfg.swing, info["liftoff_feet"], landing, ph.phase_time,
                                                 cfg.gait.swing)
         foot_pos_des = sw_pos @ R_rp  # R_rp^T p per row
@@ -206,6 +209,11 @@ class JumpEnv:
         fell = terminated(cfg, z, new_R[2, 2], sinfo.body_clearance)
         nonfinite = ~sinfo.finite | ~jnp.isfinite(r["reward"])
         done = jnp.maximum(state.done, (fell | nonfinite).astype(jnp.float32))
+        reason = jnp.select([nonfinite, z < cfg.min_height, new_R[2, 2] < cfg.min_upright,
+                             sinfo.body_clearance < 0.0], [4, 1, 2, 3], 0)
+        first = (state.done == 0) & (done > 0)
+        info["term_reason"] = jnp.where(first, reason, info["term_reason"])
+        info["term_step"] = jnp.where(first, k, info["term_step"])
         reward = jnp.where(nonfinite | (state.done > 0), 0.0, r["reward"])
         mismatch, r_pos, r_ori, r_contact = -r["r_contact"], r["r_position"], r["r_orientation"], r["r_contact"]
 

@@ -13,14 +13,23 @@ def nominal_feet(height: float):
     return feet.at[:, 2].set(-height + FOOT_RADIUS)
 
 
-def raibert_landing(cfg: SwingConfig, vel_yaw, vel_des_yaw, t_stance: float):
-    """Landing points in the trunk yaw frame (4, 3): hip + v t_stance / 2 + k (v - v_des) (Raibert).
+def raibert_landing(cfg: SwingConfig, vel_yaw, vel_des_yaw, R_rp=None):
+    """Landing points in the trunk yaw frame (4, 3): hip + v T + k (v - v_des) (Raibert).
+
+    Raibert's neutral point is v t_stance / 2; a pronk's 0.5 s stance is mostly crouch and push, and placing the
+    feet 0.25 m ahead at 1 m/s folds the calves flat on landing, so T = `raibert_time` (default 0.08 s, the
+    touch-down impact) replaces t_stance / 2.
 
     vel_yaw: base velocity in the yaw frame; vel_des_yaw: the velocity the jump asked for (the foot is placed
     further ahead when the body flies faster than planned, which brakes it in the next stance).
+    R_rp: trunk roll/pitch relative to the yaw frame (3, 3). Each foot is placed `landing_height` below its
+    own hip as the hip is now (not below the trunk origin), so a pitched body still lands on straight legs.
     """
-    offset = vel_yaw[0:2] * t_stance / 2.0 + cfg.raibert_gain * (vel_yaw[0:2] - vel_des_yaw[0:2])
-    feet = nominal_feet(cfg.landing_height)
+    offset = vel_yaw[0:2] * cfg.raibert_time + cfg.raibert_gain * (vel_yaw[0:2] - vel_des_yaw[0:2])
+    hips = nominal_feet(0.0).at[:, 2].set(0.0)  # hip (thigh-offset) points, trunk frame
+    if R_rp is not None:
+        hips = hips @ R_rp.T
+    feet = hips.at[:, 2].add(-cfg.landing_height + FOOT_RADIUS)
     return feet.at[:, 0:2].add(offset[None, :])
 
 

@@ -34,7 +34,8 @@
         <geom type="capsule" size="0.015" fromto="0 0 0 0 0 -0.2" rgba="0.6 0.6 0.6 1"/>
       </default>
       <default class="calf_geom">
-        <geom type="capsule" size="0.01" fromto="0 0 0 0 0 -0.19" rgba="0.2 0.2 0.2 1"/>
+        <!-- the shank ends (cap included, at 0.18) where the foot sphere (centre 0.213, r 0.023) begins -->
+        <geom type="capsule" size="0.01" fromto="0 0 0 0 0 -0.17" rgba="0.2 0.2 0.2 1"/>
       </default>
       <default class="foot">
         <!-- The only colliding geoms (contype/conaffinity stay 0; the scene's <pair>s make the contacts). -->

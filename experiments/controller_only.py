@@ -1,0 +1,44 @@
+"""Controller-only evaluation (zero residual) of the paper's 5-jump episode over many randomised initial states.
+
+    python experiments/controller_only.py --episodes 256 --out experiments/results/controller_only.json
+
+Initial states: joint angles perturbed uniformly by +-0.05 rad and heading uniform in [-pi, pi] (EnvConfig
+defaults). Writes per-jump success rates, flight times, apex heights, landing errors and yaw changes.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+
+import jax
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+from mjx_jump.env import make_env  # noqa: E402
+from mjx_jump.evaluate import make_episode_fn, summarize  # noqa: E402
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--episodes", type=int, default=8)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", default=None)
+    a = p.parse_args(argv)
+    env = make_env("controller_only")
+    t0 = time.perf_counter()
+    out = jax.block_until_ready(make_episode_fn(env)(jax.random.split(jax.random.PRNGKey(a.seed), a.episodes)))
+    wall = time.perf_counter() - t0
+    s = summarize(env, out)
+    s.update({"command": "python experiments/controller_only.py " + " ".join(argv if argv is not None else sys.argv[1:]),
+              "device": jax.devices()[0].device_kind, "date": time.strftime("%Y-%m-%d"),
+              "wall_s_including_compile": wall, "episode_steps": env.episode_steps})
+    print(json.dumps(s, indent=1))
+    if a.out:
+        with open(a.out, "w") as f:
+            json.dump(s, f, indent=1)
+
+
+if __name__ == "__main__":
+    main()
