@@ -8,7 +8,7 @@ from flax import struct
 from mjx_jump import kinematics, qp
 from mjx_jump.config import WBCConfig
 from mjx_jump.robot import (GRAVITY, JOINT_LOWER, JOINT_UPPER, SPEED_LIMIT, TORQUE_LIMIT, TOTAL_MASS,
-                            quat_to_rot, rot_log, rpy_to_rot, skew)
+                            quat_to_rot, rot_log, rot_to_rpy, rpy_to_rot, skew)
 
 # Kinematic part. WBIC stacks tasks (body orientation > body position > swing feet) in the null space of the
 # stance-foot contacts: dq += (J_i N_pre)^+ (e_i - J_i dq). For a quadruped with 3-DoF legs and point feet every
@@ -84,6 +84,8 @@ class WBCOutput:
     forces: jax.Array  # (4, 3) planned ground-reaction forces, world frame
     base_acc: jax.Array  # (6,) base acceleration realised in the plan (world lin, trunk-frame ang)
     base_acc_cmd: jax.Array  # (6,) commanded (feed-forward + PD), same frames
+    qdd: jax.Array  # (18,) planned generalised acceleration (qvel coordinates)
+    contact_jacobian: jax.Array  # (12, 18) world-frame foot Jacobians used (swing feet zeroed)
     qp: qp.QPSolution
     command_ok: jax.Array  # () bool: command and inputs finite (else a hold-still command was used)
 
@@ -94,8 +96,7 @@ def _safe_command(cmd: BodyCommand, view: RobotView):
     """Non-finite commands are replaced by 'hold the current pose' (documented safe output)."""
     ok = jnp.all(jnp.isfinite(cmd.to_vector()))
     R = quat_to_rot(view.base_quat)
-    rpy = jnp.array([jnp.arctan2(R[2, 1], R[2, 2]), -jnp.arcsin(jnp.clip(R[2, 0], -1, 1)), jnp.arctan2(R[1, 0], R[0, 0])])
-    hold = BodyCommand(view.base_pos, rpy, jnp.zeros(3), jnp.zeros(3), jnp.zeros(3), jnp.zeros(3))
+    hold = BodyCommand(view.base_pos, rot_to_rpy(R), jnp.zeros(3), jnp.zeros(3), jnp.zeros(3), jnp.zeros(3))
     cmd = jax.tree.map(lambda a, b: jnp.where(ok, a, b), cmd, hold)
     return cmd, ok
 
@@ -198,5 +199,7 @@ def _wbc(cfg, view, cmd, foot_pos_des, foot_vel_des, contact):
     tau_raw = T @ F + t0
     tau_ff = jnp.clip(tau_raw, -tau_lim, tau_lim)
     q_des = jnp.clip(q_des, jnp.asarray(JOINT_LOWER), jnp.asarray(JOINT_UPPER))
+    qdd = qdd_cmd.at[:6].add(d_fb)
     return WBCOutput(q_des=q_des, qd_des=qd_des, tau_ff=tau_ff, tau_ff_raw=tau_raw, forces=F.reshape(4, 3),
-                     base_acc=base_acc_cmd + d_fb, base_acc_cmd=base_acc_cmd, qp=sol, command_ok=ok)
+                     base_acc=qdd[:6], base_acc_cmd=base_acc_cmd, qdd=qdd, contact_jacobian=Jc, qp=sol,
+                     command_ok=ok)
