@@ -107,7 +107,30 @@ def wbc(cfg: WBCConfig, view: RobotView, cmd: BodyCommand, foot_pos_des, foot_ve
         return _wbc(cfg, view, cmd, foot_pos_des, foot_vel_des, contact)
 
 
+def qp_problem(cfg: WBCConfig, view: RobotView, cmd: BodyCommand, foot_pos_des, foot_vel_des, contact):
+    """The WBC's QP (P, q, A, l, u) for these inputs, as `wbc` builds it (for benchmarks and tests)."""
+    with jax.default_matmul_precision("highest"):
+        p = _plan(cfg, view, cmd, foot_pos_des, foot_vel_des, contact)
+    return p["P"], p["q"], p["A"], p["l"], p["u"]
+
+
 def _wbc(cfg, view, cmd, foot_pos_des, foot_vel_des, contact):
+    p = _plan(cfg, view, cmd, foot_pos_des, foot_vel_des, contact)
+    sol = qp.solve(p["P"], p["q"], p["A"], p["l"], p["u"], iters=cfg.qp_iterations)
+    F = sol.x
+    d_fb = p["G"] @ F - p["g0"]
+    tau_raw = p["T"] @ F + p["t0"]
+    tau_lim = jnp.asarray(TORQUE_LIMIT)
+    tau_ff = jnp.clip(tau_raw, -tau_lim, tau_lim)
+    q_des = jnp.clip(p["q_des"], jnp.asarray(JOINT_LOWER), jnp.asarray(JOINT_UPPER))
+    qdd = p["qdd_cmd"].at[:6].add(d_fb)
+    return WBCOutput(q_des=q_des, qd_des=p["qd_des"], tau_ff=tau_ff, tau_ff_raw=tau_raw, forces=F.reshape(4, 3),
+                     base_acc=qdd[:6], base_acc_cmd=p["base_acc_cmd"], qdd=qdd, contact_jacobian=p["Jc"],
+                     qp=sol, command_ok=p["ok"])
+
+
+def _plan(cfg, view, cmd, foot_pos_des, foot_vel_des, contact):
+    """Everything up to the QP: joint targets, commanded accelerations, and the QP over foot forces."""
     cmd, ok = _safe_command(cmd, view)
     feet_ok = jnp.all(jnp.isfinite(foot_pos_des)) & jnp.all(jnp.isfinite(foot_vel_des))
     r0 = kinematics.foot_positions(view.q)
@@ -192,14 +215,5 @@ def _wbc(cfg, view, cmd, foot_pos_des, foot_vel_des, contact):
     A = jnp.concatenate([A_f, T], axis=0)
     lo = jnp.concatenate([lo_f, lo_t])
     up = jnp.concatenate([up_f, up_t])
-    sol = qp.solve(P, qv, A, lo, up, iters=cfg.qp_iterations)
-    F = sol.x
-
-    d_fb = G @ F - g0
-    tau_raw = T @ F + t0
-    tau_ff = jnp.clip(tau_raw, -tau_lim, tau_lim)
-    q_des = jnp.clip(q_des, jnp.asarray(JOINT_LOWER), jnp.asarray(JOINT_UPPER))
-    qdd = qdd_cmd.at[:6].add(d_fb)
-    return WBCOutput(q_des=q_des, qd_des=qd_des, tau_ff=tau_ff, tau_ff_raw=tau_raw, forces=F.reshape(4, 3),
-                     base_acc=qdd[:6], base_acc_cmd=base_acc_cmd, qdd=qdd, contact_jacobian=Jc, qp=sol,
-                     command_ok=ok)
+    return {"P": P, "q": qv, "A": A, "l": lo, "u": up, "G": G, "g0": g0, "T": T, "t0": t0, "q_des": q_des,
+            "qd_des": qd_des, "qdd_cmd": qdd_cmd, "base_acc_cmd": base_acc_cmd, "Jc": Jc, "ok": ok}
