@@ -25,8 +25,13 @@ def main(argv=None):
     p.add_argument("--episodes", type=int, default=8)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", default=None)
+    p.add_argument("--tasks", default=None,
+                   help='jump sequence as JSON, e.g. "[[0,0,0.5],[0,0,0.5]]" (dx, dy, dyaw per jump); default: the paper\'s')
     a = p.parse_args(argv)
-    env = make_env("controller_only")
+    overrides = {}
+    if a.tasks is not None:
+        overrides["tasks"] = tuple(tuple(float(v) for v in t) for t in json.loads(a.tasks))
+    env = make_env("controller_only", **overrides)
     t0 = time.perf_counter()
     out = jax.block_until_ready(make_episode_fn(env)(jax.random.split(jax.random.PRNGKey(a.seed), a.episodes)))
     wall = time.perf_counter() - t0
