@@ -1,0 +1,103 @@
+"""Orbax checkpoints of ARS training state (params, normaliser, RNG, iteration, config), atomic, last-M kept."""
+from __future__ import annotations
+
+import json
+import os
+
+import jax
+import numpy as np
+import orbax.checkpoint as ocp
+
+from mjx_jump import policy
+from mjx_jump.ars import ARSState
+
+
+class CheckpointMismatch(ValueError):
+    """The checkpoint was written by a run with another configuration; nothing was restored or overwritten."""
+
+
+def make_manager(directory: str, every: int = 10, keep: int = 3) -> ocp.CheckpointManager:
+    """Checkpoints under `directory`/<iteration>/{state,config}: one every `every` iterations (see `save`), the
+    last `keep` kept. Orbax writes each into a temporary directory and renames it when complete (atomic)."""
+    if every < 1 or keep < 1:
+        raise ValueError(f"checkpoint every = {every}, keep = {keep}: both must be >= 1")
+    opts = ocp.CheckpointManagerOptions(max_to_keep=keep, create=True, enable_async_checkpointing=False,
+                                        should_save_fn=lambda step, last: step % every == 0)
+    return ocp.CheckpointManager(os.path.abspath(directory), options=opts)
+
+
+def _to_tree(state: ARSState) -> dict:
+    n = state.normalizer
+    return {"params": state.params, "normalizer": {"count": n.count, "mean": n.mean, "m2": n.m2},
+            "key": state.key, "iteration": state.iteration}
+
+
+def _from_tree(t: dict) -> ARSState:
+    n = t["normalizer"]
+    return ARSState(params=t["params"], normalizer=policy.Normalizer(n["count"], n["mean"], n["m2"]),
+                    key=t["key"], iteration=t["iteration"])
+
+
+def _signature(state: ARSState, config: dict) -> dict:
+    """The config as JSON plus the state's leaf shapes/dtypes (so a structurally different state never loads)."""
+    shapes = {jax.tree_util.keystr(p): [list(np.shape(x)), str(np.asarray(x).dtype)]
+              for p, x in jax.tree_util.tree_leaves_with_path(_to_tree(state))}
+    return json.loads(json.dumps({"config": config, "state_shapes": shapes}))
+
+
+def _diff(saved, now, prefix="") -> list[str]:
+    if isinstance(saved, dict) and isinstance(now, dict):
+        out = []
+        for k in sorted(set(saved) | set(now), key=str):
+            name = f"{prefix}.{k}" if prefix else str(k)
+            if k not in saved:
+                out.append(f"{name}: not in the checkpoint, now {now[k]!r}")
+            elif k not in now:
+                out.append(f"{name}: checkpoint has {saved[k]!r}, now absent")
+            else:
+                out += _diff(saved[k], now[k], name)
+        return out
+    return [] if saved == now else [f"{prefix}: checkpoint has {saved!r}, now {now!r}"]
+
+
+def save(mngr: ocp.CheckpointManager, state: ARSState, config: dict, force: bool = False) -> bool:
+    """Save `state` under its iteration number if due (iteration % every == 0) or `force`; returns whether it
+    saved. `config` (JSON-serialisable) is stored beside the arrays."""
+    step = int(state.iteration)
+    if step in mngr.all_steps():
+        return False
+    tree = jax.tree.map(np.asarray, _to_tree(state))
+    saved = mngr.save(step, args=ocp.args.Composite(state=ocp.args.StandardSave(tree),
+                                                    config=ocp.args.JsonSave(_signature(state, config))),
+                      force=force)
+    mngr.wait_until_finished()
+    return bool(saved)
+
+
+def latest_step(mngr: ocp.CheckpointManager) -> int | None:
+    return mngr.latest_step()
+
+
+def saved_config(mngr: ocp.CheckpointManager, step: int | None = None) -> dict:
+    """The config stored with checkpoint `step` (default: the latest)."""
+    step = mngr.latest_step() if step is None else step
+    if step is None:
+        raise FileNotFoundError(f"no checkpoint in {mngr.directory}")
+    return mngr.restore(step, args=ocp.args.Composite(config=ocp.args.JsonRestore()))["config"]["config"]
+
+
+def restore(mngr: ocp.CheckpointManager, like: ARSState, config: dict, step: int | None = None) -> ARSState:
+    """Restore checkpoint `step` (default: the latest) into the structure of `like`, after checking that it was
+    saved with the same `config` and state shapes; raises CheckpointMismatch (naming every differing field)
+    otherwise. Reads only."""
+    step = mngr.latest_step() if step is None else step
+    if step is None:
+        raise FileNotFoundError(f"no checkpoint in {mngr.directory}")
+    saved = mngr.restore(step, args=ocp.args.Composite(config=ocp.args.JsonRestore()))["config"]
+    diffs = _diff(saved, _signature(like, config))
+    if diffs:
+        raise CheckpointMismatch(f"checkpoint {mngr.directory}/{step} was written with another configuration "
+                                 f"(nothing restored or overwritten):\n  " + "\n  ".join(diffs))
+    target = jax.tree.map(np.asarray, _to_tree(like))
+    out = mngr.restore(step, args=ocp.args.Composite(state=ocp.args.StandardRestore(target)))["state"]
+    return _from_tree(jax.tree.map(lambda x, t: jax.numpy.asarray(np.asarray(x, t.dtype)), out, target))

@@ -1,0 +1,286 @@
+"""Training entry point: `python -m mjx_jump.train --preset residual --seed 0 --out runs/NAME [overrides]`."""
+from __future__ import annotations
+
+import argparse
+import ast
+import csv
+import dataclasses
+import json
+import os
+import sys
+import time
+
+import jax
+import jax.numpy as jnp
+
+from mjx_jump import ars, checkpoint, policy
+from mjx_jump.config import ASSET_DIR, ENV_PRESETS, ConfigError, env_preset
+from mjx_jump.env import make_env
+
+PROJECT_DIR = os.path.dirname(os.path.dirname(ASSET_DIR))
+
+# --size: ARS preset, env overrides, iterations, checkpoint interval.
+SIZES = {
+    # 2 CPU cores: one in-place jump per episode (750 steps), N=4 -> 9 rollouts/iteration, a few minutes in all.
+    "cpu": {"ars": ars.ARS_PRESETS["cpu"], "env": {"tasks": ((0.0, 0.0, 0.0),)}, "iterations": 8,
+            "checkpoint_every": 2},
+    # One GPU: the paper's 5-jump episodes (2750 steps), N=256 -> 513 rollouts/iteration.
+    "gpu": {"ars": ars.ARS_PRESETS["gpu"], "env": {}, "iterations": 500, "checkpoint_every": 10},
+}
+CSV_FIELDS = ["iteration", "wall_s", "episodes_per_s", "env_steps_per_s", "return_mean", "return_max",
+              "return_min", "return_center", "sigma_r", "update_norm", "param_norm", "nonfinite_returns",
+              "update_skipped", "episodes", "env_steps", "live_steps", "ep_len_mean", "total_env_steps"]
+
+
+def trainable_presets() -> list[str]:
+    return [p for p in ("residual", "policy_only", "e2e") if p in ENV_PRESETS]
+
+
+# --------------------------------------------------------------------------------------------- config overrides
+def _parse_value(text: str):
+    try:
+        return ast.literal_eval(text)
+    except (ValueError, SyntaxError):
+        low = text.strip().lower()
+        return {"true": True, "false": False}.get(low, text)
+
+
+def _coerce(value, current):
+    """Match the parsed value to the type of the field's current value (int -> float, list -> tuple)."""
+    if isinstance(current, bool) or current is None:
+        return value
+    if isinstance(current, float) and isinstance(value, int) and not isinstance(value, bool):
+        return float(value)
+    if isinstance(current, tuple) and isinstance(value, (list, tuple)):
+        inner = current[0] if current else None
+        return tuple(_coerce(v, inner) for v in value)
+    return value
+
+
+def _field(obj, dotted: str, section: str):
+    for part in dotted.split("."):
+        if not dataclasses.is_dataclass(obj) or part not in {f.name for f in dataclasses.fields(obj)}:
+            names = sorted(f.name for f in dataclasses.fields(obj)) if dataclasses.is_dataclass(obj) else []
+            raise ConfigError(f"--set {section}.{dotted}: unknown field {part!r} of {type(obj).__name__}; "
+                              f"fields are {names}")
+        obj = getattr(obj, part)
+    return obj
+
+
+def parse_overrides(items: list[str], preset: str, env_base: dict) -> tuple[dict, dict]:
+    """['env.tasks=((0,0,0),)', 'ars.num_directions=8', ...] -> (env overrides, ARS overrides)."""
+    env_ov, ars_ov = {}, {}
+    env_cfg = env_preset(preset, **env_base)
+    for item in items:
+        key, eq, text = item.partition("=")
+        key = key.strip()
+        section, _, name = key.partition(".")
+        if not eq or not name or section not in ("env", "ars"):
+            raise ConfigError(f"--set {item!r}: expected env.FIELD=VALUE or ars.FIELD=VALUE "
+                              f"(dotted for nested env fields, e.g. env.stack.wbc.qp_iterations=10)")
+        current = _field(env_cfg if section == "env" else ars.ARSConfig(), name, section)
+        (env_ov if section == "env" else ars_ov)[name] = _coerce(_parse_value(text), current)
+    return env_ov, ars_ov
+
+
+def _jsonable(x):
+    if dataclasses.is_dataclass(x):
+        return {f.name: _jsonable(getattr(x, f.name)) for f in dataclasses.fields(x)}
+    if isinstance(x, (tuple, list)):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, str) and os.path.isabs(x) and x.startswith(PROJECT_DIR + os.sep):
+        return os.path.relpath(x, PROJECT_DIR)  # machine-independent asset paths
+    return x
+
+
+# --------------------------------------------------------------------------------------------------- evaluation
+def make_evaluate(env, hidden: int = policy.HIDDEN):
+    """`evaluate(params (M, P), normalizer, keys (M, 2)) -> (returns (M,), obs stats (M,))`: one episode of
+    `env.episode_steps` steps per row; return = sum of rewards; statistics of the observations the policy acted
+    on while the env was not terminated."""
+    obs_size = env.observation_size
+
+    def episode(flat, norm, key):
+        def body(carry, _):
+            s, ret, st = carry
+            st = policy.add_sample(st, s.obs, s.done == 0)
+            s = env.step(s, policy.apply(flat, norm, s.obs, hidden))
+            return (s, ret + s.reward, st), None
+
+        init = (env.reset(key), jnp.zeros((), jnp.float32), policy.init_normalizer(obs_size))
+        (_, ret, st), _ = jax.lax.scan(body, init, None, length=env.episode_steps)
+        return ret, st
+
+    return jax.vmap(episode, in_axes=(0, None, 0))
+
+
+# ------------------------------------------------------------------------------------------------------- CLI
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="python -m mjx_jump.train",
+        description="Train the residual jumping policy with ARS V2-t (Yang et al. 2023, Training the Residual "
+                    "Policy). Writes progress.csv, tb/ (TensorBoard), config.json and checkpoints/ in --out.",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog="examples:\n"
+               "  python -m mjx_jump.train --out runs/cpu_smoke                      # CPU default, minutes\n"
+               "  python -m mjx_jump.train --size gpu --preset residual --seed 0 --out runs/res_s0\n"
+               "  python -m mjx_jump.train --size gpu --out runs/res_s0 --resume     # continue after a stop\n"
+               "  ... --set ars.num_directions=64 ars.top_directions=16 env.stack.wbc.qp_iterations=15\n"
+               "  ... --set 'env.tasks=((0.0,0,0),(0.3,0,0))'")
+    p.add_argument("--preset", default="residual",
+                   help=f"env preset to train: {', '.join(trainable_presets())} (default residual). "
+                        "controller_only has no policy: it is evaluation only.")
+    p.add_argument("--seed", type=int, default=0, help="seed of the policy init and of ARS (default 0)")
+    p.add_argument("--out", required=True, help="run directory (created); logs, config and checkpoints go here")
+    p.add_argument("--size", choices=sorted(SIZES), default="cpu",
+                   help="cpu (default): N=4, b=2, one in-place jump (750 steps), 8 iterations, a few minutes on "
+                        "2 cores. gpu: N=256, b=128, the paper's 5-jump episodes (2750 steps), 500 iterations.")
+    p.add_argument("--iterations", type=int, default=None,
+                   help="total ARS iterations to reach (with --resume: including those already done); "
+                        "default from --size")
+    p.add_argument("--resume", action="store_true",
+                   help="continue from the latest checkpoint in --out/checkpoints (same --preset/--size/--seed/"
+                        "--set as the original run, else an error); starts fresh if there is none")
+    p.add_argument("--checkpoint-every", type=int, default=None,
+                   help="save a checkpoint every K iterations (and after the last); default from --size")
+    p.add_argument("--keep", type=int, default=3, help="keep the last M checkpoints (default 3)")
+    p.add_argument("--set", dest="overrides", nargs="+", action="extend", default=[], metavar="KEY=VALUE",
+                   help="override config fields, validated: env.FIELD=VALUE (EnvConfig, dotted for nested, e.g. "
+                        "env.init_yaw_range=0.5) or ars.FIELD=VALUE (ARSConfig: num_directions, top_directions, "
+                        "step_size, noise_std, episodes_per_direction, normalize_observations, eval_center, "
+                        "seed); values are Python literals")
+    p.add_argument("--no-progress", action="store_true", help="no tqdm progress bar (one log line per iteration)")
+    return p
+
+
+def resolve(args) -> dict:
+    """Validated run configuration from parsed args (raises ConfigError naming the bad field)."""
+    if args.preset == "controller_only":
+        raise ConfigError("--preset controller_only is the hand-designed controller alone (no policy): it is "
+                          "evaluation only, there is nothing to train. Train 'residual' or 'policy_only'.")
+    if args.preset not in trainable_presets():
+        raise ConfigError(f"--preset {args.preset!r}: trainable presets are {trainable_presets()}")
+    size = SIZES[args.size]
+    env_ov, ars_ov = parse_overrides(args.overrides, args.preset, size["env"])
+    env_overrides = {**size["env"], **env_ov}
+    env_cfg = env_preset(args.preset, **env_overrides)
+    ars_cfg = dataclasses.replace(size["ars"], seed=args.seed)
+    try:
+        ars_cfg = dataclasses.replace(ars_cfg, **ars_ov).validate()
+    except TypeError as e:
+        raise ConfigError(f"--set ars.*: {e}") from None
+    iterations = size["iterations"] if args.iterations is None else args.iterations
+    every = size["checkpoint_every"] if args.checkpoint_every is None else args.checkpoint_every
+    for name, v in (("--iterations", iterations), ("--checkpoint-every", every), ("--keep", args.keep)):
+        if v < 1:
+            raise ConfigError(f"{name} = {v}: must be >= 1")
+    return {"preset": args.preset, "size": args.size, "env_cfg": env_cfg, "env_overrides": env_overrides,
+            "ars_cfg": ars_cfg, "iterations": iterations, "checkpoint_every": every, "keep": args.keep}
+
+
+def _read_csv(path: str, upto: int) -> list[dict]:
+    if not os.path.exists(path):
+        return []
+    with open(path, newline="") as f:
+        return [r for r in csv.DictReader(f) if int(r["iteration"]) <= upto]
+
+
+def main(argv=None) -> ars.ARSState:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        run = resolve(args)
+    except ConfigError as e:
+        parser.error(str(e))
+    env = make_env(run["preset"], **run["env_overrides"])
+    ars_cfg = run["ars_cfg"]
+    obs_size, act_size = env.observation_size, env.action_size
+    n_params = policy.param_count(obs_size, act_size)
+    compat = {"preset": run["preset"], "env": _jsonable(run["env_cfg"]), "ars": _jsonable(ars_cfg),
+              "obs_size": obs_size, "act_size": act_size, "hidden": policy.HIDDEN, "param_count": n_params}
+
+    out = os.path.abspath(args.out)
+    os.makedirs(out, exist_ok=True)
+    mngr = checkpoint.make_manager(os.path.join(out, "checkpoints"), every=run["checkpoint_every"],
+                                   keep=run["keep"])
+    mesh = ars.make_mesh()
+    repl = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec())
+    params0 = policy.init_params(jax.random.fold_in(jax.random.PRNGKey(ars_cfg.seed), 1), obs_size, act_size)
+    state = ars.init_state(ars_cfg, params0, obs_size)
+    last = checkpoint.latest_step(mngr)
+    if last is not None and not args.resume:
+        parser.error(f"{out} already has checkpoints (latest: iteration {last}); pass --resume to continue or "
+                     "choose another --out")
+    if last is not None:
+        try:
+            state = checkpoint.restore(mngr, state, compat)
+        except checkpoint.CheckpointMismatch as e:
+            sys.exit(f"error: {e}\n(pass the same --preset/--size/--seed/--set as the original run; see "
+                     f"{os.path.join(out, 'config.json')})")
+    start = int(state.iteration)
+
+    info = {**compat, "size": run["size"], "seed": ars_cfg.seed, "iterations": run["iterations"],
+            "checkpoint_every": run["checkpoint_every"], "keep": run["keep"], "episode_steps": env.episode_steps,
+            "devices": [str(d) for d in jax.devices()], "argv": list(sys.argv[1:] if argv is None else argv),
+            "resumed_from": start}
+    with open(os.path.join(out, "config.json"), "w") as f:
+        json.dump(info, f, indent=2)
+
+    it_fn = ars.make_iteration(ars_cfg, make_evaluate(env), mesh)
+    state = jax.device_put(state, repl)
+    print(f"[train] {run['preset']} / {run['size']}: N={ars_cfg.num_directions} b={ars_cfg.top_directions} "
+          f"E={ars_cfg.episodes_per_direction}, {env.episode_steps} steps/episode, {n_params} params, "
+          f"{len(jax.devices())} device(s); iterations {start} -> {run['iterations']}; out {out}", flush=True)
+    t0 = time.perf_counter()
+    step = it_fn.lower(state).compile()
+    print(f"[train] compiled in {time.perf_counter() - t0:.1f} s", flush=True)
+
+    from tensorboardX import SummaryWriter
+    from tqdm import tqdm
+
+    csv_path = os.path.join(out, "progress.csv")
+    rows = _read_csv(csv_path, start) if start else []
+    with open(csv_path, "w", newline="") as f:  # rewritten: rows past the restored iteration are dropped
+        w = csv.DictWriter(f, CSV_FIELDS)
+        w.writeheader()
+        w.writerows(rows)
+    writer = SummaryWriter(os.path.join(out, "tb"), purge_step=start + 1 if start else None)
+    bar = tqdm(range(start, run["iterations"]), initial=start, total=run["iterations"], desc="ARS",
+               disable=args.no_progress, dynamic_ncols=True)
+    try:
+        with open(csv_path, "a", newline="") as f:
+            w = csv.DictWriter(f, CSV_FIELDS)
+            for _ in bar:
+                t = time.perf_counter()
+                state, m = step(state)
+                m = {k: float(v) for k, v in jax.device_get(m).items()}
+                dt = time.perf_counter() - t
+                it = int(state.iteration)
+                steps_per_iter = m["episodes"] * env.episode_steps
+                row = {"iteration": it, "wall_s": dt, "episodes_per_s": m["episodes"] / dt,
+                       "env_steps_per_s": steps_per_iter / dt, "env_steps": steps_per_iter,
+                       "ep_len_mean": m["live_steps"] / m["episodes"], "total_env_steps": it * steps_per_iter,
+                       **m}
+                row = {k: row.get(k, "") for k in CSV_FIELDS}
+                w.writerow(row)
+                f.flush()
+                for k, v in row.items():
+                    if k != "iteration" and v != "":
+                        writer.add_scalar(f"ars/{k}", v, it)
+                writer.flush()
+                msg = (f"ret {m['return_mean']:.1f}/{m['return_max']:.1f} "
+                       f"eps/s {row['episodes_per_s']:.1f} steps/s {row['env_steps_per_s']:.0f}")
+                if args.no_progress:
+                    print(f"[train] iter {it}: {msg}", flush=True)
+                bar.set_postfix_str(msg)
+                checkpoint.save(mngr, state, compat)
+    finally:
+        bar.close()
+        writer.close()
+        checkpoint.save(mngr, state, compat, force=True)
+    print(f"[train] done: iteration {int(state.iteration)}, checkpoints {mngr.all_steps()}", flush=True)
+    return state
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,93 @@
+"""Training CLI end to end on a tiny job (N=2, 150-step episodes): logs, config, checkpoints, exact resume."""
+import csv
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from mjx_jump import checkpoint, train
+
+# Tiny: 2 directions (5 rollouts with the centre), one in-place jump with a 0.1 s / 0.1 s gait = 150 steps.
+TINY = ["--size", "cpu", "--no-progress", "--checkpoint-every", "1", "--keep", "2", "--set",
+        "ars.num_directions=2", "ars.top_directions=1", "env.gait.stance=0.1", "env.gait.swing=0.1"]
+
+
+def _np(state):
+    import jax
+    return [np.asarray(x) for x in jax.tree.leaves(state)]
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory):
+    d = tmp_path_factory.mktemp("train")
+    a, b = str(d / "a"), str(d / "b")
+    first = train.main(TINY + ["--out", a, "--iterations", "2"])
+    resumed = train.main(TINY + ["--out", a, "--iterations", "3", "--resume"])
+    straight = train.main(TINY + ["--out", b, "--iterations", "3"])
+    return {"a": a, "b": b, "first": first, "resumed": resumed, "straight": straight}
+
+
+def test_writes_logs_config_checkpoints(runs):
+    a = runs["a"]
+    assert int(runs["first"].iteration) == 2
+    cfg = json.load(open(os.path.join(a, "config.json")))
+    assert cfg["preset"] == "residual" and cfg["ars"]["num_directions"] == 2 and cfg["episode_steps"] == 150
+    assert cfg["env"]["tasks"] == [[0.0, 0.0, 0.0]] and cfg["param_count"] == 9222 and cfg["resumed_from"] == 2
+    assert cfg["env"]["stack"]["sim"]["scene"] == "assets/go1/scene.xml"
+    rows = list(csv.DictReader(open(os.path.join(a, "progress.csv"))))
+    assert [int(r["iteration"]) for r in rows] == [1, 2, 3]
+    for r in rows:
+        assert np.isfinite(float(r["return_mean"])) and float(r["episodes"]) == 5
+        assert float(r["env_steps"]) == 5 * 150 and float(r["env_steps_per_s"]) > 0
+    assert any(f.startswith("events.out.tfevents") for f in os.listdir(os.path.join(a, "tb")))
+    m = checkpoint.make_manager(os.path.join(a, "checkpoints"), every=1, keep=2)
+    assert m.all_steps() == [2, 3]
+
+
+def test_resume_continues_exactly(runs):
+    assert int(runs["resumed"].iteration) == int(runs["straight"].iteration) == 3
+    for x, y in zip(_np(runs["resumed"]), _np(runs["straight"])):
+        np.testing.assert_array_equal(x, y)
+    ra = list(csv.DictReader(open(os.path.join(runs["a"], "progress.csv"))))
+    rb = list(csv.DictReader(open(os.path.join(runs["b"], "progress.csv"))))
+    assert [r["return_mean"] for r in ra] == [r["return_mean"] for r in rb]
+
+
+def test_resume_with_other_config_is_refused(runs, capsys):
+    a = runs["a"]
+    ck = os.path.join(a, "checkpoints")
+    before = sorted(os.listdir(ck))
+    bad = [x if x != "ars.num_directions=2" else "ars.num_directions=3" for x in TINY]
+    with pytest.raises(SystemExit, match="ars.num_directions"):
+        train.main(bad + ["--out", a, "--iterations", "4", "--resume"])
+    with pytest.raises(SystemExit) as e:  # existing checkpoints without --resume
+        train.main(TINY + ["--out", a, "--iterations", "4"])
+    assert e.value.code == 2 and "--resume" in capsys.readouterr().err
+    assert sorted(os.listdir(ck)) == before
+
+
+@pytest.mark.parametrize("item, field", [("ars.num_dirs=3", "num_dirs"), ("env.nope=1", "nope"),
+                                         ("env.stack.wbc.qp_iters=3", "qp_iters"),
+                                         ("ars.top_directions=9", "top_directions"),
+                                         ("env.init_height=5", "init_height"), ("tasks=1", "env.FIELD")])
+def test_bad_set_names_the_field(tmp_path, capsys, item, field):
+    with pytest.raises(SystemExit) as e:
+        train.main(["--out", str(tmp_path / "x"), "--set", item])
+    assert e.value.code == 2 and field in capsys.readouterr().err
+
+
+def test_controller_only_refused(tmp_path, capsys):
+    with pytest.raises(SystemExit):
+        train.main(["--out", str(tmp_path / "x"), "--preset", "controller_only"])
+    assert "evaluation only" in capsys.readouterr().err
+
+
+def test_help():
+    r = subprocess.run([sys.executable, "-m", "mjx_jump.train", "--help"], capture_output=True, text=True,
+                       timeout=120)
+    assert r.returncode == 0
+    for opt in ("--preset", "--seed", "--out", "--iterations", "--resume", "--size", "--set", "--checkpoint-every"):
+        assert opt in r.stdout
