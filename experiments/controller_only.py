@@ -39,7 +39,12 @@ def main(argv=None):
     s.update({"command": "python experiments/controller_only.py " + " ".join(argv if argv is not None else sys.argv[1:]),
               "device": jax.devices()[0].device_kind, "date": time.strftime("%Y-%m-%d"),
               "wall_s_including_compile": wall, "episode_steps": env.episode_steps})
-    print(json.dumps(s, indent=1))
+    print(f"episode success {s['episode_success_rate']:.3f} over {s['episodes']} episodes, "
+          f"terminations {s['terminations']}, wall {wall:.1f} s")
+    for j in s["jumps"]:
+        print(f"  task {j['task']}: success {j['success_rate']:.3f}, real flight {j['real_flight_rate']:.3f}, "
+              f"flight {j['flight_time_s']['mean']}, apex {j['apex_height_m']['mean']}, "
+              f"landing error {j['landing_error_m']['mean']}")
     if a.out:
         with open(a.out, "w") as f:
             json.dump(s, f, indent=1)

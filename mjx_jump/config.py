@@ -269,6 +269,12 @@ class EnvConfig:
     tasks: tuple[tuple[float, float, float], ...] = ((0.0, 0.0, 0.0), (1.0, 0.0, 0.0), (-0.5, 0.0, 0.0),
                                                      (0.0, 0.2, 0.0), (0.0, -0.2, 0.0))
     use_controller: bool = True  # False: the action is the whole 6-D stance command (policy-only ablation)
+    # "stance": the action drives the stance controller (residual / policy-only). "e2e": end-to-end baseline,
+    # the action is 12 joint position targets (stand pose + e2e_scale * action) at e2e_rate_hz through the
+    # motors' PD loop (feed-forward torque 0), no acceleration/swing/whole-body controller.
+    control: str = "stance"
+    e2e_rate_hz: float = 50.0
+    e2e_scale: float = 0.5  # rad
     # Residual/command scale: action in [-1, 1]^6 times this = (ax, ay, az [m/s^2], yaw acc [rad/s^2], roll, pitch [rad])
     action_scale: tuple[float, ...] = (5.0, 5.0, 5.0, 10.0, 0.2, 0.2)
     init_height: float = 0.27
@@ -299,6 +305,14 @@ class EnvConfig:
             _check_len(n, f"tasks[{i}]", t, 3)
             _check(n, f"tasks[{i}][0:2]", tuple(t[:2]), -2.0, 2.0)
             _check(n, f"tasks[{i}][2]", t[2], -3.2, 3.2)
+        if self.control not in ("stance", "e2e"):
+            raise ConfigError(f"{n}.control = {self.control!r}: allowed values are 'stance', 'e2e'")
+        _check(n, "e2e_rate_hz", self.e2e_rate_hz, 1.0, 1.0 / self.stack.sim.timestep)
+        k = 1.0 / (self.e2e_rate_hz * self.stack.sim.timestep)
+        if abs(k - round(k)) > 1e-6:
+            raise ConfigError(f"{n}.e2e_rate_hz = {self.e2e_rate_hz}: must divide the {1 / self.stack.sim.timestep:g} Hz "
+                              f"control rate")
+        _check(n, "e2e_scale", self.e2e_scale, 0.0, 3.0)
         _check_len(n, "action_scale", self.action_scale, 6)
         _check(n, "action_scale", self.action_scale, 0.0, 100.0)
         _check(n, "init_height", self.init_height, 0.18, 0.34)
@@ -324,6 +338,8 @@ ENV_PRESETS: dict[str, EnvConfig] = {
     "residual": EnvConfig(),
     # Ablation: no acceleration controller, the policy outputs the 6-D stance command alone.
     "policy_only": EnvConfig(use_controller=False),
+    # Baseline: end-to-end policy, 12 joint position targets at 50 Hz (same observation and reward).
+    "e2e": EnvConfig(control="e2e", use_controller=False),
 }
 
 

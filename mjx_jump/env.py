@@ -47,7 +47,8 @@ class JumpEnv:
 
     Action (6,), in [-1, 1] (clipped) times `action_scale`: with the acceleration controller (presets
     `controller_only`, `residual`) a residual added to its [ax, ay, az, yaw_acc, roll, pitch]; without it
-    (`policy_only`) the stance command itself. Zero action = the controller alone.
+    (`policy_only`) the stance command itself. Zero action = the controller alone. Preset `e2e`: action (12,)
+    = joint position offsets from the stand pose (times `e2e_scale`), held for 1/`e2e_rate_hz` s.
     """
 
     def __init__(self, cfg: EnvConfig):
@@ -57,10 +58,12 @@ class JumpEnv:
         self.n_jumps = len(cfg.tasks)
         self.episode_steps = cfg.episode_steps
         self.tasks = np.asarray(cfg.tasks, np.float32)
+        self._stand_q = jnp.asarray(self.stack.stand_qpos(cfg.init_height)[7:])
+        self._e2e_hold = int(round(1.0 / (cfg.e2e_rate_hz * self.dt)))
 
     @property
     def action_size(self) -> int:
-        return accel.ACTION_SIZE
+        return 12 if self.cfg.control == "e2e" else accel.ACTION_SIZE
 
     @property
     def observation_size(self) -> int:
@@ -94,6 +97,8 @@ class JumpEnv:
             # why and when the episode terminated: TERM_REASONS index (0 = not terminated), control step
             "term_reason": jnp.zeros((), jnp.int32), "term_step": jnp.full((), -1, jnp.int32),
         }
+        if cfg.control == "e2e":
+            info["joint_target"] = self._stand_q
         metrics = {k: jnp.zeros(()) for k in ("contact_mismatch", "flight", "height", "landing_error",
                                                 "yaw_change", "r_position", "r_orientation", "r_contact",
                                                 "nonfinite")}
@@ -167,40 +172,48 @@ class JumpEnv:
                          ("jump_start_est", jnp.concatenate([v.base_pos[:2], rpy[2][None]]))):
             info[key] = jnp.where(ph.cycle_start, val, info[key])
 
-        # Stance: acceleration controller (+ residual). Displacement left to the target, world frame.
-        r_feet = kinematics.foot_positions(v.q)
-        feet_center = v.base_pos + R @ jnp.mean(r_feet, axis=0)
-        disp = jnp.concatenate([info["target_est"][:2] - v.base_pos[:2], _wrap(info["target_est"][2] - rpy[2])[None]])
-        yaw_rate = (R @ v.gyro)[2]
-        early = jnp.any(contact > 0.5) & ~ph.stance
-        t_left = jnp.where(early, ph.time_left + cfg.gait.stance, ph.time_left)  # to the next scheduled lift-off
-        ctrl = accel.accel_controller(cfg.accel, v.base_pos, v.base_vel, yaw_rate, feet_center, disp,
-                                      t_left, cfg.gait.swing, ph.stance | early)
-        a = jnp.clip(jnp.asarray(action, jnp.float32), -1.0, 1.0) * jnp.asarray(cfg.action_scale)
-        a = jnp.where(jnp.isfinite(a), a, 0.0)
-        act6 = ctrl.action + a if cfg.use_controller else a
-        info["used_prep"] = info["used_prep"].at[jump].max(ctrl.use_prep.astype(jnp.float32))
+        if cfg.control == "e2e":
+            # End-to-end baseline: joint position targets at e2e_rate_hz (zero-order hold) through the PD loop.
+            a = jnp.clip(jnp.asarray(action, jnp.float32), -1.0, 1.0)
+            a = jnp.where(jnp.isfinite(a), a, 0.0)
+            new_target = self._stand_q + cfg.e2e_scale * a
+            info["joint_target"] = jnp.where(k % self._e2e_hold == 0, new_target, info["joint_target"])
+            st, sinfo = self.stack.act_joint_targets(sensed, info["joint_target"])
+        else:
+            # Stance: acceleration controller (+ residual). Displacement left to the target, world frame.
+            r_feet = kinematics.foot_positions(v.q)
+            feet_center = v.base_pos + R @ jnp.mean(r_feet, axis=0)
+            disp = jnp.concatenate([info["target_est"][:2] - v.base_pos[:2], _wrap(info["target_est"][2] - rpy[2])[None]])
+            yaw_rate = (R @ v.gyro)[2]
+            early = jnp.any(contact > 0.5) & ~ph.stance
+            t_left = jnp.where(early, ph.time_left + cfg.gait.stance, ph.time_left)  # to the next scheduled lift-off
+            ctrl = accel.accel_controller(cfg.accel, v.base_pos, v.base_vel, yaw_rate, feet_center, disp,
+                                          t_left, cfg.gait.swing, ph.stance | early)
+            a = jnp.clip(jnp.asarray(action, jnp.float32), -1.0, 1.0) * jnp.asarray(cfg.action_scale)
+            a = jnp.where(jnp.isfinite(a), a, 0.0)
+            act6 = ctrl.action + a if cfg.use_controller else a
+            info["used_prep"] = info["used_prep"].at[jump].max(ctrl.use_prep.astype(jnp.float32))
 
-        # Interface with the WBC (paper): 4 accelerations and roll/pitch from the action; pose and linear
-        # velocity = current, angular velocity 0, roll/pitch accelerations 0.
-        cmd = BodyCommand(pos=v.base_pos, rpy=jnp.array([act6[4], act6[5], rpy[2]]), lin_vel=v.base_vel,
-                          ang_vel=jnp.zeros(3), lin_acc=act6[0:3], ang_acc=jnp.array([0.0, 0.0, act6[3]]))
+            # Interface with the WBC (paper): 4 accelerations and roll/pitch from the action; pose and linear
+            # velocity = current, angular velocity 0, roll/pitch accelerations 0.
+            cmd = BodyCommand(pos=v.base_pos, rpy=jnp.array([act6[4], act6[5], rpy[2]]), lin_vel=v.base_vel,
+                              ang_vel=jnp.zeros(3), lin_acc=act6[0:3], ang_acc=jnp.array([0.0, 0.0, act6[3]]))
 
-        # Swing: Raibert landing points, min-jerk flight trajectory (yaw frame -> trunk frame).
-        Rz = _rz(rpy[2])
-        R_rp = Rz.T @ R  # trunk orientation relative to the yaw frame
-        feet_yaw = r_feet @ R_rp.T
-        liftoff = ph.phase_time < 0.5 * self.dt
-        info["liftoff_feet"] = jnp.where((~ph.stance) & liftoff, feet_yaw, info["liftoff_feet"])
-        vel_yaw = Rz.T @ v.base_vel
-        v_des_yaw = Rz.T @ jnp.concatenate([ctrl.v_liftoff[0:2], jnp.zeros(1)])
-        landing = swing.raibert_landing(cfg.swing, vel_yaw, v_des_yaw, R_rp)
-        sw_pos, sw_vel = swing.swing_trajectory(cfg.swing, info["liftoff_feet"], landing, ph.phase_time,
-                                                cfg.gait.swing)
-        foot_pos_des = sw_pos @ R_rp  # R_rp^T p per row
-        foot_vel_des = sw_vel @ R_rp
+            # Swing: Raibert landing points, min-jerk flight trajectory (yaw frame -> trunk frame).
+            Rz = _rz(rpy[2])
+            R_rp = Rz.T @ R  # trunk orientation relative to the yaw frame
+            feet_yaw = r_feet @ R_rp.T
+            liftoff = ph.phase_time < 0.5 * self.dt
+            info["liftoff_feet"] = jnp.where((~ph.stance) & liftoff, feet_yaw, info["liftoff_feet"])
+            vel_yaw = Rz.T @ v.base_vel
+            v_des_yaw = Rz.T @ jnp.concatenate([ctrl.v_liftoff[0:2], jnp.zeros(1)])
+            landing = swing.raibert_landing(cfg.swing, vel_yaw, v_des_yaw, R_rp)
+            sw_pos, sw_vel = swing.swing_trajectory(cfg.swing, info["liftoff_feet"], landing, ph.phase_time,
+                                                    cfg.gait.swing)
+            foot_pos_des = sw_pos @ R_rp  # R_rp^T p per row
+            foot_vel_des = sw_vel @ R_rp
 
-        st, sinfo = self.stack.act(sensed, cmd, foot_pos_des, foot_vel_des, contact)
+            st, sinfo = self.stack.act(sensed, cmd, foot_pos_des, foot_vel_des, contact)
 
         new_R = quat_to_rot(st.data.qpos[3:7])
         r = reward_terms(cfg, sinfo.true_pos[:2], info["target"][:2], task[:2], sinfo.true_rpy,

@@ -36,7 +36,7 @@ class Sensed:
 class StepInfo:
     """Per-step quantities for metrics, rewards and tests (ground truth alongside what the controller saw)."""
 
-    wbc: WBCOutput
+    wbc: WBCOutput | None  # None for the end-to-end baseline (no whole-body controller)
     tau: jax.Array  # (12,) applied motor torques
     true_pos: jax.Array  # (3,)
     true_vel: jax.Array  # (3,) world
@@ -113,15 +113,18 @@ class Stack:
     def act(self, sensed: Sensed, cmd: BodyCommand, foot_pos_des, foot_vel_des, contact):
         """Whole-body control, motors and physics for a sensed state. Returns (next state, StepInfo)."""
         cfg = self.cfg
-        m = self.mjx_model
-        d, est, view = sensed.data, sensed.est, sensed.view
+        view = sensed.view
         contact = jnp.asarray(contact, view.q.dtype)
         out = wbc(cfg.wbc, view, cmd, foot_pos_des, foot_vel_des, contact)
         tau = robot.motor_torque(cfg.motor, view.q, view.qd, out.q_des, out.qd_des, out.tau_ff)
+        return self._advance(sensed, tau, out)
+
+    def _advance(self, sensed: Sensed, tau, out):
+        d, est = sensed.data, sensed.est
         # Poses from this step's sense (before integration), for contact and ground checks.
         foot_z = d.geom_xpos[self.foot_geoms, 2]
         clearance = jnp.min(self.ground.clearance(d.geom_xpos, d.geom_xmat))
-        d = physics.advance(m, d, tau)
+        d = physics.advance(self.mjx_model, d, tau)
 
         finite = jnp.all(jnp.isfinite(d.qpos)) & jnp.all(jnp.isfinite(d.qvel))
         R = robot.quat_to_rot(d.qpos[3:7])
@@ -130,6 +133,12 @@ class Stack:
             true_ang_vel=d.qvel[3:6], est_pos=est.position, est_vel=est.velocity,
             foot_contact=foot_z < robot.FOOT_RADIUS + 2e-3, body_clearance=clearance, finite=finite)
         return StackState(data=d, est=est, step=sensed.step + 1), info
+
+    def act_joint_targets(self, sensed: Sensed, q_des, motor_cfg=None):
+        """Motors' PD loop toward joint targets (no feed-forward, no WBC) and physics: the end-to-end baseline."""
+        v = sensed.view
+        tau = robot.motor_torque(motor_cfg or self.cfg.motor, v.q, v.qd, q_des, jnp.zeros(12), jnp.zeros(12))
+        return self._advance(sensed, tau, None)
 
     def step(self, state: StackState, cmd: BodyCommand, foot_pos_des, foot_vel_des, contact):
         """One 500 Hz step: sense, estimate, whole-body control, motors, physics. Returns (state, StepInfo)."""

@@ -162,3 +162,24 @@ def test_one_full_jump_has_a_flight_phase(one_jump):
     assert final.info["jump_completed"][0] == 1.0
     assert np.all(np.isfinite(obs)) and obs.shape == (750, 29)
     assert reward.min() > 0.0  # alive bonus dominates while it jumps cleanly
+
+
+def test_e2e_baseline_holds_joint_targets_at_50hz():
+    env = make_env("e2e", tasks=((0.0, 0.0, 0.0),), init_yaw_range=0.0, init_joint_noise=0.0)
+    assert env.action_size == 12 and env.observation_size == 29
+    actions = jax.random.uniform(jax.random.PRNGKey(3), (60, 12), minval=-0.2, maxval=0.2)
+
+    def run(key):
+        s = env.reset(key)
+
+        def body(s, a):
+            s = env.step(s, a)
+            return s, (s.info["joint_target"], s.done, s.stack.data.qpos[2])
+        return jax.lax.scan(body, s, actions)[1]
+
+    targets, done, z = jax.tree.map(np.asarray, jax.jit(run)(jax.random.PRNGKey(0)))
+    changes = np.nonzero(np.any(np.diff(targets, axis=0) != 0, axis=1))[0] + 1
+    np.testing.assert_array_equal(changes, np.arange(10, 60, 10))  # new target every 10 steps (50 Hz)
+    stand = np.asarray(env.stack.stand_qpos(env.cfg.init_height)[7:])
+    np.testing.assert_allclose(targets[0], stand + env.cfg.e2e_scale * np.asarray(actions[0]), rtol=1e-5, atol=1e-6)
+    assert done.max() == 0 and z.min() > 0.2  # PD around the stand pose holds the robot up
