@@ -26,11 +26,11 @@ from mjx_jump.rollout import SineCommand  # noqa: E402
 
 
 def bench(fn, *args, repeats=20):
-    out = jax.block_until_ready(fn(*args))  # compile
+    jax.block_until_ready(fn(*args))  # compile
     times = []
     for _ in range(repeats):
         t0 = time.perf_counter()
-        out = jax.block_until_ready(fn(*args))
+        jax.block_until_ready(fn(*args))
         times.append(time.perf_counter() - t0)
     return statistics.median(times) * 1e3
 

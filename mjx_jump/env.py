@@ -41,6 +41,12 @@ def _yaw_of(quat):
     return rot_to_rpy(quat_to_rot(quat))[2]
 
 
+def _jump_target(pos, yaw, task):
+    """(jump start, landing target) as (x, y, yaw) for a task (dx, dy, dyaw) given in the heading frame."""
+    start = jnp.concatenate([pos[:2], yaw[None]])
+    return start, jnp.concatenate([pos[:2] + _rz(yaw)[:2, :2] @ task[:2], (yaw + task[2])[None]])
+
+
 class JumpEnv:
     """Pronking Go1 jumping through a task sequence (default: in place, 1 m forward, 0.5 m back, 0.2 m left,
     0.2 m right). One step = one 500 Hz control step of the whole stack.
@@ -84,12 +90,13 @@ class JumpEnv:
         qpos = qpos.at[3:7].set(quat).at[7:].add(dq)
         st = self.stack.init(qpos)
         nj = self.n_jumps
-        zeros3 = jnp.zeros(3)
+        start, target = _jump_target(qpos[0:3], yaw, tasks[0])
+        start_est, target_est = _jump_target(st.est.position, yaw, tasks[0])
         info = {
             "step": jnp.zeros((), jnp.int32),
             "tasks": tasks,
             # landing target of the current jump: (x, y, yaw), in the true and in the estimator's frame
-            "target": zeros3, "target_est": zeros3, "jump_start": zeros3, "jump_start_est": zeros3,
+            "target": target, "target_est": target_est, "jump_start": start, "jump_start_est": start_est,
             "liftoff_feet": jnp.zeros((4, 3)),
             "apex": jnp.zeros(nj), "flight_time": jnp.zeros(nj), "landing_error": jnp.full(nj, jnp.nan),
             "yaw_change": jnp.full(nj, jnp.nan), "jump_completed": jnp.zeros(nj),
@@ -104,19 +111,13 @@ class JumpEnv:
                                                 "nonfinite")}
         state = State(stack=st, obs=jnp.zeros(OBS_SIZE), reward=jnp.zeros(()), done=jnp.zeros(()),
                       metrics=metrics, info=info)
-        return state.replace(obs=self._obs_at_reset(st, info))
+        obs = self._observe(st.est.position, st.est.velocity, quat, st.data.qvel[3:6], st.data.qpos[7:],
+                            start_est, target_est, gait.phase(0, self.dt, cfg.gait))
+        return state.replace(obs=obs)
 
     def _foot_touching(self, st: StackState):
         """Foot contact sensor: foot sphere within 2 mm of the floor (poses of the last sensed step)."""
         return st.data.geom_xpos[self.stack.foot_geoms, 2] < FOOT_RADIUS + 2e-3
-
-    def _obs_at_reset(self, st: StackState, info):
-        quat = st.data.qpos[3:7]
-        return self._observe(st.est.position, st.est.velocity, quat, st.data.qvel[3:6], st.data.qpos[7:],
-                             info["jump_start_est"].at[:2].set(st.est.position[:2]),
-                             jnp.concatenate([st.est.position[:2] + jnp.asarray(self.tasks[0, :2]) @ _rz(_yaw_of(quat))[:2, :2].T,
-                                              _yaw_of(quat)[None] + self.tasks[0, 2]]),
-                             gait.phase(0, self.dt, self.cfg.gait))
 
     def _observe(self, pos, vel, quat, gyro, q, jump_start_est, target_est, ph):
         R = quat_to_rot(quat)
@@ -164,12 +165,10 @@ class JumpEnv:
         info["jump_completed"] = jnp.where(has_prev, info["jump_completed"].at[prev_i].set(alive),
                                            info["jump_completed"])
         task = jnp.where(in_episode_jump, info["tasks"][jump], 0.0)  # after the last jump: stand in place
-        disp_w = _rz(rpy[2])[:2, :2] @ task[:2]
-        new_target = jnp.concatenate([true_pos[:2] + _rz(true_yaw)[:2, :2] @ task[:2], (true_yaw + task[2])[None]])
-        new_target_est = jnp.concatenate([v.base_pos[:2] + disp_w, (rpy[2] + task[2])[None]])
-        for key, val in (("target", new_target), ("target_est", new_target_est),
-                         ("jump_start", jnp.concatenate([true_pos[:2], true_yaw[None]])),
-                         ("jump_start_est", jnp.concatenate([v.base_pos[:2], rpy[2][None]]))):
+        start, target = _jump_target(true_pos, true_yaw, task)
+        start_est, target_est = _jump_target(v.base_pos, rpy[2], task)
+        for key, val in (("target", target), ("target_est", target_est), ("jump_start", start),
+                         ("jump_start_est", start_est)):
             info[key] = jnp.where(ph.cycle_start, val, info[key])
 
         if cfg.control == "e2e":

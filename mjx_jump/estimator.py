@@ -1,7 +1,10 @@
 """Linear Kalman filter for base position and velocity from the IMU and stance-leg kinematics (MIT-style)."""
 from __future__ import annotations
 
+import functools
+
 import jax.numpy as jnp
+import numpy as np
 from flax import struct
 
 from mjx_jump import kinematics
@@ -42,22 +45,26 @@ def init(base_pos, base_quat, q, cfg: EstimatorConfig = EstimatorConfig()) -> Es
     return EstimatorState(x=x, P=P)
 
 
+@functools.lru_cache(maxsize=8)
 def _model(dt: float):
-    A = jnp.eye(NX).at[0:3, 3:6].set(dt * jnp.eye(3))
-    B = jnp.zeros((NX, 3)).at[3:6].set(dt * jnp.eye(3))
-    C = jnp.zeros((28, NX))
+    """Constant (A, B, C) of the filter, built once per timestep in NumPy (trace-time constants)."""
+    A = np.eye(NX)
+    A[0:3, 3:6] = dt * np.eye(3)
+    B = np.zeros((NX, 3))
+    B[3:6] = dt * np.eye(3)
+    C = np.zeros((28, NX))
     for i in range(4):
-        C = C.at[3 * i:3 * i + 3, 0:3].set(jnp.eye(3))
-        C = C.at[3 * i:3 * i + 3, 6 + 3 * i:9 + 3 * i].set(-jnp.eye(3))
-        C = C.at[12 + 3 * i:15 + 3 * i, 3:6].set(jnp.eye(3))
-        C = C.at[24 + i, 8 + 3 * i].set(1.0)
+        C[3 * i:3 * i + 3, 0:3] = np.eye(3)
+        C[3 * i:3 * i + 3, 6 + 3 * i:9 + 3 * i] = -np.eye(3)
+        C[12 + 3 * i:15 + 3 * i, 3:6] = np.eye(3)
+        C[24 + i, 8 + 3 * i] = 1.0
     return A, B, C
 
 
 def update(state: EstimatorState, cfg: EstimatorConfig, dt: float, base_quat, gyro, accel, q, qd,
            contact) -> EstimatorState:
     """One predict + correct step. contact: (4,) in [0, 1], 1 = stance (trusted), 0 = swing."""
-    A, B, C = _model(dt)
+    A, B, C = (jnp.asarray(a, jnp.float32) for a in _model(float(dt)))
     R = quat_to_rot(base_quat)
     a_world = R @ accel + jnp.array([0.0, 0.0, -GRAVITY])
 

@@ -6,10 +6,21 @@ import math
 import jax
 import jax.numpy as jnp
 
-from mjx_jump.robot import (CALF_LENGTH, HIP_OFFSETS, JOINT_LOWER, JOINT_UPPER, THIGH_LENGTH, THIGH_OFFSET_Y)
+from mjx_jump.robot import (CALF_LENGTH, FOOT_RADIUS, HIP_OFFSETS, JOINT_LOWER, JOINT_UPPER, THIGH_LENGTH,
+                            THIGH_OFFSET_Y)
 
 # Conventions: a leg's joints are (abduction about x, hip about y, knee about y). "Hip frame" = the trunk frame
 # translated to the leg's abduction joint. The foot point is the centre of the foot sphere (MJCF site *_foot).
+
+
+def hip_points():
+    """Hip pitch joints (abduction joint + lateral thigh offset) in the trunk frame at zero abduction, (4, 3)."""
+    return jnp.asarray(HIP_OFFSETS) + jnp.stack([jnp.zeros(4), jnp.asarray(THIGH_OFFSET_Y), jnp.zeros(4)], 1)
+
+
+def feet_under_hips(height):
+    """Foot-sphere centres straight under the hip points, touching a floor `height` below the trunk origin."""
+    return hip_points().at[:, 2].set(-height + FOOT_RADIUS)
 
 
 def leg_fk_hip(q, offset_y):

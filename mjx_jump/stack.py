@@ -73,10 +73,8 @@ class Stack:
     # ------------------------------------------------------------------ reset
     def stand_qpos(self, height: float = robot.STAND_HEIGHT) -> np.ndarray:
         """qpos standing level at `height` with the feet under the hips, just touching the floor."""
-        feet = robot.HIP_OFFSETS + np.stack([np.zeros(4), robot.THIGH_OFFSET_Y, np.zeros(4)], 1)
-        feet[:, 2] = -height + robot.FOOT_RADIUS
         with jax.ensure_compile_time_eval():
-            q = np.asarray(kinematics.inverse_kinematics(jnp.asarray(feet)))
+            q = np.asarray(kinematics.inverse_kinematics(kinematics.feet_under_hips(height)))
         return robot.stand_qpos(height, q)
 
     def init(self, qpos, qvel=None) -> StackState:

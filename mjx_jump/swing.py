@@ -3,14 +3,9 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
+from mjx_jump import kinematics
 from mjx_jump.config import SwingConfig
-from mjx_jump.robot import FOOT_RADIUS, HIP_OFFSETS, THIGH_OFFSET_Y
-
-
-def nominal_feet(height: float):
-    """Feet under the hips (at the thigh's lateral offset), `height` below the trunk origin, trunk frame (4,3)."""
-    feet = jnp.asarray(HIP_OFFSETS) + jnp.stack([jnp.zeros(4), jnp.asarray(THIGH_OFFSET_Y), jnp.zeros(4)], 1)
-    return feet.at[:, 2].set(-height + FOOT_RADIUS)
+from mjx_jump.robot import FOOT_RADIUS
 
 
 def raibert_landing(cfg: SwingConfig, vel_yaw, vel_des_yaw, R_rp=None):
@@ -26,7 +21,7 @@ def raibert_landing(cfg: SwingConfig, vel_yaw, vel_des_yaw, R_rp=None):
     own hip as the hip is now (not below the trunk origin), so a pitched body still lands on straight legs.
     """
     offset = vel_yaw[0:2] * cfg.raibert_time + cfg.raibert_gain * (vel_yaw[0:2] - vel_des_yaw[0:2])
-    hips = nominal_feet(0.0).at[:, 2].set(0.0)  # hip (thigh-offset) points, trunk frame
+    hips = kinematics.hip_points()
     if R_rp is not None:
         hips = hips @ R_rp.T
     feet = hips.at[:, 2].add(-cfg.landing_height + FOOT_RADIUS)

@@ -4,7 +4,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from mjx_jump import accel, gait, swing
+from mjx_jump import accel, gait, kinematics, swing
 from mjx_jump.config import AccelConfig, ConfigError, GaitConfig, SwingConfig, env_preset
 from mjx_jump.env import make_env, reward_terms, terminated
 
@@ -75,16 +75,16 @@ def test_preparation_pose_fallback_when_liftoff_leaves_box():
 
 def test_swing_trajectory_endpoints_and_smoothness():
     cfg = SwingConfig()
-    lo = swing.nominal_feet(0.3)
+    lo = kinematics.feet_under_hips(0.3)
     land = swing.raibert_landing(cfg, jnp.array([1.0, 0.0, 0.0]), jnp.array([0.8, 0.0, 0.0]))
-    np.testing.assert_allclose(land[:, 0] - swing.nominal_feet(cfg.landing_height)[:, 0],
+    np.testing.assert_allclose(land[:, 0] - kinematics.feet_under_hips(cfg.landing_height)[:, 0],
                                cfg.raibert_time * 1.0 + cfg.raibert_gain * 0.2, rtol=1e-5)
     np.testing.assert_allclose(land[:, 2], -cfg.landing_height + 0.023, rtol=1e-5)
     # pitched nose-up by 0.2 rad: each foot lands the same height below its own hip
     c, s_ = np.cos(-0.2), np.sin(-0.2)
     R_rp = jnp.array([[c, 0, s_], [0, 1, 0], [-s_, 0, c]])
     tilted = swing.raibert_landing(cfg, jnp.zeros(3), jnp.zeros(3), R_rp)
-    hips = swing.nominal_feet(0.0).at[:, 2].set(0.0) @ R_rp.T
+    hips = kinematics.hip_points() @ R_rp.T
     np.testing.assert_allclose(tilted[:, 2] - hips[:, 2], -cfg.landing_height + 0.023, atol=1e-6)
     p0, v0 = swing.swing_trajectory(cfg, lo, land, 0.0, 0.5)
     np.testing.assert_allclose(p0, lo, atol=1e-6)
