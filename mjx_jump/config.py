@@ -246,6 +246,10 @@ class SwingConfig:
     raibert_gain: float = 0.05  # s; foot offset k (v - v_des) on top of the neutral offset
     clearance: float = 0.04  # extra retraction of the foot at mid-flight, m
     reach_fraction: float = 0.6  # the foot reaches its landing point after this fraction of the flight
+    # Fraction of the trunk's roll/pitch the swing trajectory compensates (see swing.swing_frame): 1 keeps the
+    # swing feet fixed in the yaw frame, 0 (default: 48 of 48 controller-only CPU episodes complete, against 38
+    # of 48 with 1) moves them rigidly with the trunk.
+    attitude_compensation: float = 0.0
 
     def validate(self) -> "SwingConfig":
         n = type(self).__name__
@@ -254,6 +258,7 @@ class SwingConfig:
         _check(n, "raibert_gain", self.raibert_gain, 0.0, 1.0)
         _check(n, "clearance", self.clearance, 0.0, 0.15)
         _check(n, "reach_fraction", self.reach_fraction, 0.1, 1.0)
+        _check(n, "attitude_compensation", self.attitude_compensation, 0.0, 1.0)
         return self
 
 

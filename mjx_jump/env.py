@@ -9,7 +9,7 @@ from flax import struct
 from mjx_jump import accel, gait, kinematics, swing
 from mjx_jump.config import EnvConfig, env_preset
 from mjx_jump.robot import FOOT_RADIUS, quat_to_rot, rot_to_rpy
-from mjx_jump.stack import Stack, StackState
+from mjx_jump.stack import Stack, StackState, full_precision
 from mjx_jump.wbc import BodyCommand
 
 OBS_SIZE = 29
@@ -76,6 +76,7 @@ class JumpEnv:
         return OBS_SIZE
 
     # ----------------------------------------------------------------------------------------------- reset
+    @full_precision
     def reset(self, rng, tasks=None) -> State:
         """New episode. `tasks` (n_jumps, 3) of (dx, dy, dyaw) overrides the configured sequence."""
         cfg = self.cfg
@@ -131,6 +132,7 @@ class JumpEnv:
             ph.stance.astype(jnp.float32)[None]])
 
     # ----------------------------------------------------------------------------------------------- step
+    @full_precision
     def step(self, state: State, action) -> State:
         cfg = self.cfg
         info = dict(state.info)
@@ -198,14 +200,16 @@ class JumpEnv:
             cmd = BodyCommand(pos=v.base_pos, rpy=jnp.array([act6[4], act6[5], rpy[2]]), lin_vel=v.base_vel,
                               ang_vel=jnp.zeros(3), lin_acc=act6[0:3], ang_acc=jnp.array([0.0, 0.0, act6[3]]))
 
-            # Swing: Raibert landing points, min-jerk flight trajectory (yaw frame -> trunk frame).
+            # Swing: Raibert landing points, min-jerk flight trajectory (swing frame -> trunk frame; the swing frame
+            # is the yaw frame unless attitude_compensation < 1, see swing.swing_frame).
             Rz = _rz(rpy[2])
-            R_rp = Rz.T @ R  # trunk orientation relative to the yaw frame
+            R_s = swing.swing_frame(cfg.swing, rpy[0], rpy[1])  # swing frame relative to the yaw frame
+            R_rp = R_s.T @ Rz.T @ R  # trunk orientation relative to the swing frame
             feet_yaw = r_feet @ R_rp.T
             liftoff = ph.phase_time < 0.5 * self.dt
             info["liftoff_feet"] = jnp.where((~ph.stance) & liftoff, feet_yaw, info["liftoff_feet"])
-            vel_yaw = Rz.T @ v.base_vel
-            v_des_yaw = Rz.T @ jnp.concatenate([ctrl.v_liftoff[0:2], jnp.zeros(1)])
+            vel_yaw = R_s.T @ Rz.T @ v.base_vel
+            v_des_yaw = R_s.T @ Rz.T @ jnp.concatenate([ctrl.v_liftoff[0:2], jnp.zeros(1)])
             landing = swing.raibert_landing(cfg.swing, vel_yaw, v_des_yaw, R_rp)
             sw_pos, sw_vel = swing.swing_trajectory(cfg.swing, info["liftoff_feet"], landing, ph.phase_time,
                                                     cfg.gait.swing)

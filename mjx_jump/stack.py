@@ -1,6 +1,7 @@
 """The 500 Hz control stack on one simulated Go1: physics, IMU, Kalman filter, whole-body controller, motors."""
 from __future__ import annotations
 
+import functools
 
 import jax
 import jax.numpy as jnp
@@ -13,6 +14,17 @@ from mujoco.mjx._src import support as _support
 from mjx_jump import estimator, kinematics, physics, robot
 from mjx_jump.config import StackConfig
 from mjx_jump.wbc import BodyCommand, RobotView, WBCOutput, wbc
+
+
+def full_precision(fn):
+    """Trace `fn` with true float32 matmuls. JAX's default on recent GPUs is TF32 (10-bit mantissa), which
+    measurably degrades the estimator, the WBC and MJX's own dynamics (controller-only episode success on one
+    H100: 53 % with TF32 against 75-88 % on CPU for the same code); CPU results are unchanged."""
+    @functools.wraps(fn)
+    def wrapped(*args, **kwargs):
+        with jax.default_matmul_precision("highest"):
+            return fn(*args, **kwargs)
+    return wrapped
 
 
 @struct.dataclass
@@ -77,6 +89,7 @@ class Stack:
             q = np.asarray(kinematics.inverse_kinematics(kinematics.feet_under_hips(height)))
         return robot.stand_qpos(height, q)
 
+    @full_precision
     def init(self, qpos, qvel=None) -> StackState:
         """State at a given configuration; the estimator starts at the true base position and zero velocity."""
         m = self.mjx_model
@@ -89,6 +102,7 @@ class Stack:
         return StackState(data=d, est=est, step=jnp.zeros((), jnp.int32))
 
     # ------------------------------------------------------------------ step
+    @full_precision
     def sense(self, state: StackState, contact) -> Sensed:
         """Sense the current state (one forward pass) and update the Kalman filter. contact: (4,) trusted legs."""
         cfg = self.cfg
@@ -108,6 +122,7 @@ class Stack:
                          mass_matrix=_support.full_m(m, d), bias=d.qfrc_bias - d.qfrc_passive)
         return Sensed(data=d, est=est, view=view, step=state.step)
 
+    @full_precision
     def act(self, sensed: Sensed, cmd: BodyCommand, foot_pos_des, foot_vel_des, contact):
         """Whole-body control, motors and physics for a sensed state. Returns (next state, StepInfo)."""
         cfg = self.cfg
@@ -132,12 +147,14 @@ class Stack:
             foot_contact=foot_z < robot.FOOT_RADIUS + 2e-3, body_clearance=clearance, finite=finite)
         return StackState(data=d, est=est, step=sensed.step + 1), info
 
+    @full_precision
     def act_joint_targets(self, sensed: Sensed, q_des, motor_cfg=None):
         """Motors' PD loop toward joint targets (no feed-forward, no WBC) and physics: the end-to-end baseline."""
         v = sensed.view
         tau = robot.motor_torque(motor_cfg or self.cfg.motor, v.q, v.qd, q_des, jnp.zeros(12), jnp.zeros(12))
         return self._advance(sensed, tau, None)
 
+    @full_precision
     def step(self, state: StackState, cmd: BodyCommand, foot_pos_des, foot_vel_des, contact):
         """One 500 Hz step: sense, estimate, whole-body control, motors, physics. Returns (state, StepInfo)."""
         return self.act(self.sense(state, contact), cmd, foot_pos_des, foot_vel_des, contact)

@@ -5,7 +5,7 @@ import jax.numpy as jnp
 
 from mjx_jump import kinematics
 from mjx_jump.config import SwingConfig
-from mjx_jump.robot import FOOT_RADIUS
+from mjx_jump.robot import FOOT_RADIUS, rpy_to_rot
 
 
 def raibert_landing(cfg: SwingConfig, vel_yaw, vel_des_yaw, R_rp=None):
@@ -17,7 +17,7 @@ def raibert_landing(cfg: SwingConfig, vel_yaw, vel_des_yaw, R_rp=None):
 
     vel_yaw: base velocity in the yaw frame; vel_des_yaw: the velocity the jump asked for (the foot is placed
     further ahead when the body flies faster than planned, which brakes it in the next stance).
-    R_rp: trunk roll/pitch relative to the yaw frame (3, 3). Each foot is placed `landing_height` below its
+    R_rp: trunk roll/pitch relative to the frame the landing points are expressed in (3, 3). Each foot is placed `landing_height` below its
     own hip as the hip is now (not below the trunk origin), so a pitched body still lands on straight legs.
     """
     offset = vel_yaw[0:2] * cfg.raibert_time + cfg.raibert_gain * (vel_yaw[0:2] - vel_des_yaw[0:2])
@@ -26,6 +26,20 @@ def raibert_landing(cfg: SwingConfig, vel_yaw, vel_des_yaw, R_rp=None):
         hips = hips @ R_rp.T
     feet = hips.at[:, 2].add(-cfg.landing_height + FOOT_RADIUS)
     return feet.at[:, 0:2].add(offset[None, :])
+
+
+def swing_frame(cfg: SwingConfig, roll, pitch):
+    """Orientation of the swing frame relative to the yaw frame (3, 3): the yaw frame tilted by the part of the
+    trunk's roll/pitch that the swing legs do NOT compensate, (1 - attitude_compensation) * (roll, pitch).
+
+    Why not always compensate fully: the legs are ~60 % of the Go1's mass. Feet held fixed in the yaw frame while
+    the trunk rotates in flight leave the whole lift-off angular momentum of trunk + legs to the light trunk,
+    which then spins several times faster than at lift-off (measured: a 0.5 rad/s lift-off roll rate grows to
+    ~1.7 rad/s in flight on the 0.2 m sideways jumps). Legs that move with the trunk keep the rate at its
+    lift-off value, at the price of feet that land slightly off the vertical below the hips.
+    """
+    k = 1.0 - cfg.attitude_compensation
+    return rpy_to_rot(jnp.stack([k * roll, k * pitch, jnp.zeros_like(roll)]))
 
 
 def _min_jerk(s):

@@ -101,6 +101,21 @@ def test_swing_trajectory_endpoints_and_smoothness():
     np.testing.assert_allclose((pb - pa) / h, va, atol=2e-2)
 
 
+def test_swing_frame_attitude_compensation():
+    """compensation 1: the swing frame is the yaw frame; 0: it is the trunk's roll/pitch frame (legs rigid)."""
+    from mjx_jump.robot import rpy_to_rot
+    roll, pitch = jnp.float32(0.3), jnp.float32(-0.2)
+    R_rp = rpy_to_rot(jnp.array([roll, pitch, 0.0]))  # trunk relative to the yaw frame
+    np.testing.assert_allclose(swing.swing_frame(SwingConfig(attitude_compensation=1.0), roll, pitch), np.eye(3),
+                               atol=1e-7)
+    R_s = swing.swing_frame(SwingConfig(attitude_compensation=0.0), roll, pitch)
+    np.testing.assert_allclose(R_s.T @ R_rp, np.eye(3), atol=1e-6)
+    half = swing.swing_frame(SwingConfig(attitude_compensation=0.5), roll, pitch)
+    assert 0.05 < float(jnp.arccos((jnp.trace(half.T @ R_rp) - 1) / 2)) < 0.3  # halfway, neither end
+    with pytest.raises(ConfigError, match="attitude_compensation"):
+        SwingConfig(attitude_compensation=1.5).validate()
+
+
 def test_reward_terms_on_hand_made_states():
     cfg = env_preset("residual")
     up = jnp.ones(4, bool)
