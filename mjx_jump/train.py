@@ -149,6 +149,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "env.init_yaw_range=0.5) or ars.FIELD=VALUE (ARSConfig: num_directions, top_directions, "
                         "step_size, noise_std, episodes_per_direction, normalize_observations, eval_center, "
                         "seed); values are Python literals")
+    p.add_argument("--time-limit", type=float, default=None, metavar="MINUTES",
+                   help="stop cleanly (checkpoint saved) before an iteration that would end past this many minutes "
+                        "of wall-clock time from the start (compile included); --resume continues later")
     p.add_argument("--no-progress", action="store_true", help="no tqdm progress bar (one log line per iteration)")
     return p
 
@@ -174,6 +177,8 @@ def resolve(args) -> dict:
     for name, v in (("--iterations", iterations), ("--checkpoint-every", every), ("--keep", args.keep)):
         if v < 1:
             raise ConfigError(f"{name} = {v}: must be >= 1")
+    if args.time_limit is not None and not args.time_limit > 0:
+        raise ConfigError(f"--time-limit = {args.time_limit}: must be > 0 minutes")
     return {"preset": args.preset, "size": args.size, "env_cfg": env_cfg, "env_overrides": env_overrides,
             "ars_cfg": ars_cfg, "iterations": iterations, "checkpoint_every": every, "keep": args.keep}
 
@@ -232,6 +237,7 @@ def main(argv=None) -> ars.ARSState:
           f"E={ars_cfg.episodes_per_direction}, {env.episode_steps} steps/episode, {n_params} params, "
           f"{len(jax.devices())} device(s); iterations {start} -> {run['iterations']}; out {out}", flush=True)
     t0 = time.perf_counter()
+    deadline = None if args.time_limit is None else t0 + 60.0 * args.time_limit
     step = it_fn.lower(state).compile()
     print(f"[train] compiled in {time.perf_counter() - t0:.1f} s", flush=True)
 
@@ -250,8 +256,13 @@ def main(argv=None) -> ars.ARSState:
     try:
         with open(csv_path, "a", newline="") as f:
             w = csv.DictWriter(f, CSV_FIELDS)
+            dt = 0.0
             for _ in bar:
                 t = time.perf_counter()
+                if deadline is not None and t + dt > deadline:
+                    print(f"[train] --time-limit {args.time_limit} min reached after iteration "
+                          f"{int(state.iteration)}; --resume continues", flush=True)
+                    break
                 state, m = step(state)
                 m = {k: float(v) for k, v in jax.device_get(m).items()}
                 dt = time.perf_counter() - t

@@ -26,8 +26,17 @@ def runs(tmp_path_factory):
     a, b = str(d / "a"), str(d / "b")
     first = train.main(TINY + ["--out", a, "--iterations", "2"])
     resumed = train.main(TINY + ["--out", a, "--iterations", "3", "--resume"])
-    straight = train.main(TINY + ["--out", b, "--iterations", "3"])
-    return {"a": a, "b": b, "first": first, "resumed": resumed, "straight": straight}
+    straight = train.main(TINY + ["--out", b, "--iterations", "3", "--time-limit", "600"])
+    # a deadline already past once compiled: stops before the first iteration, checkpoint at 0, resumable
+    stopped = train.main(TINY + ["--out", str(d / "c"), "--iterations", "3", "--time-limit", "1e-6"])
+    return {"a": a, "b": b, "c": str(d / "c"), "first": first, "resumed": resumed, "straight": straight,
+            "stopped": stopped}
+
+
+def test_time_limit_stops_cleanly(runs):
+    assert int(runs["stopped"].iteration) == 0
+    m = checkpoint.make_manager(os.path.join(runs["c"], "checkpoints"), every=1, keep=2)
+    assert m.all_steps() == [0]
 
 
 def test_writes_logs_config_checkpoints(runs):
@@ -77,6 +86,12 @@ def test_bad_set_names_the_field(tmp_path, capsys, item, field):
     with pytest.raises(SystemExit) as e:
         train.main(["--out", str(tmp_path / "x"), "--set", item])
     assert e.value.code == 2 and field in capsys.readouterr().err
+
+
+def test_bad_time_limit(tmp_path, capsys):
+    with pytest.raises(SystemExit):
+        train.main(["--out", str(tmp_path / "x"), "--time-limit", "0"])
+    assert "--time-limit = 0.0: must be > 0" in capsys.readouterr().err
 
 
 def test_controller_only_refused(tmp_path, capsys):
