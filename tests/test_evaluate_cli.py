@@ -1,0 +1,192 @@
+"""Success-rate evaluation (python -m mjx_jump.evaluate): validation, a tiny real run, chunking invariance, and a
+checkpoint whose policy outputs exactly 0 (zero-initialised output layer) reproducing the controller alone.
+
+One compiled episode function (one in-place jump, 750 steps, batch 2) is shared by the CLI runs; the chunking test
+adds a second (batch 1)."""
+import json
+import os
+import subprocess
+import sys
+
+import jax
+import numpy as np
+import pytest
+
+from mjx_jump import ars, checkpoint, evaluate, policy
+from mjx_jump.config import ConfigError, env_preset
+from mjx_jump.env import JumpEnv
+from mjx_jump.train import _jsonable
+
+# 3 trials in chunks of 2: the second chunk is padded.
+TINY = ["--tasks", "in_place", "--trials", "3", "--jumps-per-trial", "1", "--batch", "2", "--quiet"]
+
+
+@pytest.fixture(scope="module")
+def ctrl(tmp_path_factory):
+    out = str(tmp_path_factory.mktemp("eval") / "ctrl")
+    return out, evaluate.main(TINY + ["--out", out])
+
+
+@pytest.fixture(scope="module")
+def run_dir(tmp_path_factory):
+    """A run directory as python -m mjx_jump.train writes it: checkpoints/<iteration> with the run's config. The
+    policy's hidden layer is random and the normaliser has statistics, but the output layer is zero (as at init),
+    so its actions are exactly those of the controller alone."""
+    d = str(tmp_path_factory.mktemp("run"))
+    env_cfg = env_preset("residual", tasks=((0.0, 0.0, 0.0),))
+    ars_cfg = ars.ARS_PRESETS["cpu"]
+    obs, act = 29, 6
+    compat = {"preset": "residual", "env": _jsonable(env_cfg), "ars": _jsonable(ars_cfg), "obs_size": obs,
+              "act_size": act, "hidden": policy.HIDDEN, "param_count": policy.param_count(obs, act)}
+    params = policy.init_params(jax.random.PRNGKey(3), obs, act)
+    state = ars.init_state(ars_cfg, params, obs)
+    stats = policy.batch_stats(jax.random.normal(jax.random.PRNGKey(4), (50, obs)) * 2.0 + 0.5)
+    state = state.replace(normalizer=policy.update(state.normalizer, stats), iteration=state.iteration + 4)
+    mngr = checkpoint.make_manager(os.path.join(d, "checkpoints"), every=2, keep=3)
+    assert checkpoint.save(mngr, state, compat)
+    return d
+
+
+def _read(*parts):
+    with open(os.path.join(*parts)) as f:
+        return f.read()
+
+
+def _err(capsys, argv):
+    with pytest.raises(SystemExit) as e:
+        evaluate.main(argv)
+    assert e.value.code == 2
+    return capsys.readouterr().err
+
+
+def test_help():
+    r = subprocess.run([sys.executable, "-m", "mjx_jump.evaluate", "--help"], capture_output=True, text=True,
+                       timeout=120, check=False)
+    assert r.returncode == 0
+    for s in ("--checkpoint", "--step", "--tasks", "--trials", "--jumps-per-trial", "--seed", "--batch", "--out",
+              "--set", "--controller-only", "--compare-controller", "jump_turn", "early termination"):
+        assert s in r.stdout
+
+
+@pytest.mark.parametrize("argv, needles", [
+    (["--tasks", "sideways"], ["--tasks", "'sideways'", "forward", "jump_turn", "dx,dy,dyaw"]),
+    (["--tasks", "1,2"], ["--tasks", "'1,2'", "dx,dy,dyaw"]),
+    (["--tasks", "forward", "a,b,c"], ["'a,b,c'"]),
+    (["--tasks", "5,0,0"], ["'5,0,0'", "[-2, 2]"]),
+    (["--trials", "0"], ["--trials 0", ">= 1"]),
+    (["--jumps-per-trial", "0"], ["--jumps-per-trial 0", "[1, 50]"]),
+    (["--batch", "0"], ["--batch 0"]),
+    (["--checkpoint", "/nonexistent/run"], ["--checkpoint", "/nonexistent/run", "no such directory"]),
+    (["--step", "3"], ["--step needs --checkpoint"]),
+    (["--preset", "bogus"], ["--preset 'bogus'", "controller_only"]),
+    (["--preset", "policy_only"], ["'policy_only'", "without --checkpoint"]),
+    (["--set", "env.nope=1"], ["nope", "fields are"]),
+    (["--set", "env.init_height=5"], ["init_height", "allowed range"]),
+    (["--set", "env.tasks=((0,0,0),)"], ["--tasks", "--jumps-per-trial"]),
+    (["--set", "ars.seed=1"], ["env.FIELD=VALUE"]),
+])
+def test_validation_names_flag_and_allowed(capsys, tmp_path, argv, needles):
+    err = _err(capsys, argv + ["--out", str(tmp_path / "x")])
+    for s in needles:
+        assert s in err, (s, err)
+    assert not os.path.exists(tmp_path / "x")
+
+
+def test_task_parsing():
+    assert evaluate.parse_task("forward") == ("forward", (1.0, 0.0, 0.0))
+    assert evaluate.parse_task("(-0.3, 0, 0.5)")[1] == (-0.3, 0.0, 0.5)
+    assert evaluate.resolve_tasks({"turn": (0, 0, 1)}) == {"turn": (0.0, 0.0, 1.0)}
+    assert list(evaluate.resolve_tasks(evaluate.DEFAULT_TASKS)) == ["forward", "backward", "left", "right",
+                                                                     "jump_turn"]
+    with pytest.raises(ConfigError, match="allowed"):
+        evaluate.parse_task("nan,0,0")
+
+
+def test_env_config_round_trips_through_json():
+    cfg = env_preset("policy_only", **{"gait.swing": 0.4, "tasks": ((0.3, 0.0, 0.1),), "stack.wbc.qp_iterations": 7})
+    back = evaluate.env_config_from_json(json.loads(json.dumps(_jsonable(cfg))))
+    assert back == cfg
+    with pytest.raises(ConfigError, match="unknown fields"):
+        evaluate.env_config_from_json({"gait": {"stance": 0.5, "bogus": 1}})
+
+
+def test_task_stats_definitions():
+    # 3 trials of 2 jumps: all fine; falls during jump 1 (before its touch-down); falls in the final stance.
+    raw = {"done": np.array([0.0, 1.0, 1.0]), "jump_completed": np.array([[1.0, 1.0], [1.0, 0.0], [1.0, 1.0]]),
+           "landing_error": np.array([[0.1, 0.2], [0.3, np.nan], [0.5, 0.6]]), "apex": np.full((3, 2), 0.5),
+           "flight_time": np.full((3, 2), 0.35), "yaw_change": np.zeros((3, 2)), "return": np.ones(3),
+           "term_reason": np.array([0, 2, 3]), "term_step": np.array([-1, 900, 1400])}
+    s = evaluate.task_stats(raw, (0.0, 0.0, 0.0))
+    assert s["trial_success_rate"] == pytest.approx(1 / 3)
+    assert (s["jumps_attempted"], s["jumps_succeeded"]) == (6, 4) and s["jump_success_rate"] == pytest.approx(4 / 6)
+    assert s["landing_error_m"]["mean"] == pytest.approx((0.1 + 0.2 + 0.3 + 0.5) / 4)
+    assert s["terminations"] == {"height": 0, "upright": 1, "body_contact": 1, "nonfinite": 0}
+    assert s["per_trial"]["jumps_succeeded"] == [2, 1, 1] and s["per_trial"]["success"] == [True, False, False]
+
+
+def test_controller_only_run_writes_tables(ctrl):
+    out, rep = ctrl
+    saved = json.loads(_read(out, "success.json"))
+    assert saved == json.loads(json.dumps(rep))
+    for k in ("command", "date", "device", "checkpoint", "trials", "jumps_per_trial", "seed", "tasks", "columns",
+              "results", "success_definition", "env"):
+        assert k in saved
+    assert saved["columns"] == ["controller_only"] and saved["checkpoint"] is None
+    assert saved["tasks"] == {"in_place": [0.0, 0.0, 0.0]} and saved["env"]["tasks"] == [[0.0, 0.0, 0.0]]
+    r = saved["results"]["controller_only"]["in_place"]
+    assert r["trials"] == 3 and r["jumps_per_trial"] == 1
+    assert r["trial_success_rate"] == 1.0 and r["jump_success_rate"] == 1.0  # the controller's in-place jump
+    assert 0.25 < r["flight_time_s"]["mean"] < 0.5 and r["apex_height_m"]["mean"] > 0.35
+    assert r["landing_error_m"]["mean"] < 0.15
+    md = _read(out, "success.md")
+    assert "python -m mjx_jump.evaluate --tasks in_place" in md and "| Controller Only |" in md
+    assert "| in_place | 0, 0, 0 | 100% (100.0%) |" in md
+
+
+def test_results_do_not_depend_on_chunking(ctrl, tmp_path):
+    """At one chunk width (2), a trial's result does not depend on its chunk or position: two copies of the task
+    over 3 trials put trial 0 of the copy in the second chunk's second slot, and everything matches the 1-task run."""
+    _, rep = ctrl
+    two = evaluate.main(TINY[:2] + ["0,0,0"] + TINY[2:] + ["--out", str(tmp_path / "two")])["results"]
+    ref = rep["results"]["controller_only"]["in_place"]
+    assert two["controller_only"]["in_place"] == ref
+    assert {**two["controller_only"]["0,0,0"], "task": None} == {**ref, "task": None}
+
+
+def test_batch_1_matches_batch_2(ctrl):
+    """Width 1 vs width 2: the same outcomes per trial; continuous metrics agree to float rounding amplified by
+    the contact dynamics (see evaluate.run_trials)."""
+    _, rep = ctrl
+    env = JumpEnv(evaluate.trial_env_config(env_preset("controller_only"), 1))
+    one = evaluate.success_table(env, None, None, ["in_place"], trials=3, seed=0, batch=1)["in_place"]
+    two = rep["results"]["controller_only"]["in_place"]
+    assert one["per_trial"] == two["per_trial"]
+    for k in ("trial_success_rate", "jump_success_rate", "jumps_attempted", "jumps_succeeded", "terminations"):
+        assert one[k] == two[k]
+    for k, tol in (("landing_error_m", 5e-3), ("apex_height_m", 1e-3), ("flight_time_s", 5e-3),
+                   ("yaw_change_rad", 0.05)):
+        assert one[k]["mean"] == pytest.approx(two[k]["mean"], abs=tol)
+
+
+def test_zero_output_checkpoint_equals_controller(ctrl, run_dir):
+    _, rep = ctrl
+    ck = evaluate.main(TINY + ["--checkpoint", run_dir])  # default --out: <run>/eval/step_<K>
+    assert ck["columns"] == ["controller+policy", "controller_only"]
+    assert ck["checkpoint"]["step"] == 4 and ck["checkpoint"]["preset"] == "residual"
+    assert os.path.isfile(os.path.join(run_dir, "eval", "step_4", "success.json"))
+    assert "| Controller + Policy | Controller Only |" in _read(run_dir, "eval", "step_4", "success.md")
+    for col in ck["columns"]:
+        assert ck["results"][col] == rep["results"]["controller_only"]
+    only = evaluate.main(TINY + ["--checkpoint", os.path.join(run_dir, "checkpoints"), "--step", "4",
+                                 "--no-compare-controller", "--out", os.path.join(run_dir, "e2")])
+    assert only["columns"] == ["controller+policy"]
+
+
+def test_checkpoint_validation(capsys, run_dir, tmp_path):
+    err = _err(capsys, TINY + ["--checkpoint", run_dir, "--preset", "e2e"])
+    assert "--checkpoint" in err and "6 actions" in err and "--preset 'e2e'" in err and "12" in err
+    err = _err(capsys, TINY + ["--checkpoint", run_dir, "--step", "7"])
+    assert "--step 7" in err and "[4]" in err
+    os.makedirs(tmp_path / "empty" / "checkpoints")
+    err = _err(capsys, TINY + ["--checkpoint", str(tmp_path / "empty")])
+    assert "no checkpoints" in err
