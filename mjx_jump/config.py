@@ -138,6 +138,76 @@ class WBCConfig:
         return self
 
 
+def _check_range(cls_name: str, name: str, value: Any, lo: float, hi: float) -> None:
+    """None (off) or a (low, high) pair with lo <= low <= high <= hi."""
+    if value is None:
+        return
+    _check_len(cls_name, name, value, 2)
+    _check(cls_name, name, value, lo, hi)
+    if value[0] > value[1]:
+        raise ConfigError(f"{cls_name}.{name} = {value!r}: low must not exceed high")
+
+
+@dataclasses.dataclass(frozen=True)
+class RandomizationConfig:
+    """Domain randomisation, sampled per env and per episode (mjx_jump.randomize); every factor off by default.
+
+    Ranges are (low, high) for a uniform draw, None = off. The whole-body controller keeps reading the mass matrix
+    of the simulated (randomised) body; the acceleration controller and the WBC's force distribution use the
+    nominal total mass; the estimator and the controllers see the noisy sensors, rewards and terminations the truth.
+    """
+
+    friction: tuple[float, float] | None = None  # foot-floor sliding friction coefficient, e.g. (0.4, 1.0)
+    mass_scale: tuple[float, float] | None = None  # factor on each link's mass and inertia (one per link)
+    com_shift: float = 0.0  # trunk centre of mass moved by uniform [-c, c] per axis, m
+    motor_strength: tuple[float, float] | None = None  # factor on each motor's torque (one per motor)
+    kp_scale: tuple[float, float] | None = None  # factor on all position gains (one per episode)
+    kd_scale: tuple[float, float] | None = None  # factor on all velocity gains (one per episode)
+    latency: tuple[float, float] | None = None  # s, delay of the motor commands, rounded to control steps
+    gyro_noise: float = 0.0  # rad/s, Gaussian std per axis per step
+    accel_noise: float = 0.0  # m/s^2
+    orientation_noise: float = 0.0  # rad, small-angle tilt of the sensed orientation per axis per step
+    joint_pos_noise: float = 0.0  # rad (encoders)
+    joint_vel_noise: float = 0.0  # rad/s
+    push_velocity: float = 0.0  # m/s, largest horizontal base velocity change of a push (uniform direction)
+    push_interval: float = 1.0  # s between pushes (first at push_interval)
+
+    MAX_LATENCY = 0.02  # s
+
+    @property
+    def physics(self) -> bool:
+        return self.friction is not None or self.mass_scale is not None or self.com_shift > 0.0
+
+    @property
+    def sensors(self) -> bool:
+        return any(getattr(self, f) > 0.0 for f in ("gyro_noise", "accel_noise", "orientation_noise",
+                                                     "joint_pos_noise", "joint_vel_noise"))
+
+    @property
+    def enabled(self) -> bool:
+        return (self.physics or self.sensors or self.push_velocity > 0.0 or self.latency is not None
+                or any(getattr(self, f) is not None for f in ("motor_strength", "kp_scale", "kd_scale")))
+
+    def latency_steps(self, dt: float) -> int:
+        """Static length of the command delay line: the largest delay in control steps."""
+        return 0 if self.latency is None else int(round(self.latency[1] / dt))
+
+    def validate(self) -> "RandomizationConfig":
+        n = type(self).__name__
+        _check_range(n, "friction", self.friction, 0.05, 2.0)
+        _check_range(n, "mass_scale", self.mass_scale, 0.5, 2.0)
+        _check(n, "com_shift", self.com_shift, 0.0, 0.05)
+        _check_range(n, "motor_strength", self.motor_strength, 0.3, 1.5)
+        _check_range(n, "kp_scale", self.kp_scale, 0.3, 3.0)
+        _check_range(n, "kd_scale", self.kd_scale, 0.3, 3.0)
+        _check_range(n, "latency", self.latency, 0.0, self.MAX_LATENCY)
+        for f, hi in (("gyro_noise", 1.0), ("accel_noise", 5.0), ("orientation_noise", 0.2),
+                      ("joint_pos_noise", 0.1), ("joint_vel_noise", 5.0), ("push_velocity", 2.0)):
+            _check(n, f, getattr(self, f), 0.0, hi)
+        _check(n, "push_interval", self.push_interval, 0.01, 100.0)
+        return self
+
+
 @dataclasses.dataclass(frozen=True)
 class StackConfig:
     """Everything the 500 Hz stack (physics + estimator + WBC + motors) needs."""
@@ -146,6 +216,7 @@ class StackConfig:
     motor: MotorConfig = MotorConfig()
     estimator: EstimatorConfig = EstimatorConfig()
     wbc: WBCConfig = WBCConfig()
+    randomization: RandomizationConfig = RandomizationConfig()
 
     def validate(self) -> "StackConfig":
         for f in dataclasses.fields(self):

@@ -6,7 +6,7 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from mjx_jump import accel, gait, kinematics, swing
+from mjx_jump import accel, gait, kinematics, randomize, swing
 from mjx_jump.config import EnvConfig, env_preset
 from mjx_jump.robot import FOOT_RADIUS, quat_to_rot, rot_to_rpy
 from mjx_jump.stack import Stack, StackState, full_precision
@@ -89,7 +89,7 @@ class JumpEnv:
         yaw = jax.random.uniform(k_yaw, (), minval=-1.0, maxval=1.0) * cfg.init_yaw_range
         quat = jnp.array([jnp.cos(yaw / 2), 0.0, 0.0, jnp.sin(yaw / 2)])
         qpos = qpos.at[3:7].set(quat).at[7:].add(dq)
-        st = self.stack.init(qpos)
+        st = self.stack.init(qpos, key=jax.random.fold_in(rng, 7))  # (its own stream: nominal draws unchanged)
         nj = self.n_jumps
         start, target = _jump_target(qpos[0:3], yaw, tasks[0])
         start_est, target_est = _jump_target(st.est.position, yaw, tasks[0])
@@ -244,8 +244,14 @@ class JumpEnv:
                    "r_orientation": r_ori, "r_contact": r_contact.astype(jnp.float32),
                    "nonfinite": nonfinite.astype(jnp.float32)}
         ph_next = gait.phase(k + 1, self.dt, cfg.gait)
-        obs = self._observe(st.est.position, st.est.velocity, st.data.qpos[3:7], st.data.qvel[3:6],
-                            st.data.qpos[7:], info["jump_start_est"], info["target_est"], ph_next)
+        quat, gyro, q = st.data.qpos[3:7], st.data.qvel[3:6], st.data.qpos[7:]
+        rcfg = cfg.stack.randomization
+        if st.dr is not None and rcfg.sensors:  # the policy sees the same kind of noisy IMU and encoders
+            dr, (kn,) = randomize.next_keys(st.dr, 1)
+            st = st.replace(dr=dr)
+            quat, gyro, _, q, _ = randomize.sensor_noise(rcfg, kn, quat, gyro, jnp.zeros(3), q, jnp.zeros(12))
+        obs = self._observe(st.est.position, st.est.velocity, quat, gyro, q, info["jump_start_est"],
+                            info["target_est"], ph_next)
         obs = jnp.where(jnp.isfinite(obs), obs, 0.0)
         return State(stack=st, obs=obs, reward=reward, done=done, metrics=metrics, info=info)
 

@@ -52,23 +52,25 @@ def load_models(cfg: SimConfig = SimConfig()) -> tuple[mujoco.MjModel, mjx.Model
     return m, mjx.put_model(m)
 
 
-def motor_torque(cfg: MotorConfig, q, qd, q_des, qd_des, tau_ff):
+def motor_torque(cfg: MotorConfig, q, qd, q_des, qd_des, tau_ff, strength=1.0, kp_scale=1.0, kd_scale=1.0):
     """Impedance law tau = kp (q_des - q) + kd (qd_des - qd) + tau_ff, within torque and speed limits.
 
     Torque limits: clipped to +-TORQUE_LIMIT. Speed limits: torque that would accelerate a joint further in its
     direction of motion fades linearly from full at `speed_fade_start` x SPEED_LIMIT to zero at SPEED_LIMIT (a
     linear torque-speed envelope, as in the motors' data sheets); braking torque is always available.
     Non-finite inputs give zero torque for that joint (documented safe output: the motor goes limp).
+    Domain randomisation: gains scaled by kp_scale / kd_scale; `strength` (scalar or (12,)) scales the motor's
+    whole torque-speed envelope (a weaker motor reaches less torque everywhere).
     """
-    kp = jnp.tile(jnp.asarray(cfg.kp), N_LEGS)
-    kd = jnp.tile(jnp.asarray(cfg.kd), N_LEGS)
+    kp = jnp.tile(jnp.asarray(cfg.kp), N_LEGS) * kp_scale
+    kd = jnp.tile(jnp.asarray(cfg.kd), N_LEGS) * kd_scale
     tau = kp * (q_des - q) + kd * (qd_des - qd) + tau_ff
     lim = jnp.asarray(TORQUE_LIMIT)
     tau = jnp.clip(tau, -lim, lim)
     vmax = jnp.asarray(SPEED_LIMIT)
     fade = jnp.clip((vmax - jnp.abs(qd)) / (vmax * (1.0 - cfg.speed_fade_start)), 0.0, 1.0)
     same_dir = tau * qd > 0.0
-    tau = jnp.where(same_dir, tau * fade, tau)
+    tau = jnp.where(same_dir, tau * fade, tau) * strength
     return jnp.where(jnp.isfinite(tau), tau, 0.0)
 
 

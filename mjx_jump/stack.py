@@ -11,7 +11,7 @@ from flax import struct
 from mujoco import mjx
 from mujoco.mjx._src import support as _support
 
-from mjx_jump import estimator, kinematics, physics, robot
+from mjx_jump import estimator, kinematics, physics, randomize, robot
 from mjx_jump.config import StackConfig
 from mjx_jump.wbc import BodyCommand, RobotView, WBCOutput, wbc
 
@@ -32,6 +32,8 @@ class StackState:
     data: mjx.Data  # physics state (after the last advance)
     est: estimator.EstimatorState
     step: jax.Array  # () int32 control steps taken
+    dr: randomize.DomainSample | None = None  # this episode's randomisation (None unless configured)
+    cmd_delay: jax.Array | None = None  # (L + 1, 36) recent motor commands (q_des, qd_des, tau_ff), newest first
 
 
 @struct.dataclass
@@ -42,6 +44,8 @@ class Sensed:
     est: estimator.EstimatorState
     view: RobotView
     step: jax.Array
+    dr: randomize.DomainSample | None = None
+    cmd_delay: jax.Array | None = None
 
 
 @struct.dataclass
@@ -81,6 +85,18 @@ class Stack:
         self.s_quat = _sensor_slice(m, "orientation")
         self.ground = robot.GroundCheck.from_model(m)
         self.foot_geoms = robot.foot_geom_ids(m)
+        self.delay_steps = cfg.randomization.latency_steps(self.dt)
+
+    def model(self, dr) -> mjx.Model:
+        """The MJX model of an episode: the nominal one, or with this episode's randomised physics."""
+        if dr is None or not self.cfg.randomization.physics:
+            return self.mjx_model
+        return randomize.apply_model(self.cfg.randomization, self.mjx_model, dr)
+
+    def sample_domain(self, key) -> randomize.DomainSample:
+        """One episode's randomisation draw (nominal values for the factors that are off)."""
+        return randomize.sample(self.cfg.randomization, key, self.mj_model.nbody, self.cfg.sim.floor_friction,
+                                self.dt)
 
     # ------------------------------------------------------------------ reset
     def stand_qpos(self, height: float = robot.STAND_HEIGHT) -> np.ndarray:
@@ -90,28 +106,42 @@ class Stack:
         return robot.stand_qpos(height, q)
 
     @full_precision
-    def init(self, qpos, qvel=None) -> StackState:
-        """State at a given configuration; the estimator starts at the true base position and zero velocity."""
-        m = self.mjx_model
+    def init(self, qpos, qvel=None, key=None) -> StackState:
+        """State at a given configuration; the estimator starts at the true base position and zero velocity.
+
+        With randomisation configured, `key` draws the episode's DomainSample (default key: PRNGKey(0))."""
+        rcfg = self.cfg.randomization
+        dr = None
+        if rcfg.enabled:
+            dr = self.sample_domain(jax.random.PRNGKey(0) if key is None else key)
+        m = self.model(dr)
         d = mjx.make_data(m)
         qpos = jnp.asarray(qpos, d.qpos.dtype)
         qvel = jnp.zeros_like(d.qvel) if qvel is None else jnp.asarray(qvel, d.qvel.dtype)
         d = d.replace(qpos=qpos, qvel=qvel)
         d = mjx.forward(m, d)  # fills the accelerometer for the first filter step
         est = estimator.init(qpos[0:3], qpos[3:7], qpos[7:], self.cfg.estimator)
-        return StackState(data=d, est=est, step=jnp.zeros((), jnp.int32))
+        delay = None
+        if self.delay_steps > 0:  # the delay line starts full of 'hold this pose' commands
+            hold = jnp.concatenate([qpos[7:], jnp.zeros(24, qpos.dtype)])
+            delay = jnp.tile(hold[None, :], (self.delay_steps + 1, 1))
+        return StackState(data=d, est=est, step=jnp.zeros((), jnp.int32), dr=dr, cmd_delay=delay)
 
     # ------------------------------------------------------------------ step
     @full_precision
     def sense(self, state: StackState, contact) -> Sensed:
         """Sense the current state (one forward pass) and update the Kalman filter. contact: (4,) trusted legs."""
         cfg = self.cfg
-        m = self.mjx_model
+        dr = state.dr
+        m = self.model(dr)
         d = physics.sense(m, state.data)
         sd = d.sensordata
         quat, gyro = sd[self.s_quat], sd[self.s_gyro]
         accel = sd[self.s_acc]  # from the previous advance (sensor_acc is not recomputed by sense)
         q, qd = d.qpos[7:], d.qvel[6:]
+        if dr is not None and cfg.randomization.sensors:
+            dr, (k,) = randomize.next_keys(dr, 1)
+            quat, gyro, accel, q, qd = randomize.sensor_noise(cfg.randomization, k, quat, gyro, accel, q, qd)
         contact = jnp.asarray(contact, q.dtype)
         est = estimator.update(state.est, cfg.estimator, self.dt, quat, gyro, accel, q, qd, contact)
         if cfg.estimator.use_ground_truth:
@@ -120,7 +150,7 @@ class Stack:
             base_pos, base_vel = est.position, est.velocity
         view = RobotView(base_pos=base_pos, base_vel=base_vel, base_quat=quat, gyro=gyro, q=q, qd=qd,
                          mass_matrix=_support.full_m(m, d), bias=d.qfrc_bias - d.qfrc_passive)
-        return Sensed(data=d, est=est, view=view, step=state.step)
+        return Sensed(data=d, est=est, view=view, step=state.step, dr=dr, cmd_delay=state.cmd_delay)
 
     @full_precision
     def act(self, sensed: Sensed, cmd: BodyCommand, foot_pos_des, foot_vel_des, contact):
@@ -129,15 +159,30 @@ class Stack:
         view = sensed.view
         contact = jnp.asarray(contact, view.q.dtype)
         out = wbc(cfg.wbc, view, cmd, foot_pos_des, foot_vel_des, contact)
-        tau = robot.motor_torque(cfg.motor, view.q, view.qd, out.q_des, out.qd_des, out.tau_ff)
-        return self._advance(sensed, tau, out)
+        return self._motors(sensed, cfg.motor, out.q_des, out.qd_des, out.tau_ff, out)
+
+    def _motors(self, sensed: Sensed, motor_cfg, q_des, qd_des, tau_ff, out):
+        """Motor impedance loop (on the motors' own, noise-free encoders), through the command delay line and the
+        episode's motor strength and gains when randomised; then physics."""
+        d, dr = sensed.data, sensed.dr
+        delay = sensed.cmd_delay
+        if delay is not None:
+            delay = jnp.concatenate([jnp.concatenate([q_des, qd_des, tau_ff])[None, :], delay[:-1]], axis=0)
+            c = delay[jnp.clip(dr.latency_steps, 0, self.delay_steps)]
+            q_des, qd_des, tau_ff = c[0:12], c[12:24], c[24:36]
+        gains = {} if dr is None else {"strength": dr.strength, "kp_scale": dr.kp_scale, "kd_scale": dr.kd_scale}
+        tau = robot.motor_torque(motor_cfg, d.qpos[7:], d.qvel[6:], q_des, qd_des, tau_ff, **gains)
+        return self._advance(sensed.replace(cmd_delay=delay), tau, out)
 
     def _advance(self, sensed: Sensed, tau, out):
-        d, est = sensed.data, sensed.est
+        d, est, dr = sensed.data, sensed.est, sensed.dr
         # Poses from this step's sense (before integration), for contact and ground checks.
         foot_z = d.geom_xpos[self.foot_geoms, 2]
         clearance = jnp.min(self.ground.clearance(d.geom_xpos, d.geom_xmat))
-        d = physics.advance(self.mjx_model, d, tau)
+        d = physics.advance(self.model(dr), d, tau)
+        if dr is not None and self.cfg.randomization.push_velocity > 0.0:
+            dr, (k,) = randomize.next_keys(dr, 1)
+            d = d.replace(qvel=randomize.push(self.cfg.randomization, k, d.qvel, sensed.step, self.dt))
 
         finite = jnp.all(jnp.isfinite(d.qpos)) & jnp.all(jnp.isfinite(d.qvel))
         R = robot.quat_to_rot(d.qpos[3:7])
@@ -145,14 +190,13 @@ class Stack:
             wbc=out, tau=tau, true_pos=d.qpos[0:3], true_vel=d.qvel[0:3], true_rpy=robot.rot_to_rpy(R),
             true_ang_vel=d.qvel[3:6], est_pos=est.position, est_vel=est.velocity,
             foot_contact=foot_z < robot.FOOT_RADIUS + 2e-3, body_clearance=clearance, finite=finite)
-        return StackState(data=d, est=est, step=sensed.step + 1), info
+        return StackState(data=d, est=est, step=sensed.step + 1, dr=dr, cmd_delay=sensed.cmd_delay), info
 
     @full_precision
     def act_joint_targets(self, sensed: Sensed, q_des, motor_cfg=None):
         """Motors' PD loop toward joint targets (no feed-forward, no WBC) and physics: the end-to-end baseline."""
-        v = sensed.view
-        tau = robot.motor_torque(motor_cfg or self.cfg.motor, v.q, v.qd, q_des, jnp.zeros(12), jnp.zeros(12))
-        return self._advance(sensed, tau, None)
+        z = jnp.zeros(12, sensed.view.q.dtype)
+        return self._motors(sensed, motor_cfg or self.cfg.motor, jnp.asarray(q_des, z.dtype), z, z, None)
 
     @full_precision
     def step(self, state: StackState, cmd: BodyCommand, foot_pos_des, foot_vel_des, contact):
