@@ -1,6 +1,7 @@
 """Orbax checkpoints of ARS training state (params, normaliser, RNG, iteration, config), atomic, last-M kept."""
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 
@@ -14,6 +15,12 @@ from mjx_jump.ars import ARSState
 
 class CheckpointMismatch(ValueError):
     """The checkpoint was written by a run with another configuration; nothing was restored or overwritten."""
+
+
+class CheckpointCorrupt(RuntimeError):
+    """A checkpoint directory is unreadable or its arrays fail their checksum; nothing was restored or
+    overwritten. Policy: refuse (never fall back silently); the message names the directory, the earlier
+    checkpoints, and how to resume from the previous one (move the broken one aside)."""
 
 
 def make_manager(directory: str, every: int = 10, keep: int = 3) -> ocp.CheckpointManager:
@@ -45,6 +52,16 @@ def _signature(state: ARSState, config: dict) -> dict:
     return json.loads(json.dumps({"config": config, "state_shapes": shapes}))
 
 
+def _digest(tree: dict) -> str:
+    """SHA-256 over every leaf's path, dtype, shape and bytes (stored with the checkpoint, checked on restore)."""
+    h = hashlib.sha256()
+    for p, x in jax.tree_util.tree_leaves_with_path(tree):
+        x = np.ascontiguousarray(np.asarray(x))
+        h.update(f"{jax.tree_util.keystr(p)}|{x.dtype}|{x.shape}|".encode())
+        h.update(x.tobytes())
+    return h.hexdigest()
+
+
 def _diff(saved, now, prefix="") -> list[str]:
     if isinstance(saved, dict) and isinstance(now, dict):
         out = []
@@ -67,8 +84,9 @@ def save(mngr: ocp.CheckpointManager, state: ARSState, config: dict, force: bool
     if step in mngr.all_steps():
         return False
     tree = jax.tree.map(np.asarray, _to_tree(state))
+    meta = {**_signature(state, config), "state_sha256": _digest(tree)}
     saved = mngr.save(step, args=ocp.args.Composite(state=ocp.args.StandardSave(tree),
-                                                    config=ocp.args.JsonSave(_signature(state, config))),
+                                                    config=ocp.args.JsonSave(meta)),
                       force=force)
     mngr.wait_until_finished()
     return bool(saved)
@@ -78,26 +96,54 @@ def latest_step(mngr: ocp.CheckpointManager) -> int | None:
     return mngr.latest_step()
 
 
-def saved_config(mngr: ocp.CheckpointManager, step: int | None = None) -> dict:
-    """The config stored with checkpoint `step` (default: the latest)."""
+def _corrupt(mngr: ocp.CheckpointManager, step: int, why: str) -> CheckpointCorrupt:
+    d = os.path.join(str(mngr.directory), str(step))
+    earlier = [s for s in mngr.all_steps() if s < step]
+    hint = (f"to resume from the previous checkpoint (iteration {earlier[-1]}), move the broken one aside: "
+            f"mv {d} {d}.corrupt" if earlier else "there is no earlier checkpoint: start a new --out")
+    return CheckpointCorrupt(f"checkpoint {d} is corrupt or unreadable ({why}); nothing was restored or "
+                             f"overwritten. Earlier checkpoints: {earlier or 'none'}; {hint}")
+
+
+def _read_meta(mngr: ocp.CheckpointManager, step: int | None) -> tuple[int, dict]:
     step = mngr.latest_step() if step is None else step
     if step is None:
         raise FileNotFoundError(f"no checkpoint in {mngr.directory}")
-    return mngr.restore(step, args=ocp.args.Composite(config=ocp.args.JsonRestore()))["config"]["config"]
+    if step not in mngr.all_steps():
+        raise FileNotFoundError(f"no checkpoint {step} in {mngr.directory} (there are {mngr.all_steps()})")
+    try:
+        meta = mngr.restore(step, args=ocp.args.Composite(config=ocp.args.JsonRestore()))["config"]
+        if not (isinstance(meta, dict) and isinstance(meta.get("config"), dict) and "state_shapes" in meta):
+            raise ValueError("its config item lacks 'config' / 'state_shapes'")
+    except Exception as e:  # orbax / tensorstore / json raise many types; all mean the same here
+        raise _corrupt(mngr, step, f"config: {type(e).__name__}: {str(e)[:300]}") from e
+    return step, meta
+
+
+def saved_config(mngr: ocp.CheckpointManager, step: int | None = None) -> dict:
+    """The config stored with checkpoint `step` (default: the latest)."""
+    return _read_meta(mngr, step)[1]["config"]
 
 
 def restore(mngr: ocp.CheckpointManager, like: ARSState, config: dict, step: int | None = None) -> ARSState:
     """Restore checkpoint `step` (default: the latest) into the structure of `like`, after checking that it was
     saved with the same `config` and state shapes; raises CheckpointMismatch (naming every differing field)
-    otherwise. Reads only."""
-    step = mngr.latest_step() if step is None else step
-    if step is None:
-        raise FileNotFoundError(f"no checkpoint in {mngr.directory}")
-    saved = mngr.restore(step, args=ocp.args.Composite(config=ocp.args.JsonRestore()))["config"]
+    otherwise, and CheckpointCorrupt if the checkpoint cannot be read or its arrays fail the SHA-256 stored
+    with them (checkpoints written before the checksum existed are read unchecked). Reads only. Incomplete
+    saves (orbax's `<step>.orbax-checkpoint-tmp*` directories, left by a kill mid-save) are not checkpoints:
+    the latest complete one is used, and orbax replaces the temporary directory when that step is saved again."""
+    step, saved = _read_meta(mngr, step)
+    digest = saved.pop("state_sha256", None)
     diffs = _diff(saved, _signature(like, config))
     if diffs:
         raise CheckpointMismatch(f"checkpoint {mngr.directory}/{step} was written with another configuration "
                                  f"(nothing restored or overwritten):\n  " + "\n  ".join(diffs))
     target = jax.tree.map(np.asarray, _to_tree(like))
-    out = mngr.restore(step, args=ocp.args.Composite(state=ocp.args.StandardRestore(target)))["state"]
-    return _from_tree(jax.tree.map(lambda x, t: jax.numpy.asarray(np.asarray(x, t.dtype)), out, target))
+    try:
+        out = mngr.restore(step, args=ocp.args.Composite(state=ocp.args.StandardRestore(target)))["state"]
+        out = jax.tree.map(lambda x, t: np.asarray(x, t.dtype), out, target)
+    except Exception as e:
+        raise _corrupt(mngr, step, f"state: {type(e).__name__}: {str(e)[:300]}") from e
+    if digest is not None and _digest(out) != digest:
+        raise _corrupt(mngr, step, "state arrays do not match the SHA-256 saved with them")
+    return _from_tree(jax.tree.map(jax.numpy.asarray, out))

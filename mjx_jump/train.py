@@ -184,10 +184,31 @@ def resolve(args) -> dict:
 
 
 def _read_csv(path: str, upto: int) -> list[dict]:
+    """Rows of iterations 1..`upto` (the restored checkpoint) of an earlier progress.csv, one per iteration (the
+    last written wins); rows past it, and a torn last line left by a kill mid-write, are dropped."""
     if not os.path.exists(path):
         return []
+    rows = {}
     with open(path, newline="") as f:
-        return [r for r in csv.DictReader(f) if int(r["iteration"]) <= upto]
+        for r in csv.DictReader(f):
+            if None in r or None in r.values() or not r["iteration"].isdigit():
+                continue
+            if 1 <= int(r["iteration"]) <= upto:
+                rows[int(r["iteration"])] = r
+    return [rows[i] for i in sorted(rows)]
+
+
+def _write_csv_atomic(path: str, rows: list[dict]):
+    """Header + `rows`, written to a temporary file and renamed over `path` (a kill leaves old or new, never
+    a truncated log)."""
+    tmp = path + ".tmp"
+    with open(tmp, "w", newline="") as f:
+        w = csv.DictWriter(f, CSV_FIELDS, extrasaction="ignore")
+        w.writeheader()
+        w.writerows(rows)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
 
 
 def main(argv=None) -> ars.ARSState:
@@ -222,6 +243,8 @@ def main(argv=None) -> ars.ARSState:
         except checkpoint.CheckpointMismatch as e:
             sys.exit(f"error: {e}\n(pass the same --preset/--size/--seed/--set as the original run; see "
                      f"{os.path.join(out, 'config.json')})")
+        except checkpoint.CheckpointCorrupt as e:
+            sys.exit(f"error: {e}")
     start = int(state.iteration)
 
     info = {**compat, "size": run["size"], "seed": ars_cfg.seed, "iterations": run["iterations"],
@@ -245,11 +268,7 @@ def main(argv=None) -> ars.ARSState:
     from tqdm import tqdm
 
     csv_path = os.path.join(out, "progress.csv")
-    rows = _read_csv(csv_path, start) if start else []
-    with open(csv_path, "w", newline="") as f:  # rewritten: rows past the restored iteration are dropped
-        w = csv.DictWriter(f, CSV_FIELDS)
-        w.writeheader()
-        w.writerows(rows)
+    _write_csv_atomic(csv_path, _read_csv(csv_path, start) if start else [])  # rows past the checkpoint go
     writer = SummaryWriter(os.path.join(out, "tb"), purge_step=start + 1 if start else None)
     bar = tqdm(range(start, run["iterations"]), initial=start, total=run["iterations"], desc="ARS",
                disable=args.no_progress, dynamic_ncols=True)

@@ -63,3 +63,102 @@ def test_every_k_and_keep_last_m(tmp_path):
     assert int(checkpoint.restore(m, make_state(0), CONFIG, step=6).iteration) == 6
     with pytest.raises(FileNotFoundError):
         checkpoint.restore(checkpoint.make_manager(str(tmp_path / "empty")), make_state(0), CONFIG)
+
+
+@pytest.mark.parametrize("change, field", [
+    (lambda c: {**c, "preset": "e2e"}, "preset: checkpoint has 'residual', now 'e2e'"),
+    (lambda c: {**c, "obs_size": 4}, "obs_size: checkpoint has 3, now 4"),
+    (lambda c: {**c, "param_count": 51}, "param_count: checkpoint has 50, now 51"),
+    (lambda c: {**c, "ars": {**c["ars"], "top_directions": 1}}, "ars.top_directions"),
+    (lambda c: {**c, "tasks": [[0.3, 0.0, 0.0]]}, "tasks: checkpoint has"),
+    (lambda c: {**c, "hidden": 256}, "hidden: not in the checkpoint, now 256"),
+    (lambda c: {k: v for k, v in c.items() if k != "tasks"}, "tasks: checkpoint has [[0.0, 0.0, 0.0]], now absent"),
+])
+def test_every_mismatch_names_its_field(tmp_path, change, field):
+    m = checkpoint.make_manager(str(tmp_path), every=1, keep=3)
+    checkpoint.save(m, make_state(1), CONFIG)
+    before = _tree_files(str(tmp_path))
+    with pytest.raises(checkpoint.CheckpointMismatch) as e:
+        checkpoint.restore(m, make_state(0), change(CONFIG))
+    assert field in str(e.value) and f"{tmp_path}/1" in str(e.value) and "nothing restored" in str(e.value)
+    assert _tree_files(str(tmp_path)) == before
+
+
+def test_other_obs_size_state_is_refused(tmp_path):
+    m = checkpoint.make_manager(str(tmp_path), every=1, keep=3)
+    checkpoint.save(m, make_state(1), CONFIG)
+    other = ars.init_state(ars.ARSConfig(num_directions=4, top_directions=2), jnp.zeros(50), 4)
+    with pytest.raises(checkpoint.CheckpointMismatch, match=r"state_shapes\.\['normalizer'\]\['mean'\]: "
+                                                            r"checkpoint has \[\[3\], 'float32'\], now \[\[4\]"):
+        checkpoint.restore(m, other, CONFIG)
+
+
+def _corrupt_files(d, pattern, mode):
+    import glob
+    files = glob.glob(os.path.join(d, pattern))
+    assert files, pattern
+    for f in files:
+        if mode == "truncate":
+            os.truncate(f, os.path.getsize(f) // 2)
+        elif mode == "garble":
+            b = bytearray(open(f, "rb").read())
+            for j in range(len(b) // 3, min(len(b), len(b) // 3 + 8)):
+                b[j] ^= 0x5A
+            open(f, "wb").write(bytes(b))
+        else:
+            os.remove(f)
+
+
+@pytest.mark.parametrize("pattern, mode", [("state/d/*", "truncate"), ("state/d/*", "garble"),
+                                           ("state/d/*", "delete"), ("state/manifest.ocdbt", "truncate"),
+                                           ("state/_METADATA", "garble"), ("config/metadata", "truncate"),
+                                           ("config/metadata", "delete")])
+def test_corrupt_checkpoint_is_refused_and_overwrites_nothing(tmp_path, pattern, mode):
+    """Refuse, never fall back silently: the error names the directory and how to resume from the previous
+    checkpoint; after moving the broken one aside (as the message says) the previous one restores."""
+    m = checkpoint.make_manager(str(tmp_path), every=1, keep=3)
+    for i in (1, 2):
+        checkpoint.save(m, make_state(i), CONFIG)
+    _corrupt_files(str(tmp_path / "2"), pattern, mode)
+    before = _tree_files(str(tmp_path))
+    m = checkpoint.make_manager(str(tmp_path), every=1, keep=3)
+    with pytest.raises(checkpoint.CheckpointCorrupt) as e:
+        checkpoint.restore(m, make_state(0), CONFIG)
+    msg = str(e.value)
+    assert f"checkpoint {tmp_path}/2 is corrupt" in msg and "nothing was restored or overwritten" in msg
+    assert f"mv {tmp_path}/2 {tmp_path}/2.corrupt" in msg and "iteration 1" in msg
+    assert _tree_files(str(tmp_path)) == before
+    os.rename(tmp_path / "2", tmp_path / "2.corrupt")
+    r = checkpoint.restore(checkpoint.make_manager(str(tmp_path), every=1, keep=3), make_state(0), CONFIG)
+    np.testing.assert_array_equal(np.asarray(r.params), np.asarray(make_state(1).params))
+
+
+def test_checksum_catches_readable_but_wrong_arrays(tmp_path):
+    """Arrays that orbax reads without error but that are not the ones saved (here: another run's state files
+    under this checkpoint's config) fail the SHA-256 stored with the checkpoint."""
+    a, b = tmp_path / "a", tmp_path / "b"
+    checkpoint.save(checkpoint.make_manager(str(a), every=1), make_state(1), CONFIG)
+    other = make_state(1).replace(params=make_state(1).params + 1.0)
+    checkpoint.save(checkpoint.make_manager(str(b), every=1), other, CONFIG)
+    import shutil
+    shutil.rmtree(a / "1" / "state")
+    shutil.copytree(b / "1" / "state", a / "1" / "state")
+    with pytest.raises(checkpoint.CheckpointCorrupt, match="SHA-256.*no earlier checkpoint: start a new --out"):
+        checkpoint.restore(checkpoint.make_manager(str(a), every=1), make_state(0), CONFIG)
+
+
+def test_incomplete_save_is_ignored(tmp_path):
+    """A kill mid-save leaves <step>.orbax-checkpoint-tmp: not a checkpoint; saving that step again replaces it."""
+    m = checkpoint.make_manager(str(tmp_path), every=1, keep=3)
+    checkpoint.save(m, make_state(1), CONFIG)
+    import shutil
+    shutil.copytree(tmp_path / "1", tmp_path / "2.orbax-checkpoint-tmp")
+    os.remove(tmp_path / "2.orbax-checkpoint-tmp" / "commit_success.txt")
+    m = checkpoint.make_manager(str(tmp_path), every=1, keep=3)
+    assert m.all_steps() == [1] and checkpoint.latest_step(m) == 1
+    assert int(checkpoint.restore(m, make_state(0), CONFIG).iteration) == 1
+    with pytest.raises(FileNotFoundError, match=r"no checkpoint 2 .*\[1\]"):
+        checkpoint.restore(m, make_state(0), CONFIG, step=2)
+    assert checkpoint.save(m, make_state(2), CONFIG)
+    assert sorted(os.listdir(tmp_path)) == ["1", "2"]
+    assert int(checkpoint.restore(m, make_state(0), CONFIG).iteration) == 2

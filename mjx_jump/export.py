@@ -1,0 +1,218 @@
+"""Versioned, self-contained policy file (`.npz`: MLP weights, observation normaliser, JSON header); NumPy loader."""
+from __future__ import annotations
+
+# The loader half of this module (load_policy, ExportedPolicy) uses only the standard library and NumPy, so a
+# copy of this one file runs an exported policy without JAX or the training code. The exporter half imports
+# mjx_jump lazily.
+#
+# File layout (format FORMAT, version VERSION), one `.npz` (np.savez, no pickles):
+#   header  uint8   UTF-8 JSON: format, version, obs_size, act_size, hidden, activation, obs_names,
+#                   action_names, normalizer {count, std_min, clip}, action {clip, scale, meaning}, env_config
+#                   (the training env's config), training (preset, seed, iteration, ars config, source, ...)
+#   w1 (D, H), b1 (H,), w2 (H, A), b2 (A,)   float32: action = tanh(z @ w1 + b1) @ w2 + b2
+#   obs_mean (D,), obs_std (D,)              float32: z = clip((obs - mean) / max(std, std_min), -clip, clip)
+#                                            (z = obs while normalizer.count == 0, as in training)
+# The action is what the env receives: unclipped; the env clips it to [-1, 1] and scales it (`residual`).
+
+import argparse
+import json
+import os
+import sys
+
+import numpy as np
+
+FORMAT = "mjx_jump.policy"
+VERSION = 1
+ARRAYS = ("w1", "b1", "w2", "b2", "obs_mean", "obs_std")
+
+_LEGS = ("FR", "FL", "RR", "RL")
+OBS_NAMES = (("rel_x", "rel_y", "height", "roll", "pitch", "yaw", "vel_x", "vel_y", "vel_z",
+              "gyro_x", "gyro_y", "gyro_z")
+             + tuple(f"foot_{leg}_{c}" for leg in _LEGS for c in "xyz")
+             + ("to_target_x", "to_target_y", "yaw_to_target", "cycle_time_left", "stance"))
+ACTION_NAMES = {"stance": ("acc_x", "acc_y", "acc_z", "yaw_acc", "roll", "pitch"),
+                "e2e": tuple(f"{leg}_{j}" for leg in _LEGS for j in ("hip", "thigh", "calf"))}
+
+
+class PolicyFormatError(ValueError):
+    """The file is not an exported policy this loader can read (format, version or contents)."""
+
+
+# ----------------------------------------------------------------------------------------------- loader
+class ExportedPolicy:
+    """A loaded policy: `policy(obs)` -> action, for obs (..., D) (any float dtype; computed in float32)."""
+
+    def __init__(self, header: dict, arrays: dict):
+        self.header = header
+        self.obs_size, self.act_size, self.hidden = header["obs_size"], header["act_size"], header["hidden"]
+        self.w1, self.b1, self.w2, self.b2 = (arrays[k] for k in ("w1", "b1", "w2", "b2"))
+        self.obs_mean, self.obs_std = arrays["obs_mean"], arrays["obs_std"]
+        norm = header["normalizer"]
+        self.normalized = norm["count"] > 0
+        self._scale = np.maximum(self.obs_std, np.float32(norm["std_min"])).astype(np.float32)
+        self._clip = np.float32(norm["clip"])
+        act = header["action"]
+        self._act_clip = np.float32(act["clip"])
+        self._act_scale = np.asarray(act["scale"], np.float32)
+
+    @property
+    def env_config(self) -> dict:
+        return self.header["env_config"]
+
+    def normalize(self, obs):
+        obs = np.asarray(obs, np.float32)
+        if obs.shape[-1:] != (self.obs_size,):
+            raise ValueError(f"observation has shape {obs.shape}; this policy takes (..., {self.obs_size}) "
+                             f"({', '.join(self.header['obs_names'])})")
+        if not self.normalized:
+            return obs
+        return np.clip((obs - self.obs_mean) / self._scale, -self._clip, self._clip)
+
+    def __call__(self, obs):
+        """Action (..., A), float32, unclipped (exactly what training fed the env)."""
+        h = np.tanh(self.normalize(obs) @ self.w1 + self.b1)
+        return (h @ self.w2 + self.b2).astype(np.float32)
+
+    def residual(self, obs):
+        """The physical command the env derives from the action: clip to +-1, times the action scale."""
+        return np.clip(self(obs), -self._act_clip, self._act_clip) * self._act_scale
+
+    def __repr__(self):
+        t = self.header.get("training", {})
+        return (f"ExportedPolicy({FORMAT} v{self.header['version']}: MLP {self.obs_size}-{self.hidden}-"
+                f"{self.act_size} {self.header['activation']}, preset {t.get('preset')!r}, "
+                f"iteration {t.get('iteration')})")
+
+
+def _require(cond, path, msg):
+    if not cond:
+        raise PolicyFormatError(f"{path}: {msg}")
+
+
+def load_policy(path: str) -> ExportedPolicy:
+    """Read and validate an exported policy file; raises PolicyFormatError naming what is wrong."""
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            files = {k: z[k] for k in z.files}
+    except (OSError, ValueError, EOFError) as e:
+        if isinstance(e, FileNotFoundError):
+            raise
+        raise PolicyFormatError(f"{path}: not a readable .npz policy file ({type(e).__name__}: {e})") from e
+    _require("header" in files, path, f"no 'header' entry: not a {FORMAT} file (entries: {sorted(files)})")
+    try:
+        header = json.loads(files.pop("header").tobytes().decode("utf-8"))
+    except (UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise PolicyFormatError(f"{path}: the header is not valid UTF-8 JSON ({e})") from e
+    _require(isinstance(header, dict) and header.get("format") == FORMAT, path,
+             f"format {header.get('format') if isinstance(header, dict) else header!r} is not {FORMAT!r}")
+    v = header.get("version")
+    _require(isinstance(v, int) and not isinstance(v, bool), path, f"version {v!r} is not an integer")
+    _require(v <= VERSION, path, f"{FORMAT} version {v} was written by a newer exporter; this loader reads "
+                                 f"versions <= {VERSION} (update export.py)")
+    _require(v >= 1, path, f"{FORMAT} version {v} does not exist (versions 1..{VERSION})")
+    for k in ("obs_size", "act_size", "hidden", "activation", "normalizer", "action", "obs_names",
+              "action_names", "env_config", "training"):
+        _require(k in header, path, f"header lacks {k!r}")
+    _require(header["activation"] == "tanh", path, f"activation {header['activation']!r}: only 'tanh' is known")
+    missing = [k for k in ARRAYS if k not in files]
+    _require(not missing, path, f"missing arrays {missing}")
+    D, H, A = header["obs_size"], header["hidden"], header["act_size"]
+    want = {"w1": (D, H), "b1": (H,), "w2": (H, A), "b2": (A,), "obs_mean": (D,), "obs_std": (D,)}
+    for k, shape in want.items():
+        x = files[k]
+        _require(x.shape == shape and x.dtype == np.float32, path,
+                 f"array {k!r} is {x.dtype}{list(x.shape)}; expected float32{list(shape)} for an MLP {D}-{H}-{A}")
+        _require(bool(np.all(np.isfinite(x))), path, f"array {k!r} has non-finite entries")
+    _require(len(header["obs_names"]) == D and len(header["action_names"]) == A, path,
+             "obs_names / action_names do not match obs_size / act_size")
+    _require(len(header["action"]["scale"]) == A, path, "action.scale does not match act_size")
+    return ExportedPolicy(header, files)
+
+
+# --------------------------------------------------------------------------------------------- exporter
+def export_policy(path: str, params, normalizer, env_cfg_dict: dict, meta: dict | None = None) -> str:
+    """Write the policy `params` (flat, as trained) with `normalizer` (policy.Normalizer) and the training env's
+    config (`train._jsonable(EnvConfig)`, as stored in checkpoints) to ONE file `path` (.npz; written to a
+    temporary name, then renamed). `meta`: training info stored under header['training'] (JSON-serialisable).
+    Returns `path`."""
+    from mjx_jump import policy  # the exporter needs the training code; the loader above does not
+
+    params = np.asarray(params, np.float32)
+    mean = np.asarray(normalizer.mean, np.float32)
+    D = mean.shape[-1]
+    A = policy.act_size_of(params.shape[-1], D)
+    H = policy.HIDDEN
+    tree = policy.unflatten(params, D, A, H)["params"]
+    arrays = {"w1": tree["Dense_0"]["kernel"], "b1": tree["Dense_0"]["bias"],
+              "w2": tree["Dense_1"]["kernel"], "b2": tree["Dense_1"]["bias"],
+              "obs_mean": mean, "obs_std": np.asarray(normalizer.std, np.float32)}
+    arrays = {k: np.ascontiguousarray(np.asarray(v, np.float32)) for k, v in arrays.items()}
+    control = env_cfg_dict.get("control", "stance")
+    if control == "e2e":
+        action = {"clip": 1.0, "scale": [float(env_cfg_dict["e2e_scale"])] * A,
+                  "meaning": "joint position offsets from the stand pose (rad) = clip(a, -1, 1) * scale"}
+    else:
+        action = {"clip": 1.0, "scale": [float(x) for x in env_cfg_dict["action_scale"]],
+                  "meaning": ("residual added to the acceleration controller's [ax, ay, az, yaw_acc, roll, "
+                              "pitch]" if env_cfg_dict.get("use_controller", True) else
+                              "stance command [ax, ay, az, yaw_acc, roll, pitch]") + " = clip(a, -1, 1) * scale"}
+    header = {"format": FORMAT, "version": VERSION, "obs_size": D, "act_size": A, "hidden": H,
+              "activation": "tanh",
+              "obs_names": list(OBS_NAMES) if D == len(OBS_NAMES) else [f"obs_{i}" for i in range(D)],
+              "action_names": list(ACTION_NAMES.get(control, ())) if len(ACTION_NAMES.get(control, ())) == A
+              else [f"action_{i}" for i in range(A)],
+              "normalizer": {"count": float(np.asarray(normalizer.count)), "std_min": policy.STD_MIN,
+                             "clip": policy.CLIP},
+              "action": action, "env_config": env_cfg_dict, "training": dict(meta or {})}
+    blob = np.frombuffer(json.dumps(header, sort_keys=True).encode("utf-8"), np.uint8)
+    path = os.fspath(path)
+    tmp = path + ".tmp.npz"
+    np.savez(tmp, header=blob, **arrays)
+    os.replace(tmp, path)
+    return path
+
+
+def export_checkpoint(run_dir: str, out: str, step: int | None = None) -> str:
+    """Export checkpoint `step` (default: the latest) of a training run (`run_dir` or its `checkpoints/`)."""
+    import jax.numpy as jnp
+
+    from mjx_jump import ars, checkpoint, policy
+
+    ck = os.path.join(run_dir, "checkpoints")
+    ck = ck if os.path.isdir(ck) else run_dir
+    if not os.path.isdir(ck):
+        raise FileNotFoundError(f"{run_dir}: no such run directory")
+    mngr = checkpoint.make_manager(ck)
+    cfg = checkpoint.saved_config(mngr, step)
+    for k in ("obs_size", "param_count", "env"):
+        if k not in cfg:
+            raise ValueError(f"{ck}: the checkpoint's config has no {k!r}; not a mjx_jump.train checkpoint")
+    like = ars.ARSState(params=jnp.zeros(cfg["param_count"], jnp.float32),
+                        normalizer=policy.init_normalizer(cfg["obs_size"]), key=jnp.zeros(2, jnp.uint32),
+                        iteration=jnp.zeros((), jnp.int32))
+    state = checkpoint.restore(mngr, like, cfg, step)
+    it = int(state.iteration)
+    meta = {"preset": cfg.get("preset"), "seed": (cfg.get("ars") or {}).get("seed"), "iteration": it,
+            "ars": cfg.get("ars"), "source": os.path.join(os.path.abspath(ck), str(it))}
+    return export_policy(out, state.params, state.normalizer, cfg["env"], meta)
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(prog="python -m mjx_jump.export",
+                                description="Export a trained policy to one self-contained file (load it with "
+                                            "export.load_policy: NumPy only).")
+    p.add_argument("--checkpoint", required=True, metavar="RUN_DIR", help="training run directory (--out of "
+                   "mjx_jump.train) or its checkpoints/ directory")
+    p.add_argument("--out", required=True, help="policy file to write (.npz)")
+    p.add_argument("--step", type=int, default=None, help="checkpoint iteration (default: the latest)")
+    args = p.parse_args(argv)
+    try:
+        path = export_checkpoint(args.checkpoint, args.out, args.step)
+    except (FileNotFoundError, ValueError, RuntimeError) as e:
+        sys.exit(f"error: {e}")
+    print(load_policy(path), "->", path)
+    return path
+
+
+if __name__ == "__main__":
+    main()
