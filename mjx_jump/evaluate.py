@@ -354,14 +354,20 @@ def load_checkpoint(path: str, step: int | None = None) -> LoadedCheckpoint:
         raise ConfigError(f"--step {step}: not among the checkpoints of {ck}; allowed: {steps}")
     mngr = checkpoint.make_manager(ck, every=1, keep=max(len(steps), 1) + 1000)
     step = steps[-1] if step is None else step
-    saved = checkpoint.saved_config(mngr, step)
+    try:
+        saved = checkpoint.saved_config(mngr, step)
+    except (OSError, ValueError, RuntimeError) as e:  # unreadable / corrupt (checkpoint.CheckpointCorrupt)
+        raise ConfigError(f"--checkpoint {path!r}: cannot read step {step}: {e}") from e
     for k in ("obs_size", "act_size", "param_count", "env", "preset"):
         if k not in saved:
             raise ConfigError(f"--checkpoint {path!r}: stored config of step {step} lacks {k!r} (not written by "
                               f"python -m mjx_jump.train?)")
     hidden = int(saved.get("hidden", policy.HIDDEN))
     like = ars.init_state(ars.ARSConfig(), jnp.zeros(int(saved["param_count"]), jnp.float32), int(saved["obs_size"]))
-    state = checkpoint.restore(mngr, like, saved, step)  # checks the stored leaf shapes
+    try:
+        state = checkpoint.restore(mngr, like, saved, step)  # checks the stored leaf shapes (and checksum)
+    except (OSError, ValueError, RuntimeError) as e:
+        raise ConfigError(f"--checkpoint {path!r}: cannot restore step {step}: {e}") from e
     if policy.param_count(int(saved["obs_size"]), int(saved["act_size"]), hidden) != state.params.shape[-1]:
         raise ConfigError(f"--checkpoint {path!r}: {state.params.shape[-1]} parameters do not form an MLP "
                           f"{saved['obs_size']}-{hidden}-{saved['act_size']}")
