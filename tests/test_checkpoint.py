@@ -109,6 +109,7 @@ def _corrupt_files(d, pattern, mode):
             os.remove(f)
 
 
+@pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")  # orbax's loop, after the error
 @pytest.mark.parametrize("pattern, mode", [("state/d/*", "truncate"), ("state/d/*", "garble"),
                                            ("state/d/*", "delete"), ("state/manifest.ocdbt", "truncate"),
                                            ("state/_METADATA", "garble"), ("config/metadata", "truncate"),

@@ -1,0 +1,402 @@
+"""Crash-safe training (kill -9 and resume, corrupt checkpoints), NaN containment (ARS and env), policy export."""
+import csv
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from mjx_jump import ars, checkpoint, export, policy
+from mjx_jump.config import env_preset
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, os.path.dirname(__file__))
+from test_train_cli import TINY  # noqa: E402
+
+TINY_ENV = {"tasks": ((0.0, 0.0, 0.0),), "gait.stance": 0.1, "gait.swing": 0.1}
+
+# Run by the first (killed) training process: orbax's atomic commit (the rename of <step>.orbax-checkpoint-tmp
+# to <step>) is replaced by a SIGKILL of the process itself when step KILL_STEP is committed: kill -9 mid-save.
+_KILL_MID_SAVE = """
+import os, signal, sys
+import mjx_jump
+assert mjx_jump.__file__.startswith(os.environ["SNAPSHOT"]), mjx_jump.__file__
+from orbax.checkpoint._src.path import atomicity
+orig = atomicity.AtomicRenameTemporaryPath.finalize
+async def finalize(self):
+    if self._final_path.name == os.environ["KILL_STEP"]:
+        os.kill(os.getpid(), signal.SIGKILL)
+    return await orig(self)
+atomicity.AtomicRenameTemporaryPath.finalize = finalize
+from mjx_jump import train
+train.main(sys.argv[1:])
+"""
+
+
+def _np_leaves(state):
+    return [np.asarray(x) for x in jax.tree.leaves(state)]
+
+
+def _restore_run(run_dir, step=None):
+    m = checkpoint.make_manager(os.path.join(run_dir, "checkpoints"), every=1, keep=2)
+    cfg = checkpoint.saved_config(m, step)
+    like = ars.ARSState(params=jnp.zeros(cfg["param_count"]), normalizer=policy.init_normalizer(cfg["obs_size"]),
+                        key=jnp.zeros(2, jnp.uint32), iteration=jnp.zeros((), jnp.int32))
+    return checkpoint.restore(m, like, cfg, step), cfg
+
+
+def _csv(run_dir):
+    with open(os.path.join(run_dir, "progress.csv"), newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def _tree(d):
+    return sorted((os.path.relpath(os.path.join(r, f), d), os.path.getsize(os.path.join(r, f)),
+                   os.path.getmtime(os.path.join(r, f))) for r, _, fs in os.walk(d) for f in fs)
+
+
+# ------------------------------------------------------------------------------------------- kill -9, resume
+@pytest.fixture(scope="module")
+def killed(tmp_path_factory):
+    """Tiny training (TINY, checkpoint every iteration) to 3 iterations: straight, and killed twice with SIGKILL
+    (mid-save of checkpoint 2; then, resumed, right as iteration 2 is logged, racing its save) and resumed to the
+    end. All processes run a snapshot of the package (edits to the tree meanwhile cannot split the runs) and
+    share compilations through the persistent cache of conftest."""
+    d = tmp_path_factory.mktemp("kill")
+    snap = d / "snap"
+    shutil.copytree(os.path.join(ROOT, "mjx_jump"), snap / "mjx_jump", ignore=shutil.ignore_patterns("__pycache__"))
+    os.symlink(os.path.join(ROOT, "assets"), snap / "assets")
+    env = {**os.environ, "PYTHONPATH": str(snap), "SNAPSHOT": str(snap), "KILL_STEP": "2", "JAX_PLATFORMS": "cpu",
+           "JAX_COMPILATION_CACHE_DIR": jax.config.jax_compilation_cache_dir,
+           "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": "1"}
+    straight, run = str(d / "straight"), str(d / "killed")
+    cmd = [sys.executable, "-m", "mjx_jump.train"] + TINY + ["--iterations", "3"]
+    kw = dict(cwd=str(snap), env=env, timeout=600, capture_output=True, text=True)
+
+    r = subprocess.run(cmd + ["--out", straight], **kw)
+    assert r.returncode == 0, r.stderr[-3000:]
+    r1 = subprocess.run([sys.executable, "-c", _KILL_MID_SAVE] + cmd[3:] + ["--out", run], **kw)
+    after_mid_save = {"rc": r1.returncode, "dirs": sorted(os.listdir(os.path.join(run, "checkpoints"))),
+                      "csv": [int(x["iteration"]) for x in _csv(run)]}
+
+    p = subprocess.Popen(cmd + ["--out", run, "--resume"], cwd=str(snap), env=env, text=True,
+                         stdout=subprocess.PIPE, stderr=subprocess.DEVNULL)
+    try:
+        for line in p.stdout:
+            if line.startswith("[train] iter 2:"):
+                p.send_signal(signal.SIGKILL)
+                break
+        rc2 = p.wait(timeout=600)
+    finally:
+        if p.poll() is None:
+            p.kill()
+    r3 = subprocess.run(cmd + ["--out", run, "--resume"], **kw)
+    assert r3.returncode == 0, r3.stderr[-3000:]
+    return {"straight": straight, "run": run, "after_mid_save": after_mid_save, "rc2": rc2, "log3": r3.stdout}
+
+
+def test_kill_mid_save_leaves_previous_checkpoint(killed):
+    a = killed["after_mid_save"]
+    assert a["rc"] == -signal.SIGKILL
+    # the half-written checkpoint 2 is only orbax's temporary directory; 1 is the latest: one iteration lost
+    assert a["dirs"] == ["1", "2.orbax-checkpoint-tmp"], a["dirs"]
+    assert a["csv"] == [1, 2]
+    assert killed["rc2"] == -signal.SIGKILL
+    assert "iterations 1 -> 3" in killed["log3"] or "iterations 2 -> 3" in killed["log3"], killed["log3"]
+
+
+def test_kill_and_resume_is_bit_identical(killed):
+    got, cfg_got = _restore_run(killed["run"])
+    want, cfg_want = _restore_run(killed["straight"])
+    assert cfg_got == cfg_want and int(got.iteration) == int(want.iteration) == 3
+    for x, y in zip(_np_leaves(got), _np_leaves(want)):
+        assert x.dtype == y.dtype
+        np.testing.assert_array_equal(x, y)
+    ck = os.listdir(os.path.join(killed["run"], "checkpoints"))
+    assert sorted(ck) == ["2", "3"], ck  # no temporary directory left behind
+    rows, ref = _csv(killed["run"]), _csv(killed["straight"])
+    assert [int(r["iteration"]) for r in rows] == [1, 2, 3]  # no duplicate or missing iteration
+    for k in ("return_mean", "return_max", "return_min", "return_center", "sigma_r", "update_norm", "param_norm"):
+        assert [r[k] for r in rows] == [r[k] for r in ref], k
+    assert not os.path.exists(os.path.join(killed["run"], "progress.csv.tmp"))
+
+
+def test_export_trained_run_matches_policy_apply(killed, tmp_path):
+    out = str(tmp_path / "policy.npz")
+    export.main(["--checkpoint", killed["run"], "--out", out])
+    state, cfg = _restore_run(killed["run"])
+    pol = export.load_policy(out)
+    assert pol.header["training"]["iteration"] == 3 and pol.header["training"]["preset"] == "residual"
+    assert pol.env_config == cfg["env"] and pol.header["normalizer"]["count"] > 0
+    obs = np.asarray(jax.random.normal(jax.random.PRNGKey(3), (64, 29))) * 2.0 + np.asarray(state.normalizer.mean)
+    want = np.asarray(policy.apply(state.params, state.normalizer, jnp.asarray(obs)))
+    assert np.max(np.abs(pol(obs) - want)) <= 1e-6
+    old = str(tmp_path / "policy2.npz")
+    export.main(["--checkpoint", os.path.join(killed["run"], "checkpoints"), "--out", old, "--step", "2"])
+    assert export.load_policy(old).header["training"]["iteration"] == 2
+
+
+@pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")  # orbax's loop, after the error
+def test_train_refuses_corrupt_checkpoint_and_overwrites_nothing(killed, tmp_path, capsys):
+    run = str(tmp_path / "run")
+    shutil.copytree(killed["run"], run)
+    ck = os.path.join(run, "checkpoints")
+    for r, _, fs in os.walk(os.path.join(ck, "3", "state", "d")):
+        for f in fs:  # truncate the newest checkpoint's array data
+            p = os.path.join(r, f)
+            os.truncate(p, os.path.getsize(p) // 2)
+    before = _tree(run)
+    with pytest.raises(SystemExit) as e:
+        from mjx_jump import train
+        train.main(TINY + ["--out", run, "--iterations", "4", "--resume"])
+    msg = str(e.value.code)
+    assert f"checkpoint {ck}/3 is corrupt" in msg and f"mv {ck}/3 {ck}/3.corrupt" in msg and "[2]" in msg
+    assert _tree(run) == before
+    # as the message says: moved aside, the previous checkpoint is the latest and restores
+    os.rename(os.path.join(ck, "3"), os.path.join(ck, "3.corrupt"))
+    assert int(_restore_run(run)[0].iteration) == 2
+
+
+# ------------------------------------------------------------------------------------------- NaN containment
+D, P = 3, 16
+
+
+def _stats(pb):
+    return jax.vmap(policy.batch_stats)(pb[:, None, :D])
+
+
+def test_nonfinite_returns_and_stats_never_reach_the_update():
+    """NaN, +inf and -inf returns (on + and - sides) are replaced by the iteration's worst finite return,
+    counted, and the update is finite; non-finite per-rollout statistics are dropped from the normaliser."""
+    cfg = ars.ARSConfig(num_directions=6, top_directions=3, step_size=0.05, noise_std=0.1, seed=2)
+    bad_vals = jnp.array([jnp.nan, jnp.inf, -jnp.inf, jnp.nan])
+    bad_rows = jnp.array([0, 3, 7, 10])  # + side of dirs 0, 3; - side of dirs 1, 4
+
+    def evaluate(pb, norm, keys):
+        r = -jnp.sum((pb - 1.0) ** 2, -1)
+        r = r.at[bad_rows].set(bad_vals)
+        st = _stats(pb)
+        st = st.replace(mean=st.mean.at[2, 0].set(jnp.nan), m2=st.m2.at[5, 1].set(jnp.inf),
+                        count=st.count.at[8].set(jnp.nan))
+        return r, st
+
+    s = ars.init_state(cfg, jnp.zeros(P), D)
+    s1, m = ars.make_iteration(cfg, evaluate)(s)
+    assert int(m["nonfinite_returns"]) == 4 and int(m["update_skipped"]) == 0
+    assert np.all(np.isfinite(np.asarray(s1.params))) and float(m["update_norm"]) > 0
+    for k in ("return_mean", "return_max", "return_min", "sigma_r", "param_norm"):
+        assert np.isfinite(float(m[k])), k
+    # reference: the same update with the bad returns replaced by the minimum finite return
+    pert = cfg.noise_std * ars.directions(cfg, s)
+    r = np.array(-jnp.sum((jnp.concatenate([s.params + pert, s.params - pert]) - 1.0) ** 2, -1))
+    r[np.asarray(bad_rows)] = np.nan
+    r = np.where(np.isnan(r), np.nanmin(r), r).astype(np.float32)
+    want, _ = ars.v2t_update(cfg, s.params, ars.directions(cfg, s), jnp.asarray(r[:6]), jnp.asarray(r[6:]))
+    np.testing.assert_allclose(np.asarray(s1.params), np.asarray(want), rtol=1e-5, atol=1e-6)
+    # 12 perturbed rollouts with one observation each, 3 with non-finite statistics: 9 merged
+    assert float(s1.normalizer.count) == 9
+    assert np.all(np.isfinite(np.asarray(s1.normalizer.mean))) and np.all(np.isfinite(np.asarray(s1.normalizer.m2)))
+
+
+def test_overflowing_update_is_skipped():
+    """Finite but huge returns whose differences overflow float32: the update is non-finite, theta is kept."""
+    cfg = ars.ARSConfig(num_directions=2, top_directions=2, seed=0, eval_center=False)
+
+    def evaluate(pb, norm, keys):
+        return jnp.array([3e38, -3e38, -3e38, 3e38], jnp.float32), _stats(pb)
+
+    s = ars.init_state(cfg, jnp.ones(P), D)
+    s1, m = ars.make_iteration(cfg, evaluate)(s)
+    np.testing.assert_array_equal(np.asarray(s1.params), np.ones(P, np.float32))
+    assert int(m["update_skipped"]) == 1 and float(m["update_norm"]) == 0.0
+
+
+def test_nan_observation_in_rollout_drops_its_statistics():
+    """A rollout whose (unsanitised) observations contain NaN gets non-finite Welford statistics
+    (policy.add_sample); the merge ignores that rollout only."""
+    cfg = ars.ARSConfig(num_directions=2, top_directions=1, seed=0, eval_center=False)
+
+    def evaluate(pb, norm, keys):
+        def one(p):
+            obs = jnp.stack([p[:D], p[:D] + 1.0, jnp.where(p[0] > 1e9, 0.0, jnp.nan) * p[:D]])  # NaN: row 3
+            st = jax.lax.fori_loop(0, 3, lambda i, st: policy.add_sample(st, obs[i]), policy.init_normalizer(D))
+            return st
+        st = jax.vmap(one)(pb)
+        clean = jax.vmap(lambda p: policy.batch_stats(jnp.stack([p[:D], p[:D] + 1.0])))(pb)
+        st = jax.tree.map(lambda a, b: a.at[1:].set(b[1:]), st, clean)  # only rollout 0 saw the NaN
+        return -jnp.sum(pb ** 2, -1), st
+
+    s = ars.init_state(cfg, jnp.zeros(P), D)
+    s1, _ = ars.make_iteration(cfg, evaluate)(s)
+    assert float(s1.normalizer.count) == 3 * 2 and np.all(np.isfinite(np.asarray(s1.normalizer.mean)))
+
+
+@pytest.fixture(scope="module")
+def env_steps():
+    """Two env steps per case (vmapped, one compile): clean / NaN qvel state, zero / NaN / inf / ones action."""
+    from mjx_jump.env import TERM_REASONS, make_env
+    env = make_env("residual", **TINY_ENV)
+    s0 = jax.jit(env.reset)(jax.random.PRNGKey(0))
+    bad = s0.replace(stack=s0.stack.replace(data=s0.stack.data.replace(qvel=s0.stack.data.qvel.at[2].set(jnp.nan))))
+    nan, inf = jnp.full(6, jnp.nan), jnp.full(6, jnp.inf)
+    cases = {"zero": (s0, jnp.zeros(6)), "nan_action": (s0, nan), "inf_action": (s0, inf),
+             "ones": (s0, jnp.ones(6)), "nan_state": (bad, jnp.zeros(6)), "nan_state_inf_action": (bad, -inf)}
+    states = jax.tree.map(lambda *x: jnp.stack(x), *[c[0] for c in cases.values()])
+    actions = jnp.stack([c[1] for c in cases.values()])
+
+    def two(s, a):  # one traced step (scan), for a short compile
+        def body(t, _):
+            t = env.step(t, a)
+            return t, {"done": t.done, "reward": t.reward, "obs": t.obs, "reason": t.info["term_reason"],
+                       "nonfinite": t.metrics["nonfinite"], "term_step": t.info["term_step"]}
+        return jax.lax.scan(body, s, None, length=2)[1]
+
+    out = jax.tree.map(np.asarray, jax.jit(jax.vmap(two))(states, actions))  # leaves (case, step, ...)
+    return {name: tuple(jax.tree.map(lambda x: x[i, t], out) for t in (0, 1))
+            for i, name in enumerate(cases)}, TERM_REASONS
+
+
+def test_env_nonfinite_state_terminates_with_zero_reward(env_steps):
+    res, reasons = env_steps
+    for name in ("nan_state", "nan_state_inf_action"):
+        s1, s2 = res[name]
+        assert s1["done"] == 1 and reasons[int(s1["reason"])] == "nonfinite" and s1["term_step"] == 0, name
+        assert s1["reward"] == 0 and s2["reward"] == 0 and s2["done"] == 1 and s1["nonfinite"] == 1, name
+        assert reasons[int(s2["reason"])] == "nonfinite" and s2["term_step"] == 0  # latched
+        assert np.all(np.isfinite(s1["obs"])) and np.all(np.isfinite(s2["obs"])), name
+    s1, s2 = res["zero"]
+    assert s1["done"] == 0 and s2["done"] == 0 and s1["reward"] != 0 and s1["nonfinite"] == 0
+
+
+def test_env_nonfinite_actions_are_sanitised(env_steps):
+    """NaN action entries act as 0, +-inf as +-1 (clipped first): the step equals the finite one exactly."""
+    res, _ = env_steps
+    for bad, ref in (("nan_action", "zero"), ("inf_action", "ones")):
+        for t in (0, 1):
+            for k, v in res[bad][t].items():
+                np.testing.assert_array_equal(v, res[ref][t][k], err_msg=f"{bad} step {t}: {k}")
+        assert res[bad][0]["done"] == 0 and np.all(np.isfinite(res[bad][1]["obs"]))
+
+
+# ------------------------------------------------------------------------------------------- policy export
+def _random_policy(key=0, count=True):
+    k1, k2, k3 = jax.random.split(jax.random.PRNGKey(key), 3)
+    flat = policy.init_params(k1, 29, 6)
+    n_out = 7 * 6
+    flat = flat.at[-n_out:].set(0.05 * jax.random.normal(k2, (n_out,)))  # non-zero output layer
+    norm = policy.init_normalizer(29)
+    if count:
+        obs = jax.random.normal(k3, (500, 29)) * jnp.linspace(0.001, 3.0, 29) + jnp.linspace(-2.0, 2.0, 29)
+        norm = policy.update(norm, policy.batch_stats(obs))
+    env_cfg = json.loads(json.dumps(__import__("mjx_jump.train", fromlist=["_jsonable"])._jsonable(
+        env_preset("residual", **TINY_ENV))))
+    return flat, norm, env_cfg
+
+
+@pytest.mark.parametrize("count", [True, False])
+def test_export_load_identical_actions(tmp_path, count):
+    flat, norm, env_cfg = _random_policy(count=count)
+    path = export.export_policy(str(tmp_path / "p.npz"), flat, norm, env_cfg, {"preset": "residual", "seed": 0})
+    assert sorted(os.listdir(tmp_path)) == ["p.npz"]
+    pol = export.load_policy(path)
+    obs = np.asarray(jax.random.normal(jax.random.PRNGKey(5), (256, 29))) * 4.0
+    want = np.asarray(policy.apply(flat, norm, jnp.asarray(obs)))
+    got = pol(obs)
+    assert got.shape == (256, 6) and got.dtype == np.float32 and np.max(np.abs(got - want)) <= 1e-6
+    assert np.max(np.abs(pol(obs[0]) - want[0])) <= 1e-6  # unbatched
+    h = pol.header
+    assert h["format"] == export.FORMAT and h["version"] == export.VERSION and h["hidden"] == policy.HIDDEN
+    assert h["obs_names"][:3] == ["rel_x", "rel_y", "height"] and len(h["obs_names"]) == 29
+    assert h["action_names"] == ["acc_x", "acc_y", "acc_z", "yaw_acc", "roll", "pitch"]
+    assert h["action"]["scale"] == list(env_cfg["action_scale"]) and pol.env_config == env_cfg
+    np.testing.assert_allclose(pol.residual(obs), np.clip(want, -1, 1) * np.asarray(env_cfg["action_scale"]),
+                               atol=1e-5)
+    with pytest.raises(ValueError, match=r"\(\.\.\., 29\)"):
+        pol(obs[:, :28])
+
+
+def test_loader_needs_only_numpy_and_export_py(tmp_path):
+    """A copy of export.py alone, in a process where importing jax, flax or mjx_jump fails."""
+    flat, norm, env_cfg = _random_policy(key=1)
+    path = export.export_policy(str(tmp_path / "p.npz"), flat, norm, env_cfg, {})
+    obs = np.asarray(jax.random.normal(jax.random.PRNGKey(6), (32, 29)))
+    np.save(tmp_path / "obs.npy", obs)
+    lone = tmp_path / "lone"
+    lone.mkdir()
+    shutil.copy(os.path.join(ROOT, "mjx_jump", "export.py"), lone / "export.py")
+    code = ("import sys, importlib.abc\n"
+            "class Block(importlib.abc.MetaPathFinder):\n"
+            "    def find_spec(self, name, path=None, target=None):\n"
+            "        if name.split('.')[0] in ('jax', 'jaxlib', 'flax', 'mjx_jump', 'orbax'):\n"
+            "            raise ImportError('blocked: ' + name)\n"
+            "sys.meta_path.insert(0, Block())\n"
+            f"sys.path[:] = [{str(lone)!r}] + [p for p in sys.path if 'site-packages' in p or 'lib/python' in p]\n"
+            "import numpy as np, export\n"
+            "assert export.__file__.startswith(sys.path[0]), export.__file__\n"
+            "pol = export.load_policy(sys.argv[1])\n"
+            "np.save(sys.argv[3], pol(np.load(sys.argv[2])))\n"
+            "assert not any(m.split('.')[0] in ('jax', 'flax', 'mjx_jump') for m in sys.modules)\n")
+    out = tmp_path / "act.npy"
+    r = subprocess.run([sys.executable, "-I", "-c", code, path, str(tmp_path / "obs.npy"), str(out)],
+                       cwd=str(lone), capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr[-3000:]
+    want = np.asarray(policy.apply(flat, norm, jnp.asarray(obs)))
+    assert np.max(np.abs(np.load(out) - want)) <= 1e-6
+
+
+def _rewrite(src, dst, header=None, drop=(), raw_header=None, **arrays):
+    with np.load(src) as z:
+        files = {k: z[k] for k in z.files}
+    if raw_header is not None:
+        files["header"] = np.frombuffer(raw_header, np.uint8)
+    if header is not None:
+        h = json.loads(files["header"].tobytes())
+        header(h)
+        files["header"] = np.frombuffer(json.dumps(h).encode(), np.uint8)
+    for k in drop:
+        files.pop(k)
+    files.update(arrays)
+    np.savez(dst, **files)
+    return dst
+
+
+@pytest.mark.parametrize("edit, match", [
+    (dict(header=lambda h: h.update(format="other.policy")), "format 'other.policy' is not 'mjx_jump.policy'"),
+    (dict(header=lambda h: h.update(version=export.VERSION + 1)), "newer exporter"),
+    (dict(header=lambda h: h.update(version=0)), "version 0 does not exist"),
+    (dict(header=lambda h: h.update(version="1")), "not an integer"),
+    (dict(header=lambda h: h.pop("env_config")), "lacks 'env_config'"),
+    (dict(header=lambda h: h.update(activation="relu")), "only 'tanh'"),
+    (dict(drop=("header",)), "no 'header' entry"),
+    (dict(drop=("w2",)), r"missing arrays \['w2'\]"),
+    (dict(w1=np.zeros((28, 256), np.float32)), r"'w1' is float32\[28, 256\]"),
+    (dict(b2=np.zeros(6, np.float64)), "'b2' is float64"),
+    (dict(obs_mean=np.full(29, np.nan, np.float32)), "'obs_mean' has non-finite"),
+    (dict(header=lambda h: h["action"].update(scale=[1.0])), "action.scale"),
+    (dict(raw_header=b"\xff{"), "not valid UTF-8 JSON"),
+])
+def test_loader_rejects_bad_files(tmp_path, edit, match):
+    flat, norm, env_cfg = _random_policy(key=2)
+    src = export.export_policy(str(tmp_path / "p.npz"), flat, norm, env_cfg, {})
+    dst = _rewrite(src, str(tmp_path / "bad.npz"), **edit)
+    with pytest.raises(export.PolicyFormatError, match=match):
+        export.load_policy(dst)
+
+
+def test_loader_rejects_non_npz_and_cli_errors(tmp_path, capsys):
+    junk = tmp_path / "junk.npz"
+    junk.write_bytes(b"not a zip file at all")
+    with pytest.raises(export.PolicyFormatError, match="not a readable .npz"):
+        export.load_policy(str(junk))
+    with pytest.raises(SystemExit, match="no such run directory"):
+        export.main(["--checkpoint", str(tmp_path / "nope"), "--out", str(tmp_path / "p.npz")])
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(SystemExit, match="no checkpoint"):
+        export.main(["--checkpoint", str(tmp_path / "empty"), "--out", str(tmp_path / "p.npz")])
+    assert not os.path.exists(tmp_path / "p.npz")
