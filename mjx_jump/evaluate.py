@@ -8,8 +8,12 @@ Library:
     consecutive identical jumps; tasks are data (passed to env.reset), so all tasks and trials share one compiled
     function. `run_trials` gives the raw per-trial arrays.
 
+  * `parse_condition` / `expand_conditions` / `robustness_table`: robustness sweeps over domain-randomisation
+    conditions (issue 7): one success table per condition (RandomizationConfig), nominal first.
+
 CLI (`python -m mjx_jump.evaluate --help`): success-rate tables (success.json, success.md) for a training run's
-checkpoint, next to the controller alone, like the paper's Table 1.
+checkpoint, next to the controller alone, like the paper's Table 1; with `--randomize SPEC ...` the same per
+domain-randomisation condition (robustness.json, robustness.md).
 """
 from __future__ import annotations
 
@@ -28,7 +32,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from mjx_jump import policy
-from mjx_jump.config import ENV_PRESETS, ConfigError, EnvConfig, replace
+from mjx_jump.config import ENV_PRESETS, ConfigError, EnvConfig, RandomizationConfig, replace
 from mjx_jump.env import TERM_REASONS, JumpEnv, State
 
 
@@ -294,6 +298,205 @@ def success_table(env: JumpEnv, params=None, normalizer=None, tasks=DEFAULT_TASK
 
 
 # ===============================================================================================================
+# Robustness sweeps (issue 7): one success table per domain-randomisation condition.
+
+# Factors of RandomizationConfig: (low, high) ranges (default None = off) and single numbers (default 0 = off).
+RANGE_FACTORS = tuple(f.name for f in dataclasses.fields(RandomizationConfig) if f.default is None)
+SCALAR_FACTORS = tuple(f.name for f in dataclasses.fields(RandomizationConfig) if f.default is not None)
+FACTOR_UNITS = {"friction": "sliding friction coefficient", "mass_scale": "factor on each link's mass and inertia",
+                "com_shift": "m, trunk CoM shift per axis", "motor_strength": "factor on each motor's torque",
+                "kp_scale": "factor on kp", "kd_scale": "factor on kd",
+                "latency": "s, command delay, rounded to 2 ms steps", "gyro_noise": "rad/s std",
+                "accel_noise": "m/s^2 std", "orientation_noise": "rad std", "joint_pos_noise": "rad std",
+                "joint_vel_noise": "rad/s std", "push_velocity": "m/s, largest push", "push_interval": "s between pushes"}
+NOMINAL = "nominal"
+# Issue 7's acceptance set: the trained residual policy keeps >= 90 % success under each factor alone and all together.
+ACCEPTANCE_FACTORS = {"friction": (0.4, 1.0), "mass_scale": (0.9, 1.1), "motor_strength": (0.9, 1.1),
+                      "latency": (0.0, 0.01)}
+ACCEPTANCE_SUCCESS = 0.9
+ACCEPTANCE_TEXT = ("issue 7: the trained residual policy keeps >= 90 % success under friction 0.4-1.0, mass +-10 %, "
+                   "motor strength +-10 % and 0-10 ms latency (each alone and all together)")
+
+
+def _num(v: float) -> str:
+    return f"{v:g}"
+
+
+def condition_label(rc: RandomizationConfig) -> str:
+    """Canonical spec of a condition: 'nominal' or 'factor=low:high,...' in field order (a fixed range x:x as 'x');
+    parse_condition(condition_label(rc)) == rc."""
+    parts = []
+    default = RandomizationConfig()
+    for f in dataclasses.fields(RandomizationConfig):
+        v = getattr(rc, f.name)
+        if v == getattr(default, f.name):
+            continue
+        if f.name in RANGE_FACTORS:
+            parts.append(f"{f.name}={_num(v[0])}" if v[0] == v[1] else f"{f.name}={_num(v[0])}:{_num(v[1])}")
+        else:
+            parts.append(f"{f.name}={_num(v)}")
+    return ",".join(parts) or NOMINAL
+
+
+def _range(lo: float, hi: float | None = None) -> tuple[float, float]:
+    return (lo, lo if hi is None else hi)
+
+
+def _preset_paper() -> list[RandomizationConfig]:
+    alone = [RandomizationConfig(**{k: v}) for k, v in ACCEPTANCE_FACTORS.items()]
+    return alone + [RandomizationConfig(**ACCEPTANCE_FACTORS)]
+
+
+def _preset_sweep() -> list[RandomizationConfig]:
+    R = RandomizationConfig
+    out = [R(friction=r) for r in ((0.2, 0.4), (0.4, 0.4), (0.4, 1.0), (1.0, 1.5))]
+    out += [R(mass_scale=_range(v)) for v in (0.8, 0.9, 1.1, 1.2)]
+    out += [R(com_shift=v) for v in (0.01, 0.02)]
+    out += [R(motor_strength=_range(v)) for v in (0.7, 0.8, 0.9, 1.1)]
+    out += [R(kp_scale=_range(v)) for v in (0.8, 1.2)] + [R(kd_scale=_range(v)) for v in (0.8, 1.2)]
+    out += [R(latency=_range(v)) for v in (0.0, 0.005, 0.01, 0.015, 0.02)]
+    for f, levels in (("gyro_noise", (0.05, 0.2)), ("accel_noise", (0.2, 1.0)), ("orientation_noise", (0.01, 0.05)),
+                      ("joint_pos_noise", (0.005, 0.02)), ("joint_vel_noise", (0.1, 0.5))):
+        out += [R(**{f: v}) for v in levels]
+    out += [R(push_velocity=v) for v in (0.25, 0.5, 1.0)]
+    return out
+
+
+RANDOMIZE_PRESETS: dict[str, Callable[[], list[RandomizationConfig]]] = {
+    "paper": _preset_paper,  # issue 7's acceptance set: each factor alone, then all together
+    "sweep": _preset_sweep,  # each factor alone at a few levels
+}
+RANDOMIZE_SPEC_HELP = (
+    "SPEC: 'nominal', a preset (" + ", ".join(RANDOMIZE_PRESETS) + ") or FACTOR=VALUE[,FACTOR=VALUE...]; a range "
+    "factor (" + ", ".join(RANGE_FACTORS) + ") takes LOW:HIGH (uniform per episode; per link for mass_scale, per "
+    "motor for motor_strength) or one number (fixed); the others (" + ", ".join(SCALAR_FACTORS) + ") one number")
+
+
+def parse_condition(spec: str, flag: str = "--randomize") -> RandomizationConfig:
+    """'friction=0.4:1.0,latency=0:0.01' -> RandomizationConfig(friction=(0.4, 1.0), latency=(0.0, 0.01)).
+
+    'nominal' -> RandomizationConfig() (off). Raises ConfigError naming the flag, the spec, the factor, the value and
+    the allowed values or range (RandomizationConfig.validate)."""
+    text = str(spec).strip()
+    if text == NOMINAL:
+        return RandomizationConfig()
+    if not text:
+        raise ConfigError(f"{flag} {spec!r}: empty; {RANDOMIZE_SPEC_HELP}")
+    kw: dict = {}
+    for item in text.split(","):
+        name, eq, value = (x.strip() for x in item.partition("="))
+        if not eq:
+            raise ConfigError(f"{flag} {spec!r}: {item.strip()!r} is not FACTOR=VALUE; {RANDOMIZE_SPEC_HELP}")
+        if name not in RANGE_FACTORS + SCALAR_FACTORS:
+            raise ConfigError(f"{flag} {spec!r}: unknown factor {name!r}; factors are "
+                              f"{', '.join(RANGE_FACTORS + SCALAR_FACTORS)} (presets: {', '.join(RANDOMIZE_PRESETS)})")
+        if name in kw:
+            raise ConfigError(f"{flag} {spec!r}: factor {name!r} given twice")
+        parts = value.split(":")
+        if len(parts) > (2 if name in RANGE_FACTORS else 1):
+            want = "LOW:HIGH or one number" if name in RANGE_FACTORS else "one number (not a range)"
+            raise ConfigError(f"{flag} {spec!r}: {name}={value!r}: takes {want} ({FACTOR_UNITS.get(name, '')})")
+        try:
+            nums = [float(p) for p in parts]
+        except ValueError:
+            raise ConfigError(f"{flag} {spec!r}: {name}={value!r}: malformed number "
+                              f"({'LOW:HIGH or one number' if name in RANGE_FACTORS else 'one number'}, "
+                              f"{FACTOR_UNITS.get(name, '')})") from None
+        kw[name] = _range(*nums) if name in RANGE_FACTORS else nums[0]
+    try:
+        return RandomizationConfig(**kw).validate()
+    except ConfigError as e:
+        name = str(e).partition(".")[2].partition(" ")[0]
+        raise ConfigError(f"{flag} {spec!r}: {e} ({name}: {FACTOR_UNITS.get(name, '')})") from None
+
+
+def expand_conditions(specs: Sequence[str] | str, flag: str = "--randomize") -> dict[str, RandomizationConfig]:
+    """Specs and presets -> {canonical label: RandomizationConfig}, nominal first, duplicates dropped."""
+    if isinstance(specs, str):
+        specs = [specs]
+    out = {NOMINAL: RandomizationConfig()}
+    for spec in specs:
+        text = str(spec).strip()
+        conds = RANDOMIZE_PRESETS[text]() if text in RANDOMIZE_PRESETS else [parse_condition(text, flag)]
+        for rc in conds:
+            out.setdefault(condition_label(rc), rc.validate())
+    return out
+
+
+def with_randomization(cfg: EnvConfig, rc: RandomizationConfig) -> EnvConfig:
+    """`cfg` with its domain randomisation replaced by `rc`."""
+    return dataclasses.replace(cfg, stack=dataclasses.replace(cfg.stack, randomization=rc)).validate()
+
+
+def overall_stats(per_task: Mapping[str, dict]) -> dict:
+    """Pooled over the tasks of one condition and column: trial and jump success, worst task, landing error."""
+    rs = list(per_task.values())
+    trials = sum(r["trials"] for r in rs)
+    ok = sum(r["trial_success_rate"] * r["trials"] for r in rs)
+    att, succ = sum(r["jumps_attempted"] for r in rs), sum(r["jumps_succeeded"] for r in rs)
+    worst = min(per_task, key=lambda k: per_task[k]["trial_success_rate"])
+    errs = [(r["landing_error_m"]["mean"], r["jumps_succeeded"]) for r in rs if r["landing_error_m"]["mean"] is not None]
+    terms: dict[str, int] = {}
+    for r in rs:
+        for k, v in r["terminations"].items():
+            terms[k] = terms.get(k, 0) + v
+    return {"trials": trials, "trial_success_rate": ok / trials, "jump_success_rate": succ / att if att else 0.0,
+            "worst_task": worst, "worst_task_success_rate": per_task[worst]["trial_success_rate"],
+            "landing_error_m": sum(e * n for e, n in errs) / sum(n for _, n in errs) if errs else None,
+            "terminations": terms}
+
+
+def acceptance(conditions: Mapping[str, dict], columns: Sequence[str]) -> dict:
+    """Issue 7's criterion per column: pooled trial success >= 90 % in each condition of the acceptance set (and
+    whether every task does); how far the worst condition is."""
+    need = [condition_label(rc) for rc in _preset_paper()]
+    missing = [c for c in need if c not in conditions]
+    out = {"criterion": ACCEPTANCE_TEXT, "threshold": ACCEPTANCE_SUCCESS, "conditions": need, "missing": missing,
+           "columns": {}}
+    if missing:
+        return out
+    for col in columns:
+        ov = {c: conditions[c]["overall"][col] for c in need}
+        worst = min(need, key=lambda c: ov[c]["trial_success_rate"])
+        worst_task = min(need, key=lambda c: ov[c]["worst_task_success_rate"])
+        out["columns"][col] = {
+            "pooled_ok": all(o["trial_success_rate"] >= ACCEPTANCE_SUCCESS for o in ov.values()),
+            "every_task_ok": all(o["worst_task_success_rate"] >= ACCEPTANCE_SUCCESS for o in ov.values()),
+            "worst_condition": worst, "worst_condition_success_rate": ov[worst]["trial_success_rate"],
+            "worst_task_condition": worst_task, "worst_task": ov[worst_task]["worst_task"],
+            "worst_task_success_rate": ov[worst_task]["worst_task_success_rate"],
+        }
+    return out
+
+
+def robustness_table(columns: Sequence[tuple], conditions: Mapping[str, RandomizationConfig], tasks=DEFAULT_TASKS,
+                     trials: int = DEFAULT_TRIALS, seed: int = 0, batch: int = DEFAULT_BATCH,
+                     log: Callable[[str], None] | None = None) -> dict[str, dict]:
+    """{condition label: {"randomization", "results": {column: {task: stats}}, "overall": {column: pooled}}}.
+
+    columns: (name, env, params, normalizer, hidden) as in the CLI plan; each condition replaces the env's
+    randomisation (one compiled function per condition and distinct env config). Trial i starts from the same
+    initial state in every condition and column (its domain draw comes from the same key, so it differs only by
+    the condition's ranges)."""
+    from mjx_jump.train import _jsonable
+
+    out = {}
+    for label, rc in conditions.items():
+        envs: dict = {}
+        res = {}
+        for name, env, params, norm, hidden in columns:
+            cfg = with_randomization(env.cfg, rc)
+            env_c = envs.setdefault(cfg, env if cfg == env.cfg else JumpEnv(cfg))
+            if log:
+                log(f"[evaluate] {label} / {name}: {len(resolve_tasks(tasks))} tasks x {trials} trials x "
+                    f"{env_c.n_jumps} jumps")
+            res[name] = success_table(env_c, params, norm, tasks, trials, seed, batch, hidden, log)
+        out[label] = {"randomization": _jsonable(rc), "results": res,
+                      "overall": {c: overall_stats(r) for c, r in res.items()}}
+    return out
+
+
+# ===============================================================================================================
 # Checkpoints of training runs.
 
 def env_config_from_json(d: Mapping, base: EnvConfig | None = None) -> EnvConfig:
@@ -398,7 +601,9 @@ def build_parser() -> argparse.ArgumentParser:
                "  python -m mjx_jump.evaluate --checkpoint runs/res_s0                # Table 1, 100 trials/task\n"
                "  python -m mjx_jump.evaluate --checkpoint runs/res_s0 --step 200 --tasks forward '0.5,0.5,0'\n"
                "  python -m mjx_jump.evaluate --trials 256 --out runs/eval_ctrl       # the controller alone\n"
-               "  ... --set env.init_yaw_range=0 env.stack.wbc.qp_iterations=15")
+               "  ... --set env.init_yaw_range=0 env.stack.wbc.qp_iterations=15\n"
+               "  python -m mjx_jump.evaluate --checkpoint runs/res_s0 --randomize paper   # robustness.md\n"
+               "  python -m mjx_jump.evaluate --trials 8 --randomize friction=0.2:0.4 'mass_scale=0.9,latency=0.01'")
     p.add_argument("--checkpoint", default=None, metavar="DIR",
                    help="training run directory (python -m mjx_jump.train --out) or its checkpoints/ directory: "
                         "evaluates its policy in the run's env config. Without it: the controller alone.")
@@ -434,6 +639,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--compare-controller", action=argparse.BooleanOptionalAction, default=None,
                    help="with --checkpoint, also evaluate the controller alone in the same env (same initial states) "
                         "for a second column, as in the paper's Table 1 (default: on)")
+    p.add_argument("--randomize", nargs="+", action="extend", default=[], metavar="SPEC",
+                   help="robustness sweep: evaluate every column under each domain-randomisation condition SPEC "
+                        "(one row each, after the nominal row; each condition replaces the env's randomisation and "
+                        "compiles once) and write robustness.json / robustness.md instead of success.*. "
+                        f"{RANDOMIZE_SPEC_HELP}. E.g. friction=0.4:1.0 latency=0:0.01 "
+                        "'friction=0.4:1.0,latency=0:0.01' gyro_noise=0.05 push_velocity=0.5; presets: paper = "
+                        "friction 0.4:1, mass_scale 0.9:1.1, motor_strength 0.9:1.1, latency 0:0.01, each alone "
+                        "and all together (issue 7's acceptance set); sweep = each factor alone at a few levels")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     return p
 
@@ -471,6 +684,7 @@ def resolve(args) -> dict:
     if args.checkpoint is None and args.compare_controller:
         raise ConfigError("--compare-controller needs --checkpoint (without it the controller alone is evaluated)")
     tasks = resolve_tasks(args.tasks)
+    conditions = expand_conditions(args.randomize) if args.randomize else None
 
     ckpt = None
     if args.checkpoint is not None:
@@ -505,7 +719,11 @@ def resolve(args) -> dict:
         out = os.path.join(os.path.dirname(ckpt.directory), "eval", f"step_{ckpt.step}")
     else:
         out = os.path.join("runs", f"eval_{preset}")
-    return {"tasks": tasks, "ckpt": ckpt, "preset": preset, "cfg": cfg, "columns": columns, "out": out}
+    for rc in (conditions or {}).values():
+        for _, env_c, *_ in columns:
+            with_randomization(env_c.cfg, rc)  # validated before anything compiles
+    return {"tasks": tasks, "ckpt": ckpt, "preset": preset, "cfg": cfg, "columns": columns, "out": out,
+            "conditions": conditions}
 
 
 def _fmt(s: dict, digits: int = 3) -> str:
@@ -543,6 +761,83 @@ def to_markdown(report: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _caveats(report: dict) -> list[str]:
+    notes = []
+    if not report["device"].startswith("gpu") and not report["device"].startswith("cuda"):
+        notes.append(f"run on {report['device'].split(' ')[0].upper()}, not the GPU")
+    if report["checkpoint"] is None:
+        notes.append("the controller alone (no trained policy)")
+    if report["trials"] < DEFAULT_TRIALS:
+        notes.append(f"only {report['trials']} trials per task (the protocol asks for >= {DEFAULT_TRIALS})")
+    return notes
+
+
+def robustness_markdown(report: dict) -> str:
+    cols = report["columns"]
+    ck = report["checkpoint"]
+    conds = report["conditions"]
+    tasks = list(report["tasks"])
+    notes = _caveats(report)
+    lines = ["# Robustness to domain randomisation", "",
+             f"- command: `{report['command']}`",
+             (f"- date: {report['date']}; device: {report['device']}; wall time {report['wall_s']:.1f} s; "
+              f"source {report.get('git') or 'unknown'}"),
+             f"- policy: {ck['directory']} step {ck['step']} (preset {ck['preset']})" if ck else
+             "- policy: none (the controller alone)",
+             (f"- env preset: {report['preset']}; tasks {', '.join(tasks)}; {report['trials']} trials per task and "
+              f"condition, {report['jumps_per_trial']} consecutive jumps per trial, seed {report['seed']}"),
+             ("- conditions: each row draws its factors per episode, uniformly in LOW:HIGH (one number on a range "
+              "factor = fixed; mass_scale per link, motor_strength per motor); every other factor nominal. latency "
+              "in s (2 ms steps), noise = Gaussian std per step, push_velocity = largest push (m/s, every "
+              "push_interval s). Trial i starts from the same initial state in every row and column."),
+             f"- {report['success_definition']}"]
+    if notes:
+        lines += ["", f"**Interim result: {'; '.join(notes)}.** Not the acceptance run (that needs the trained "
+                  f"residual policy, >= {DEFAULT_TRIALS} trials per task, on the GPU)."]
+    acc = report["acceptance"]
+    lines += ["", "## Acceptance criterion", "", f"Criterion ({acc['criterion']}); judged on the trial success "
+              "rate pooled over the tasks, per condition of the acceptance set "
+              f"({'; '.join(acc['conditions'])}), and on the worst single task.", ""]
+    if acc["missing"]:
+        lines.append(f"Not evaluated: conditions missing from this run: {'; '.join(acc['missing'])} "
+                     "(add --randomize paper).")
+    else:
+        for c in cols:
+            a = acc["columns"][c]
+            meets = "**yes**" if a["pooled_ok"] else "**no**"
+            lines.append(f"- {COLUMN_TITLES.get(c, c)}: >= {100 * acc['threshold']:.0f} % in every acceptance "
+                         f"condition: {meets} (worst condition {a['worst_condition']}: "
+                         f"{100 * a['worst_condition_success_rate']:.1f} %); every task >= "
+                         f"{100 * acc['threshold']:.0f} %: {'yes' if a['every_task_ok'] else 'no'} (worst "
+                         f"{a['worst_task']} under {a['worst_task_condition']}: "
+                         f"{100 * a['worst_task_success_rate']:.1f} %)")
+        if ck is None:
+            lines.append("- The criterion concerns the trained residual policy: this run has none, so it neither "
+                         "meets nor fails it (the controller alone is the baseline).")
+        elif notes:
+            lines.append(f"- Interim: {'; '.join(notes)}.")
+    lines += ["", "## Trial success rate, pooled over tasks (jump success rate in brackets)", "",
+              "| Condition | " + " | ".join(COLUMN_TITLES.get(c, c) for c in cols) + " |",
+              "|---|" + "---|" * len(cols)]
+    for label, cd in conds.items():
+        cells = [f"{100 * cd['overall'][c]['trial_success_rate']:.1f}% ({100 * cd['overall'][c]['jump_success_rate']:.1f}%)"
+                 for c in cols]
+        lines.append(f"| {label} | " + " | ".join(cells) + " |")
+    for c in cols:
+        lines += ["", f"## {COLUMN_TITLES.get(c, c)}: trial success per task", "",
+                  "| Condition | " + " | ".join(tasks) + " | overall | jump success | landing error (m) | terminations |",
+                  "|---|" + "---|" * (len(tasks) + 4)]
+        for label, cd in conds.items():
+            o = cd["overall"][c]
+            term = ", ".join(f"{k} {v}" for k, v in o["terminations"].items() if v) or "none"
+            err = "–" if o["landing_error_m"] is None else f"{o['landing_error_m']:.3f}"
+            lines.append(f"| {label} | " + " | ".join(f"{100 * cd['results'][c][t]['trial_success_rate']:.0f}%"
+                                                     for t in tasks)
+                         + f" | {100 * o['trial_success_rate']:.1f}% | {100 * o['jump_success_rate']:.1f}% | {err} "
+                         f"| {term} |")
+    return "\n".join(lines) + "\n"
+
+
 def main(argv=None) -> dict:
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -555,6 +850,8 @@ def main(argv=None) -> dict:
 
     log = None if args.quiet else (lambda m: print(m, flush=True))
     t0 = time.perf_counter()
+    if plan["conditions"] is not None:
+        return _main_robustness(args, argv, plan, log, t0)
     results = {}
     for name, env, params, norm, hidden in plan["columns"]:
         if log:
@@ -562,22 +859,8 @@ def main(argv=None) -> dict:
                 f"({env.episode_steps} steps per episode)")
         results[name] = success_table(env, params, norm, plan["tasks"], args.trials, args.seed, args.batch, hidden,
                                       log)
-    ckpt = plan["ckpt"]
-    dev = jax.devices()[0]
-    report = {
-        "command": "python -m mjx_jump.evaluate " + shlex.join(argv),
-        "date": time.strftime("%Y-%m-%d %H:%M"),
-        "device": f"{dev.platform} ({dev.device_kind}) x{jax.device_count()}",
-        "jax_version": jax.__version__,
-        "wall_s": time.perf_counter() - t0,
-        "checkpoint": None if ckpt is None else {"directory": ckpt.directory, "step": ckpt.step,
-                                                 "preset": ckpt.config["preset"]},
-        "preset": plan["preset"], "trials": args.trials, "jumps_per_trial": args.jumps_per_trial,
-        "seed": args.seed, "batch": args.batch, "success_definition": SUCCESS_DEFINITION,
-        "tasks": {k: list(v) for k, v in plan["tasks"].items()},
-        "columns": list(results), "results": results,
-        "env": _jsonable(plan["cfg"]),
-    }
+    report = {**_report_header(args, argv, plan, t0), "columns": list(results), "results": results,
+              "env": _jsonable(plan["cfg"])}
     os.makedirs(plan["out"], exist_ok=True)
     with open(os.path.join(plan["out"], "success.json"), "w") as f:
         json.dump(report, f, indent=1)
@@ -587,6 +870,60 @@ def main(argv=None) -> dict:
     if log:
         print(md.split("\n## ")[0], flush=True)
         print(f"[evaluate] wrote {os.path.join(plan['out'], 'success.json')} and success.md", flush=True)
+    return report
+
+
+def _git_revision() -> str | None:
+    """HEAD of the source tree, '+dirty' with uncommitted changes to tracked files under mjx_jump/; None outside
+    git."""
+    import subprocess
+
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    try:
+        sha = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=root, capture_output=True, text=True,
+                             timeout=10, check=True).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no", "mjx_jump"], cwd=root,
+                               capture_output=True, text=True, timeout=10, check=True).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return sha + ("+dirty" if dirty else "")
+
+
+def _report_header(args, argv, plan, t0) -> dict:
+    ckpt = plan["ckpt"]
+    dev = jax.devices()[0]
+    return {
+        "command": "python -m mjx_jump.evaluate " + shlex.join(argv),
+        "date": time.strftime("%Y-%m-%d %H:%M"),
+        "device": f"{dev.platform} ({dev.device_kind}) x{jax.device_count()}",
+        "jax_version": jax.__version__, "git": _git_revision(),
+        "wall_s": time.perf_counter() - t0,
+        "checkpoint": None if ckpt is None else {"directory": ckpt.directory, "step": ckpt.step,
+                                                 "preset": ckpt.config["preset"]},
+        "preset": plan["preset"], "trials": args.trials, "jumps_per_trial": args.jumps_per_trial,
+        "seed": args.seed, "batch": args.batch, "success_definition": SUCCESS_DEFINITION,
+        "tasks": {k: list(v) for k, v in plan["tasks"].items()},
+    }
+
+
+def _main_robustness(args, argv, plan, log, t0) -> dict:
+    from mjx_jump.train import _jsonable
+
+    conds = robustness_table(plan["columns"], plan["conditions"], plan["tasks"], args.trials, args.seed, args.batch,
+                             log)
+    columns = [c[0] for c in plan["columns"]]
+    report = {**_report_header(args, argv, plan, t0), "columns": columns, "condition_order": list(conds),
+              "acceptance": acceptance(conds, columns), "conditions": conds, "env": _jsonable(plan["cfg"])}
+    report["caveats"] = _caveats(report)
+    os.makedirs(plan["out"], exist_ok=True)
+    with open(os.path.join(plan["out"], "robustness.json"), "w") as f:
+        json.dump(report, f, indent=1)
+    md = robustness_markdown(report)
+    with open(os.path.join(plan["out"], "robustness.md"), "w") as f:
+        f.write(md)
+    if log:
+        print(md.split("\n## ")[0] + "\n## " + "\n## ".join(md.split("\n## ")[1:3]), flush=True)
+        print(f"[evaluate] wrote {os.path.join(plan['out'], 'robustness.json')} and robustness.md", flush=True)
     return report
 
 

@@ -64,7 +64,8 @@ def test_help():
                        timeout=120, check=False)
     assert r.returncode == 0
     for s in ("--checkpoint", "--step", "--tasks", "--trials", "--jumps-per-trial", "--seed", "--batch", "--out",
-              "--set", "--controller-only", "--compare-controller", "jump_turn", "early termination"):
+              "--set", "--controller-only", "--compare-controller", "jump_turn", "early termination", "--randomize",
+              "paper", "sweep"):
         assert s in r.stdout
 
 
@@ -84,6 +85,15 @@ def test_help():
     (["--set", "env.init_height=5"], ["init_height", "allowed range"]),
     (["--set", "env.tasks=((0,0,0),)"], ["--tasks", "--jumps-per-trial"]),
     (["--set", "ars.seed=1"], ["env.FIELD=VALUE"]),
+    (["--randomize", "frction=0.4:1"], ["--randomize", "'frction'", "friction", "latency", "paper"]),
+    (["--randomize", "friction=0.4:x"], ["--randomize", "'friction=0.4:x'", "malformed number"]),
+    (["--randomize", "friction"], ["'friction'", "FACTOR=VALUE"]),
+    (["--randomize", "friction=0.01:1"], ["--randomize", "friction = (0.01, 1.0)", "[0.05, 2.0]"]),
+    (["--randomize", "paper", "latency=0:0.05"], ["'latency=0:0.05'", "latency = (0.0, 0.05)", "[0.0, 0.02]"]),
+    (["--randomize", "friction=1:0.4"], ["friction = (1.0, 0.4)", "low must not exceed high"]),
+    (["--randomize", "gyro_noise=0:0.1"], ["gyro_noise", "one number"]),
+    (["--randomize", "push_velocity=-1"], ["push_velocity = -1.0", "[0.0, 2.0]"]),
+    (["--randomize", "mass_scale=1,mass_scale=0.9"], ["'mass_scale' given twice"]),
 ])
 def test_validation_names_flag_and_allowed(capsys, tmp_path, argv, needles):
     err = _err(capsys, argv + ["--out", str(tmp_path / "x")])
@@ -190,3 +200,63 @@ def test_checkpoint_validation(capsys, run_dir, tmp_path):
     os.makedirs(tmp_path / "empty" / "checkpoints")
     err = _err(capsys, TINY + ["--checkpoint", str(tmp_path / "empty")])
     assert "no checkpoints" in err
+
+
+def test_randomize_spec_parsing():
+    R = evaluate.RandomizationConfig
+    assert evaluate.parse_condition("friction=0.4:1.0") == R(friction=(0.4, 1.0))
+    assert evaluate.parse_condition(" latency=0:0.01 , mass_scale=0.9 ,gyro_noise=0.05") == R(
+        latency=(0.0, 0.01), mass_scale=(0.9, 0.9), gyro_noise=0.05)  # one number on a range factor: fixed
+    assert evaluate.parse_condition("nominal") == R()
+    conds = evaluate.expand_conditions(["paper", "friction=0.4:1.0", "kp_scale=0.8:1.2"])
+    assert list(conds) == ["nominal", "friction=0.4:1", "mass_scale=0.9:1.1", "motor_strength=0.9:1.1",
+                           "latency=0:0.01", "friction=0.4:1,mass_scale=0.9:1.1,motor_strength=0.9:1.1,latency=0:0.01",
+                           "kp_scale=0.8:1.2"]  # nominal first, duplicates dropped, canonical labels
+    assert conds["latency=0:0.01"] == R(latency=(0.0, 0.01))
+    sweep = evaluate.expand_conditions("sweep")
+    assert "latency=0.02" in sweep and "push_velocity=1" in sweep and "mass_scale=0.8" in sweep
+    for label, rc in sweep.items():  # labels round-trip; every preset condition is valid
+        assert evaluate.parse_condition(label) == rc.validate()
+        assert sum(v != getattr(R(), k) for k, v in vars(rc).items()) <= 1  # each factor alone
+
+
+def test_acceptance_verdict():
+    def cond(rate, worst):
+        return {"overall": {"c": {"trial_success_rate": rate, "worst_task_success_rate": worst, "worst_task": "left"}}}
+    need = [evaluate.condition_label(rc) for rc in evaluate.RANDOMIZE_PRESETS["paper"]()]
+    conds = {c: cond(0.95, 0.92) for c in need}
+    a = evaluate.acceptance(conds, ["c"])
+    assert not a["missing"] and a["columns"]["c"]["pooled_ok"] and a["columns"]["c"]["every_task_ok"]
+    conds[need[3]] = cond(0.9, 0.5)
+    a = evaluate.acceptance(conds, ["c"])["columns"]["c"]
+    assert a["pooled_ok"] and not a["every_task_ok"] and a["worst_task_condition"] == need[3]
+    conds[need[-1]] = cond(0.6, 0.5)
+    a = evaluate.acceptance(conds, ["c"])["columns"]["c"]
+    assert not a["pooled_ok"] and a["worst_condition"] == need[-1] and a["worst_condition_success_rate"] == 0.6
+    assert evaluate.acceptance({need[0]: cond(1, 1)}, ["c"])["missing"] == need[1:]
+
+
+def test_randomize_run_writes_robustness_table(ctrl, run_dir, tmp_path):
+    """Policy (zero output) and controller columns under one randomised condition (friction fixed at 0.6): one extra
+    compiled function serves both columns; the nominal row is the plain success table."""
+    _, rep = ctrl
+    out = str(tmp_path / "rob")
+    r = evaluate.main(TINY + ["--checkpoint", run_dir, "--randomize", "friction=0.6", "--out", out])
+    saved = json.loads(_read(out, "robustness.json"))
+    assert saved == json.loads(json.dumps(r))
+    assert saved["condition_order"] == ["nominal", "friction=0.6"] and list(saved["conditions"]) == ["nominal", "friction=0.6"]
+    assert saved["columns"] == ["controller+policy", "controller_only"]
+    assert saved["conditions"]["friction=0.6"]["randomization"]["friction"] == [0.6, 0.6]
+    assert saved["conditions"]["nominal"]["randomization"]["friction"] is None
+    for label, c in saved["conditions"].items():
+        assert c["results"]["controller+policy"] == c["results"]["controller_only"]  # the policy outputs exactly 0
+        o = c["overall"]["controller_only"]
+        assert o["trials"] == 3 and o["worst_task"] == "in_place" and o["trial_success_rate"] == 1.0
+    assert saved["conditions"]["nominal"]["results"]["controller_only"] == rep["results"]["controller_only"]
+    assert saved["acceptance"]["missing"] and not saved["acceptance"]["columns"]
+    assert saved["caveats"] and not os.path.exists(os.path.join(out, "success.json"))
+    md = _read(out, "robustness.md")
+    assert "--randomize friction=0.6" in md and "Interim result" in md and "Not evaluated" in md
+    assert "| Condition | Controller + Policy | Controller Only |" in md
+    assert "| nominal | 100.0% (100.0%) | 100.0% (100.0%) |" in md and "| friction=0.6 | 100.0% (100.0%) |" in md
+    assert "| Condition | in_place | overall | jump success | landing error (m) | terminations |" in md
