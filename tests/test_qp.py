@@ -372,3 +372,52 @@ def test_warm_start(wbc, solve_batch):
     # at least as accurate (up to float32 noise), and already solved after 5 iterations
     assert rel[ITERS].max() <= 2 * rel_err(cold).max() + 1e-6
     assert rel[5].max() <= 1e-3
+
+
+def test_no_polish(wbc, eqp):
+    # polish=False: the interior-point iterate alone, still within OSQP's tolerances at ITERS
+    f = jax.jit(jax.vmap(functools.partial(qp.solve, iters=ITERS, polish=False)))
+    for name, ((P, q, A, l, u), (_, _, obj_ref), _) in (("wbc", wbc), ("eq", eqp)):
+        sol = jax.tree_util.tree_map(np.asarray, f(*_f32((P, q, A, l, u))))
+        x = sol.x.astype(np.float64)
+        rel_obj = np.abs(_objective(P, q, x) - obj_ref) / np.maximum(1.0, np.abs(obj_ref))
+        Ax = np.einsum("bij,bj->bi", A, x)
+        viol = np.max(np.maximum(np.maximum(Ax - u, l - Ax), 0.0), axis=1)
+        print(f"\n[no polish, {name}] status {np.bincount(sol.status, minlength=4)}; worst rel. "
+              f"objective error {rel_obj.max():.1e}; worst violation {viol.max():.1e}")
+        assert np.all(sol.status == qp.SOLVED)
+        assert rel_obj.max() <= 1e-3 and viol.max() <= 1e-4
+
+
+@pytest.mark.parametrize("singular", [False, True])
+def test_linear_algebra_helpers(singular):
+    # the library-call-free helpers against NumPy: sweep inverse, Cholesky + substitutions,
+    # matvecs; a dependent row/column is frozen (zero row/column in the inverse) by both
+    rng = np.random.default_rng(3)
+    M = rng.normal(size=(12, 12))
+    H = M @ M.T + 0.1 * np.eye(12)
+    if singular:
+        H[4], H[:, 4] = H[3], H[3]
+        H[4, 4] = H[3, 3]
+    b = H @ rng.normal(size=12)                         # consistent right-hand side
+    Hj, bj = jnp.asarray(H, jnp.float32), jnp.asarray(b, jnp.float32)
+    tol = 1e-10
+    Hi = np.asarray(jax.jit(qp._spd_inv, static_argnums=1)(Hj, tol), np.float64)
+    L = jax.jit(qp._chol, static_argnums=1)(Hj, tol)
+    x_chol = np.asarray(jax.jit(qp._chol_solve)(L, bj), np.float64)
+    if singular:
+        assert np.all(np.abs(Hi[4]) < 1e-12) and np.all(np.abs(Hi[:, 4]) < 1e-12)
+        assert abs(x_chol[4]) < 1e-6
+        ref = np.zeros(12)
+        keep = np.arange(12) != 4
+        ref[keep] = np.linalg.solve(H[np.ix_(keep, keep)], b[keep])
+    else:
+        ref = np.linalg.solve(H, b)
+        np.testing.assert_allclose(Hi, np.linalg.inv(H), atol=1e-4 * np.abs(np.linalg.inv(H)).max())
+    for x in (Hi @ b, x_chol):
+        assert np.abs(x - ref).max() <= 1e-4 * (1 + np.abs(ref).max())
+    A, y = rng.normal(size=(32, 12)), rng.normal(size=32)
+    np.testing.assert_allclose(np.asarray(qp._mv(jnp.asarray(A), jnp.asarray(H[0]))), A @ H[0], rtol=1e-4, atol=1e-4)
+    np.testing.assert_allclose(np.asarray(qp._tmv(jnp.asarray(A), jnp.asarray(y))), A.T @ y, rtol=1e-4, atol=1e-4)
+    np.testing.assert_allclose(np.asarray(qp._gram(jnp.asarray(A), jnp.asarray(y))), A.T @ (y[:, None] * A),
+                               rtol=1e-4, atol=1e-3)
