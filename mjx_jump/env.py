@@ -9,6 +9,7 @@ from flax import struct
 from mjx_jump import accel, gait, kinematics, randomize, swing
 from mjx_jump.config import EnvConfig, env_preset
 from mjx_jump.robot import FOOT_RADIUS, quat_to_rot, rot_to_rpy
+from mjx_jump.stack import Pending as StackPending
 from mjx_jump.stack import Stack, StackState, full_precision
 from mjx_jump.wbc import BodyCommand
 
@@ -134,6 +135,19 @@ class JumpEnv:
     # ----------------------------------------------------------------------------------------------- step
     @full_precision
     def step(self, state: State, action) -> State:
+        """One 500 Hz step on MJX physics: `finish(p, advance(p))` with `p = control(state, action)`."""
+        p = self.control(state, action)
+        return self.finish(p, self.advance(p))
+
+    def advance(self, pending: "StepPending"):
+        """MJX physics of a pending step: the mjx.Data after applying `pending.tau` for one timestep."""
+        return self.stack.advance(pending.stack)
+
+    @full_precision
+    def control(self, state: State, action, sensordata=None) -> "StepPending":
+        """Everything of a step before physics: sensing, estimator, controllers, the policy's action, motors (delay
+        line and motor model). The torques to apply are `.tau`. sensordata: the plant's sensor readings in place
+        of MJX's (sim2sim: the C engine's; Stack.sense)."""
         cfg = self.cfg
         info = dict(state.info)
         k = info["step"]
@@ -147,7 +161,7 @@ class JumpEnv:
         touching = self._foot_touching(state.stack)
         late_swing = (~ph.stance) & (ph.phase_time >= 0.5 * cfg.gait.swing)
         contact = jnp.maximum(ph.contact, (touching & late_swing).astype(jnp.float32))
-        sensed = self.stack.sense(state.stack, contact * touching)
+        sensed = self.stack.sense(state.stack, contact * touching, sensordata)
         v = sensed.view
         d = sensed.data
         R = quat_to_rot(v.base_quat)
@@ -179,7 +193,7 @@ class JumpEnv:
             a = jnp.where(jnp.isfinite(a), a, 0.0)
             new_target = self._stand_q + cfg.e2e_scale * a
             info["joint_target"] = jnp.where(k % self._e2e_hold == 0, new_target, info["joint_target"])
-            st, sinfo = self.stack.act_joint_targets(sensed, info["joint_target"])
+            sp = self.stack.control_joint_targets(sensed, info["joint_target"])
         else:
             # Stance: acceleration controller (+ residual). Displacement left to the target, world frame.
             r_feet = kinematics.foot_positions(v.q)
@@ -216,25 +230,37 @@ class JumpEnv:
             foot_pos_des = sw_pos @ R_rp  # R_rp^T p per row
             foot_vel_des = sw_vel @ R_rp
 
-            st, sinfo = self.stack.act(sensed, cmd, foot_pos_des, foot_vel_des, contact)
+            sp = self.stack.control(sensed, cmd, foot_pos_des, foot_vel_des, contact)
+        return StepPending(stack=sp, done=state.done, info=info, k=k, task=task, jump=jump,
+                           in_episode_jump=in_episode_jump, has_prev=has_prev, err=err, yaw_chg=yaw_chg,
+                           ph_contact=ph.contact)
 
+    @full_precision
+    def finish(self, pending: "StepPending", next_data) -> State:
+        """The next State (rewards, termination, metrics, observation) from the physics state after the step:
+        `advance(pending)` on MJX, or another engine's qpos/qvel in `pending.stack.sensed.data` (Stack.finish)."""
+        cfg = self.cfg
+        info = dict(pending.info)
+        k, task, jump, in_episode_jump = pending.k, pending.task, pending.jump, pending.in_episode_jump
+        has_prev, err, yaw_chg, done_before = pending.has_prev, pending.err, pending.yaw_chg, pending.done
+        st, sinfo = self.stack.finish(pending.stack, next_data)
         new_R = quat_to_rot(st.data.qpos[3:7])
         r = reward_terms(cfg, sinfo.true_pos[:2], info["target"][:2], task[:2], sinfo.true_rpy,
-                         sinfo.foot_contact, ph.contact)
+                         sinfo.foot_contact, pending.ph_contact)
         z = sinfo.true_pos[2]
         fell = terminated(cfg, z, new_R[2, 2], sinfo.body_clearance)
         nonfinite = ~sinfo.finite | ~jnp.isfinite(r["reward"])
-        done = jnp.maximum(state.done, (fell | nonfinite).astype(jnp.float32))
+        done = jnp.maximum(done_before, (fell | nonfinite).astype(jnp.float32))
         reason = jnp.select([nonfinite, z < cfg.min_height, new_R[2, 2] < cfg.min_upright,
                              sinfo.body_clearance < 0.0], [4, 1, 2, 3], 0)
-        first = (state.done == 0) & (done > 0)
+        first = (done_before == 0) & (done > 0)
         info["term_reason"] = jnp.where(first, reason, info["term_reason"])
         info["term_step"] = jnp.where(first, k, info["term_step"])
-        reward = jnp.where(nonfinite | (state.done > 0), 0.0, r["reward"])
+        reward = jnp.where(nonfinite | (done_before > 0), 0.0, r["reward"])
         mismatch, r_pos, r_ori, r_contact = -r["r_contact"], r["r_position"], r["r_orientation"], r["r_contact"]
 
         flight = jnp.all(~sinfo.foot_contact)
-        live = (state.done == 0) & in_episode_jump
+        live = (done_before == 0) & in_episode_jump
         info["apex"] = jnp.where(live, info["apex"].at[jump].max(z), info["apex"])
         info["flight_time"] = jnp.where(live & flight, info["flight_time"].at[jump].add(self.dt), info["flight_time"])
         info["step"] = k + 1
@@ -254,6 +280,28 @@ class JumpEnv:
                             info["target_est"], ph_next)
         obs = jnp.where(jnp.isfinite(obs), obs, 0.0)
         return State(stack=st, obs=obs, reward=reward, done=done, metrics=metrics, info=info)
+
+
+@struct.dataclass
+class StepPending:
+    """A step after `JumpEnv.control`, before physics: the stack's pending motor torques and what `finish` needs."""
+
+    stack: StackPending
+    done: jax.Array  # the state's `done` before this step
+    info: dict  # episode info updated by the sensing half of the step
+    k: jax.Array  # control step index
+    task: jax.Array  # (3,) this cycle's task
+    jump: jax.Array  # index of the current jump
+    in_episode_jump: jax.Array
+    has_prev: jax.Array  # this step starts a cycle after a jump: err / yaw_chg score that jump
+    err: jax.Array
+    yaw_chg: jax.Array
+    ph_contact: jax.Array  # (4,) scheduled contact
+
+    @property
+    def tau(self) -> jax.Array:
+        """(12,) motor torques to apply for this step."""
+        return self.stack.tau
 
 
 def reward_terms(cfg: EnvConfig, pos_xy, target_xy, jump_xy, rpy, foot_contact, desired_contact) -> dict:

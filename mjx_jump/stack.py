@@ -65,6 +65,18 @@ class StepInfo:
     finite: jax.Array  # () bool: the physics state stayed finite
 
 
+@struct.dataclass
+class Pending:
+    """A control step up to the motor torques: what physics needs (`tau` on `sensed.data`) and what `finish` needs
+    afterwards. Splits `act` so that another physics engine can be the plant (mjx_jump.sim2sim)."""
+
+    sensed: Sensed  # with the delay line advanced
+    tau: jax.Array  # (12,) motor torques to apply
+    wbc: WBCOutput | None
+    foot_z: jax.Array  # (4,) foot heights of the sensed (pre-step) poses
+    clearance: jax.Array  # () body-ground clearance of the sensed poses
+
+
 def _sensor_slice(m: mujoco.MjModel, name: str) -> slice:
     i = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SENSOR, name)
     if i < 0:
@@ -129,12 +141,17 @@ class Stack:
 
     # ------------------------------------------------------------------ step
     @full_precision
-    def sense(self, state: StackState, contact) -> Sensed:
-        """Sense the current state (one forward pass) and update the Kalman filter. contact: (4,) trusted legs."""
+    def sense(self, state: StackState, contact, sensordata=None) -> Sensed:
+        """Sense the current state (one forward pass) and update the Kalman filter. contact: (4,) trusted legs.
+
+        sensordata: the plant's sensor readings, used instead of the MJX forward pass's own (sim2sim: the C
+        engine's, mjx_jump.sim2sim); the forward pass still gives the controller's dynamics and kinematics."""
         cfg = self.cfg
         dr = state.dr
         m = self.model(dr)
         d = physics.sense(m, state.data)
+        if sensordata is not None:
+            d = d.replace(sensordata=jnp.asarray(sensordata, d.sensordata.dtype))
         sd = d.sensordata
         quat, gyro = sd[self.s_quat], sd[self.s_gyro]
         accel = sd[self.s_acc]  # from the previous advance (sensor_acc is not recomputed by sense)
@@ -153,17 +170,23 @@ class Stack:
         return Sensed(data=d, est=est, view=view, step=state.step, dr=dr, cmd_delay=state.cmd_delay)
 
     @full_precision
-    def act(self, sensed: Sensed, cmd: BodyCommand, foot_pos_des, foot_vel_des, contact):
-        """Whole-body control, motors and physics for a sensed state. Returns (next state, StepInfo)."""
+    def control(self, sensed: Sensed, cmd: BodyCommand, foot_pos_des, foot_vel_des, contact) -> "Pending":
+        """Whole-body control and motors for a sensed state: the torques to apply (Pending.tau), no physics."""
         cfg = self.cfg
         view = sensed.view
         contact = jnp.asarray(contact, view.q.dtype)
         out = wbc(cfg.wbc, view, cmd, foot_pos_des, foot_vel_des, contact)
         return self._motors(sensed, cfg.motor, out.q_des, out.qd_des, out.tau_ff, out)
 
-    def _motors(self, sensed: Sensed, motor_cfg, q_des, qd_des, tau_ff, out):
+    @full_precision
+    def control_joint_targets(self, sensed: Sensed, q_des, motor_cfg=None) -> "Pending":
+        """Motors' PD loop toward joint targets (no feed-forward, no WBC): the end-to-end baseline's torques."""
+        z = jnp.zeros(12, sensed.view.q.dtype)
+        return self._motors(sensed, motor_cfg or self.cfg.motor, jnp.asarray(q_des, z.dtype), z, z, None)
+
+    def _motors(self, sensed: Sensed, motor_cfg, q_des, qd_des, tau_ff, out) -> "Pending":
         """Motor impedance loop (on the motors' own, noise-free encoders), through the command delay line and the
-        episode's motor strength and gains when randomised; then physics."""
+        episode's motor strength and gains when randomised."""
         d, dr = sensed.data, sensed.dr
         delay = sensed.cmd_delay
         if delay is not None:
@@ -172,14 +195,21 @@ class Stack:
             q_des, qd_des, tau_ff = c[0:12], c[12:24], c[24:36]
         gains = {} if dr is None else {"strength": dr.strength, "kp_scale": dr.kp_scale, "kd_scale": dr.kd_scale}
         tau = robot.motor_torque(motor_cfg, d.qpos[7:], d.qvel[6:], q_des, qd_des, tau_ff, **gains)
-        return self._advance(sensed.replace(cmd_delay=delay), tau, out)
-
-    def _advance(self, sensed: Sensed, tau, out):
-        d, est, dr = sensed.data, sensed.est, sensed.dr
         # Poses from this step's sense (before integration), for contact and ground checks.
         foot_z = d.geom_xpos[self.foot_geoms, 2]
         clearance = jnp.min(self.ground.clearance(d.geom_xpos, d.geom_xmat))
-        d = physics.advance(self.model(dr), d, tau)
+        return Pending(sensed=sensed.replace(cmd_delay=delay), tau=tau, wbc=out, foot_z=foot_z, clearance=clearance)
+
+    def advance(self, pending: "Pending") -> mjx.Data:
+        """MJX physics: apply the pending torques to the sensed state and integrate one timestep."""
+        return physics.advance(self.model(pending.sensed.dr), pending.sensed.data, pending.tau)
+
+    def finish(self, pending: "Pending", next_data: mjx.Data):
+        """The next StackState and the StepInfo from the physics state after the step (`advance(pending)` for
+        MJX; for another engine, `pending.sensed.data` with that engine's qpos/qvel, see mjx_jump.sim2sim).
+        Only qpos and qvel of `next_data` are read here; the next `sense` recomputes the rest from them."""
+        sensed, out, tau = pending.sensed, pending.wbc, pending.tau
+        d, est, dr = next_data, sensed.est, sensed.dr
         if dr is not None and self.cfg.randomization.push_velocity > 0.0:
             dr, (k,) = randomize.next_keys(dr, 1)
             d = d.replace(qvel=randomize.push(self.cfg.randomization, k, d.qvel, sensed.step, self.dt))
@@ -189,14 +219,20 @@ class Stack:
         info = StepInfo(
             wbc=out, tau=tau, true_pos=d.qpos[0:3], true_vel=d.qvel[0:3], true_rpy=robot.rot_to_rpy(R),
             true_ang_vel=d.qvel[3:6], est_pos=est.position, est_vel=est.velocity,
-            foot_contact=foot_z < robot.FOOT_RADIUS + 2e-3, body_clearance=clearance, finite=finite)
+            foot_contact=pending.foot_z < robot.FOOT_RADIUS + 2e-3, body_clearance=pending.clearance, finite=finite)
         return StackState(data=d, est=est, step=sensed.step + 1, dr=dr, cmd_delay=sensed.cmd_delay), info
+
+    @full_precision
+    def act(self, sensed: Sensed, cmd: BodyCommand, foot_pos_des, foot_vel_des, contact):
+        """Whole-body control, motors and physics for a sensed state. Returns (next state, StepInfo)."""
+        p = self.control(sensed, cmd, foot_pos_des, foot_vel_des, contact)
+        return self.finish(p, self.advance(p))
 
     @full_precision
     def act_joint_targets(self, sensed: Sensed, q_des, motor_cfg=None):
         """Motors' PD loop toward joint targets (no feed-forward, no WBC) and physics: the end-to-end baseline."""
-        z = jnp.zeros(12, sensed.view.q.dtype)
-        return self._motors(sensed, motor_cfg or self.cfg.motor, jnp.asarray(q_des, z.dtype), z, z, None)
+        p = self.control_joint_targets(sensed, q_des, motor_cfg)
+        return self.finish(p, self.advance(p))
 
     @full_precision
     def step(self, state: StackState, cmd: BodyCommand, foot_pos_des, foot_vel_des, contact):
@@ -208,4 +244,4 @@ class Stack:
         return Stack(replace(self.cfg, **overrides))
 
 
-__all__ = ["Stack", "StackState", "Sensed", "StepInfo", "BodyCommand"]
+__all__ = ["Stack", "StackState", "Sensed", "Pending", "StepInfo", "BodyCommand"]
