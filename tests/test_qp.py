@@ -1,15 +1,18 @@
 """Tests for mjx_jump.qp against OSQP (float64, eps 1e-9, polished) on WBC-like problems.
 
 Measured worst cases (CPU, float32, iters=ITERS=20, the seeds below; `pytest -s` prints them):
-  WBC family (n=12, m=32, 256 problems): all SOLVED; rel. objective error 9.9e-8; violation
-    7.2e-6 (exact, of the float32 x; reported prim_res 3.8e-6); dual residual 4.9e-3 x OSQP's
-    tolerance; |x - x_osqp| up to 1.15 N, along directions the cost barely sees (curvature
+  WBC family (n=12, m=32, 256 problems): all SOLVED; rel. objective error 1.1e-7; violation
+    7.2e-6 (exact, of the float32 x; reported prim_res 7.6e-6); dual residual 1.6e-2 x OSQP's
+    tolerance; |x - x_osqp| up to 0.66 N, along directions the cost barely sees (curvature
     2 W_f = 2e-4..2e-2, objective error 1e-7: float32 cannot resolve them; OSQP's test
     does not ask to).
   equality family (n=18, m=30, 6 equality rows, 128 problems): all SOLVED; rel. objective
-    error 2.8e-7; violation 1.5e-5; dual residual 5.3e-3 x tolerance; |x - x_osqp| 9.4e-3.
-  KKT (relative): stationarity 7.9e-7, complementarity 3.7e-8, |y - y_osqp| 2.0e-5.
-  infeasible pyramids: 62/64 PRIMAL_INFEASIBLE, 2 MAX_ITER, none SOLVED.
+    error 5.7e-7; violation 2.2e-5; dual residual 2.8e-3 x tolerance; |x - x_osqp| 0.11.
+  KKT (relative): stationarity 1.6e-6, complementarity 3.3e-8, |y - y_osqp| 2.4e-5.
+  infeasible pyramids: 60/64 PRIMAL_INFEASIBLE, 4 MAX_ITER, none SOLVED.
+  polish=False: all SOLVED, rel. objective error 9.5e-6 (WBC) / 6.4e-7 (eq), violation 2.5e-5.
+  (These are the library-call-free qp.py; the dot/trsm/eigh version before it, same seeds:
+  WBC 9.9e-8 / 7.2e-6 / 4.9e-3 / 1.15 N, eq 2.8e-7 / 1.5e-5 / 5.3e-3, infeasible 62/64.)
   Larger sweeps during development (3000 problems per family, other seeds, iters 10/12/20):
   all SOLVED, violation <= 6.9e-5, rel. objective error <= 8.7e-5, dual residual <= 0.31 x
   tolerance.  The violation bound 1e-4 is ~5-10 float32 ulps of the largest row values
