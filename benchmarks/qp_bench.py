@@ -7,9 +7,9 @@ Problems: `wbc.qp_problem` on standing Go1s (as benchmarks/breakdown.py builds t
 random commanded base accelerations (friction / torque rows become active) and, for a quarter of them, a
 diagonal pair of feet in swing.  Each variant is jitted and vmapped over the batch; times are the median of
 `--repeats` calls (each blocked on), ms per call for the whole batch.  Variants:
-  old            benchmarks/_qp_old.py (qp.py before the fused rewrite: dots, triangular_solve, eigh polish), 20 it
-  new-<it>[-np]  mjx_jump.qp at <it> iterations (-np: polish=False), default implementation
-  alt-<impl>-20  (--impls) mjx_jump.qp at 20 iterations with other private switches qp._MATVEC-qp._LINSOLVE:
+  old            mjx_jump/qp.py, the default solver (dots, triangular_solve, eigh polish), 20 it
+  new-<it>[-np]  benchmarks/qp_fused.py at <it> iterations (-np: polish=False), its default implementation
+  alt-<impl>-20  (--impls) benchmarks/qp_fused.py at 20 iterations with other private switches _MATVEC-_LINSOLVE:
                  matvecs reduce (broadcast-multiply + jnp.sum) / unroll (sums of column terms); solves cinv
                  (Cholesky, triangular inverse, two matvecs) / inv (sweep-operator inverse: less accurate,
                  fails the OSQP tests) / chol (Cholesky + unrolled substitutions)
@@ -38,20 +38,26 @@ import numpy as np
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.dirname(HERE))
-from mjx_jump import qp, wbc
+from mjx_jump import qp as qp_library, wbc
 from mjx_jump.env import make_env
 from mjx_jump.rollout import SineCommand
 
+def _load_fused():
+    spec = importlib.util.spec_from_file_location("qp_fused", os.path.join(HERE, "qp_fused.py"))
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+qp = _load_fused()  # the candidate ("new-*" and "alt-*" variants)
 HLO_KEYS = ("fusion(", "custom-call(", " dot(", "triangular-solve(")
 IMPLS = {f"{mv}-{ls}": (mv, ls) for ls in ("cinv", "inv", "chol") for mv in ("reduce", "unroll")}
 DEFAULT_IMPL = f"{qp._MATVEC}-{qp._LINSOLVE}"
 
 
 def load_old():
-    spec = importlib.util.spec_from_file_location("_qp_old", os.path.join(HERE, "_qp_old.py"))
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    """The default solver, mjx_jump.qp (dots, triangular_solve, eigh polish)."""
+    return qp_library
 
 
 def make_problems(n, seed=0):

@@ -14,8 +14,6 @@ _RHO_EQ = 10.0     # weight of equality rows in the Newton matrix (proximal mult
 _N_FINAL = 2       # last iterations aim at mu = 0 (no floor), see the mu floor below
 _ACT_RATIO = 1e-3  # polish: a bound is taken as active when z > _ACT_RATIO * s
 _EPS_PINF = 1e-4   # Farkas-certificate threshold (scaled problem)
-_POLISH_RHO = 1e2  # polish: penalty weight of the active rows (scaled units)
-_POLISH_STEPS = 3  # polish: refinement steps per pass
 _WARM_PUSH = 1e-2  # warm start: slacks and duals pushed to at least this (scaled units)
 
 
@@ -41,133 +39,27 @@ def _ruiz(P, A, iters=10):
     return jax.lax.fori_loop(0, iters, body, (ones(P.shape[0]), ones(A.shape[0])))
 
 
-# ---- small dense linear algebra without library calls.  Under vmap every dot_general,
-# triangular_solve and eigh is a separate cuBLAS / cuSolver call per use (~100 per
-# iteration): the batched solve was launch-latency bound on GPU (5.2 of the 7 ms stack
-# step, H100, batch 4096).  Here matvecs are broadcast-multiply + jnp.sum over the static
-# small sizes (n ~ 12-18, m ~ 30), which XLA fuses with the elementwise code around them;
-# the Newton matrix is Cholesky-factored (_chol) and its factor inverted (_tri_inv), n
-# fused steps each, so each of the four solves per iteration is two matvecs instead of two
-# chains of n sequential substitution kernels.  Results differ from the dot/trsm/eigh
-# version by float32 round-off only.  Private switches, read at trace time, keep the
-# alternatives for benchmarks/qp_bench.py: _MATVEC = "unroll" (sums of column terms,
-# purely elementwise); _LINSOLVE = "chol" (unrolled substitutions per solve) or "inv"
-# (sweep-operator inverse of H: half the sequential steps, but its float32 error grows
-# with cond(H) instead of sqrt(cond(H)): 4 of 384 OSQP test problems not SOLVED).
-_MATVEC = "reduce"
-
-
-def _sum(terms):
-    """Pairwise sum of a list of same-shape arrays (elementwise adds, depth log2(len))."""
-    while len(terms) > 1:
-        terms = [terms[i] + terms[i + 1] if i + 1 < len(terms) else terms[i]
-                 for i in range(0, len(terms), 2)]
-    return terms[0]
-
-
-def _mv(A, x):
-    """A @ x."""
-    if _MATVEC == "reduce":
-        return jnp.sum(A * x[None, :], 1)
-    return _sum([A[:, k] * x[k] for k in range(A.shape[1])])
-
-
-def _tmv(A, y):
-    """A.T @ y."""
-    if _MATVEC == "reduce":
-        return jnp.sum(A * y[:, None], 0)
-    return _sum([A[i] * y[i] for i in range(A.shape[0])])
-
-
-def _gram(A, w):
-    """A.T @ diag(w) @ A."""
-    Aw = A * w[:, None]
-    if _MATVEC == "reduce":
-        return jnp.sum(Aw[:, :, None] * A[:, None, :], 0)
-    return _sum([Aw[i][:, None] * A[i][None, :] for i in range(A.shape[0])])
-
-
-def _dot(a, b):
-    return jnp.sum(a * b)
-
-
 def _chol(H, tol):
-    """Cholesky H = L L^T, unrolled over the static size, column by column (elementwise).
+    """Cholesky H = L L^T, unrolled over the static size (n ~ 10-20: fuses into few kernels).
 
     A pivot that cancellation made tiny or negative is replaced by a huge value, which
     freezes that direction of the step (S. Wright, "Modified Cholesky factorizations in
     interior-point algorithms", 1999).  Never NaN for finite H.
     """
     n = H.shape[0]
-    row = jnp.arange(n)
-    cols = []
+    L = jnp.zeros_like(H)
     for j in range(n):
-        v = _sum([H[:, j]] + [-cols[k] * cols[k][j] for k in range(j)])
-        ljj = jnp.sqrt(jnp.where(v[j] > tol * jnp.abs(H[j, j]), v[j], 1e30))
-        cols.append(jnp.where(row > j, v / ljj, jnp.where(row == j, ljj, 0.0)))
-    return jnp.stack(cols, 1)
+        d = H[j, j] - jnp.sum(L[j, :j] ** 2)
+        ljj = jnp.sqrt(jnp.where(d > tol * jnp.abs(H[j, j]), d, 1e30))
+        L = L.at[j, j].set(ljj)
+        if j + 1 < n:
+            L = L.at[j + 1:, j].set((H[j + 1:, j] - L[j + 1:, :j] @ L[j, :j]) / ljj)
+    return L
 
 
 def _chol_solve(L, b):
-    """(L L^T)^-1 b: forward then back substitution, unrolled (column-oriented, elementwise)."""
-    n = b.shape[0]
-    inv = 1.0 / jnp.diagonal(L)
-    r, z = b, []
-    for i in range(n):                       # L z = b
-        z.append(r[i] * inv[i])
-        r = r - L[:, i] * z[i]               # L[:, i] is zero above row i
-    r, x = jnp.stack(z), [None] * n
-    for i in reversed(range(n)):             # L^T x = z
-        x[i] = r[i] * inv[i]
-        r = r - L[i] * x[i]                  # L[i] is zero right of column i
-    return jnp.stack(x)
-
-
-def _spd_inv(H, tol):
-    """H^-1 by the sweep operator (symmetric Gauss-Jordan, no pivoting): n steps, each one
-    elementwise update of the whole matrix (one fused kernel), after which every solve is a
-    matvec.  In-order sweeps meet the same pivots as _chol; a tiny or negative one gets the
-    same treatment (1 / pivot -> 0: that direction frozen)."""
-    n = H.shape[0]
-    k_ = jnp.arange(n)
-    # symmetric Jacobi scaling first: the IPM weights scale rows by up to ~1e5, and the
-    # accuracy of Gauss-Jordan (unlike Cholesky's) depends on it (measured on WBC QPs).
-    h = jnp.diagonal(H)
-    sc = jnp.where(h > 0, 1.0 / jnp.sqrt(jnp.where(h > 0, h, 1.0)), 1.0)
-    S = sc[:, None] * H * sc[None, :]
-    for k in range(n):
-        d = S[k, k]
-        dinv = jnp.where(d > tol * jnp.abs(h[k] * sc[k] ** 2), 1.0 / jnp.where(d > 0, d, 1.0), 0.0)
-        c = jnp.where(k_ == k, -1.0, S[:, k])
-        S = jnp.where((k_[:, None] == k) | (k_[None, :] == k), 0.0, S) - (c[:, None] * c[None, :]) * dinv
-    return -(sc[:, None] * S * sc[None, :])  # sweeping every index gives -H^-1
-
-
-def _tri_inv(L):
-    """L^-1 of a lower-triangular L by forward substitution on the identity: n fused steps."""
-    n = L.shape[0]
-    inv = 1.0 / jnp.diagonal(L)
-    R, X = jnp.eye(n, dtype=L.dtype), []
-    for i in range(n):
-        X.append(R[i] * inv[i])
-        R = R - L[:, i][:, None] * X[i][None, :]
-    return jnp.stack(X)
-
-
-_LINSOLVE = "cinv"
-
-
-def _factor(H, tol):
-    if _LINSOLVE == "inv":
-        return _spd_inv(H, tol)
-    L = _chol(H, tol)
-    return _tri_inv(L) if _LINSOLVE == "cinv" else L
-
-
-def _fsolve(F, b):
-    if _LINSOLVE == "inv":
-        return _mv(F, b)
-    return _tmv(F, _mv(F, b)) if _LINSOLVE == "cinv" else _chol_solve(F, b)
+    z = jax.scipy.linalg.solve_triangular(L, b, lower=True)
+    return jax.scipy.linalg.solve_triangular(L, z, lower=True, trans="T")
 
 
 def _max_step(v, dv, mask):
@@ -181,11 +73,15 @@ def solve(P, q, A, l, u, *, iters: int = 20, warm_start: QPSolution | None = Non
     """min 1/2 x^T P x + q^T x  s.t.  l <= A x <= u, for ONE problem (batch with jax.vmap).
 
     Mehrotra predictor-corrector interior-point method with a fixed number ``iters``
-    (static) of iterations, followed by an active-set polish (``polish=False`` skips it:
-    cheaper, still SOLVED on the test problems, dual residuals ~10x larger).  Rows with l == u are
+    (static) of iterations, followed by an active-set polish.  Rows with l == u are
     equalities; +-inf (or |bound| >= 1e20) bounds are absent.  NaN input gives status
     NONFINITE_INPUT and x = y = 0.  ``warm_start`` (optional) seeds x and the duals, pushed
-    back into the interior; interior-point methods gain little from it.
+    back into the interior; interior-point methods gain little from it.  ``polish=False``
+    skips the active-set polish (the interior-point iterate alone).
+
+    A library-call-free variant (matvecs as multiply+sum, no triangular_solve / eigh) is kept
+    in benchmarks/qp_fused.py and timed against this solver by benchmarks/qp_bench.py: it is
+    ~2x slower on CPU and its GPU speed is not measured yet, so this one stays the default.
 
     Iterations: on the WBC-like test problems (n=12, m=32 and n=18, m=30 with 6 equality
     rows, float32) every one of 6000 is SOLVED with violation <= 7e-5 from iters=10 on;
@@ -232,7 +128,7 @@ def _solve(P, q, A, l, u, iters, warm_start, eps_abs, eps_rel, polish):
     mu_floor = 1e-4 * jnp.sqrt(eps / jnp.finfo(jnp.float32).eps)
 
     def newton_factor(w):
-        return _factor(Ps + _gram(As, w) + reg * jnp.eye(n, dtype=dt), piv_tol)
+        return _chol(Ps + (As.T * w) @ As + reg * jnp.eye(n, dtype=dt), piv_tol)
 
     # ---- starting point: x minimises the cost plus a unit penalty pulling A x to the
     # bounds (equality: onto them); slacks and duals pushed into the interior (>= 1).
@@ -242,13 +138,13 @@ def _solve(P, q, A, l, u, iters, warm_start, eps_abs, eps_rel, polish):
     if warm_start is None:
         w0 = jnp.where(free, 0.0, 1.0)
         tgt = jnp.where(ml & mu, b, jnp.where(ml, ls, us))
-        x = _fsolve(newton_factor(w0), -qs + _tmv(As, w0 * tgt))
+        x = _chol_solve(newton_factor(w0), -qs + As.T @ (w0 * tgt))
         zl, zu, ye = fml, fmu, jnp.zeros((m,), dt)
     else:
         x = jnp.where(bad, 0.0, warm_start.x / D)
         y0 = jnp.where(bad, 0.0, warm_start.y * c / E)
         zl, zu, ye = jnp.maximum(-y0, 0.0), jnp.maximum(y0, 0.0), feq * y0
-    Ax = _mv(As, x)
+    Ax = As @ x
     th = 1.0 if warm_start is None else _WARM_PUSH
     sl = jnp.where(ml, jnp.maximum(Ax - ls, th), 1.0)
     su = jnp.where(mu, jnp.maximum(us - Ax, th), 1.0)
@@ -257,8 +153,8 @@ def _solve(P, q, A, l, u, iters, warm_start, eps_abs, eps_rel, polish):
 
     def residuals(st):
         x, sl, zl, su, zu, ye = st
-        Ax, Px = _mv(As, x), _mv(Ps, x)
-        rd = Px + qs + _tmv(As, zu - zl + ye)                 # stationarity
+        Ax, Px = As @ x, Ps @ x
+        rd = Px + qs + As.T @ (zu - zl + ye)                 # stationarity
         rl, ru, re = fml * (Ax - sl - ls), fmu * (Ax + su - us), feq * (Ax - b)
         gap = jnp.sum(sl * zl) + jnp.sum(su * zu)            # complementarity
         # merit = distance to OSQP's SOLVED test in original units (+ relative gap);
@@ -266,7 +162,7 @@ def _solve(P, q, A, l, u, iters, warm_start, eps_abs, eps_rel, polish):
         icd = 1.0 / (c * D)
         tol_p = eps_abs + eps_rel * jnp.max(jnp.abs(Ax) / E)
         tol_d = eps_abs + eps_rel * jnp.maximum(jnp.max(jnp.abs(Px) * icd), q_o)
-        obj = jnp.abs(_dot(0.5 * Px + qs, x)) / c
+        obj = jnp.abs(0.5 * x @ Px + qs @ x) / c
         merit = jnp.maximum(jnp.maximum(jnp.max(jnp.abs(rl + ru + re) / E) / tol_p,
                                         jnp.max(jnp.abs(rd) * icd) / tol_d),
                             gap / c / (eps_abs + eps_rel * obj))
@@ -274,7 +170,7 @@ def _solve(P, q, A, l, u, iters, warm_start, eps_abs, eps_rel, polish):
 
     def iteration(it, carry):
         st, best, best_merit = carry
-        _, sl, zl, su, zu, _ = st
+        x, sl, zl, su, zu, ye = st
         rd, rl, ru, re, gap, merit = residuals(st)
         better = merit < best_merit
         best = jax.tree_util.tree_map(lambda v, o: jnp.where(better, v, o), st, best)
@@ -288,15 +184,15 @@ def _solve(P, q, A, l, u, iters, warm_start, eps_abs, eps_rel, polish):
 
         def direction(cl, cu):                               # cl, cu: s*z residuals
             def back(dx):                                    # dx -> (dx, ds, dz, dy_e)
-                Adx = _mv(As, dx)
+                Adx = As @ dx
                 dsl, dsu = fml * (Adx + rl), fmu * (-ru - Adx)
                 dzl, dzu = -fml * (cl + zl * dsl) / sl, -fmu * (cu + zu * dsu) / su
                 return dx, dsl, dzl, dsu, dzu, feq * _RHO_EQ * (Adx + re)
             g = fml * (cl + zl * rl) / sl - fmu * (cu - zu * ru) / su + feq * _RHO_EQ * re
-            dx = _fsolve(L, -rd - _tmv(As, g))
+            dx = _chol_solve(L, -rd - As.T @ g)
             d = back(dx)                                     # one step of iterative
-            r_lin = _mv(Ps, dx) + _tmv(As, d[4] - d[2] + d[5]) + rd   # refinement on the
-            return back(dx - _fsolve(L, r_lin))          # unreduced stationarity
+            r_lin = Ps @ dx + As.T @ (d[4] - d[2] + d[5]) + rd   # refinement on the
+            return back(dx - _chol_solve(L, r_lin))          # unreduced stationarity
 
         def step_len(d):
             return jnp.minimum(jnp.minimum(_max_step(sl, d[1], ml), _max_step(zl, d[2], ml)),
@@ -326,7 +222,7 @@ def _solve(P, q, A, l, u, iters, warm_start, eps_abs, eps_rel, polish):
     def criteria(xs, ys):
         """Unscale; OSQP's residuals and their ratio to OSQP's tolerances (SOLVED: <= 1)."""
         x, y = jnp.where(bad, 0.0, D * xs), jnp.where(bad, 0.0, E * ys / c)
-        Ax, Px, Aty = _mv(A, x), _mv(P, x), _tmv(A, y)
+        Ax, Px, Aty = A @ x, P @ x, A.T @ y
         pr = jnp.max(jnp.maximum(jnp.maximum(Ax - u, l - Ax), 0.0), initial=0.0)
         dr = jnp.max(jnp.abs(Px + q + Aty))
         eps_p = eps_abs + eps_rel * jnp.maximum(inf_n(Ax), inf_n(jnp.clip(Ax, l, u)))
@@ -335,31 +231,29 @@ def _solve(P, q, A, l, u, iters, warm_start, eps_abs, eps_rel, polish):
 
     sol = criteria(x, zu - zl + ye)
     if polish:
-        # ---- polish: solve the equality QP on the active set guessed from the IPM.  No
-        # eigh (a cuSolver call): the regularised KKT system [[P, A_a^T], [A_a, -I/rho]] is
-        # reduced to the n x n matrix P + rho A_a^T A_a + reg I, factored once, and used to
-        # refine the exact residuals of the equality QP (method of multipliers, from the
-        # IPM's x and zero multipliers, so they converge to the least-squares ones).  A
-        # moderate rho keeps P visible next to rho A_a^T A_a in float32; each step shrinks
-        # the multiplier error by ~ p / (p + rho s^2) (p: curvature, s: row singular value).
-        # A second pass adds the bounds the first one violates (weakly active, degenerate
-        # rows the IPM had not settled).  A pass is kept if closer to SOLVED than the
-        # incumbent, or more feasible and well within the tolerances.
+        # ---- polish: solve the equality QP on the active set guessed from the IPM, in
+        # a null-space basis of the active rows (eigh of A_a^T A_a), so P is never added
+        # to huge weights.  A second pass adds the bounds the first one violates (weakly
+        # active, degenerate rows the IPM had not settled).  A pass is kept if closer to
+        # SOLVED than the incumbent, or more feasible and well within the tolerances.
         def polish_pass(act_l, act_u, sol):
-            fa = (act_l | act_u | eq).astype(dt)
-            bnd = jnp.where(act_u, us, jnp.where(act_l, ls, b)) * fa
-            Lp = _factor(Ps + _POLISH_RHO * _gram(As, fa) + reg * jnp.eye(n, dtype=dt), piv_tol)
-            xp, yp = x, jnp.zeros((m,), dt)
-            for _ in range(_POLISH_STEPS):
-                ry = fa * (_mv(As, xp) - bnd)
-                dx = _fsolve(Lp, -(_mv(Ps, xp) + qs + _tmv(As, yp + _POLISH_RHO * ry)))
-                xp, yp = xp + dx, yp + _POLISH_RHO * fa * (_mv(As, dx) + ry)
-            yp = jnp.where(act_u & ~act_l, jnp.maximum(yp, 0.0),    # sign-projected: a wrong
+            act = act_l | act_u | eq
+            Aa = jnp.where(act[:, None], As, 0.0)
+            bnd = jnp.where(act_u, us, jnp.where(act_l, ls, b)) * act
+            lam, V = jnp.linalg.eigh(Aa.T @ Aa)
+            rk = lam > 1e-6 * jnp.maximum(jnp.max(lam), 1e-30)     # range of A_a^T
+            Gp = (V * jnp.where(rk, 1.0 / jnp.where(rk, lam, 1.0), 0.0)) @ V.T  # (A_a^T A_a)^+
+            xp = x + Gp @ (Aa.T @ (bnd - Aa @ x))                # onto the active bounds
+            nm = (~rk).astype(dt)                                # null-space coordinates
+            K = nm[:, None] * (V.T @ Ps @ V) * nm[None, :] + jnp.diag(1.0 - nm) + reg * jnp.eye(n)
+            xp = xp + V @ _chol_solve(_chol(K, piv_tol), -nm * (V.T @ (Ps @ xp + qs)))
+            yp = -(Aa @ (Gp @ (Ps @ xp + qs)))                   # least-squares multipliers,
+            yp = jnp.where(act_u & ~act_l, jnp.maximum(yp, 0.0),  # sign-projected: a wrong
                            jnp.where(act_l & ~act_u, jnp.minimum(yp, 0.0), yp))  # guess
             pol = criteria(xp, yp)                               # shows in the dual residual
             take = (((pol[-1] < sol[-1]) | ((pol[2] <= sol[2]) & (pol[-1] < 0.1)))
                     & jnp.all(jnp.isfinite(pol[0])))
-            return tuple(jnp.where(take, p, s) for p, s in zip(pol, sol)), _mv(As, xp)
+            return tuple(jnp.where(take, p, s) for p, s in zip(pol, sol)), As @ xp
 
         act_l, act_u = ml & (zl > _ACT_RATIO * sl), mu & (zu > _ACT_RATIO * su)
         sol, Axp = polish_pass(act_l, act_u, sol)
@@ -371,7 +265,7 @@ def _solve(P, q, A, l, u, iters, warm_start, eps_abs, eps_rel, polish):
     ys = last[4] - last[2] + last[5]
     dn = ys / jnp.maximum(inf_n(ys), 1e-30)
     supp = jnp.sum(jnp.where(dn > 0, us * dn, 0.0) + jnp.where(dn < 0, ls * dn, 0.0))
-    pinf = (inf_n(_tmv(As, dn)) <= _EPS_PINF) & (supp < -_EPS_PINF)
+    pinf = (inf_n(As.T @ dn) <= _EPS_PINF) & (supp < -_EPS_PINF)
     status = jnp.where(bad, NONFINITE_INPUT, jnp.where(
         crit <= 1.0, SOLVED, jnp.where(pinf, PRIMAL_INFEASIBLE, MAX_ITER))).astype(jnp.int32)
     inf = jnp.asarray(jnp.inf, dt)

@@ -11,8 +11,9 @@ Measured worst cases (CPU, float32, iters=ITERS=20, the seeds below; `pytest -s`
   KKT (relative): stationarity 1.6e-6, complementarity 3.3e-8, |y - y_osqp| 2.4e-5.
   infeasible pyramids: 60/64 PRIMAL_INFEASIBLE, 4 MAX_ITER, none SOLVED.
   polish=False: all SOLVED, rel. objective error 9.5e-6 (WBC) / 6.4e-7 (eq), violation 2.5e-5.
-  (These are the library-call-free qp.py; the dot/trsm/eigh version before it, same seeds:
-  WBC 9.9e-8 / 7.2e-6 / 4.9e-3 / 1.15 N, eq 2.8e-7 / 1.5e-5 / 5.3e-3, infeasible 62/64.)
+  (These are the library-call-free candidate benchmarks/qp_fused.py; mjx_jump.qp itself (dots,
+  triangular_solve, eigh polish), same seeds: WBC 9.9e-8 / 7.2e-6 / 4.9e-3 / 1.15 N, eq 2.8e-7 /
+  1.5e-5 / 5.3e-3, infeasible 62/64.)
   Larger sweeps during development (3000 problems per family, other seeds, iters 10/12/20):
   all SOLVED, violation <= 6.9e-5, rel. objective error <= 8.7e-5, dual residual <= 0.31 x
   tolerance.  The violation bound 1e-4 is ~5-10 float32 ulps of the largest row values
@@ -390,37 +391,3 @@ def test_no_polish(wbc, eqp):
               f"objective error {rel_obj.max():.1e}; worst violation {viol.max():.1e}")
         assert np.all(sol.status == qp.SOLVED)
         assert rel_obj.max() <= 1e-3 and viol.max() <= 1e-4
-
-
-@pytest.mark.parametrize("singular", [False, True])
-def test_linear_algebra_helpers(singular):
-    # the library-call-free helpers against NumPy: sweep inverse, Cholesky + substitutions,
-    # matvecs; a dependent row/column is frozen (zero row/column in the inverse) by both
-    rng = np.random.default_rng(3)
-    M = rng.normal(size=(12, 12))
-    H = M @ M.T + 0.1 * np.eye(12)
-    if singular:
-        H[4], H[:, 4] = H[3], H[3]
-        H[4, 4] = H[3, 3]
-    b = H @ rng.normal(size=12)                         # consistent right-hand side
-    Hj, bj = jnp.asarray(H, jnp.float32), jnp.asarray(b, jnp.float32)
-    tol = 1e-10
-    Hi = np.asarray(jax.jit(qp._spd_inv, static_argnums=1)(Hj, tol), np.float64)
-    L = jax.jit(qp._chol, static_argnums=1)(Hj, tol)
-    x_chol = np.asarray(jax.jit(qp._chol_solve)(L, bj), np.float64)
-    if singular:
-        assert np.all(np.abs(Hi[4]) < 1e-12) and np.all(np.abs(Hi[:, 4]) < 1e-12)
-        assert abs(x_chol[4]) < 1e-6
-        ref = np.zeros(12)
-        keep = np.arange(12) != 4
-        ref[keep] = np.linalg.solve(H[np.ix_(keep, keep)], b[keep])
-    else:
-        ref = np.linalg.solve(H, b)
-        np.testing.assert_allclose(Hi, np.linalg.inv(H), atol=1e-4 * np.abs(np.linalg.inv(H)).max())
-    for x in (Hi @ b, x_chol):
-        assert np.abs(x - ref).max() <= 1e-4 * (1 + np.abs(ref).max())
-    A, y = rng.normal(size=(32, 12)), rng.normal(size=32)
-    np.testing.assert_allclose(np.asarray(qp._mv(jnp.asarray(A), jnp.asarray(H[0]))), A @ H[0], rtol=1e-4, atol=1e-4)
-    np.testing.assert_allclose(np.asarray(qp._tmv(jnp.asarray(A), jnp.asarray(y))), A.T @ y, rtol=1e-4, atol=1e-4)
-    np.testing.assert_allclose(np.asarray(qp._gram(jnp.asarray(A), jnp.asarray(y))), A.T @ (y[:, None] * A),
-                               rtol=1e-4, atol=1e-3)

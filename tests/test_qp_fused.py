@@ -1,0 +1,64 @@
+"""The library-call-free QP candidate (benchmarks/qp_fused.py): its helpers against NumPy, its solutions against
+mjx_jump.qp on the WBC family (it is benchmarked against the default solver on the GPU by benchmarks/qp_bench.py)."""
+import functools
+import importlib.util
+import os
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from mjx_jump import qp as qp_default
+
+_spec = importlib.util.spec_from_file_location(
+    "qp_fused", os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "benchmarks", "qp_fused.py"))
+qp = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(qp)
+
+
+def test_fused_matches_default_on_wbc_problems():
+    from test_qp import _f32, make_wbc_problem
+    rng = np.random.default_rng(11)
+    probs = [make_wbc_problem(rng) for _ in range(32)]
+    P, q, A, l, u = _f32(tuple(np.stack([p[k] for p in probs]) for k in range(5)))
+    a = jax.jit(jax.vmap(functools.partial(qp.solve, iters=20)))(P, q, A, l, u)
+    b = jax.jit(jax.vmap(functools.partial(qp_default.solve, iters=20)))(P, q, A, l, u)
+    assert np.all(np.asarray(a.status) == qp.SOLVED) and np.all(np.asarray(b.status) == qp_default.SOLVED)
+    obj = lambda x: np.einsum("bi,bij,bj->b", x, np.asarray(P), x) / 2 + np.einsum("bi,bi->b", np.asarray(q), x)
+    xa, xb = np.asarray(a.x, np.float64), np.asarray(b.x, np.float64)
+    assert np.max(np.abs(obj(xa) - obj(xb)) / np.maximum(1.0, np.abs(obj(xb)))) < 1e-5
+
+
+@pytest.mark.parametrize("singular", [False, True])
+def test_linear_algebra_helpers(singular):
+    # the library-call-free helpers against NumPy: sweep inverse, Cholesky + substitutions,
+    # matvecs; a dependent row/column is frozen (zero row/column in the inverse) by both
+    rng = np.random.default_rng(3)
+    M = rng.normal(size=(12, 12))
+    H = M @ M.T + 0.1 * np.eye(12)
+    if singular:
+        H[4], H[:, 4] = H[3], H[3]
+        H[4, 4] = H[3, 3]
+    b = H @ rng.normal(size=12)                         # consistent right-hand side
+    Hj, bj = jnp.asarray(H, jnp.float32), jnp.asarray(b, jnp.float32)
+    tol = 1e-10
+    Hi = np.asarray(jax.jit(qp._spd_inv, static_argnums=1)(Hj, tol), np.float64)
+    L = jax.jit(qp._chol, static_argnums=1)(Hj, tol)
+    x_chol = np.asarray(jax.jit(qp._chol_solve)(L, bj), np.float64)
+    if singular:
+        assert np.all(np.abs(Hi[4]) < 1e-12) and np.all(np.abs(Hi[:, 4]) < 1e-12)
+        assert abs(x_chol[4]) < 1e-6
+        ref = np.zeros(12)
+        keep = np.arange(12) != 4
+        ref[keep] = np.linalg.solve(H[np.ix_(keep, keep)], b[keep])
+    else:
+        ref = np.linalg.solve(H, b)
+        np.testing.assert_allclose(Hi, np.linalg.inv(H), atol=1e-4 * np.abs(np.linalg.inv(H)).max())
+    for x in (Hi @ b, x_chol):
+        assert np.abs(x - ref).max() <= 1e-4 * (1 + np.abs(ref).max())
+    A, y = rng.normal(size=(32, 12)), rng.normal(size=32)
+    np.testing.assert_allclose(np.asarray(qp._mv(jnp.asarray(A), jnp.asarray(H[0]))), A @ H[0], rtol=1e-4, atol=1e-4)
+    np.testing.assert_allclose(np.asarray(qp._tmv(jnp.asarray(A), jnp.asarray(y))), A.T @ y, rtol=1e-4, atol=1e-4)
+    np.testing.assert_allclose(np.asarray(qp._gram(jnp.asarray(A), jnp.asarray(y))), A.T @ (y[:, None] * A),
+                               rtol=1e-4, atol=1e-3)
