@@ -1,0 +1,86 @@
+"""Sim2sim: the control/finish split of the env step, native MuJoCo (C engine) as the plant, the CLI."""
+import json
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from mjx_jump import evaluate, sim2sim
+from mjx_jump.env import make_env
+
+SHORT = {"gait.stance": 0.1, "gait.swing": 0.1, "tasks": ((0.0, 0.0, 0.0),)}  # 150 steps, one in-place jump
+N, STEPS = 2, 50
+
+
+@pytest.fixture(scope="module")
+def short_env():
+    return make_env("controller_only", **SHORT)
+
+
+@pytest.fixture(scope="module")
+def starts(short_env):
+    keys = np.asarray(evaluate.trial_keys(0, N))
+    tasks = np.zeros((N, 1, 3), np.float32)
+    return keys, tasks, jax.jit(jax.vmap(short_env.reset))(jnp.asarray(keys), jnp.asarray(tasks))
+
+
+@pytest.fixture(scope="module")
+def mjx_trace(short_env, starts):
+    """MJX rollout with env.step: the states after each of the first STEPS steps."""
+    step = jax.jit(jax.vmap(short_env.step))
+    s, out = starts[2], []
+    a = jnp.zeros((N, short_env.action_size))
+    for _ in range(STEPS):
+        s = step(s, a)
+        out.append(s)
+    return out
+
+
+def test_native_tracks_mjx(short_env, starts, mjx_trace):
+    """The C engine with the scene's solver follows the MJX rollout closely over the first 50 steps (0.1 s).
+
+    (env.step is `finish(control(s, a), advance(...))`; the split was checked bit-identical against the pre-split
+    env.step on a 2-env, 150-step controller-only rollout, all 117 leaves. Jitted separately the pieces agree with
+    env.step only to ~1 ulp: XLA fuses across jit boundaries differently.)
+
+    They differ at all because the plants differ in detail: float64 C against float32 MJX, and one Newton iteration
+    with 5 line-search steps is not converged, so the two implementations' iterates (C's exact line search and
+    its choice between the warm start and the unconstrained acceleration, MJX's fixed-count search) differ by
+    ~1e-3 rad/s in joint velocities from the first contact step on; the closed loop then keeps them close. Measured
+    (seed 0, 2 envs): base position 4.6e-4 m and joint angles 3.3e-3 rad apart at step 50 (3e-3 m by step 150)."""
+    keys, tasks, _ = starts
+    m = sim2sim.native_model(short_env.cfg, "native")
+    s, ret, (qn, vn) = sim2sim.native_rollout(short_env, m, keys, tasks, steps=STEPS, trace=True)
+    qm = np.stack([np.asarray(x.stack.data.qpos) for x in mjx_trace])
+    assert qn.shape == qm.shape == (STEPS, N, 19)
+    assert np.abs(qn[:, :, 0:3] - qm[:, :, 0:3]).max() < 2e-3  # base position, m
+    assert np.abs(qn[:, :, 7:] - qm[:, :, 7:]).max() < 2e-2  # joint angles, rad
+    assert np.abs(qn[:, :, 3:7] - qm[:, :, 3:7]).max() < 5e-3  # base quaternion
+    assert np.all(np.asarray(s.done) == 0)
+    # The env's own state after the native rollout is the plant's (cast to float32).
+    np.testing.assert_array_equal(np.asarray(s.stack.data.qpos), qn[-1].astype(np.float32))
+
+
+def test_native_model_solver_override(short_env):
+    import mujoco
+    m = sim2sim.native_model(short_env.cfg, "native_accurate")
+    assert (m.opt.iterations, m.opt.ls_iterations, m.opt.cone) == (100, 50, mujoco.mjtCone.mjCONE_ELLIPTIC)
+    m0 = sim2sim.native_model(short_env.cfg, "native")
+    assert (m0.opt.iterations, m0.opt.ls_iterations, m0.opt.cone) == (1, 5, mujoco.mjtCone.mjCONE_PYRAMIDAL)
+    env_acc = sim2sim.physics_env(short_env, "mjx_accurate")
+    assert env_acc.cfg.stack.sim.cone == "elliptic" and env_acc.cfg.stack.sim.solver_iterations == 4
+    with pytest.raises(evaluate.ConfigError):
+        sim2sim.native_model(make_env("controller_only", **SHORT, **{"stack.randomization.push_velocity": 0.5}).cfg)
+
+
+def test_cli_native_end_to_end(tmp_path, short_env):
+    out = tmp_path / "s2s"
+    report = sim2sim.main(["--tasks", "in_place", "--trials", "2", "--jumps-per-trial", "1", "--physics", "native",
+                           "--set", "env.gait.stance=0.1", "env.gait.swing=0.1", "--out", str(out), "--quiet"])
+    r = report["results"]["native"]["controller_only"]["in_place"]
+    assert r["trials"] == 2 and 0.0 <= r["trial_success_rate"] <= 1.0
+    saved = json.loads((out / "sim2sim.json").read_text())
+    assert saved["physics"] == ["native"] and saved["timing"]["native"]["env_steps_per_s"] > 0
+    md = (out / "sim2sim.md").read_text()
+    assert "MuJoCo C (scene solver)" in md and "| in_place |" in md
