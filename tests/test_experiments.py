@@ -1,0 +1,97 @@
+"""experiments/trajectories.record and a figure script end to end, on a tiny env (one 0.1 s + 0.1 s jump).
+
+The test env is the configuration fig_pitch_backward.py builds for `--jumps 1 --stance 0.1 --swing 0.1` (same
+EnvConfig, same batch of one), so the script reuses the recorder compiled by the first test.
+"""
+import importlib.util
+import json
+import os
+import sys
+
+import jax
+import numpy as np
+import pytest
+
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, REPO)
+
+from experiments import trajectories as T  # noqa: E402
+from mjx_jump.env import make_env  # noqa: E402
+
+TINY = {"gait.stance": 0.1, "gait.swing": 0.1}
+
+
+@pytest.fixture(scope="module")
+def tiny_env():
+    return make_env("controller_only", tasks=((0.0, 0.0, 0.0),), init_yaw_range=0.0, **TINY)
+
+
+@pytest.fixture(scope="module")
+def traj(tiny_env):
+    keys = np.asarray(T.trial_keys(0, 1))
+    return T.record(tiny_env, keys=keys, tasks=np.array([[[-0.1, 0.0, 0.0]]], np.float32))
+
+
+def test_record_shapes_and_flight(tiny_env, traj):
+    n = tiny_env.episode_steps
+    assert n == 150  # 0.1 s stance + 0.1 s swing + 0.1 s final stance at 500 Hz
+    shapes = {"pos": (1, n, 3), "rpy": (1, n, 3), "lin_vel": (1, n, 3), "ang_vel": (1, n, 3),
+              "ang_vel_body": (1, n, 3), "yaw_rate": (1, n), "foot_contact": (1, n, 4),
+              "desired_contact": (1, n, 4), "stance": (1, n), "cycle": (1, n), "done": (1, n),
+              "action": (1, n, 6), "target": (1, n, 3), "jump_start": (1, n, 3), "time": (n,),
+              "jump_landing_error": (1, 1), "tasks": (1, 1, 3)}
+    for k, s in shapes.items():
+        assert traj[k].shape == s, (k, traj[k].shape)
+    assert np.allclose(traj["time"][[0, -1]], [0.002, 0.3])
+    stance = traj["stance"][0].astype(bool)
+    assert stance[:50].all() and not stance[50:100].any() and stance[100:].all()
+    assert np.all(traj["desired_contact"][0] == stance[:, None])
+    assert np.all(traj["action"] == 0.0)  # no params: the controller alone
+    assert traj["done"][0, -1] == 0
+    # a real (if short) flight: all four feet off the ground during the scheduled swing
+    off = traj["foot_contact"][0].sum(-1) == 0
+    assert off[50:100].sum() >= 10 and not off[:40].any()
+    assert np.isfinite(traj["pos"]).all() and traj["pos"][0, 50:100, 2].max() > traj["pos"][0, 0, 2]
+    # world z angular velocity = the body-frame vector rotated into the world
+    assert np.allclose(np.linalg.norm(traj["ang_vel"], axis=-1), np.linalg.norm(traj["ang_vel_body"], axis=-1),
+                       atol=1e-5)
+    (land,) = T.landings(traj, 0)
+    assert land["completed"] and land["desired_distance_m"] == pytest.approx(0.1, abs=1e-5)
+    assert land["landing_error_m"] == pytest.approx(float(traj["jump_landing_error"][0, 0]), abs=1e-6)
+
+
+def test_record_broadcast_and_errors(tiny_env):
+    with pytest.raises(ValueError, match="tasks must have shape"):
+        T.record(tiny_env, tasks=np.zeros((2, 3)))
+    with pytest.raises(ValueError, match="batch sizes"):
+        T.record(tiny_env, keys=jax.random.split(jax.random.PRNGKey(0), 2), tasks=np.zeros((3, 1, 3)))
+
+
+def _load(name):
+    spec = importlib.util.spec_from_file_location(name, os.path.join(REPO, "experiments", f"{name}.py"))
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_fig_pitch_backward_end_to_end(tmp_path, traj):
+    mod = _load("fig_pitch_backward")
+    out = str(tmp_path / "pitch")
+    argv = ["--jumps", "1", "--stance", "0.1", "--swing", "0.1", "--distance", "0.1", "--out", out]
+    report = mod.main(argv)
+    with open(out + ".json") as f:
+        saved = json.load(f)
+    assert list(saved)[0] == "command" and saved["command"].startswith("python experiments/fig_pitch_backward.py")
+    assert saved["label"] == "controller only, CPU" or saved["label"].startswith("controller only")
+    r = saved["columns"]["controller only"]
+    assert r["jumps_completed"] == 1 and r["stance"]["steps"] + r["swing"]["steps"] == 150
+    assert r["overall"]["rms_deg"] >= 0.0
+    # same config and initial state as the `traj` fixture: identical pitch statistics
+    pitch = traj["rpy"][0, :, 1]
+    assert r["overall"]["rms_deg"] == pytest.approx(float(np.degrees(np.sqrt(np.mean(pitch ** 2)))), rel=1e-5)
+    assert report["columns"] == saved["columns"]
+    if T.pyplot() is not None:
+        png = out + ".png"
+        assert os.path.getsize(png) > 1000
+        from PIL import Image
+        assert Image.open(png).text.get("Description") == saved["command"]
