@@ -7,9 +7,9 @@ Problems: `wbc.qp_problem` on standing Go1s (as benchmarks/breakdown.py builds t
 random commanded base accelerations (friction / torque rows become active) and, for a quarter of them, a
 diagonal pair of feet in swing.  Each variant is jitted and vmapped over the batch; times are the median of
 `--repeats` calls (each blocked on), ms per call for the whole batch.  Variants:
-  old            mjx_jump/qp.py, the default solver (dots, triangular_solve, eigh polish), 20 it
-  new-<it>[-np]  benchmarks/qp_fused.py at <it> iterations (-np: polish=False), its default implementation
-  alt-<impl>-20  (--impls) benchmarks/qp_fused.py at 20 iterations with other private switches _MATVEC-_LINSOLVE:
+  old            mjx_jump.qp impl='library' (dots, triangular_solve, eigh polish; the CPU default), 20 it
+  new-<it>[-np]  mjx_jump/qp_fused.py (impl='fused', the GPU default) at <it> iterations (-np: polish=False), its default implementation
+  alt-<impl>-20  (--impls) mjx_jump/qp_fused.py (impl='fused', the GPU default) at 20 iterations with other private switches _MATVEC-_LINSOLVE:
                  matvecs reduce (broadcast-multiply + jnp.sum) / unroll (sums of column terms); solves cinv
                  (Cholesky, triangular inverse, two matvecs) / inv (sweep-operator inverse: less accurate,
                  fails the OSQP tests) / chol (Cholesky + unrolled substitutions)
@@ -42,22 +42,18 @@ from mjx_jump import qp as qp_library, wbc
 from mjx_jump.env import make_env
 from mjx_jump.rollout import SineCommand
 
-def _load_fused():
-    spec = importlib.util.spec_from_file_location("qp_fused", os.path.join(HERE, "qp_fused.py"))
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
-
-
-qp = _load_fused()  # the candidate ("new-*" and "alt-*" variants)
+from mjx_jump import qp_fused as qp  # noqa: E402  ("new-*" and "alt-*" variants)
 HLO_KEYS = ("fusion(", "custom-call(", " dot(", "triangular-solve(")
 IMPLS = {f"{mv}-{ls}": (mv, ls) for ls in ("cinv", "inv", "chol") for mv in ("reduce", "unroll")}
 DEFAULT_IMPL = f"{qp._MATVEC}-{qp._LINSOLVE}"
 
 
 def load_old():
-    """The default solver, mjx_jump.qp (dots, triangular_solve, eigh polish)."""
-    return qp_library
+    """mjx_jump.qp with impl='library' (dots, triangular_solve, eigh polish)."""
+    class Library:
+        SOLVED = qp_library.SOLVED
+        solve = staticmethod(functools.partial(qp_library.solve, impl="library"))
+    return Library
 
 
 def make_problems(n, seed=0):

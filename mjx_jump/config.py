@@ -116,6 +116,8 @@ class WBCConfig:
     f_min: float = 1.0  # minimal normal force of a stance foot, N
     f_max: float = 250.0  # maximal normal force of a stance foot, N
     qp_iterations: int = 20
+    # QP implementation (mjx_jump.qp.solve impl): "auto" = the library-call solver on CPU, the fused one on GPU.
+    qp_impl: str = "auto"
     damping: float = 1e-6  # damped least squares for leg Jacobian inverses, m^2
 
     def validate(self) -> "WBCConfig":
@@ -134,6 +136,8 @@ class WBCConfig:
         if self.f_min >= self.f_max:
             raise ConfigError(f"{n}.f_min = {self.f_min} must be below {n}.f_max = {self.f_max}")
         _check(n, "qp_iterations", self.qp_iterations, 1, 200, integer=True)
+        if self.qp_impl not in ("auto", "library", "fused"):
+            raise ConfigError(f"{n}.qp_impl = {self.qp_impl!r}: allowed values are 'auto', 'library', 'fused'")
         _check(n, "damping", self.damping, 0.0, 1.0)
         return self
 

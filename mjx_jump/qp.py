@@ -68,8 +68,11 @@ def _max_step(v, dv, mask):
     return jnp.minimum(1.0, jnp.min(jnp.where(neg, -v / jnp.where(neg, dv, -1.0), 1.0)))
 
 
+IMPLS = ("auto", "library", "fused")
+
+
 def solve(P, q, A, l, u, *, iters: int = 20, warm_start: QPSolution | None = None,
-          eps_abs: float = 1e-4, eps_rel: float = 1e-4, polish: bool = True) -> QPSolution:
+          eps_abs: float = 1e-4, eps_rel: float = 1e-4, polish: bool = True, impl: str = "auto") -> QPSolution:
     """min 1/2 x^T P x + q^T x  s.t.  l <= A x <= u, for ONE problem (batch with jax.vmap).
 
     Mehrotra predictor-corrector interior-point method with a fixed number ``iters``
@@ -79,16 +82,37 @@ def solve(P, q, A, l, u, *, iters: int = 20, warm_start: QPSolution | None = Non
     back into the interior; interior-point methods gain little from it.  ``polish=False``
     skips the active-set polish (the interior-point iterate alone).
 
-    A library-call-free variant (matvecs as multiply+sum, no triangular_solve / eigh) is kept
-    in benchmarks/qp_fused.py and timed against this solver by benchmarks/qp_bench.py: it is
-    ~2x slower on CPU and its GPU speed is not measured yet, so this one stays the default.
+    ``impl``: "library" is the solver below (XLA dots, triangular_solve, eigh in the polish);
+    "fused" is mjx_jump.qp_fused, the same method written without library calls (matvecs as
+    multiply+sum, Cholesky + unrolled triangular inverse, eigh-free polish), which XLA fuses
+    better on GPUs; "auto" (default) picks "library" on CPU and "fused" elsewhere, at lowering
+    time (jax.lax.platform_dependent).  Measured (benchmarks/qp_bench.py, WBC QPs, 20
+    iterations): one H100 at 4096, library 5.56 ms vs fused 3.33 ms; 2-core CPU at 256,
+    library 44.6 ms vs fused 96.5 ms.  Both are tested against float64 OSQP.
 
     Iterations: on the WBC-like test problems (n=12, m=32 and n=18, m=30 with 6 equality
     rows, float32) every one of 6000 is SOLVED with violation <= 7e-5 from iters=10 on;
     iters=8 still solves all but violates equality rows by up to 6e-3.  Use iters >= 12.
     """
-    with jax.default_matmul_precision("highest"):
-        return _solve(P, q, A, l, u, iters, warm_start, eps_abs, eps_rel, polish)
+    if impl not in IMPLS:
+        raise ValueError(f"qp.solve impl = {impl!r}: allowed values are {IMPLS}")
+
+    def library(P, q, A, l, u):
+        with jax.default_matmul_precision("highest"):
+            return _solve(P, q, A, l, u, iters, warm_start, eps_abs, eps_rel, polish)
+
+    def fused(P, q, A, l, u):
+        from mjx_jump import qp_fused
+        s = qp_fused.solve(P, q, A, l, u, iters=iters, warm_start=warm_start, eps_abs=eps_abs,
+                           eps_rel=eps_rel, polish=polish)
+        return QPSolution(x=s.x, y=s.y, prim_res=s.prim_res, dual_res=s.dual_res, status=s.status,
+                          iterations=s.iterations)
+
+    if impl == "library":
+        return library(P, q, A, l, u)
+    if impl == "fused":
+        return fused(P, q, A, l, u)
+    return jax.lax.platform_dependent(P, q, A, l, u, cpu=library, default=fused)
 
 
 def _solve(P, q, A, l, u, iters, warm_start, eps_abs, eps_rel, polish):

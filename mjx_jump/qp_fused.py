@@ -1,4 +1,4 @@
-"""Candidate library-call-free variant of mjx_jump.qp (benchmarked by qp_bench.py; not the default)."""
+"""Library-call-free variant of the QP solver in mjx_jump.qp (no dots, triangular solves or eigh): GPU default."""
 
 from __future__ import annotations
 

@@ -116,7 +116,7 @@ def qp_problem(cfg: WBCConfig, view: RobotView, cmd: BodyCommand, foot_pos_des, 
 
 def _wbc(cfg, view, cmd, foot_pos_des, foot_vel_des, contact):
     p = _plan(cfg, view, cmd, foot_pos_des, foot_vel_des, contact)
-    sol = qp.solve(p["P"], p["q"], p["A"], p["l"], p["u"], iters=cfg.qp_iterations)
+    sol = qp.solve(p["P"], p["q"], p["A"], p["l"], p["u"], iters=cfg.qp_iterations, impl=cfg.qp_impl)
     F = sol.x
     d_fb = p["G"] @ F - p["g0"]
     tau_raw = p["T"] @ F + p["t0"]

@@ -1,8 +1,7 @@
-"""The library-call-free QP candidate (benchmarks/qp_fused.py): its helpers against NumPy, its solutions against
-mjx_jump.qp on the WBC family (it is benchmarked against the default solver on the GPU by benchmarks/qp_bench.py)."""
+"""The library-call-free QP (mjx_jump.qp_fused, impl='fused', the GPU default): its helpers against NumPy, its
+solutions against impl='library' on the WBC family, and qp.solve's impl dispatch (the OSQP-referenced tests in
+test_qp.py run on CPU, where impl='auto' is the library solver)."""
 import functools
-import importlib.util
-import os
 
 import jax
 import jax.numpy as jnp
@@ -10,11 +9,8 @@ import numpy as np
 import pytest
 
 from mjx_jump import qp as qp_default
+from mjx_jump import qp_fused as qp
 
-_spec = importlib.util.spec_from_file_location(
-    "qp_fused", os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "benchmarks", "qp_fused.py"))
-qp = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(qp)
 
 
 def test_fused_matches_default_on_wbc_problems():
@@ -23,7 +19,13 @@ def test_fused_matches_default_on_wbc_problems():
     probs = [make_wbc_problem(rng) for _ in range(32)]
     P, q, A, l, u = _f32(tuple(np.stack([p[k] for p in probs]) for k in range(5)))
     a = jax.jit(jax.vmap(functools.partial(qp.solve, iters=20)))(P, q, A, l, u)
-    b = jax.jit(jax.vmap(functools.partial(qp_default.solve, iters=20)))(P, q, A, l, u)
+    b = jax.jit(jax.vmap(functools.partial(qp_default.solve, iters=20, impl="library")))(P, q, A, l, u)
+    c = jax.jit(jax.vmap(functools.partial(qp_default.solve, iters=20, impl="fused")))(P, q, A, l, u)
+    d = jax.jit(jax.vmap(functools.partial(qp_default.solve, iters=20)))(P, q, A, l, u)  # auto: CPU -> library
+    np.testing.assert_array_equal(np.asarray(c.x), np.asarray(a.x))
+    np.testing.assert_array_equal(np.asarray(d.x), np.asarray(b.x))
+    with pytest.raises(ValueError, match="impl"):
+        qp_default.solve(P[0], q[0], A[0], l[0], u[0], impl="cuda")
     assert np.all(np.asarray(a.status) == qp.SOLVED) and np.all(np.asarray(b.status) == qp_default.SOLVED)
     obj = lambda x: np.einsum("bi,bij,bj->b", x, np.asarray(P), x) / 2 + np.einsum("bi,bi->b", np.asarray(q), x)
     xa, xb = np.asarray(a.x, np.float64), np.asarray(b.x, np.float64)
