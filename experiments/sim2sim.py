@@ -29,7 +29,7 @@ def main(argv=None):
     md = sim2sim.to_markdown(report)
     notes = [f"> {n}" for n in a.note]
     head = [f"Made by `python experiments/sim2sim.py {' '.join(argv if argv is not None else sys.argv[1:])}` "
-            f"(raw results: `{os.path.relpath(a.out, os.path.dirname(RESULTS))}/sim2sim.json`).", ""]
+            f"(raw results: `{os.path.relpath(a.out, os.path.dirname(os.path.dirname(RESULTS)))}/sim2sim.json`).", ""]
     with open(a.markdown, "w") as f:
         f.write(md.split("\n", 1)[0] + "\n\n" + "\n".join(head + notes + ([""] if notes else []))
                 + md.split("\n", 1)[1])
