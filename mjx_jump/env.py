@@ -6,7 +6,7 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from mjx_jump import accel, gait, kinematics, randomize, swing
+from mjx_jump import accel, estimator, gait, kinematics, randomize, swing
 from mjx_jump.config import EnvConfig, env_preset
 from mjx_jump.robot import FOOT_RADIUS, quat_to_rot, rot_to_rpy
 from mjx_jump.stack import Pending as StackPending
@@ -66,6 +66,7 @@ class JumpEnv:
         self.episode_steps = cfg.episode_steps
         self.tasks = np.asarray(cfg.tasks, np.float32)
         self._stand_q = jnp.asarray(self.stack.stand_qpos(cfg.init_height)[7:])
+        self._reset_qpos = jnp.asarray(self.stack.stand_qpos(cfg.init_height), jnp.float32)  # NaN containment
         self._e2e_hold = int(round(1.0 / (cfg.e2e_rate_hz * self.dt)))
 
     @property
@@ -105,6 +106,7 @@ class JumpEnv:
             "used_prep": jnp.zeros(nj),
             # why and when the episode terminated: TERM_REASONS index (0 = not terminated), control step
             "term_reason": jnp.zeros((), jnp.int32), "term_step": jnp.full((), -1, jnp.int32),
+            "nonfinite_resets": jnp.zeros((), jnp.int32),  # steps whose state turned non-finite and was reset
         }
         if cfg.control == "e2e":
             info["joint_target"] = self._stand_q
@@ -236,6 +238,24 @@ class JumpEnv:
                            ph_contact=ph.contact)
 
     @full_precision
+    def _contain(self, st: StackState, bad) -> StackState:
+        """NaN containment: a stack state that turned non-finite is reset to the standing pose at the origin (the
+        fields the next step reads: qpos, qvel, solver warm start, sensors, controls; the filter; the command delay
+        line), so the rest of the episode (already done, reward 0) integrates finite numbers. Counted in
+        info['nonfinite_resets']."""
+        d = st.data
+        q0 = self._reset_qpos
+        zero = lambda a: jnp.where(bad, jnp.zeros_like(a), a)
+        d = d.replace(qpos=jnp.where(bad, q0, d.qpos), qvel=zero(d.qvel), qacc=zero(d.qacc),
+                      qacc_warmstart=zero(d.qacc_warmstart), sensordata=zero(d.sensordata), ctrl=zero(d.ctrl))
+        est0 = estimator.init(q0[0:3], q0[3:7], q0[7:], self.cfg.stack.estimator)
+        est = jax.tree.map(lambda a, b: jnp.where(bad, a, b), est0, st.est)
+        delay = st.cmd_delay
+        if delay is not None:
+            hold = jnp.concatenate([q0[7:], jnp.zeros(24, q0.dtype)])
+            delay = jnp.where(bad, jnp.broadcast_to(hold, delay.shape), delay)
+        return st.replace(data=d, est=est, cmd_delay=delay)
+
     def finish(self, pending: "StepPending", next_data) -> State:
         """The next State (rewards, termination, metrics, observation) from the physics state after the step:
         `advance(pending)` on MJX, or another engine's qpos/qvel in `pending.stack.sensed.data` (Stack.finish)."""
@@ -249,7 +269,10 @@ class JumpEnv:
                          sinfo.foot_contact, pending.ph_contact)
         z = sinfo.true_pos[2]
         fell = terminated(cfg, z, new_R[2, 2], sinfo.body_clearance)
-        nonfinite = ~sinfo.finite | ~jnp.isfinite(r["reward"])
+        est_finite = jnp.all(jnp.isfinite(st.est.x)) & jnp.all(jnp.isfinite(st.est.P))
+        nonfinite = ~sinfo.finite | ~est_finite | ~jnp.isfinite(r["reward"])
+        st = self._contain(st, nonfinite)
+        info["nonfinite_resets"] = info["nonfinite_resets"] + nonfinite.astype(jnp.int32)
         done = jnp.maximum(done_before, (fell | nonfinite).astype(jnp.float32))
         reason = jnp.select([nonfinite, z < cfg.min_height, new_R[2, 2] < cfg.min_upright,
                              sinfo.body_clearance < 0.0], [4, 1, 2, 3], 0)

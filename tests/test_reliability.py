@@ -254,7 +254,10 @@ def env_steps():
         def body(t, _):
             t = env.step(t, a)
             return t, {"done": t.done, "reward": t.reward, "obs": t.obs, "reason": t.info["term_reason"],
-                       "nonfinite": t.metrics["nonfinite"], "term_step": t.info["term_step"]}
+                       "nonfinite": t.metrics["nonfinite"], "term_step": t.info["term_step"],
+                       "resets": t.info["nonfinite_resets"],
+                       "state_finite": jnp.all(jnp.isfinite(t.stack.data.qpos)) & jnp.all(jnp.isfinite(t.stack.data.qvel))
+                       & jnp.all(jnp.isfinite(t.stack.est.x))}
         return jax.lax.scan(body, s, None, length=2)[1]
 
     out = jax.tree.map(np.asarray, jax.jit(jax.vmap(two))(states, actions))  # leaves (case, step, ...)
@@ -270,7 +273,10 @@ def test_env_nonfinite_state_terminates_with_zero_reward(env_steps):
         assert s1["reward"] == 0 and s2["reward"] == 0 and s2["done"] == 1 and s1["nonfinite"] == 1, name
         assert reasons[int(s2["reason"])] == "nonfinite" and s2["term_step"] == 0  # latched
         assert np.all(np.isfinite(s1["obs"])) and np.all(np.isfinite(s2["obs"])), name
+        # contained: the state is reset to a finite standing pose at once, and stays finite (one reset counted)
+        assert s1["state_finite"] and s2["state_finite"] and s1["resets"] == 1 and s2["resets"] == 1, name
     s1, s2 = res["zero"]
+    assert s1["resets"] == 0 and s2["resets"] == 0 and s1["state_finite"]
     assert s1["done"] == 0 and s2["done"] == 0 and s1["reward"] != 0 and s1["nonfinite"] == 0
 
 
