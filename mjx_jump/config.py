@@ -252,7 +252,7 @@ def replace(cfg, **overrides):
 
 STACK_PRESETS: dict[str, StackConfig] = {
     "default": StackConfig(),
-    # More solver iterations and elliptic cones: the reference physics for sim2sim-style checks.
+    # More solver iterations (pyramidal cones as the scene; sim2sim.py adds elliptic cones): a reference physics.
     "accurate_physics": StackConfig(sim=SimConfig(solver_iterations=4, ls_iterations=8)),
 }
 
