@@ -123,12 +123,14 @@ def plot(path, cols, trajs, results, command, label):
                   extent=(t[0] - float(tr["dt"]), t[-1], img.shape[0] - 0.5, -0.5))
         ax.axhline(0.5, color="tab:blue", lw=1)
         ax.set_yticks(range(img.shape[0]), ["desired"] + list(T.LEG_NAMES), fontsize=7)
+        if not alive.all():
+            ax.axvline(t[alive][-1], color="red", lw=1.2)
         r = results[col.name]
         ax.set_title(f"{col.name}: contact mismatch {r['contact_mismatch_fraction']:.3f}, all feet off "
                      f"{r['all_feet_off_fraction']:.3f} of the time"
-                     + (" (terminated)" if r["episode_terminated"] else ""), fontsize=8.5)
+                     + (" (terminated: red line)" if r["episode_terminated"] else ""), fontsize=8.5)
     axes[-1, 0].set_xlabel("time [s]")
-    fig.suptitle("Foot contacts (dark = contact)", fontsize=10)
+    fig.suptitle(f"Foot contacts (dark = contact)\n[{label}]", fontsize=10)
     fig.tight_layout(rect=(0, 0.04, 1, 1))
     return T.save_figure(fig, path, command, label)
 

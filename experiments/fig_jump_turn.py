@@ -142,7 +142,8 @@ def plot(path, cols, trajs, results, yaws, command, label):
         ax.grid(alpha=0.3)
         ax.legend(fontsize=6.5, loc="upper right")
     axes[-1, 0].set_xlabel("time [s]")
-    fig.suptitle("Continuous jump-turn: z angular velocity (world frame); shaded: any foot in contact", fontsize=10)
+    fig.suptitle(f"Continuous jump-turn: z angular velocity (world frame); shaded: any foot in contact\n[{label}]",
+                 fontsize=10)
     fig.tight_layout(rect=(0, 0.03, 1, 1))
     return T.save_figure(fig, path, command, label)
 

@@ -186,7 +186,7 @@ def plot(path, cols, trajs, results, command, label):
         ax.set_title(f"{col.name}\nforward along-error {_f(oc['forward_along_error_m'])} m, "
                      f"backward {_f(oc['backward_along_error_m'])} m", fontsize=9)
         ax.legend(fontsize=7, loc="lower left")
-    fig.suptitle("Omni-directional jumping: bird's-eye CoM paths", fontsize=11)
+    fig.suptitle(f"Omni-directional jumping: bird's-eye CoM paths\n[{label}]", fontsize=10)
     fig.tight_layout(rect=(0, 0.04, 1, 1))
     return T.save_figure(fig, path, command, label)
 

@@ -124,7 +124,7 @@ def plot(path, cols, trajs, results, command, label):
     ax.set_ylabel("pitch [deg]")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7, loc="best")
-    ax.set_title("Pitch during backward jumps (shaded: stance phase)", fontsize=10)
+    fig.suptitle(f"Pitch during backward jumps (shaded: stance phase)\n[{label}]", fontsize=10)
     fig.tight_layout(rect=(0, 0.04, 1, 1))
     return T.save_figure(fig, path, command, label)
 

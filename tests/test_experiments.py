@@ -95,3 +95,36 @@ def test_fig_pitch_backward_end_to_end(tmp_path, traj):
         assert os.path.getsize(png) > 1000
         from PIL import Image
         assert Image.open(png).text.get("Description") == saved["command"]
+
+
+@pytest.fixture(scope="module")
+def zero_run(tmp_path_factory):
+    """A run directory as python -m mjx_jump.train writes it, with a zero output layer (as at init): its actions are
+    exactly the controller's."""
+    from mjx_jump import ars, checkpoint, policy
+    from mjx_jump.config import env_preset
+    from mjx_jump.train import _jsonable
+
+    d = str(tmp_path_factory.mktemp("run"))
+    obs, act = 29, 6
+    ars_cfg = ars.ARS_PRESETS["cpu"]
+    compat = {"preset": "residual", "env": _jsonable(env_preset("residual")), "ars": _jsonable(ars_cfg),
+              "obs_size": obs, "act_size": act, "hidden": policy.HIDDEN, "param_count": policy.param_count(obs, act)}
+    state = ars.init_state(ars_cfg, policy.init_params(jax.random.PRNGKey(3), obs, act), obs)
+    stats = policy.batch_stats(jax.random.normal(jax.random.PRNGKey(4), (50, obs)) * 2.0 + 0.5)
+    state = state.replace(normalizer=policy.update(state.normalizer, stats), iteration=state.iteration + 4)
+    assert checkpoint.save(checkpoint.make_manager(os.path.join(d, "checkpoints"), every=2, keep=3), state, compat)
+    return d
+
+
+def test_fig_pitch_backward_with_checkpoint(tmp_path, zero_run, traj):
+    mod = _load("fig_pitch_backward")
+    out = str(tmp_path / "pitch_ck")
+    report = mod.main(["--checkpoint", zero_run, "--jumps", "1", "--stance", "0.1", "--swing", "0.1",
+                       "--distance", "0.1", "--out", out, "--no-plot"])
+    assert report["label"] == "controller + policy, controller only, CPU"
+    cols = report["columns"]
+    assert list(cols) == ["controller + policy", "controller only"]
+    assert cols["controller + policy"] == cols["controller only"]  # zero output layer = the controller alone
+    assert report["comparison"]["overall"]["ours_rms_deg"] == report["comparison"]["overall"]["controller_rms_deg"]
+    assert not os.path.exists(out + ".png")
