@@ -128,3 +128,31 @@ def test_fig_pitch_backward_with_checkpoint(tmp_path, zero_run, traj):
     assert cols["controller + policy"] == cols["controller only"]  # zero output layer = the controller alone
     assert report["comparison"]["overall"]["ours_rms_deg"] == report["comparison"]["overall"]["controller_rms_deg"]
     assert not os.path.exists(out + ".png")
+
+
+def test_learning_curves_and_data_efficiency(tmp_path):
+    """Synthetic training logs: the residual reaches E2E's final return after 1/4 of E2E's episodes."""
+    import csv as _csv
+
+    from experiments import fig_learning_curves as flc
+
+    def run(name, returns, episodes=100):
+        d = tmp_path / name
+        d.mkdir()
+        with open(d / "progress.csv", "w", newline="") as f:
+            w = _csv.DictWriter(f, ["iteration", "episodes", "return_center"])
+            w.writeheader()
+            for i, r in enumerate(returns, 1):
+                w.writerow({"iteration": i, "episodes": episodes, "return_center": r})
+        return str(d)
+
+    e2e = [run(f"e{s}", np.linspace(0, 100, 40) + s) for s in range(2)]  # 40 iterations x 100 episodes
+    res = [run(f"r{s}", np.minimum(np.linspace(0, 400, 40), 300) - s) for s in range(2)]
+    out = flc.main(["--runs", "e2e=" + ",".join(e2e), "residual=" + ",".join(res), "--no-plot",
+                    "--out", str(tmp_path / "lc")])
+    de = out["data_efficiency"]
+    assert de["e2e_final_return"] == pytest.approx(100.5) and de["e2e_episodes"] == 4000
+    assert 0.2 < de["ratio"] < 0.3  # residual mean 99.5 + ... crosses 100.5 about a quarter of the way in
+    assert out["curves"]["residual"]["seeds"] == 2 and os.path.exists(tmp_path / "lc.json")
+    with pytest.raises(SystemExit, match="METHOD=DIR"):
+        flc.main(["--runs", "sac=" + e2e[0], "--no-plot", "--out", str(tmp_path / "x")])
