@@ -125,20 +125,21 @@ def test_pushes_change_base_velocity_on_schedule(held_stack):
 def test_env_with_every_factor_runs_and_differs_per_episode():
     env = make_env("controller_only", **{"stack.randomization": ALL, "tasks": ((0.0, 0.0, 0.0),),
                                          "gait.stance": 0.1, "gait.swing": 0.1})
-    nominal = make_env("controller_only", tasks=((0.0, 0.0, 0.0),), **{"gait.stance": 0.1, "gait.swing": 0.1})
 
-    def roll(e, key):
-        s = e.reset(key)
+    def roll(key):
+        s = env.reset(key)
 
         def body(s, _):
-            s = e.step(s, jnp.zeros(6))
-            return s, s.obs
+            s = env.step(s, jnp.zeros(6))
+            return s, (s.obs, s.stack.data.qvel[3:6])
         return jax.lax.scan(body, s, None, length=20)
 
     keys = jax.random.split(jax.random.PRNGKey(0), 2)
-    s, obs = jax.jit(jax.vmap(lambda k: roll(env, k)))(keys)
-    _, obs_nom = jax.jit(jax.vmap(lambda k: roll(nominal, k)))(keys)
+    s, (obs, gyro_true) = jax.jit(jax.vmap(roll))(keys)
     assert np.all(np.isfinite(np.asarray(obs))) and np.all(np.asarray(s.done) == 0)
     assert float(s.stack.dr.friction[0]) != float(s.stack.dr.friction[1])
-    assert np.abs(np.asarray(obs) - np.asarray(obs_nom)).max() > 1e-3  # noise and physics reach the policy
-    assert nominal.reset(keys[0]).stack.dr is None
+    # the observation's gyro (entries 9:12) is the noisy IMU, not the true rate: noise reaches the policy
+    noise = np.asarray(obs)[..., 9:12] - np.asarray(gyro_true)
+    assert 0.02 < noise.std() < 0.1  # gyro_noise 0.05
+    nominal = make_env("controller_only", tasks=((0.0, 0.0, 0.0),))
+    assert jax.eval_shape(nominal.reset, keys[0]).stack.dr is None  # off by default: no sample, no delay line
