@@ -726,6 +726,16 @@ def resolve(args) -> dict:
             "conditions": conditions}
 
 
+def write_report(out_dir: str, stem: str, report: dict, markdown: str) -> str:
+    """Write `stem`.json (the report) and `stem`.md (its Markdown) into out_dir; returns the Markdown."""
+    os.makedirs(out_dir, exist_ok=True)
+    with open(os.path.join(out_dir, f"{stem}.json"), "w") as f:
+        json.dump(report, f, indent=1)
+    with open(os.path.join(out_dir, f"{stem}.md"), "w") as f:
+        f.write(markdown)
+    return markdown
+
+
 def _fmt(s: dict, digits: int = 3) -> str:
     return "–" if s["mean"] is None else f"{s['mean']:.{digits}f} ± {s['std']:.{digits}f}"
 
@@ -861,12 +871,7 @@ def main(argv=None) -> dict:
                                       log)
     report = {**_report_header(args, argv, plan, t0), "columns": list(results), "results": results,
               "env": _jsonable(plan["cfg"])}
-    os.makedirs(plan["out"], exist_ok=True)
-    with open(os.path.join(plan["out"], "success.json"), "w") as f:
-        json.dump(report, f, indent=1)
-    md = to_markdown(report)
-    with open(os.path.join(plan["out"], "success.md"), "w") as f:
-        f.write(md)
+    md = write_report(plan["out"], "success", report, to_markdown(report))
     if log:
         print(md.split("\n## ")[0], flush=True)
         print(f"[evaluate] wrote {os.path.join(plan['out'], 'success.json')} and success.md", flush=True)
@@ -915,12 +920,7 @@ def _main_robustness(args, argv, plan, log, t0) -> dict:
     report = {**_report_header(args, argv, plan, t0), "columns": columns, "condition_order": list(conds),
               "acceptance": acceptance(conds, columns), "conditions": conds, "env": _jsonable(plan["cfg"])}
     report["caveats"] = _caveats(report)
-    os.makedirs(plan["out"], exist_ok=True)
-    with open(os.path.join(plan["out"], "robustness.json"), "w") as f:
-        json.dump(report, f, indent=1)
-    md = robustness_markdown(report)
-    with open(os.path.join(plan["out"], "robustness.md"), "w") as f:
-        f.write(md)
+    md = write_report(plan["out"], "robustness", report, robustness_markdown(report))
     if log:
         print(md.split("\n## ")[0] + "\n## " + "\n## ".join(md.split("\n## ")[1:3]), flush=True)
         print(f"[evaluate] wrote {os.path.join(plan['out'], 'robustness.json')} and robustness.md", flush=True)

@@ -25,12 +25,11 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import os
 import shlex
 import sys
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 
 import jax
@@ -417,12 +416,7 @@ def main(argv=None) -> dict:
         "physics_descriptions": {k: PHYSICS[k].description for k in physics}, "timing": timing,
         "columns": [c[0] for c in plan["columns"]], "results": results, "env": _jsonable(plan["cfg"]),
     }
-    os.makedirs(args.out, exist_ok=True)
-    with open(os.path.join(args.out, "sim2sim.json"), "w") as f:
-        json.dump(report, f, indent=1)
-    md = to_markdown(report)
-    with open(os.path.join(args.out, "sim2sim.md"), "w") as f:
-        f.write(md)
+    md = evaluate.write_report(args.out, "sim2sim", report, to_markdown(report))
     if log:
         print(md, flush=True)
         print(f"[sim2sim] wrote {os.path.join(args.out, 'sim2sim.json')} and sim2sim.md", flush=True)
