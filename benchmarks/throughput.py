@@ -5,7 +5,8 @@ Usage:  python benchmarks/throughput.py --envs 1024 4096 16384 --steps 500 --out
 Raw physics = our scene (same MJX model and solver options) stepped with `physics.step` under a joint PD servo
 computed inside the step (the cheapest controller that keeps the robot standing); full stack = `Stack.step`
 under the standing command, all states on device, one jitted `lax.scan` of `--steps` steps per call.
-Compile time = first call (trace + compile + one run) minus one timed run. Steps/s counts env-steps.
+Compile time = lower + compile of the jitted call. Memory = XLA's memory analysis of the compiled call
+(arguments + outputs + temporaries), also per env. Steps/s counts env-steps.
 """
 from __future__ import annotations
 
@@ -56,16 +57,27 @@ def make_full(stack: Stack, n_steps: int):
 
 
 def time_fn(fn, states, n_steps, n_envs, repeats):
+    """Compile explicitly (lower + compile: the compile time), read XLA's memory analysis of the executable (device
+    memory it needs: arguments + outputs + temporaries, minus donated aliases; per env = / n_envs), then time."""
     t0 = time.perf_counter()
-    out = jax.block_until_ready(fn(states))
-    first = time.perf_counter() - t0
+    compiled = fn.lower(states).compile()
+    compile_s = time.perf_counter() - t0
+    mem = {}
+    try:
+        ma = compiled.memory_analysis()
+        total = (ma.argument_size_in_bytes + ma.output_size_in_bytes + ma.temp_size_in_bytes
+                 - ma.alias_size_in_bytes)
+        mem = {"bytes": int(total), "temp_bytes": int(ma.temp_size_in_bytes), "bytes_per_env": total / n_envs}
+    except Exception as e:  # not every backend reports it
+        mem = {"error": repr(e)}
+    out = jax.block_until_ready(compiled(states))  # warm-up
     times = []
     for _ in range(repeats):
         t0 = time.perf_counter()
-        out = jax.block_until_ready(fn(out))
+        out = jax.block_until_ready(compiled(out))
         times.append(time.perf_counter() - t0)
     best = min(times)
-    return {"steps_per_s": n_envs * n_steps / best, "compile_s": max(first - best, 0.0), "run_s": best}
+    return {"steps_per_s": n_envs * n_steps / best, "compile_s": compile_s, "run_s": best, "memory": mem}
 
 
 def main(argv=None):
@@ -81,7 +93,8 @@ def main(argv=None):
     dev = jax.devices()[0]
     rows = []
     print(f"device: {dev.device_kind} ({dev.platform}), jax {jax.__version__}, preset {a.preset}", flush=True)
-    print(f"{'envs':>7} {'raw steps/s':>14} {'full steps/s':>14} {'ratio':>7} {'raw compile':>12} {'full compile':>13}")
+    print(f"{'envs':>7} {'raw steps/s':>14} {'full steps/s':>14} {'ratio':>7} {'raw compile':>12} {'full compile':>13} "
+          f"{'raw KiB/env':>12} {'full KiB/env':>13}")
     for n in a.envs:
         # Built under jit so the pytree matches what the jitted step returns (else the 2nd call recompiles).
         states = jax.jit(lambda: jax.tree.map(lambda x: jnp.broadcast_to(x, (n,) + x.shape),
@@ -95,9 +108,10 @@ def main(argv=None):
             row["ratio"] = row["full"]["steps_per_s"] / row["raw"]["steps_per_s"]
         rows.append(row)
         g = lambda k, f: row.get(k, {}).get(f, float("nan"))
+        kib = lambda r, k: r.get(k, {}).get("memory", {}).get("bytes_per_env", float("nan")) / 1024
         print(f"{n:>7} {g('raw', 'steps_per_s'):>14,.0f} {g('full', 'steps_per_s'):>14,.0f} "
-              f"{row.get('ratio', float('nan')):>7.3f} {g('raw', 'compile_s'):>11.1f}s {g('full', 'compile_s'):>12.1f}s",
-              flush=True)
+              f"{row.get('ratio', float('nan')):>7.3f} {g('raw', 'compile_s'):>11.1f}s {g('full', 'compile_s'):>12.1f}s "
+              f"{kib(row, 'raw'):>12.1f} {kib(row, 'full'):>13.1f}", flush=True)
     result = {"device": dev.device_kind, "platform": dev.platform, "jax": jax.__version__,
               "host": platform.node(), "date": time.strftime("%Y-%m-%d"), "preset": a.preset, "rows": rows}
     if a.out:
