@@ -166,3 +166,21 @@ def test_capability_reports_achieved_values(tmp_path):
     assert out["forward"][0]["success"] == 1.0 and out["turn"][0]["success"] == 1.0  # the controller's easy jumps
     assert 0.0 < out["max_turn_achieved_rad"] <= 0.3 and out["max_forward_at_commanded_m"] == 0.2
     assert out["height"] == [] and out["max_apex_m"] is None and os.path.exists(tmp_path / "cap.json")
+
+
+def test_landscape_roughness_metrics():
+    from mjx_jump import landscape
+
+    x = np.linspace(-1, 1, 9)
+    smooth = landscape.roughness_1d(-(x ** 2), x)
+    assert smooth["local_maxima"] == 1 and smooth["tv_over_range"] == pytest.approx(2.0)
+    assert smooth["lipschitz"] == pytest.approx(1.75)  # steepest secant: (1 - 0.5625) / 0.25
+    xf = np.linspace(-1, 1, 81)
+    rough = landscape.roughness_1d(np.cos(20 * xf), xf)
+    assert rough["local_maxima"] >= 2 and rough["tv_over_range"] > 2.0
+    g = np.linspace(-1, 1, 5)
+    bowl = -(g[:, None] ** 2 + g[None, :] ** 2)
+    r2 = landscape.roughness_2d(bowl, g, g)
+    assert r2["local_maxima"] == 1 and r2["lipschitz"] == pytest.approx(1.5)
+    d = np.asarray(landscape.random_directions(jax.random.PRNGKey(0), 50, 3))
+    np.testing.assert_allclose(np.linalg.norm(d, axis=1), 1.0, rtol=1e-5)

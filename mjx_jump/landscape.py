@@ -1,0 +1,79 @@
+"""Reward landscape: episode returns along lines and planes of random directions in policy-parameter space."""
+from __future__ import annotations
+
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from mjx_jump import policy
+from mjx_jump.env import JumpEnv
+
+
+def random_directions(key, n_params: int, k: int) -> jax.Array:
+    """k Gaussian directions in parameter space, each scaled to unit Euclidean norm, (k, n_params)."""
+    d = jax.random.normal(key, (k, n_params), jnp.float32)
+    return d / jnp.linalg.norm(d, axis=1, keepdims=True)
+
+
+@functools.lru_cache(maxsize=16)
+def _returns_fn(env: JumpEnv, hidden: int):
+    from mjx_jump.train import make_evaluate
+    return jax.jit(make_evaluate(env, hidden))
+
+
+def returns(env: JumpEnv, params, normalizer, episodes: int, seed: int = 0, hidden: int = policy.HIDDEN) -> np.ndarray:
+    """Mean return over `episodes` episodes for each row of params (M, P), in ONE batched call; every row uses the
+    same episode seeds (common random numbers), so differences between rows come from the parameters alone."""
+    params = jnp.asarray(params, jnp.float32)
+    m = params.shape[0]
+    keys = jax.random.split(jax.random.PRNGKey(seed), episodes)
+    flat = jnp.repeat(params, episodes, axis=0)
+    ks = jnp.tile(keys, (m, 1))
+    r, _ = _returns_fn(env, hidden)(flat, normalizer, ks)
+    return np.asarray(r, np.float64).reshape(m, episodes).mean(1)
+
+
+def line(env, theta0, normalizer, direction, alphas, episodes: int = 4, seed: int = 0, hidden: int = policy.HIDDEN):
+    """Returns at theta0 + alpha * direction for each alpha, (A,)."""
+    a = jnp.asarray(alphas, jnp.float32)
+    return returns(env, theta0[None, :] + a[:, None] * direction[None, :], normalizer, episodes, seed, hidden)
+
+
+def plane(env, theta0, normalizer, d1, d2, alphas, betas, episodes: int = 4, seed: int = 0,
+          hidden: int = policy.HIDDEN):
+    """Returns at theta0 + alpha d1 + beta d2 on the grid (A, B)."""
+    a, b = jnp.asarray(alphas, jnp.float32), jnp.asarray(betas, jnp.float32)
+    grid = theta0[None, None, :] + a[:, None, None] * d1 + b[None, :, None] * d2
+    r = returns(env, grid.reshape(-1, grid.shape[-1]), normalizer, episodes, seed, hidden)
+    return r.reshape(len(a), len(b))
+
+
+def roughness_1d(values, alphas) -> dict:
+    """Total variation sum |r_{i+1} - r_i|, normalised TV (by the range of r), number of strict interior local
+    maxima, and the finite-difference Lipschitz estimate max |dr / dalpha|."""
+    r, x = np.asarray(values, float), np.asarray(alphas, float)
+    dr = np.diff(r)
+    tv = float(np.abs(dr).sum())
+    span = float(r.max() - r.min())
+    maxima = int(np.sum((r[1:-1] > r[:-2]) & (r[1:-1] > r[2:]))) if r.size >= 3 else 0
+    return {"total_variation": tv, "tv_over_range": tv / span if span > 0 else 1.0, "local_maxima": maxima,
+            "lipschitz": float(np.max(np.abs(dr / np.diff(x)))) if r.size >= 2 else 0.0}
+
+
+def roughness_2d(values, alphas, betas) -> dict:
+    """2-D analogues: total variation over both grid axes, strict local maxima (8-neighbourhood, interior), and
+    the largest finite-difference slope along either axis."""
+    r = np.asarray(values, float)
+    da, db = np.diff(np.asarray(alphas, float)), np.diff(np.asarray(betas, float))
+    ga, gb = np.diff(r, axis=0), np.diff(r, axis=1)
+    tv = float(np.abs(ga).sum() + np.abs(gb).sum())
+    maxima = 0
+    for i in range(1, r.shape[0] - 1):
+        for j in range(1, r.shape[1] - 1):
+            nb = np.delete(r[i - 1:i + 2, j - 1:j + 2].ravel(), 4)
+            maxima += int(np.all(r[i, j] > nb))
+    lip = max(float(np.max(np.abs(ga / da[:, None]))) if ga.size else 0.0,
+              float(np.max(np.abs(gb / db[None, :]))) if gb.size else 0.0)
+    return {"total_variation": tv, "local_maxima": maxima, "lipschitz": lip}
