@@ -16,6 +16,7 @@ has to earn). Reports the time to that point, training env-steps/s, iterations/m
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import sys
@@ -57,7 +58,6 @@ def main(argv=None) -> dict:
     size = train.SIZES[a.size]
     env_ov, ars_ov = train.parse_overrides(a.overrides, "residual", size["env"])
     env = make_env("residual", **{**size["env"], **env_ov})
-    import dataclasses
     cfg = dataclasses.replace(size["ars"], seed=a.seed, **ars_ov).validate()
     eval_env = JumpEnv(evaluate.trial_env_config(env.cfg, a.jumps_per_trial))
     mesh = ars.make_mesh()

@@ -8,6 +8,7 @@ defaults). Writes per-jump success rates, flight times, apex heights, landing er
 from __future__ import annotations
 
 import argparse
+import ast
 import json
 import os
 import sys
@@ -27,8 +28,15 @@ def main(argv=None):
     p.add_argument("--out", default=None)
     p.add_argument("--tasks", default=None,
                    help='jump sequence as JSON, e.g. "[[0,0,0.5],[0,0,0.5]]" (dx, dy, dyaw per jump); default: the paper\'s')
+    p.add_argument("--set", dest="overrides", nargs="+", action="extend", default=[], metavar="KEY=VALUE",
+                   help="EnvConfig overrides, dotted, Python literals, e.g. swing.attitude_compensation=1.0")
     a = p.parse_args(argv)
     overrides = {}
+    for item in a.overrides:
+        key, eq, text = item.partition("=")
+        if not eq:
+            p.error(f"--set {item!r}: expected KEY=VALUE")
+        overrides[key.strip()] = ast.literal_eval(text)
     if a.tasks is not None:
         overrides["tasks"] = tuple(tuple(float(v) for v in t) for t in json.loads(a.tasks))
     env = make_env("controller_only", **overrides)

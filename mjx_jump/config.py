@@ -322,8 +322,10 @@ class SwingConfig:
     clearance: float = 0.04  # extra retraction of the foot at mid-flight, m
     reach_fraction: float = 0.6  # the foot reaches its landing point after this fraction of the flight
     # Fraction of the trunk's roll/pitch the swing trajectory compensates (see swing.swing_frame): 1 keeps the
-    # swing feet fixed in the yaw frame, 0 (default: 48 of 48 controller-only CPU episodes complete, against 38
-    # of 48 with 1) moves them rigidly with the trunk.
+    # swing feet fixed in the yaw frame, 0 (default) moves them rigidly with the trunk. Controller-only CPU episodes
+    # completed, `python experiments/controller_only.py ...`: with 0, `--episodes 16 --seed 0` 16/16 and
+    # `--episodes 32 --seed 1` 32/32; with 1 (`--set swing.attitude_compensation=1.0`), `--episodes 16 --seed 0`
+    # 12/16 and `--episodes 16 --seed 1` 14/16.
     attitude_compensation: float = 0.0
 
     def validate(self) -> "SwingConfig":

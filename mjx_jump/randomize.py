@@ -5,6 +5,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 from mujoco import mjx
+from mujoco.mjx._src import math as mjx_math
 
 from mjx_jump.config import RandomizationConfig
 
@@ -76,11 +77,7 @@ def sensor_noise(cfg: RandomizationConfig, key, quat, gyro, accel, q, qd):
     n = lambda i, shape, std: std * jax.random.normal(k[i], shape, jnp.float32)
     if cfg.orientation_noise > 0.0:
         half = 0.5 * n(0, (3,), cfg.orientation_noise)  # small-angle rotation, quaternion (1, half)
-        dq = jnp.concatenate([jnp.ones(1), half])
-        w1, v1 = quat[0], quat[1:]
-        w2, v2 = dq[0], dq[1:]
-        quat = jnp.concatenate([(w1 * w2 - v1 @ v2)[None], w1 * v2 + w2 * v1 + jnp.cross(v1, v2)])
-        quat = quat / jnp.linalg.norm(quat)
+        quat = mjx_math.normalize(mjx_math.quat_mul(quat, jnp.concatenate([jnp.ones(1), half])))
     gyro = gyro + n(1, (3,), cfg.gyro_noise)
     accel = accel + n(2, (3,), cfg.accel_noise)
     q = q + n(3, q.shape, cfg.joint_pos_noise)
