@@ -211,7 +211,11 @@ def _write_csv_atomic(path: str, rows: list[dict]):
     os.replace(tmp, path)
 
 
-def main(argv=None) -> ars.ARSState:
+def main(argv=None, on_iteration=None) -> ars.ARSState:
+    """The CLI. `on_iteration(state, row) -> bool`, if given, is called after every iteration's checkpoint with
+    the CSV row (plus `compile_s` and `elapsed_s` since this call began); True stops training there (the final
+    checkpoint is still written). `benchmarks/time_to_table.py` evaluates through it."""
+    t_call = time.perf_counter()
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
@@ -262,7 +266,8 @@ def main(argv=None) -> ars.ARSState:
     t0 = time.perf_counter()
     deadline = None if args.time_limit is None else t0 + 60.0 * args.time_limit
     step = it_fn.lower(state).compile()
-    print(f"[train] compiled in {time.perf_counter() - t0:.1f} s", flush=True)
+    compile_s = time.perf_counter() - t0
+    print(f"[train] compiled in {compile_s:.1f} s", flush=True)
 
     from tensorboardX import SummaryWriter
     from tqdm import tqdm
@@ -304,6 +309,10 @@ def main(argv=None) -> ars.ARSState:
                     print(f"[train] iter {it}: {msg}", flush=True)
                 bar.set_postfix_str(msg)
                 checkpoint.save(mngr, state, compat)
+                if on_iteration is not None and on_iteration(
+                        state, {**row, "compile_s": compile_s, "elapsed_s": time.perf_counter() - t_call}):
+                    print(f"[train] stopped by the caller after iteration {it}", flush=True)
+                    break
     finally:
         bar.close()
         writer.close()
