@@ -4,7 +4,10 @@ Usage:  python benchmarks/throughput.py --envs 1024 4096 16384 --steps 500 --out
 
 Raw physics = our scene (same MJX model and solver options) stepped with `physics.step` under a joint PD servo
 computed inside the step (the cheapest controller that keeps the robot standing); full stack = `Stack.step`
-under the standing command, all states on device, one jitted `lax.scan` of `--steps` steps per call.
+(estimator, WBC IK, QP, motors, physics) under the standing command; env (`--only env` or `all`) = the jumping
+env's step with the residual policy acting (gait scheduler, acceleration and swing controllers, policy MLP, the
+stack, reward and termination: what ARS rolls out); all states on device, one jitted `lax.scan` of `--steps`
+steps per call. `--set wbc.qp_iterations=12 ...` overrides stack config fields (dotted, as config.replace).
 Compile time = lower + compile of the jitted call. Memory = XLA's memory analysis of the compiled call
 (arguments + outputs + temporaries), also per env. Steps/s counts env-steps.
 """
@@ -21,8 +24,9 @@ import jax
 import jax.numpy as jnp
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-from mjx_jump import physics  # noqa: E402
-from mjx_jump.config import stack_preset  # noqa: E402
+from mjx_jump import physics, policy  # noqa: E402
+from mjx_jump.config import replace, stack_preset  # noqa: E402
+from mjx_jump.env import make_env  # noqa: E402
 from mjx_jump.rollout import SineCommand  # noqa: E402
 from mjx_jump.stack import Stack  # noqa: E402
 
@@ -56,6 +60,27 @@ def make_full(stack: Stack, n_steps: int):
     return jax.jit(run)
 
 
+def make_env_step(env, n_steps: int):
+    """The jumping env's step under the residual policy (random, small output weights: the MLP is computed)."""
+    params = 0.01 * policy.init_params(jax.random.PRNGKey(1), env.observation_size, env.action_size)
+    norm = policy.init_normalizer(env.observation_size)
+
+    def run(states):
+        def one(s):
+            def body(s, _):
+                return env.step(s, policy.apply(params, norm, s.obs)), None
+            return jax.lax.scan(body, s, None, length=n_steps)[0]
+        return jax.vmap(one)(states)
+    return jax.jit(run)
+
+
+def _value(text: str):
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError:
+        return text
+
+
 def time_fn(fn, states, n_steps, n_envs, repeats):
     """Compile explicitly (lower + compile: the compile time), read XLA's memory analysis of the executable (device
     memory it needs: arguments + outputs + temporaries, minus donated aliases; per env = / n_envs), then time."""
@@ -86,10 +111,19 @@ def main(argv=None):
     p.add_argument("--steps", type=int, default=200, help="steps per jitted call")
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--preset", default="default", help="stack preset (mjx_jump.config.STACK_PRESETS)")
-    p.add_argument("--only", choices=["raw", "full", "both"], default="both")
+    p.add_argument("--only", choices=["raw", "full", "env", "both", "all"], default="both",
+                   help="both = raw + full stack; all = raw + full stack + jumping env with the policy")
+    p.add_argument("--set", dest="overrides", nargs="+", action="extend", default=[], metavar="KEY=VALUE",
+                   help="stack config overrides, e.g. wbc.qp_iterations=12 wbc.qp_impl=library")
     p.add_argument("--out", default=None, help="JSON file for the results")
     a = p.parse_args(argv)
-    stack = Stack(stack_preset(a.preset))
+    bad = [o for o in a.overrides if "=" not in o]
+    if bad:
+        p.error(f"--set {bad}: expected KEY=VALUE")
+    overrides = {k: _value(v) for k, v in (o.split("=", 1) for o in a.overrides)}
+    stack_cfg = replace(stack_preset(a.preset), **overrides).validate()
+    stack = Stack(stack_cfg)
+    env = make_env("residual", stack=stack_cfg) if a.only in ("env", "all") else None
     dev = jax.devices()[0]
     rows = []
     print(f"device: {dev.device_kind} ({dev.platform}), jax {jax.__version__}, preset {a.preset}", flush=True)
@@ -100,20 +134,31 @@ def main(argv=None):
         states = jax.jit(lambda: jax.tree.map(lambda x: jnp.broadcast_to(x, (n,) + x.shape),
                                               stack.init(stack.stand_qpos())))()
         row = {"envs": n, "steps_per_call": a.steps}
-        if a.only in ("raw", "both"):
+        if a.only in ("raw", "both", "all"):
             row["raw"] = time_fn(make_raw(stack, a.steps), states.data, a.steps, n, a.repeats)
-        if a.only in ("full", "both"):
+        if a.only in ("full", "both", "all"):
             row["full"] = time_fn(make_full(stack, a.steps), states, a.steps, n, a.repeats)
-        if "raw" in row and "full" in row:
-            row["ratio"] = row["full"]["steps_per_s"] / row["raw"]["steps_per_s"]
+        if env is not None:
+            env_states = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(0), n))
+            row["env"] = time_fn(make_env_step(env, a.steps), env_states, a.steps, n, a.repeats)
+        for k in ("full", "env"):
+            if "raw" in row and k in row:
+                row["ratio" if k == "full" else "env_ratio"] = row[k]["steps_per_s"] / row["raw"]["steps_per_s"]
         rows.append(row)
         g = lambda k, f: row.get(k, {}).get(f, float("nan"))
         kib = lambda r, k: r.get(k, {}).get("memory", {}).get("bytes_per_env", float("nan")) / 1024
         print(f"{n:>7} {g('raw', 'steps_per_s'):>14,.0f} {g('full', 'steps_per_s'):>14,.0f} "
               f"{row.get('ratio', float('nan')):>7.3f} {g('raw', 'compile_s'):>11.1f}s {g('full', 'compile_s'):>12.1f}s "
               f"{kib(row, 'raw'):>12.1f} {kib(row, 'full'):>13.1f}", flush=True)
+        if "env" in row:
+            print(f"{'':>7} env (policy + controllers + stack): {g('env', 'steps_per_s'):,.0f} steps/s, ratio to raw "
+                  f"{row.get('env_ratio', float('nan')):.3f}, compile {g('env', 'compile_s'):.1f} s, "
+                  f"{kib(row, 'env'):.1f} KiB/env", flush=True)
     result = {"device": dev.device_kind, "platform": dev.platform, "jax": jax.__version__,
-              "host": platform.node(), "date": time.strftime("%Y-%m-%d"), "preset": a.preset, "rows": rows}
+              "host": platform.node(), "date": time.strftime("%Y-%m-%d"), "preset": a.preset,
+              "overrides": overrides, "xla_flags": os.environ.get("XLA_FLAGS", ""),
+              "command": "python benchmarks/throughput.py " + " ".join(sys.argv[1:] if argv is None else argv),
+              "rows": rows}
     if a.out:
         os.makedirs(os.path.dirname(os.path.abspath(a.out)), exist_ok=True)
         with open(a.out, "w") as f:
