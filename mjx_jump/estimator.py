@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import functools
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 from flax import struct
@@ -19,13 +20,22 @@ from mjx_jump.robot import FOOT_RADIUS, GRAVITY, quat_to_rot
 #   p_foot_i,z   = FOOT_RADIUS               (a stance foot is on the floor)
 # Swing feet give no measurement, so only stance legs correct the state. The filter reads the
 # accelerometer of the previous step (the one that integrated into the current velocity), as a real IMU lags.
+#
+# Every matrix of this model acts on the x, y and z components alike and separately (A, B, C, Q and the noise R
+# are per-axis copies, R diagonal), so a covariance that starts block-diagonal over the axes stays so: the filter
+# is exactly three independent 6-state filters, one per axis, on [p_a, v_a, p_foot_1..4,a] with 4 position and 4
+# velocity rows (and, for z, the 4 foot-height rows). `update` runs those three (12-row innovation solves,
+# padded rows for x and y are exact no-ops); `update_joint` is the 18-state, 28-row form it equals (the
+# reference the tests compare with).
 NX = 18
+NA = 6  # states per axis: p, v, 4 feet
+AXIS_INDEX = np.array([[a, 3 + a, 6 + a, 9 + a, 12 + a, 15 + a] for a in range(3)])  # (3, 6) into x
 
 
 @struct.dataclass
 class EstimatorState:
-    x: jnp.ndarray  # (18,)
-    P: jnp.ndarray  # (18, 18)
+    x: jnp.ndarray  # (18,) [p (3), v (3), feet (12)]
+    P: jnp.ndarray  # (3, 6, 6) covariance of each axis' [p_a, v_a, p_foot_1..4,a] (cross-axis blocks are 0)
 
     @property
     def position(self):
@@ -41,8 +51,39 @@ def init(base_pos, base_quat, q, cfg: EstimatorConfig = EstimatorConfig()) -> Es
     R = quat_to_rot(base_quat)
     feet = base_pos + kinematics.foot_positions(q) @ R.T
     x = jnp.concatenate([base_pos, jnp.zeros(3), feet.reshape(12)])
-    P = jnp.diag(jnp.concatenate([jnp.full(3, 1e-4), jnp.full(3, 1e-2), jnp.full(12, 1e-4)]))
+    P = jnp.broadcast_to(jnp.diag(jnp.array([1e-4, 1e-2, 1e-4, 1e-4, 1e-4, 1e-4])), (3, NA, NA))
     return EstimatorState(x=x, P=P)
+
+
+def full_covariance(P_axes) -> jnp.ndarray:
+    """(3, 6, 6) per-axis blocks -> the (18, 18) covariance of x."""
+    full = jnp.zeros((NX, NX), P_axes.dtype)
+    for a in range(3):
+        idx = AXIS_INDEX[a]
+        full = full.at[np.ix_(idx, idx)].set(P_axes[a])
+    return full
+
+
+def axis_covariance(P_full) -> jnp.ndarray:
+    """(18, 18) covariance -> its (3, 6, 6) per-axis diagonal blocks."""
+    return jnp.stack([P_full[np.ix_(AXIS_INDEX[a], AXIS_INDEX[a])] for a in range(3)])
+
+
+@functools.lru_cache(maxsize=8)
+def _axis_model(dt: float):
+    """Constant per-axis (A, B, C) of the filter: A (6, 6), B (6,), C (3, 12, 6); the x and y axes have no
+    height rows (zero rows 8-11)."""
+    A = np.eye(NA)
+    A[0, 1] = dt
+    B = np.zeros(NA)
+    B[1] = dt
+    C = np.zeros((3, 12, NA))
+    for i in range(4):
+        C[:, i, 0] = 1.0
+        C[:, i, 2 + i] = -1.0
+        C[:, 4 + i, 1] = 1.0
+        C[2, 8 + i, 2 + i] = 1.0
+    return A, B, C
 
 
 @functools.lru_cache(maxsize=8)
@@ -61,9 +102,62 @@ def _model(dt: float):
     return A, B, C
 
 
+def _measure(q, qd, gyro, R):
+    """Leg-kinematics measurements in the world frame: (-(R r_i), -(R (w x r_i + J_i qd_i))), each (4, 3)."""
+    r = kinematics.foot_positions(q)  # (4, 3)
+    rv = kinematics.foot_velocities(q, qd)  # (4, 3)
+    return -(r @ R.T), -((jnp.cross(gyro[None, :], r) + rv) @ R.T)
+
+
 def update(state: EstimatorState, cfg: EstimatorConfig, dt: float, base_quat, gyro, accel, q, qd,
            contact) -> EstimatorState:
-    """One predict + correct step. contact: (4,) in [0, 1], 1 = stance (trusted), 0 = swing."""
+    """One predict + correct step. contact: (4,) in [0, 1], 1 = stance (trusted), 0 = swing.
+
+    Three per-axis 6-state filters (see the model note above); equal to `update_joint` up to float rounding."""
+    A, B, C = (jnp.asarray(a, jnp.float32) for a in _axis_model(float(dt)))
+    R = quat_to_rot(base_quat)
+    a_world = R @ accel + jnp.array([0.0, 0.0, -GRAVITY])
+    xa = state.x[AXIS_INDEX]  # (3, 6)
+
+    # Predict (per axis: p += dt v, v += dt a_a, feet constant).
+    xa = xa @ A.T + a_world[:, None] * B[None, :]
+    swing = 1.0 - contact
+    foot_q = cfg.foot_process_noise**2 + swing * cfg.swing_foot_process_noise**2  # (4,)
+    q_diag = dt * jnp.concatenate([jnp.array([cfg.position_process_noise**2, cfg.accel_noise**2]), foot_q])
+    P = A @ state.P @ A.T + jnp.diag(q_diag)  # (3, 6, 6)
+
+    y_pos, y_vel = _measure(q, qd, gyro, R)
+    ones = jnp.ones(4, xa.dtype)
+    y = jnp.concatenate([y_pos.T, y_vel.T, jnp.stack([0 * ones, 0 * ones, FOOT_RADIUS * ones])], axis=1)  # (3, 12)
+    used = (contact >= 0.5).astype(xa.dtype)
+    is_z = jnp.array([0.0, 0.0, 1.0], xa.dtype)
+    rows = jnp.concatenate([jnp.broadcast_to(used, (3, 4)), jnp.broadcast_to(used, (3, 4)),
+                            is_z[:, None] * used[None, :]], axis=1)  # (3, 12)
+    C = C * rows[:, :, None]
+    y = y * rows
+    trust = 1.0 + (cfg.swing_measurement_scale - 1.0) * swing
+    r_h = jnp.where(is_z[:, None] > 0, trust[None, :] * cfg.foot_height_noise**2, 1.0)  # x, y: padded rows
+    Rn = jnp.concatenate([jnp.broadcast_to(trust * cfg.foot_position_noise**2, (3, 4)),
+                          jnp.broadcast_to(trust * cfg.foot_velocity_noise**2, (3, 4)), r_h], axis=1)  # (3, 12)
+
+    # Correct (Joseph form), the three axes batched.
+    CP = C @ P  # (3, 12, 6)
+    S = CP @ jnp.swapaxes(C, 1, 2) + jax.vmap(jnp.diag)(Rn)
+    K = jnp.swapaxes(jnp.linalg.solve(S, CP), 1, 2)  # (3, 6, 12) = P C^T S^-1
+    xa = xa + jnp.einsum("aij,aj->ai", K, y - jnp.einsum("aij,aj->ai", C, xa))
+    IKC = jnp.eye(NA) - K @ C
+    P = IKC @ P @ jnp.swapaxes(IKC, 1, 2) + (K * Rn[:, None, :]) @ jnp.swapaxes(K, 1, 2)
+    P = 0.5 * (P + jnp.swapaxes(P, 1, 2))
+    x = jnp.zeros(NX, xa.dtype).at[AXIS_INDEX].set(xa)
+    ok = jnp.all(jnp.isfinite(x)) & jnp.all(jnp.isfinite(P))
+    # Non-finite sensor input: keep the prediction-free previous estimate (documented safe output).
+    return EstimatorState(x=jnp.where(ok, x, state.x), P=jnp.where(ok, P, state.P))
+
+
+def update_joint(state: EstimatorState, cfg: EstimatorConfig, dt: float, base_quat, gyro, accel, q, qd,
+                 contact) -> EstimatorState:
+    """The same step as one 18-state filter with a 28-row innovation solve (the reference form of `update`;
+    ~8x the arithmetic). Takes and returns the (3, 6, 6) per-axis covariance like `update`."""
     A, B, C = (jnp.asarray(a, jnp.float32) for a in _model(float(dt)))
     R = quat_to_rot(base_quat)
     a_world = R @ accel + jnp.array([0.0, 0.0, -GRAVITY])
@@ -77,13 +171,10 @@ def update(state: EstimatorState, cfg: EstimatorConfig, dt: float, base_quat, gy
         jnp.full(3, dt * cfg.accel_noise**2),
         dt * foot_q,
     ]))
-    P = A @ state.P @ A.T + Q
+    P = A @ full_covariance(state.P) @ A.T + Q
 
     # Measurements from leg kinematics (trunk frame) rotated to the world frame.
-    r = kinematics.foot_positions(q)  # (4, 3)
-    rv = kinematics.foot_velocities(q, qd)  # (4, 3)
-    y_pos = -(r @ R.T)  # (4, 3)
-    y_vel = -((jnp.cross(gyro[None, :], r) + rv) @ R.T)
+    y_pos, y_vel = _measure(q, qd, gyro, R)
     y = jnp.concatenate([y_pos.reshape(12), y_vel.reshape(12), jnp.full(4, FOOT_RADIUS)])
     # Feet with contact < 0.5 give no measurement (their rows of C are zeroed: an exact "not measured");
     # contact in [0.5, 1) (e.g. the edges of stance) inflates the measurement noise.
@@ -104,9 +195,8 @@ def update(state: EstimatorState, cfg: EstimatorConfig, dt: float, base_quat, gy
     x = x + K @ (y - C @ x)
     IKC = jnp.eye(NX) - K @ C
     P = IKC @ P @ IKC.T + K @ Rn @ K.T
-    P = 0.5 * (P + P.T)
+    P = axis_covariance(0.5 * (P + P.T))
     ok = jnp.all(jnp.isfinite(x)) & jnp.all(jnp.isfinite(P))
-    # Non-finite sensor input: keep the prediction-free previous estimate (documented safe output).
     return EstimatorState(x=jnp.where(ok, x, state.x), P=jnp.where(ok, P, state.P))
 
 

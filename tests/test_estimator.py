@@ -56,3 +56,32 @@ def test_nonfinite_sensor_keeps_previous_estimate():
     bad = estimator.update(s, CFG, DT, QUAT, jnp.zeros(3), jnp.array([jnp.nan, 0.0, 9.81]), q, jnp.zeros(12),
                            jnp.ones(4))
     np.testing.assert_array_equal(np.asarray(bad.x), np.asarray(s.x))
+
+
+def test_per_axis_filter_equals_the_joint_18_state_filter():
+    """`update` (three 6-state filters) and `update_joint` (one 18-state, 28-row filter) give the same estimate
+    over a sequence of random tilted poses, joint motions and partial / fractional contacts."""
+    rng = np.random.default_rng(0)
+    q0 = np.asarray(STAND_JOINTS, np.float32)
+    cfg = EstimatorConfig(accel_noise=0.4, position_process_noise=0.007, foot_process_noise=0.003,
+                          swing_foot_process_noise=0.8, foot_position_noise=0.006, foot_velocity_noise=0.04,
+                          foot_height_noise=0.009, swing_measurement_scale=300.0)  # all distinct
+    s_axes = s_joint = estimator.init(jnp.array([0.1, -0.2, 0.3]), QUAT, jnp.asarray(q0), cfg)
+    f_axes = jax.jit(lambda s, *a: estimator.update(s, cfg, DT, *a))
+    f_joint = jax.jit(lambda s, *a: estimator.update_joint(s, cfg, DT, *a))
+    for k in range(60):
+        quat = rng.normal(size=4) * np.array([1.0, 0.1, 0.1, 0.3]) + np.array([3.0, 0, 0, 0])
+        quat = jnp.asarray(quat / np.linalg.norm(quat), jnp.float32)
+        args = (quat, jnp.asarray(rng.normal(size=3), jnp.float32),
+                jnp.asarray(G + rng.normal(size=3), jnp.float32),
+                jnp.asarray(q0 + 0.1 * rng.normal(size=12), jnp.float32),
+                jnp.asarray(rng.normal(size=12), jnp.float32),
+                jnp.asarray(rng.choice([0.0, 0.3, 0.7, 1.0], size=4), jnp.float32))
+        s_axes, s_joint = f_axes(s_axes, *args), f_joint(s_joint, *args)
+        np.testing.assert_allclose(np.asarray(s_axes.x), np.asarray(s_joint.x), rtol=1e-4, atol=1e-5,
+                                   err_msg=f"step {k}")
+        np.testing.assert_allclose(np.asarray(s_axes.P), np.asarray(s_joint.P), rtol=1e-3, atol=1e-8,
+                                   err_msg=f"step {k}")
+    full = estimator.full_covariance(s_axes.P)
+    np.testing.assert_array_equal(np.asarray(estimator.axis_covariance(full)), np.asarray(s_axes.P))
+    assert np.all(np.linalg.eigvalsh(np.asarray(full)) > 0)
