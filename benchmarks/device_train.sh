@@ -2,6 +2,8 @@
 # One GPU call (issues 4 and 6): time-boxed residual ARS training through benchmarks/time_to_table.py (a 100-trial
 # Table-1 evaluation beside the controller alone every 5 iterations; the time until the paper's table is reached;
 # resumable checkpoints in OUT/residual_s0), then `python -m mjx_jump.evaluate` of the final checkpoint.
+# Set MJX_JUMP_REVISION=<commit> when running from an exported snapshot (no .git of its own), so the reports
+# record the code that ran.
 # Usage (device, repo root):  [TRAIN_MINUTES=6] [EXTRA_SET="key=value ..."] [RESUME_FROM=RUN] bash benchmarks/device_train.sh OUTDIR
 set -uo pipefail
 OUT=${1:?output folder}
@@ -33,5 +35,8 @@ t0=$(date +%s)
 timeout $((MIN * 60 + 150)) python3 benchmarks/time_to_table.py --run-dir "$RUN" --out "$OUT/time_to_table.json" \
   --eval-every 5 --trials 100 --max-minutes "$MIN" --keep-training $RESUME --set $SET 2>&1 | filter | tail -n 60
 echo "[device_train] training call wall $(( $(date +%s) - t0 )) s"
+# The device returns files at most 16 folders deep; orbax checkpoints nest deeper: ship the run as one archive
+# (unpack with `tar -xzf residual_s0.tgz`; `python -m mjx_jump.evaluate --checkpoint residual_s0` reads it).
+tar -czf "$OUT/residual_s0.tgz" -C "$OUT" residual_s0 && ls -l "$OUT/residual_s0.tgz"
 timeout 240 python3 -m mjx_jump.evaluate --checkpoint "$RUN" --trials 100 --out "$OUT/residual_s0_eval" 2>&1 \
   | filter | tail -n 30

@@ -32,7 +32,6 @@ import json
 import math
 import os
 import shlex
-import subprocess
 import sys
 import time
 from collections.abc import Sequence
@@ -276,11 +275,10 @@ def command_line(script: str, argv: Sequence[str] | None) -> str:
 
 
 def _git_revision() -> str | None:
-    try:
-        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=REPO, capture_output=True, text=True,
-                              timeout=10).stdout.strip() or None
-    except (OSError, subprocess.SubprocessError):
-        return None
+    """The code that ran: `mjx_jump.evaluate._git_revision` ($MJX_JUMP_REVISION for exported snapshots)."""
+    from mjx_jump import evaluate
+
+    return evaluate._git_revision()
 
 
 def device_label() -> str:

@@ -879,9 +879,13 @@ def main(argv=None) -> dict:
 
 
 def _git_revision() -> str | None:
-    """HEAD of the source tree, '+dirty' with uncommitted changes to tracked files under mjx_jump/; None outside
-    git."""
+    """$MJX_JUMP_REVISION if set (a run from an exported snapshot of a commit, which has no .git of its own and
+    would otherwise report whatever repository encloses it); else HEAD of the source tree, '+dirty' with
+    uncommitted changes to tracked files under mjx_jump/; None outside git."""
     import subprocess
+
+    if os.environ.get("MJX_JUMP_REVISION"):
+        return os.environ["MJX_JUMP_REVISION"]
 
     root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
     try:
