@@ -260,3 +260,13 @@ def test_randomize_run_writes_robustness_table(ctrl, run_dir, tmp_path):
     assert "| Condition | Controller + Policy | Controller Only |" in md
     assert "| nominal | 100.0% (100.0%) | 100.0% (100.0%) |" in md and "| friction=0.6 | 100.0% (100.0%) |" in md
     assert "| Condition | in_place | overall | jump success | landing error (m) | terminations |" in md
+
+
+def test_revision_of_an_exported_snapshot(monkeypatch):
+    """Reports name the code that ran: $MJX_JUMP_REVISION wins (snapshot runs), else git HEAD (+dirty)."""
+    from mjx_jump import evaluate
+    monkeypatch.setenv("MJX_JUMP_REVISION", "abc1234")
+    assert evaluate._git_revision() == "abc1234"
+    monkeypatch.delenv("MJX_JUMP_REVISION")
+    rev = evaluate._git_revision()
+    assert rev is None or (rev != "abc1234" and len(rev.split("+")[0]) >= 7)

@@ -29,8 +29,24 @@ def runs(tmp_path_factory):
     straight = train.main(TINY + ["--out", b, "--iterations", "3", "--time-limit", "600"])
     # a deadline already past once compiled: stops before the first iteration, checkpoint at 0, resumable
     stopped = train.main(TINY + ["--out", str(d / "c"), "--iterations", "3", "--time-limit", "1e-6"])
-    return {"a": a, "b": b, "c": str(d / "c"), "first": first, "resumed": resumed, "straight": straight,
-            "stopped": stopped}
+    # the caller's hook (benchmarks/time_to_table.py) sees every iteration and stops the run after the second
+    seen = []
+    hooked = train.main(TINY + ["--out", str(d / "h"), "--iterations", "3"],
+                        on_iteration=lambda st, row: seen.append((int(st.iteration), row)) or len(seen) == 2)
+    return {"a": a, "b": b, "c": str(d / "c"), "h": str(d / "h"), "first": first, "resumed": resumed,
+            "straight": straight, "stopped": stopped, "hooked": hooked, "seen": seen}
+
+
+def test_on_iteration_hook_sees_rows_and_can_stop(runs):
+    assert [it for it, _ in runs["seen"]] == [1, 2] and int(runs["hooked"].iteration) == 2
+    for it, row in runs["seen"]:
+        assert int(row["iteration"]) == it and row["compile_s"] > 0 and row["elapsed_s"] > row["compile_s"]
+        assert float(row["env_steps"]) == 5 * 150
+    m = checkpoint.make_manager(os.path.join(runs["h"], "checkpoints"), every=1, keep=2)
+    assert m.all_steps() == [1, 2]
+    # the hooked run's first two iterations are the straight run's (the hook changes nothing it does not stop)
+    rows = list(csv.DictReader(open(os.path.join(runs["b"], "progress.csv"))))[:2]
+    assert [float(r["return_mean"]) for r in rows] == [float(row["return_mean"]) for _, row in runs["seen"]]
 
 
 def test_time_limit_stops_cleanly(runs):
