@@ -24,11 +24,13 @@ import time
 
 import jax
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-from mjx_jump import physics, policy  # noqa: E402
-from mjx_jump.config import replace, stack_preset  # noqa: E402
+HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path[:0] = [os.path.dirname(HERE), HERE]
+import throughput  # noqa: E402
+
+from mjx_jump import train  # noqa: E402
+from mjx_jump.config import ConfigError, replace, stack_preset  # noqa: E402
 from mjx_jump.env import make_env  # noqa: E402
-from mjx_jump.rollout import SineCommand  # noqa: E402
 from mjx_jump.stack import Stack  # noqa: E402
 
 FREE = {"parameter", "constant", "get-tuple-element", "tuple", "bitcast", "after-all", "partition-id",
@@ -134,22 +136,17 @@ def count_hlo(text: str) -> dict:
 
 
 def build(what: str, stack_cfg, n: int):
-    """(jitted batched one-step function, example batched input) for `what`."""
-    keys = jax.random.split(jax.random.PRNGKey(0), n)
+    """(jitted batched one-step function, example batched input) for `what`: benchmarks/throughput.py's programs
+    (raw physics under its PD servo, the stack standing, the jumping env under the policy) with one step per
+    call, so the counted program is the timed one."""
     if what == "env":
         env = make_env("residual", stack=stack_cfg)
-        params = 0.01 * policy.init_params(jax.random.PRNGKey(1), env.observation_size, env.action_size)
-        norm = policy.init_normalizer(env.observation_size)
-        return (jax.jit(jax.vmap(lambda s: env.step(s, policy.apply(params, norm, s.obs)))),
-                jax.jit(jax.vmap(env.reset))(keys))
+        return throughput.make_env_step(env, 1), throughput.env_states(env, n)
     stack = Stack(stack_cfg)
-    states = jax.jit(jax.vmap(lambda _: stack.init(stack.stand_qpos())))(keys)
+    states = throughput.stack_states(stack, n)
     if what == "raw":
-        mx = stack.mjx_model
-        return jax.jit(jax.vmap(lambda d: physics.step(mx, d, jax.numpy.zeros(12)))), states.data
-    cmd = SineCommand.stand(0.27)
-    z43, ones = jax.numpy.zeros((4, 3)), jax.numpy.ones(4)
-    return jax.jit(jax.vmap(lambda s: stack.step(s, cmd(s.step * stack.dt), z43, z43, ones)[0])), states
+        return throughput.make_raw(stack, 1), states.data
+    return throughput.make_full(stack, 1), states
 
 
 def main(argv=None) -> dict:
@@ -162,17 +159,11 @@ def main(argv=None) -> dict:
     a = p.parse_args(argv)
     if a.envs < 1:
         p.error("--envs must be >= 1")
-    bad = [o for o in a.overrides if "=" not in o]
-    if bad:
-        p.error(f"--set {bad}: expected KEY=VALUE")
-    ov = {}
-    for o in a.overrides:
-        k, v = o.split("=", 1)
-        try:
-            ov[k] = json.loads(v)
-        except json.JSONDecodeError:
-            ov[k] = v
-    stack_cfg = replace(stack_preset("default"), **ov).validate()
+    try:
+        ov = train.parse_field_sets(a.overrides, stack_preset("default"), "stack")
+        stack_cfg = replace(stack_preset("default"), **ov).validate()
+    except ConfigError as e:
+        p.error(str(e))
     dev = jax.devices()[0]
     res = {"device": dev.device_kind, "platform": dev.platform, "jax": jax.__version__,
            "date": time.strftime("%Y-%m-%d"), "envs": a.envs, "overrides": ov,

@@ -24,8 +24,8 @@ import jax
 import jax.numpy as jnp
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-from mjx_jump import physics, policy  # noqa: E402
-from mjx_jump.config import replace, stack_preset  # noqa: E402
+from mjx_jump import physics, policy, train  # noqa: E402
+from mjx_jump.config import ConfigError, replace, stack_preset  # noqa: E402
 from mjx_jump.env import make_env  # noqa: E402
 from mjx_jump.rollout import SineCommand  # noqa: E402
 from mjx_jump.stack import Stack  # noqa: E402
@@ -74,11 +74,16 @@ def make_env_step(env, n_steps: int):
     return jax.jit(run)
 
 
-def _value(text: str):
-    try:
-        return json.loads(text)
-    except json.JSONDecodeError:
-        return text
+def stack_states(stack: Stack, n: int):
+    """n standing stack states, built under jit so the pytree matches what the jitted step returns (else the
+    second call recompiles)."""
+    return jax.jit(lambda: jax.tree.map(lambda x: jnp.broadcast_to(x, (n,) + x.shape),
+                                        stack.init(stack.stand_qpos())))()
+
+
+def env_states(env, n: int):
+    """n reset jumping-env states (keys 0..n-1 of PRNGKey(0))."""
+    return jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(0), n))
 
 
 def time_fn(fn, states, n_steps, n_envs, repeats):
@@ -117,11 +122,11 @@ def main(argv=None):
                    help="stack config overrides, e.g. wbc.qp_iterations=12 wbc.qp_impl=library")
     p.add_argument("--out", default=None, help="JSON file for the results")
     a = p.parse_args(argv)
-    bad = [o for o in a.overrides if "=" not in o]
-    if bad:
-        p.error(f"--set {bad}: expected KEY=VALUE")
-    overrides = {k: _value(v) for k, v in (o.split("=", 1) for o in a.overrides)}
-    stack_cfg = replace(stack_preset(a.preset), **overrides).validate()
+    try:
+        overrides = train.parse_field_sets(a.overrides, stack_preset(a.preset), "stack")
+        stack_cfg = replace(stack_preset(a.preset), **overrides).validate()
+    except ConfigError as e:
+        p.error(str(e))
     stack = Stack(stack_cfg)
     env = make_env("residual", stack=stack_cfg) if a.only in ("env", "all") else None
     dev = jax.devices()[0]
@@ -130,17 +135,14 @@ def main(argv=None):
     print(f"{'envs':>7} {'raw steps/s':>14} {'full steps/s':>14} {'ratio':>7} {'raw compile':>12} {'full compile':>13} "
           f"{'raw KiB/env':>12} {'full KiB/env':>13}")
     for n in a.envs:
-        # Built under jit so the pytree matches what the jitted step returns (else the 2nd call recompiles).
-        states = jax.jit(lambda: jax.tree.map(lambda x: jnp.broadcast_to(x, (n,) + x.shape),
-                                              stack.init(stack.stand_qpos())))()
+        states = stack_states(stack, n)
         row = {"envs": n, "steps_per_call": a.steps}
         if a.only in ("raw", "both", "all"):
             row["raw"] = time_fn(make_raw(stack, a.steps), states.data, a.steps, n, a.repeats)
         if a.only in ("full", "both", "all"):
             row["full"] = time_fn(make_full(stack, a.steps), states, a.steps, n, a.repeats)
         if env is not None:
-            env_states = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(0), n))
-            row["env"] = time_fn(make_env_step(env, a.steps), env_states, a.steps, n, a.repeats)
+            row["env"] = time_fn(make_env_step(env, a.steps), env_states(env, n), a.steps, n, a.repeats)
         for k in ("full", "env"):
             if "raw" in row and k in row:
                 row["ratio" if k == "full" else "env_ratio"] = row[k]["steps_per_s"] / row["raw"]["steps_per_s"]

@@ -67,6 +67,20 @@ def _field(obj, dotted: str, section: str):
     return obj
 
 
+def parse_field_sets(items: list[str], base, section: str) -> dict:
+    """['wbc.qp_iterations=12', ...] -> {dotted field: value coerced to the field's type} for the dataclass `base`
+    (e.g. a StackConfig); unknown fields and items without '=' raise ConfigError naming `section.KEY`."""
+    out = {}
+    for item in items:
+        key, eq, text = item.partition("=")
+        key = key.strip()
+        if not eq or not key:
+            raise ConfigError(f"--set {item!r}: expected FIELD=VALUE (dotted for nested fields, e.g. "
+                              f"wbc.qp_iterations=12)")
+        out[key] = _coerce(_parse_value(text), _field(base, key, section))
+    return out
+
+
 def parse_overrides(items: list[str], preset: str, env_base: dict) -> tuple[dict, dict]:
     """['env.tasks=((0,0,0),)', 'ars.num_directions=8', ...] -> (env overrides, ARS overrides)."""
     env_ov, ars_ov = {}, {}
