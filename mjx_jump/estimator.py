@@ -117,7 +117,7 @@ def update(state: EstimatorState, cfg: EstimatorConfig, dt: float, base_quat, gy
     A, B, C = (jnp.asarray(a, jnp.float32) for a in _axis_model(float(dt)))
     R = quat_to_rot(base_quat)
     a_world = R @ accel + jnp.array([0.0, 0.0, -GRAVITY])
-    xa = state.x[AXIS_INDEX]  # (3, 6)
+    xa = state.x.reshape(NA, 3).T  # (3, 6): row a = x[AXIS_INDEX[a]]
 
     # Predict (per axis: p += dt v, v += dt a_a, feet constant).
     xa = xa @ A.T + a_world[:, None] * B[None, :]
@@ -127,10 +127,9 @@ def update(state: EstimatorState, cfg: EstimatorConfig, dt: float, base_quat, gy
     P = A @ state.P @ A.T + jnp.diag(q_diag)  # (3, 6, 6)
 
     y_pos, y_vel = _measure(q, qd, gyro, R)
-    ones = jnp.ones(4, xa.dtype)
-    y = jnp.concatenate([y_pos.T, y_vel.T, jnp.stack([0 * ones, 0 * ones, FOOT_RADIUS * ones])], axis=1)  # (3, 12)
-    used = (contact >= 0.5).astype(xa.dtype)
     is_z = jnp.array([0.0, 0.0, 1.0], xa.dtype)
+    y = jnp.concatenate([y_pos.T, y_vel.T, jnp.broadcast_to(FOOT_RADIUS * is_z[:, None], (3, 4))], axis=1)  # (3, 12)
+    used = (contact >= 0.5).astype(xa.dtype)
     rows = jnp.concatenate([jnp.broadcast_to(used, (3, 4)), jnp.broadcast_to(used, (3, 4)),
                             is_z[:, None] * used[None, :]], axis=1)  # (3, 12)
     C = C * rows[:, :, None]
@@ -148,7 +147,7 @@ def update(state: EstimatorState, cfg: EstimatorConfig, dt: float, base_quat, gy
     IKC = jnp.eye(NA) - K @ C
     P = IKC @ P @ jnp.swapaxes(IKC, 1, 2) + (K * Rn[:, None, :]) @ jnp.swapaxes(K, 1, 2)
     P = 0.5 * (P + jnp.swapaxes(P, 1, 2))
-    x = jnp.zeros(NX, xa.dtype).at[AXIS_INDEX].set(xa)
+    x = xa.T.reshape(NX)
     ok = jnp.all(jnp.isfinite(x)) & jnp.all(jnp.isfinite(P))
     # Non-finite sensor input: keep the prediction-free previous estimate (documented safe output).
     return EstimatorState(x=jnp.where(ok, x, state.x), P=jnp.where(ok, P, state.P))
