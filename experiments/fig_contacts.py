@@ -110,7 +110,6 @@ def main(argv=None) -> dict:
 def plot(path, cols, trajs, results, command, label):
     plt = T.pyplot()
     if plt is None:
-        print("matplotlib is not installed: no PNG (the JSON is written)")
         return None
     fig, axes = plt.subplots(len(cols), 1, figsize=(8, 1.55 * len(cols) + 0.9), sharex=True, squeeze=False)
     for ax, col in zip(axes[:, 0], cols):
@@ -130,9 +129,7 @@ def plot(path, cols, trajs, results, command, label):
                      f"{r['all_feet_off_fraction']:.3f} of the time"
                      + (" (terminated: red line)" if r["episode_terminated"] else ""), fontsize=8.5)
     axes[-1, 0].set_xlabel("time [s]")
-    fig.suptitle(f"Foot contacts (dark = contact)\n[{label}]", fontsize=10)
-    fig.tight_layout(rect=(0, 0.04, 1, 1))
-    return T.save_figure(fig, path, command, label)
+    return T.save_figure(fig, path, command, label, title="Foot contacts (dark = contact)")
 
 
 if __name__ == "__main__":

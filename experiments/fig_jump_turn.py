@@ -117,7 +117,6 @@ def _f(x):
 def plot(path, cols, trajs, results, yaws, command, label):
     plt = T.pyplot()
     if plt is None:
-        print("matplotlib is not installed: no PNG (the JSON is written)")
         return None
     n = len(yaws)
     fig, axes = plt.subplots(n, 1, figsize=(7.5, 1.9 * n + 0.8), sharex=True, squeeze=False)
@@ -142,10 +141,8 @@ def plot(path, cols, trajs, results, yaws, command, label):
         ax.grid(alpha=0.3)
         ax.legend(fontsize=6.5, loc="upper right")
     axes[-1, 0].set_xlabel("time [s]")
-    fig.suptitle(f"Continuous jump-turn: z angular velocity (world frame); shaded: any foot in contact\n[{label}]",
-                 fontsize=10)
-    fig.tight_layout(rect=(0, 0.03, 1, 1))
-    return T.save_figure(fig, path, command, label)
+    return T.save_figure(fig, path, command, label, bottom=0.03,
+                         title="Continuous jump-turn: z angular velocity (world frame); shaded: any foot in contact")
 
 
 if __name__ == "__main__":

@@ -154,7 +154,6 @@ def overshoot_check(rows: list[dict]) -> dict:
 def plot(path, cols, trajs, results, command, label):
     plt = T.pyplot()
     if plt is None:
-        print("matplotlib is not installed: no PNG (the JSON is written)")
         return None
     n = len(cols)
     fig, axes = plt.subplots(1, n, figsize=(5.2 * n, 5.4), squeeze=False)
@@ -186,9 +185,7 @@ def plot(path, cols, trajs, results, command, label):
         ax.set_title(f"{col.name}\nforward along-error {_f(oc['forward_along_error_m'])} m, "
                      f"backward {_f(oc['backward_along_error_m'])} m", fontsize=9)
         ax.legend(fontsize=7, loc="lower left")
-    fig.suptitle(f"Omni-directional jumping: bird's-eye CoM paths\n[{label}]", fontsize=10)
-    fig.tight_layout(rect=(0, 0.04, 1, 1))
-    return T.save_figure(fig, path, command, label)
+    return T.save_figure(fig, path, command, label, title="Omni-directional jumping: bird's-eye CoM paths")
 
 
 if __name__ == "__main__":

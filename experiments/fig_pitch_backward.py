@@ -103,7 +103,6 @@ def _f(x):
 def plot(path, cols, trajs, results, command, label):
     plt = T.pyplot()
     if plt is None:
-        print("matplotlib is not installed: no PNG (the JSON is written)")
         return None
     fig, ax = plt.subplots(figsize=(7.5, 3.6))
     tr0 = trajs[cols[0].name]
@@ -124,9 +123,7 @@ def plot(path, cols, trajs, results, command, label):
     ax.set_ylabel("pitch [deg]")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7, loc="best")
-    fig.suptitle(f"Pitch during backward jumps (shaded: stance phase)\n[{label}]", fontsize=10)
-    fig.tight_layout(rect=(0, 0.04, 1, 1))
-    return T.save_figure(fig, path, command, label)
+    return T.save_figure(fig, path, command, label, title="Pitch during backward jumps (shaded: stance phase)")
 
 
 if __name__ == "__main__":

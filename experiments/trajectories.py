@@ -274,13 +274,6 @@ def command_line(script: str, argv: Sequence[str] | None) -> str:
     return shlex.join(["python", f"experiments/{script}"] + [str(a) for a in argv])
 
 
-def _git_revision() -> str | None:
-    """The code that ran: `mjx_jump.evaluate._git_revision` ($MJX_JUMP_REVISION for exported snapshots)."""
-    from mjx_jump import evaluate
-
-    return evaluate._git_revision()
-
-
 def device_label() -> str:
     d = jax.devices()[0]
     return "CPU" if d.platform == "cpu" else str(d.device_kind)
@@ -288,6 +281,8 @@ def device_label() -> str:
 
 def header(command: str, columns: Sequence[Column], t0: float, args) -> dict:
     """Top of every JSON: the exact command first, then what ran where."""
+    from mjx_jump.evaluate import _git_revision
+
     return {
         "command": command,
         "label": f"{', '.join(c.name for c in columns)}, {device_label()}",
@@ -316,18 +311,24 @@ def _json_default(o):
 
 
 def pyplot():
-    """matplotlib.pyplot with the Agg backend, or None if matplotlib is not installed."""
+    """matplotlib.pyplot with the Agg backend, or None (and a note that only the JSON is written) if matplotlib is
+    not installed."""
     try:
         import matplotlib
     except ImportError:
+        print("matplotlib is not installed: no PNG (the JSON is written)")
         return None
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     return plt
 
 
-def save_figure(fig, path: str, command: str, label: str) -> str:
-    """PNG at 100 dpi with the command as a footnote and in the PNG metadata (Description)."""
+def save_figure(fig, path: str, command: str, label: str, title: str | None = None, bottom: float = 0.04) -> str:
+    """PNG at 100 dpi with the command as a footnote and in the PNG metadata (Description); with `title`, first
+    the suptitle "title\n[label]" and a tight layout above the footnote's `bottom` strip."""
+    if title is not None:
+        fig.suptitle(f"{title}\n[{label}]", fontsize=10)
+        fig.tight_layout(rect=(0, bottom, 1, 1))
     fig.text(0.005, 0.003, f"{label}  |  {command}", fontsize=5.5, color="0.35", ha="left", va="bottom",
              wrap=True)
     os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
