@@ -406,3 +406,27 @@ def test_loader_rejects_non_npz_and_cli_errors(tmp_path, capsys):
     with pytest.raises(SystemExit, match="no checkpoint"):
         export.main(["--checkpoint", str(tmp_path / "empty"), "--out", str(tmp_path / "p.npz")])
     assert not os.path.exists(tmp_path / "p.npz")
+
+
+def test_committed_residual_checkpoint_restores_and_matches_its_export(tmp_path):
+    """The trained residual run under experiments/results/residual (issue 4) restores, is the run its evaluation
+    table describes, and its committed policy.npz gives the checkpoint's actions."""
+    src = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "experiments", "results",
+                       "residual")
+    run = str(tmp_path / "residual")
+    shutil.copytree(src, run)  # restore from a copy: nothing may touch the committed files
+    state, cfg = _restore_run(run)
+    with open(os.path.join(src, "success.json")) as f:
+        table = json.load(f)
+    assert int(state.iteration) == table["checkpoint"]["step"] == 17
+    assert cfg["preset"] == "residual" and table["preset"] == "residual"
+    with open(os.path.join(src, "config.json")) as f:
+        assert json.load(f)["env"] == cfg["env"]
+    pol = export.load_policy(os.path.join(src, "policy.npz"))
+    assert pol.header["training"]["iteration"] == 17 and pol.env_config == cfg["env"]
+    assert np.linalg.norm(pol.w2) > 0.0  # trained: the zero-initialised output layer moved
+    obs = np.asarray(jax.random.normal(jax.random.PRNGKey(5), (64, 29))) * 2.0 + np.asarray(state.normalizer.mean)
+    want = np.asarray(policy.apply(state.params, state.normalizer, jnp.asarray(obs)))
+    assert np.max(np.abs(pol(obs) - want)) <= 1e-6
+    for column in ("controller+policy", "controller_only"):
+        assert all(r["trial_success_rate"] == 1.0 and r["trials"] >= 100 for r in table["results"][column].values())
