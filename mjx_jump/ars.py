@@ -106,8 +106,12 @@ def sanitize_returns(returns):
     return jnp.where(finite, returns, fill), jnp.sum(~finite).astype(jnp.int32), any_finite
 
 
-def make_iteration(cfg: ARSConfig, evaluate: Evaluate, mesh: Mesh | None = None):
+def make_iteration(cfg: ARSConfig, evaluate: Evaluate, mesh: Mesh | None = None, batched: bool = False):
     """One jitted ARS V2-t iteration `state -> (state, metrics)`.
+
+    `batched=True`: independent runs (seeds) in one program: `state` is a stack of ARSStates (leading axis S, e.g.
+    `stack_states`) and every metric gets the leading axis S; each run's iteration is exactly the unbatched one
+    (jax.vmap), so S seeds cost one compile and share the GPU's batch (the stack is latency-bound).
 
     Rollouts: [theta + nu delta_i]_{i,e}, [theta - nu delta_i]_{i,e} (and E centre rollouts if `eval_center`),
     M = 2 N E (+E) in ONE call of `evaluate`, its leading axis sharded over the mesh axis 'd' (shard_map: every
@@ -174,4 +178,14 @@ def make_iteration(cfg: ARSConfig, evaluate: Evaluate, mesh: Mesh | None = None)
         new = ARSState(params=new_params, normalizer=norm, key=k_next, iteration=state.iteration + 1)
         return new, metrics
 
-    return jax.jit(iteration, in_shardings=repl, out_shardings=repl)
+    return jax.jit(jax.vmap(iteration) if batched else iteration, in_shardings=repl, out_shardings=repl)
+
+
+def stack_states(states: list[ARSState]) -> ARSState:
+    """[ARSState] -> one ARSState with a leading run axis (for `make_iteration(..., batched=True)`)."""
+    return jax.tree.map(lambda *x: jnp.stack(x), *states)
+
+
+def unstack_state(state: ARSState, i: int) -> ARSState:
+    """Run `i` of a stacked ARSState."""
+    return jax.tree.map(lambda x: x[i], state)

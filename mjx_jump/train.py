@@ -144,7 +144,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--preset", default="residual",
                    help=f"env preset to train: {', '.join(trainable_presets())} (default residual). "
                         "controller_only has no policy: it is evaluation only.")
-    p.add_argument("--seed", type=int, default=0, help="seed of the policy init and of ARS (default 0)")
+    p.add_argument("--seed", type=int, default=None, help="seed of the policy init and of ARS (default 0)")
+    p.add_argument("--seeds", type=int, nargs="+", default=None, metavar="SEED",
+                   help="train several seeds at once in ONE batched program (jax.vmap over the runs: one compile, "
+                        "and on a GPU, where the stack is latency-bound, S seeds cost far less than S runs). Each "
+                        "seed gets its own complete run directory OUT/sSEED (progress.csv, tb/, config.json, "
+                        "checkpoints/), the same run as --seed SEED --out OUT/sSEED up to float round-off; "
+                        "--resume continues all of them (same iteration). Not with --seed")
     p.add_argument("--out", required=True, help="run directory (created); logs, config and checkpoints go here")
     p.add_argument("--size", choices=sorted(SIZES), default="cpu",
                    help="cpu (default): N=4, b=2, one in-place jump (750 steps), 8 iterations, a few minutes on "
@@ -181,11 +187,23 @@ def resolve(args) -> dict:
     env_ov, ars_ov = parse_overrides(args.overrides, args.preset, size["env"])
     env_overrides = {**size["env"], **env_ov}
     env_cfg = env_preset(args.preset, **env_overrides)
-    ars_cfg = dataclasses.replace(size["ars"], seed=args.seed)
+    if args.seed is not None and args.seeds is not None:
+        raise ConfigError("--seed and --seeds: give one of them (--seeds trains several seeds in one program)")
+    seeds = list(args.seeds) if args.seeds is not None else [0 if args.seed is None else args.seed]
+    if len(set(seeds)) != len(seeds):
+        raise ConfigError(f"--seeds {seeds}: each seed at most once")
+    for sd in seeds:
+        if not 0 <= sd <= 2 ** 31 - 1:
+            raise ConfigError(f"--seed(s) {sd}: allowed range is 0 .. {2 ** 31 - 1}")
+    ars_cfg = dataclasses.replace(size["ars"], seed=seeds[0])
     try:
         ars_cfg = dataclasses.replace(ars_cfg, **ars_ov).validate()
     except TypeError as e:
         raise ConfigError(f"--set ars.*: {e}") from None
+    if "seed" in ars_ov:
+        if args.seeds is not None:
+            raise ConfigError("--set ars.seed with --seeds: give the seeds with --seeds alone")
+        seeds = [ars_cfg.seed]
     iterations = size["iterations"] if args.iterations is None else args.iterations
     every = size["checkpoint_every"] if args.checkpoint_every is None else args.checkpoint_every
     for name, v in (("--iterations", iterations), ("--checkpoint-every", every), ("--keep", args.keep)):
@@ -194,7 +212,7 @@ def resolve(args) -> dict:
     if args.time_limit is not None and not args.time_limit > 0:
         raise ConfigError(f"--time-limit = {args.time_limit}: must be > 0 minutes")
     return {"preset": args.preset, "size": args.size, "env_cfg": env_cfg, "env_overrides": env_overrides,
-            "ars_cfg": ars_cfg, "iterations": iterations, "checkpoint_every": every, "keep": args.keep}
+            "ars_cfg": ars_cfg, "seeds": seeds, "iterations": iterations, "checkpoint_every": every, "keep": args.keep}
 
 
 def _read_csv(path: str, upto: int) -> list[dict]:
@@ -225,36 +243,20 @@ def _write_csv_atomic(path: str, rows: list[dict]):
     os.replace(tmp, path)
 
 
-def main(argv=None, on_iteration=None) -> ars.ARSState:
-    """The CLI. `on_iteration(state, row) -> bool`, if given, is called after every iteration's checkpoint with
-    the CSV row (plus `compile_s` and `elapsed_s` since this call began); True stops training there (the final
-    checkpoint is still written). `benchmarks/time_to_table.py` evaluates through it."""
-    t_call = time.perf_counter()
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    try:
-        run = resolve(args)
-    except ConfigError as e:
-        parser.error(str(e))
-    env = make_env(run["preset"], **run["env_overrides"])
-    ars_cfg = run["ars_cfg"]
+def _open_run(out: str, run: dict, ars_cfg: ars.ARSConfig, env, resume: bool, fail) -> dict:
+    """One seed's run directory: checkpoint manager, the compatibility record, and the initial or restored state."""
     obs_size, act_size = env.observation_size, env.action_size
-    n_params = policy.param_count(obs_size, act_size)
     compat = {"preset": run["preset"], "env": _jsonable(run["env_cfg"]), "ars": _jsonable(ars_cfg),
-              "obs_size": obs_size, "act_size": act_size, "hidden": policy.HIDDEN, "param_count": n_params}
-
-    out = os.path.abspath(args.out)
+              "obs_size": obs_size, "act_size": act_size, "hidden": policy.HIDDEN,
+              "param_count": policy.param_count(obs_size, act_size)}
     os.makedirs(out, exist_ok=True)
-    mngr = checkpoint.make_manager(os.path.join(out, "checkpoints"), every=run["checkpoint_every"],
-                                   keep=run["keep"])
-    mesh = ars.make_mesh()
-    repl = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec())
+    mngr = checkpoint.make_manager(os.path.join(out, "checkpoints"), every=run["checkpoint_every"], keep=run["keep"])
     params0 = policy.init_params(jax.random.fold_in(jax.random.PRNGKey(ars_cfg.seed), 1), obs_size, act_size)
     state = ars.init_state(ars_cfg, params0, obs_size)
     last = checkpoint.latest_step(mngr)
-    if last is not None and not args.resume:
-        parser.error(f"{out} already has checkpoints (latest: iteration {last}); pass --resume to continue or "
-                     "choose another --out")
+    if last is not None and not resume:
+        fail(f"{out} already has checkpoints (latest: iteration {last}); pass --resume to continue or "
+             "choose another --out")
     if last is not None:
         try:
             state = checkpoint.restore(mngr, state, compat)
@@ -263,20 +265,55 @@ def main(argv=None, on_iteration=None) -> ars.ARSState:
                      f"{os.path.join(out, 'config.json')})")
         except checkpoint.CheckpointCorrupt as e:
             sys.exit(f"error: {e}")
-    start = int(state.iteration)
+    return {"out": out, "seed": ars_cfg.seed, "compat": compat, "mngr": mngr, "state": state,
+            "start": int(state.iteration)}
 
-    info = {**compat, "size": run["size"], "seed": ars_cfg.seed, "iterations": run["iterations"],
-            "checkpoint_every": run["checkpoint_every"], "keep": run["keep"], "episode_steps": env.episode_steps,
-            "devices": [str(d) for d in jax.devices()], "argv": list(sys.argv[1:] if argv is None else argv),
-            "resumed_from": start}
-    with open(os.path.join(out, "config.json"), "w") as f:
-        json.dump(info, f, indent=2)
 
-    it_fn = ars.make_iteration(ars_cfg, make_evaluate(env), mesh)
+def main(argv=None, on_iteration=None) -> ars.ARSState:
+    """The CLI. `on_iteration(state, row) -> bool`, if given, is called after every iteration's checkpoint with
+    the CSV row (plus `compile_s` and `elapsed_s` since this call began); True stops training there (the final
+    checkpoint is still written). `benchmarks/time_to_table.py` evaluates through it. Returns the final state
+    (with --seeds: the seeds' states stacked on a leading axis, in --seeds order)."""
+    t_call = time.perf_counter()
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        run = resolve(args)
+    except ConfigError as e:
+        parser.error(str(e))
+    batched = args.seeds is not None
+    if batched and on_iteration is not None:
+        raise ValueError("train.main: on_iteration is for single-seed runs (--seed), not --seeds")
+    env = make_env(run["preset"], **run["env_overrides"])
+    ars_cfg = run["ars_cfg"]
+    out = os.path.abspath(args.out)
+    runs = [_open_run(os.path.join(out, f"s{sd}") if batched else out, run, dataclasses.replace(ars_cfg, seed=sd),
+                      env, args.resume, parser.error) for sd in run["seeds"]]
+    starts = {r["start"] for r in runs}
+    if len(starts) > 1:
+        sys.exit("error: the seeds' checkpoints are at different iterations ("
+                 + ", ".join(f"s{r['seed']}: {r['start']}" for r in runs) + "); --seeds resumes them together only "
+                 "from the same iteration (resume each with --seed SEED --out DIR/sSEED --resume)")
+    start = starts.pop()
+    for r in runs:
+        info = {**r["compat"], "size": run["size"], "seed": r["seed"], "iterations": run["iterations"],
+                "checkpoint_every": run["checkpoint_every"], "keep": run["keep"],
+                "episode_steps": env.episode_steps, "devices": [str(d) for d in jax.devices()],
+                "argv": list(sys.argv[1:] if argv is None else argv), "resumed_from": start,
+                "batched_seeds": run["seeds"] if batched else None}
+        with open(os.path.join(r["out"], "config.json"), "w") as f:
+            json.dump(info, f, indent=2)
+
+    mesh = ars.make_mesh()
+    repl = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec())
+    it_fn = ars.make_iteration(ars_cfg, make_evaluate(env), mesh, batched=batched)
+    state = ars.stack_states([r["state"] for r in runs]) if batched else runs[0]["state"]
     state = jax.device_put(state, repl)
+    seeds_txt = f"seeds {run['seeds']} batched" if batched else f"seed {ars_cfg.seed}"
     print(f"[train] {run['preset']} / {run['size']}: N={ars_cfg.num_directions} b={ars_cfg.top_directions} "
-          f"E={ars_cfg.episodes_per_direction}, {env.episode_steps} steps/episode, {n_params} params, "
-          f"{len(jax.devices())} device(s); iterations {start} -> {run['iterations']}; out {out}", flush=True)
+          f"E={ars_cfg.episodes_per_direction}, {env.episode_steps} steps/episode, "
+          f"{runs[0]['compat']['param_count']} params, {seeds_txt}, {len(jax.devices())} device(s); iterations "
+          f"{start} -> {run['iterations']}; out {out}", flush=True)
     t0 = time.perf_counter()
     deadline = None if args.time_limit is None else t0 + 60.0 * args.time_limit
     step = it_fn.lower(state).compile()
@@ -286,52 +323,64 @@ def main(argv=None, on_iteration=None) -> ars.ARSState:
     from tensorboardX import SummaryWriter
     from tqdm import tqdm
 
-    csv_path = os.path.join(out, "progress.csv")
-    _write_csv_atomic(csv_path, _read_csv(csv_path, start) if start else [])  # rows past the checkpoint go
-    writer = SummaryWriter(os.path.join(out, "tb"), purge_step=start + 1 if start else None)
+    for r in runs:
+        r["csv"] = os.path.join(r["out"], "progress.csv")
+        _write_csv_atomic(r["csv"], _read_csv(r["csv"], start) if start else [])  # rows past the checkpoint go
+        r["tb"] = SummaryWriter(os.path.join(r["out"], "tb"), purge_step=start + 1 if start else None)
     bar = tqdm(range(start, run["iterations"]), initial=start, total=run["iterations"], desc="ARS",
                disable=args.no_progress, dynamic_ncols=True)
+    files = []
     try:
-        with open(csv_path, "a", newline="") as f:
-            w = csv.DictWriter(f, CSV_FIELDS)
-            dt = 0.0
-            for _ in bar:
-                t = time.perf_counter()
-                if deadline is not None and t + dt > deadline:
-                    print(f"[train] --time-limit {args.time_limit} min reached after iteration "
-                          f"{int(state.iteration)}; --resume continues", flush=True)
-                    break
-                state, m = step(state)
-                m = {k: float(v) for k, v in jax.device_get(m).items()}
-                dt = time.perf_counter() - t
-                it = int(state.iteration)
+        files = [open(r["csv"], "a", newline="") for r in runs]
+        writers = [csv.DictWriter(f, CSV_FIELDS) for f in files]
+        dt = 0.0
+        for _ in bar:
+            t = time.perf_counter()
+            if deadline is not None and t + dt > deadline:
+                print(f"[train] --time-limit {args.time_limit} min reached after iteration "
+                      f"{int(runs[0]['state'].iteration)}; --resume continues", flush=True)
+                break
+            state, m_all = step(state)
+            m_all = jax.device_get(m_all)
+            dt = time.perf_counter() - t
+            msgs = []
+            for k, (r, f, w) in enumerate(zip(runs, files, writers)):
+                r["state"] = ars.unstack_state(state, k) if batched else state
+                m = {key: float(v[k] if batched else v) for key, v in m_all.items()}
+                it = int(r["state"].iteration)
                 steps_per_iter = m["episodes"] * env.episode_steps
-                row = {"iteration": it, "wall_s": dt, "episodes_per_s": m["episodes"] / dt,
-                       "env_steps_per_s": steps_per_iter / dt, "env_steps": steps_per_iter,
+                row = {"iteration": it, "wall_s": dt, "episodes_per_s": len(runs) * m["episodes"] / dt,
+                       "env_steps_per_s": len(runs) * steps_per_iter / dt, "env_steps": steps_per_iter,
                        "ep_len_mean": m["live_steps"] / m["episodes"], "total_env_steps": it * steps_per_iter,
                        **m}
-                row = {k: row.get(k, "") for k in CSV_FIELDS}
+                row = {key: row.get(key, "") for key in CSV_FIELDS}
                 w.writerow(row)
                 f.flush()
-                for k, v in row.items():
-                    if k != "iteration" and v != "":
-                        writer.add_scalar(f"ars/{k}", v, it)
-                writer.flush()
-                msg = (f"ret {m['return_mean']:.1f}/{m['return_max']:.1f} "
-                       f"eps/s {row['episodes_per_s']:.1f} steps/s {row['env_steps_per_s']:.0f}")
-                if args.no_progress:
-                    print(f"[train] iter {it}: {msg}", flush=True)
-                bar.set_postfix_str(msg)
-                checkpoint.save(mngr, state, compat)
-                if on_iteration is not None and on_iteration(
-                        state, {**row, "compile_s": compile_s, "elapsed_s": time.perf_counter() - t_call}):
-                    print(f"[train] stopped by the caller after iteration {it}", flush=True)
-                    break
+                for key, v in row.items():
+                    if key != "iteration" and v != "":
+                        r["tb"].add_scalar(f"ars/{key}", v, it)
+                r["tb"].flush()
+                checkpoint.save(r["mngr"], r["state"], r["compat"])
+                msgs.append(f"{m['return_mean']:.1f}/{m['return_max']:.1f}")
+            msg = (f"ret {' '.join(msgs)} eps/s {row['episodes_per_s']:.1f} "
+                   f"steps/s {row['env_steps_per_s']:.0f}")
+            if args.no_progress:
+                print(f"[train] iter {it}: {msg}", flush=True)
+            bar.set_postfix_str(msg)
+            if on_iteration is not None and on_iteration(
+                    state, {**row, "compile_s": compile_s, "elapsed_s": time.perf_counter() - t_call}):
+                print(f"[train] stopped by the caller after iteration {it}", flush=True)
+                break
     finally:
         bar.close()
-        writer.close()
-        checkpoint.save(mngr, state, compat, force=True)
-    print(f"[train] done: iteration {int(state.iteration)}, checkpoints {mngr.all_steps()}", flush=True)
+        for f in files:
+            f.close()
+        for r in runs:
+            r["tb"].close()
+            checkpoint.save(r["mngr"], r["state"], r["compat"], force=True)
+    print(f"[train] done: iteration {int(runs[0]['state'].iteration)}, checkpoints {runs[0]['mngr'].all_steps()}"
+          + (f" in each of {', '.join(os.path.relpath(r['out'], out) for r in runs)}" if batched else ""),
+          flush=True)
     return state
 
 

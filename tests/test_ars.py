@@ -185,7 +185,9 @@ def test_sharded_equals_unsharded():
     code = ("import sys, numpy as np, jax; sys.path.insert(0, sys.argv[1]); import test_ars; "
             "assert len(jax.devices()) == 4, jax.devices(); "
             "np.savez(sys.argv[2], **{f'{n}_{k}': v for n in (1, 2, 4) "
-            "for k, v in test_ars.run_toy(3, jax.devices()[:n]).items()})")
+            "for k, v in test_ars.run_toy(3, jax.devices()[:n]).items()}, "
+            "batched_4=np.asarray(test_ars.run_toy_seeds(2, devices=jax.devices())[1].params), "
+            "batched_1=np.asarray(test_ars.run_toy_seeds(2, devices=jax.devices()[:1])[1].params))")
     out = os.path.join(os.environ.get("PYTEST_TMPDIR", "/tmp"), f"ars_sharded_{os.getpid()}.npz")
     env = {**os.environ, "XLA_FLAGS": "--xla_force_host_platform_device_count=4", "JAX_PLATFORMS": "cpu"}
     r = subprocess.run([sys.executable, "-c", code, os.path.dirname(__file__), out], env=env,
@@ -199,3 +201,35 @@ def test_sharded_equals_unsharded():
         assert float(res[f"{n}_count"]) == float(res["1_count"])
         for k in ("params", "mean", "m2"):
             np.testing.assert_allclose(res[f"{n}_{k}"], res[f"1_{k}"], rtol=1e-6, atol=1e-7, err_msg=f"{n}: {k}")
+    # seeds batched in one program, directions sharded over 4 devices == the same on one device
+    np.testing.assert_allclose(res["batched_4"], res["batched_1"], rtol=1e-6, atol=1e-7)
+
+
+def run_toy_seeds(n_iter, seeds=(3, 7, 11), devices=None, noise=1.0):
+    """Independent runs of the toy problem: one per seed, and all seeds in one batched program."""
+    cfgs = [ars.ARSConfig(num_directions=3, top_directions=2, step_size=0.05, noise_std=0.1, seed=s) for s in seeds]
+    mesh = ars.make_mesh(devices)
+    one = ars.make_iteration(cfgs[0], toy_evaluate(noise), mesh)
+    many = ars.make_iteration(cfgs[0], toy_evaluate(noise), mesh, batched=True)
+    singles = [ars.init_state(c, jnp.zeros(P), D) for c in cfgs]
+    stacked = ars.stack_states(singles)
+    metrics = []
+    for _ in range(n_iter):
+        singles = [one(s)[0] for s in singles]
+        stacked, m = many(stacked)
+        metrics.append(m)
+    return singles, stacked, metrics
+
+
+def test_batched_seeds_equal_separate_runs():
+    singles, stacked, metrics = run_toy_seeds(4)
+    assert stacked.params.shape == (3, P) and metrics[-1]["return_mean"].shape == (3,)
+    assert len({float(m) for m in metrics[-1]["return_mean"]}) == 3  # the seeds really differ
+    for i, s in enumerate(singles):
+        b = ars.unstack_state(stacked, i)
+        np.testing.assert_array_equal(np.asarray(b.key), np.asarray(s.key))
+        assert int(b.iteration) == int(s.iteration) == 4
+        np.testing.assert_allclose(np.asarray(b.params), np.asarray(s.params), rtol=1e-6, atol=1e-7)
+        np.testing.assert_allclose(np.asarray(b.normalizer.m2), np.asarray(s.normalizer.m2), rtol=1e-6, atol=1e-7)
+    # and the runs learn: every seed moved toward the optimum
+    assert all(np.sum((np.asarray(stacked.params[i]) - TARGET) ** 2) < np.sum(TARGET ** 2) for i in range(3))

@@ -122,3 +122,76 @@ def test_help():
     assert r.returncode == 0
     for opt in ("--preset", "--seed", "--out", "--iterations", "--resume", "--size", "--set", "--checkpoint-every"):
         assert opt in r.stdout
+
+
+def _restore(run_dir, step):
+    import jax.numpy as jnp
+    from mjx_jump import ars, policy
+    m = checkpoint.make_manager(os.path.join(run_dir, "checkpoints"), every=1, keep=2)
+    cfg = checkpoint.saved_config(m, step)
+    like = ars.ARSState(params=jnp.zeros(cfg["param_count"]), normalizer=policy.init_normalizer(cfg["obs_size"]),
+                        key=jnp.zeros(2, jnp.uint32), iteration=jnp.zeros((), jnp.int32))
+    return checkpoint.restore(m, like, cfg, step), cfg
+
+
+@pytest.fixture(scope="module")
+def multi(tmp_path_factory):
+    out = str(tmp_path_factory.mktemp("train_seeds") / "multi")
+    return out, train.main(TINY + ["--out", out, "--iterations", "2", "--seeds", "0", "1"])
+
+
+def test_seeds_batched_equal_separate_runs(runs, multi):
+    """--seeds 0 1: one batched program, two complete run directories; s0 is the run --seed 0 makes (runs['b'])
+    up to float round-off of the batched rollouts (contacts amplify it a little by the second iteration)."""
+    out, both = multi
+    assert both.params.shape == (2, 9222) and [int(i) for i in both.iteration] == [2, 2]
+    for seed in (0, 1):
+        d = os.path.join(out, f"s{seed}")
+        cfg = json.load(open(os.path.join(d, "config.json")))
+        assert cfg["seed"] == seed and cfg["ars"]["seed"] == seed and cfg["batched_seeds"] == [0, 1]
+        assert any(f.startswith("events.out.tfevents") for f in os.listdir(os.path.join(d, "tb")))
+        assert [int(r["iteration"]) for r in csv.DictReader(open(os.path.join(d, "progress.csv")))] == [1, 2]
+        assert checkpoint.make_manager(os.path.join(d, "checkpoints"), every=1, keep=2).all_steps() == [1, 2]
+    got, got_cfg = _restore(os.path.join(out, "s0"), 2)
+    ref, ref_cfg = _restore(runs["b"], 2)
+    assert got_cfg["ars"] == ref_cfg["ars"] and got_cfg["env"] == ref_cfg["env"]  # --seed 0 --resume accepts it
+    np.testing.assert_array_equal(np.asarray(got.key), np.asarray(ref.key))
+    np.testing.assert_allclose(np.asarray(got.params), np.asarray(ref.params), rtol=1e-4, atol=1e-5)
+    rows = [float(r["return_mean"]) for r in csv.DictReader(open(os.path.join(out, "s0", "progress.csv")))]
+    ref_rows = [float(r["return_mean"]) for r in csv.DictReader(open(os.path.join(runs["b"], "progress.csv")))]
+    np.testing.assert_allclose(rows[0], ref_rows[0], rtol=1e-5)
+    np.testing.assert_allclose(rows[1], ref_rows[1], rtol=2e-3)
+    # the two seeds are different runs
+    assert not np.allclose(np.asarray(both.params[0]), np.asarray(both.params[1]), atol=1e-3)
+
+
+def test_seeds_resume_checks_every_seed(runs, multi, tmp_path, capsys):
+    """--seeds --resume restores every seed's directory; it refuses seeds stopped at different iterations and a
+    directory of another seed, before compiling anything and overwriting nothing."""
+    import shutil
+    src, _ = multi
+    out = tmp_path / "mixed"
+    shutil.copytree(os.path.join(src, "s0"), out / "s0")  # iteration 2
+    shutil.copytree(os.path.join(src, "s1"), out / "s1")
+    shutil.rmtree(out / "s1" / "checkpoints" / "2")  # s1 now at iteration 1
+    with pytest.raises(SystemExit, match="different iterations"):
+        train.main(TINY + ["--out", str(out), "--iterations", "4", "--seeds", "0", "1", "--resume"])
+    with pytest.raises(SystemExit) as e:  # existing checkpoints without --resume
+        train.main(TINY + ["--out", str(out), "--iterations", "4", "--seeds", "0", "1"])
+    assert e.value.code == 2 and "--resume" in capsys.readouterr().err
+    shutil.rmtree(out / "s1")
+    shutil.copytree(runs["c"], out / "s1")  # a seed-0 run where seed 1's should be
+    with pytest.raises(SystemExit, match="config.ars.seed: checkpoint has 0, now 1"):
+        train.main(TINY + ["--out", str(out), "--iterations", "4", "--seeds", "0", "1", "--resume"])
+    assert checkpoint.make_manager(str(out / "s0" / "checkpoints"), every=1, keep=2).all_steps() == [1, 2]
+
+
+def test_seeds_bad_usage(tmp_path, capsys):
+    for extra, msg in ((["--seeds", "1", "1"], "each seed at most once"),
+                       (["--seed", "0", "--seeds", "1", "2"], "give one of them"),
+                       (["--seeds", "1", "--set", "ars.seed=3"], "ars.seed with --seeds")):
+        with pytest.raises(SystemExit) as e:
+            train.main(["--out", str(tmp_path / "x")] + extra)
+        assert e.value.code == 2 and msg in capsys.readouterr().err
+    with pytest.raises(ValueError, match="single-seed"):
+        train.main(TINY + ["--out", str(tmp_path / "y"), "--seeds", "0", "1"], on_iteration=lambda s, r: False)
