@@ -1,14 +1,14 @@
 """Learning curves (paper Fig. learning_curves): mean +- 1 std over seeds of the ARS return against training episodes.
 
     python experiments/fig_learning_curves.py --runs residual=runs/residual_s0,runs/residual_s1,runs/residual_s2 \
-        policy_only=runs/policy_only_s0,... e2e=runs/e2e_s0,... [--controller-only RETURN | --controller-eval DIR]
+        policy_only=runs/policy_only_s0,... e2e=runs/e2e_s0,... [--controller-only RETURN]
 
 Each run is a `python -m mjx_jump.train --out DIR` directory; its progress.csv gives, per iteration, the
 cumulative episode count (iteration x episodes per iteration) and the mean return of the iteration's perturbed
 rollouts (`return_mean`) and of the unperturbed policy (`return_center`, the curve plotted: it is the policy being
 learnt). Seeds of one method are aligned on a common episode grid (linear interpolation, no extrapolation past
-the shortest run). The controller-only line is a constant: its mean return from `--controller-only` or from an
-evaluation JSON.
+the shortest run). The controller-only line is a constant: its mean return on the training episodes, from `--controller-only`
+(e.g. the mean `return_center` of the residual runs' first iteration, whose centre policy is the zero residual).
 
 Data efficiency (computed, not eyeballed): E2E's final return R* = the mean over seeds of E2E's last point;
 ratio = (episodes the residual needs until its seed-mean curve first reaches R*) / (episodes E2E used to reach
