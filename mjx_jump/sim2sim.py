@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import json
 import os
 import shlex
 import sys
@@ -286,7 +287,8 @@ def build_parser() -> argparse.ArgumentParser:
         epilog="physics:\n" + "".join(f"  {k:16s} {v.description}\n" for k, v in PHYSICS.items())
                + "\nexamples:\n"
                "  python -m mjx_jump.sim2sim --trials 20 --out runs/sim2sim_ctrl          # controller alone\n"
-               "  python -m mjx_jump.sim2sim --checkpoint runs/res_s0 --physics native native_accurate --out DIR")
+               "  python -m mjx_jump.sim2sim --checkpoint runs/res_s0 --physics native native_accurate --out DIR\n"
+               "  python -m mjx_jump.sim2sim --merge gpu/sim2sim.json cpu/sim2sim.json --out DIR   # one table")
     p.add_argument("--checkpoint", default=None, metavar="DIR",
                    help="training run (or its checkpoints/ dir): its policy in the run's env; without: controller")
     p.add_argument("--step", type=int, default=None, help="checkpoint iteration (default: the latest)")
@@ -307,8 +309,48 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--set", dest="overrides", nargs="+", action="extend", default=[], metavar="env.FIELD=VALUE",
                    help="env config overrides, as python -m mjx_jump.evaluate --set")
     p.add_argument("--out", required=True, metavar="DIR", help="output directory for sim2sim.json / sim2sim.md")
+    p.add_argument("--merge", nargs="+", default=None, metavar="SIM2SIM_JSON",
+                   help="instead of running: join the physics columns of earlier sim2sim.json reports of the same "
+                        "evaluation (checkpoint, tasks, trials, seed, env), e.g. MJX columns from a GPU and native "
+                        "ones from a CPU, into one table; each column keeps its own device and timing")
     p.add_argument("--quiet", action="store_true")
     return p
+
+
+# What must agree for two reports' columns to share a table (the same trials from the same initial states).
+_MERGE_KEYS = ("preset", "trials", "jumps_per_trial", "seed", "success_definition", "tasks", "columns", "env")
+
+
+def merge_reports(reports: list[dict]) -> dict:
+    """One report with the physics columns of several (the same evaluation run on different machines); raises
+    ValueError naming the first field that differs or a physics setting that appears twice."""
+    if not reports:
+        raise ValueError("merge_reports: no reports")
+    base = reports[0]
+    ck = lambda r: None if r["checkpoint"] is None else (r["checkpoint"]["step"], r["checkpoint"]["preset"])
+    for i, r in enumerate(reports[1:], 1):
+        for k in _MERGE_KEYS + ("checkpoint",):
+            a, b = (ck(base), ck(r)) if k == "checkpoint" else (base[k], r[k])
+            if a != b:
+                raise ValueError(f"report {i} differs from report 0 in {k!r}: {str(b)[:200]} vs {str(a)[:200]}")
+    physics = [k for r in reports for k in r["physics"]]
+    dup = sorted({k for k in physics if physics.count(k) > 1})
+    if dup:
+        raise ValueError(f"physics {dup} appear in more than one report")
+    out = {k: base[k] for k in _MERGE_KEYS + ("checkpoint", "batch")}
+    out.update({
+        "command": " ; ".join(r["command"] for r in reports),
+        "date": ", ".join(dict.fromkeys(r["date"] for r in reports)),
+        "device": ", ".join(dict.fromkeys(r["device"] for r in reports)),
+        "jax_version": ", ".join(dict.fromkeys(r["jax_version"] for r in reports)),
+        "mujoco_version": ", ".join(dict.fromkeys(r["mujoco_version"] for r in reports)),
+        "wall_s": sum(r["wall_s"] for r in reports), "physics": physics,
+        "physics_descriptions": {k: v for r in reports for k, v in r["physics_descriptions"].items()},
+        "timing": {k: v for r in reports for k, v in r["timing"].items()},
+        "results": {k: v for r in reports for k, v in r["results"].items()},
+        "merged_from": [r["command"] for r in reports],
+    })
+    return out
 
 
 def _evaluate_plan(args) -> dict:
@@ -370,6 +412,19 @@ def main(argv=None) -> dict:
     parser = build_parser()
     args = parser.parse_args(argv)
     argv = list(sys.argv[1:] if argv is None else argv)
+    if args.merge:
+        reports = []
+        for path in args.merge:
+            with open(path) as f:
+                reports.append(json.load(f))
+        try:
+            report = merge_reports(reports)
+        except ValueError as e:
+            parser.error(f"--merge: {e}")
+        md = evaluate.write_report(args.out, "sim2sim", report, to_markdown(report))
+        if not args.quiet:
+            print(md, flush=True)
+        return report
     if args.threads < 1:
         parser.error(f"--threads {args.threads}: must be >= 1")
     try:

@@ -1,5 +1,6 @@
 """Sim2sim: the control/finish split of the env step, native MuJoCo (C engine) as the plant, the CLI."""
 import json
+import os
 
 import jax
 import jax.numpy as jnp
@@ -84,3 +85,38 @@ def test_cli_native_end_to_end(tmp_path, short_env):
     assert saved["physics"] == ["native"] and saved["timing"]["native"]["env_steps_per_s"] > 0
     md = (out / "sim2sim.md").read_text()
     assert "MuJoCo C (scene solver)" in md and "| in_place |" in md
+
+
+def _split(report, physics):
+    r = {**report, "physics": list(physics), "timing": {k: report["timing"][k] for k in physics},
+         "results": {k: report["results"][k] for k in physics},
+         "physics_descriptions": {k: report["physics_descriptions"][k] for k in physics}}
+    return r
+
+
+def test_merge_joins_columns_of_the_same_evaluation(tmp_path, capsys):
+    """--merge: MJX columns from one machine and native ones from another in one table; refuses reports of
+    different evaluations or with a physics setting twice, naming the field."""
+    src = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "experiments", "results",
+                       "sim2sim", "sim2sim.json")
+    full = json.load(open(src))
+    a, b = _split(full, ["mjx", "mjx_accurate"]), _split(full, ["native", "native_accurate"])
+    b = {**b, "device": "another machine", "command": "python -m mjx_jump.sim2sim --physics native ..."}
+    for name, r in (("a", a), ("b", b)):
+        (tmp_path / f"{name}.json").write_text(json.dumps(r))
+    out = tmp_path / "merged"
+    merged = sim2sim.main(["--merge", str(tmp_path / "a.json"), str(tmp_path / "b.json"), "--out", str(out),
+                           "--quiet"])
+    assert merged["physics"] == ["mjx", "mjx_accurate", "native", "native_accurate"]
+    assert merged["results"] == full["results"] and merged["timing"] == full["timing"]
+    assert merged["device"] == f"{full['device']}, another machine" and len(merged["merged_from"]) == 2
+    md = (out / "sim2sim.md").read_text()
+    for title in ("MJX (scene solver)", "MJX accurate solver", "MuJoCo C (scene solver)", "MuJoCo C accurate solver"):
+        assert title in md
+    (tmp_path / "c.json").write_text(json.dumps({**b, "trials": b["trials"] + 1}))
+    with pytest.raises(SystemExit):
+        sim2sim.main(["--merge", str(tmp_path / "a.json"), str(tmp_path / "c.json"), "--out", str(out), "--quiet"])
+    assert "differs from report 0 in 'trials'" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        sim2sim.main(["--merge", str(tmp_path / "a.json"), str(tmp_path / "a.json"), "--out", str(out), "--quiet"])
+    assert "appear in more than one report" in capsys.readouterr().err
