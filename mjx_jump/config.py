@@ -116,8 +116,12 @@ class WBCConfig:
     f_min: float = 1.0  # minimal normal force of a stance foot, N
     f_max: float = 250.0  # maximal normal force of a stance foot, N
     qp_iterations: int = 20
-    # QP implementation (mjx_jump.qp.solve impl): "auto" = the library-call solver on CPU, the fused one on GPU.
+    # QP implementation (mjx_jump.qp.solve impl): "auto" = the library-call solver on CPU, the fused one on GPU;
+    # "admm" = mjx_jump.qp_admm (OSQP-style ADMM, one factorisation, qp_iterations cheap iterations).
     qp_impl: str = "auto"
+    # Warm-start each 500 Hz QP from the previous control step's solution (x, y), kept in StackState.qp_x/qp_y
+    # (cold start at reset); meant for qp_impl="admm" (the interior-point impls gain little from it).
+    qp_warm_start: bool = False
     damping: float = 1e-6  # damped least squares for leg Jacobian inverses, m^2
 
     def validate(self) -> "WBCConfig":
@@ -136,8 +140,11 @@ class WBCConfig:
         if self.f_min >= self.f_max:
             raise ConfigError(f"{n}.f_min = {self.f_min} must be below {n}.f_max = {self.f_max}")
         _check(n, "qp_iterations", self.qp_iterations, 1, 200, integer=True)
-        if self.qp_impl not in ("auto", "library", "fused"):
-            raise ConfigError(f"{n}.qp_impl = {self.qp_impl!r}: allowed values are 'auto', 'library', 'fused'")
+        if self.qp_impl not in ("auto", "library", "fused", "admm"):
+            raise ConfigError(f"{n}.qp_impl = {self.qp_impl!r}: allowed values are 'auto', 'library', 'fused', "
+                              f"'admm'")
+        if not isinstance(self.qp_warm_start, bool):
+            raise ConfigError(f"{n}.qp_warm_start = {self.qp_warm_start!r}: must be True or False")
         _check(n, "damping", self.damping, 0.0, 1.0)
         return self
 

@@ -241,7 +241,7 @@ class JumpEnv:
     def _contain(self, st: StackState, bad) -> StackState:
         """NaN containment: a stack state that turned non-finite is reset to the standing pose at the origin (the
         fields the next step reads: qpos, qvel, solver warm start, sensors, controls; the filter; the command delay
-        line), so the rest of the episode (already done, reward 0) integrates finite numbers. Counted in
+        line; the QP warm start), so the rest of the episode (already done, reward 0) integrates finite numbers. Counted in
         info['nonfinite_resets']."""
         d = st.data
         q0 = self._reset_qpos
@@ -254,6 +254,8 @@ class JumpEnv:
         if delay is not None:
             hold = jnp.concatenate([q0[7:], jnp.zeros(24, q0.dtype)])
             delay = jnp.where(bad, jnp.broadcast_to(hold, delay.shape), delay)
+        if st.qp_x is not None:  # QP warm start back to a cold start
+            st = st.replace(qp_x=zero(st.qp_x), qp_y=zero(st.qp_y))
         return st.replace(data=d, est=est, cmd_delay=delay)
 
     def finish(self, pending: "StepPending", next_data) -> State:

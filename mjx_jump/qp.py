@@ -68,7 +68,7 @@ def _max_step(v, dv, mask):
     return jnp.minimum(1.0, jnp.min(jnp.where(neg, -v / jnp.where(neg, dv, -1.0), 1.0)))
 
 
-IMPLS = ("auto", "library", "fused")
+IMPLS = ("auto", "library", "fused", "admm")
 
 
 def solve(P, q, A, l, u, *, iters: int = 20, warm_start: QPSolution | None = None,
@@ -85,7 +85,9 @@ def solve(P, q, A, l, u, *, iters: int = 20, warm_start: QPSolution | None = Non
     ``impl``: "library" is the solver below (XLA dots, triangular_solve, eigh in the polish);
     "fused" is mjx_jump.qp_fused, the same method written without library calls (matvecs as
     multiply+sum, Cholesky + unrolled triangular inverse, eigh-free polish), which XLA fuses
-    better on GPUs; "auto" (default) picks "library" on CPU and "fused" elsewhere, at lowering
+    better on GPUs; "admm" is mjx_jump.qp_admm, OSQP's ADMM with one factorisation and ``iters`` cheap
+    iterations (no polish: an approximation whose accuracy depends on iters; benefits from ``warm_start``;
+    ``polish`` is ignored); "auto" (default) picks "library" on CPU and "fused" elsewhere, at lowering
     time (jax.lax.platform_dependent).  Measured (benchmarks/qp_bench.py, WBC QPs, 20
     iterations): one H100 at 4096, library 5.56 ms vs fused 3.33 ms; 2-core CPU at 256,
     library 44.6 ms vs fused 96.5 ms.  Both are tested against float64 OSQP.
@@ -108,6 +110,9 @@ def solve(P, q, A, l, u, *, iters: int = 20, warm_start: QPSolution | None = Non
         return QPSolution(x=s.x, y=s.y, prim_res=s.prim_res, dual_res=s.dual_res, status=s.status,
                           iterations=s.iterations)
 
+    if impl == "admm":
+        from mjx_jump import qp_admm
+        return qp_admm.solve(P, q, A, l, u, iters=iters, warm_start=warm_start, eps_abs=eps_abs, eps_rel=eps_rel)
     if impl == "library":
         return library(P, q, A, l, u)
     if impl == "fused":

@@ -13,7 +13,8 @@ from mujoco.mjx._src import support as _support
 
 from mjx_jump import estimator, kinematics, physics, randomize, robot
 from mjx_jump.config import StackConfig
-from mjx_jump.wbc import BodyCommand, RobotView, WBCOutput, wbc
+from mjx_jump.qp import QPSolution
+from mjx_jump.wbc import N_ROWS, BodyCommand, RobotView, WBCOutput, wbc
 
 
 def full_precision(fn):
@@ -34,6 +35,10 @@ class StackState:
     step: jax.Array  # () int32 control steps taken
     dr: randomize.DomainSample | None = None  # this episode's randomisation (None unless configured)
     cmd_delay: jax.Array | None = None  # (L + 1, 36) recent motor commands (q_des, qd_des, tau_ff), newest first
+    # The previous control step's QP solution, the next QP's warm start (None unless wbc.qp_warm_start; zeros at
+    # reset, which the ADMM solver treats as a cold start).
+    qp_x: jax.Array | None = None  # (12,) foot forces
+    qp_y: jax.Array | None = None  # (wbc.N_ROWS,) duals
 
 
 @struct.dataclass
@@ -46,6 +51,8 @@ class Sensed:
     step: jax.Array
     dr: randomize.DomainSample | None = None
     cmd_delay: jax.Array | None = None
+    qp_x: jax.Array | None = None  # warm start of this step's QP, then (after `control`) its solution
+    qp_y: jax.Array | None = None
 
 
 @struct.dataclass
@@ -137,7 +144,11 @@ class Stack:
         if self.delay_steps > 0:  # the delay line starts full of 'hold this pose' commands
             hold = jnp.concatenate([qpos[7:], jnp.zeros(24, qpos.dtype)])
             delay = jnp.tile(hold[None, :], (self.delay_steps + 1, 1))
-        return StackState(data=d, est=est, step=jnp.zeros((), jnp.int32), dr=dr, cmd_delay=delay)
+        qp_x = qp_y = None
+        if self.cfg.wbc.qp_warm_start:
+            qp_x, qp_y = jnp.zeros(12, qpos.dtype), jnp.zeros(N_ROWS, qpos.dtype)
+        return StackState(data=d, est=est, step=jnp.zeros((), jnp.int32), dr=dr, cmd_delay=delay, qp_x=qp_x,
+                          qp_y=qp_y)
 
     # ------------------------------------------------------------------ step
     @full_precision
@@ -167,7 +178,8 @@ class Stack:
             base_pos, base_vel = est.position, est.velocity
         view = RobotView(base_pos=base_pos, base_vel=base_vel, base_quat=quat, gyro=gyro, q=q, qd=qd,
                          mass_matrix=_support.full_m(m, d), bias=d.qfrc_bias - d.qfrc_passive)
-        return Sensed(data=d, est=est, view=view, step=state.step, dr=dr, cmd_delay=state.cmd_delay)
+        return Sensed(data=d, est=est, view=view, step=state.step, dr=dr, cmd_delay=state.cmd_delay,
+                      qp_x=state.qp_x, qp_y=state.qp_y)
 
     @full_precision
     def control(self, sensed: Sensed, cmd: BodyCommand, foot_pos_des, foot_vel_des, contact) -> "Pending":
@@ -175,7 +187,14 @@ class Stack:
         cfg = self.cfg
         view = sensed.view
         contact = jnp.asarray(contact, view.q.dtype)
-        out = wbc(cfg.wbc, view, cmd, foot_pos_des, foot_vel_des, contact)
+        warm = None
+        if sensed.qp_x is not None:
+            z = jnp.zeros((), sensed.qp_x.dtype)
+            warm = QPSolution(x=sensed.qp_x, y=sensed.qp_y, prim_res=z, dual_res=z,
+                              status=jnp.zeros((), jnp.int32), iterations=jnp.zeros((), jnp.int32))
+        out = wbc(cfg.wbc, view, cmd, foot_pos_des, foot_vel_des, contact, warm_start=warm)
+        if warm is not None:
+            sensed = sensed.replace(qp_x=out.qp.x, qp_y=out.qp.y)
         return self._motors(sensed, cfg.motor, out.q_des, out.qd_des, out.tau_ff, out)
 
     @full_precision
@@ -220,7 +239,8 @@ class Stack:
             wbc=out, tau=tau, true_pos=d.qpos[0:3], true_vel=d.qvel[0:3], true_rpy=robot.rot_to_rpy(R),
             true_ang_vel=d.qvel[3:6], est_pos=est.position, est_vel=est.velocity,
             foot_contact=pending.foot_z < robot.FOOT_RADIUS + 2e-3, body_clearance=pending.clearance, finite=finite)
-        return StackState(data=d, est=est, step=sensed.step + 1, dr=dr, cmd_delay=sensed.cmd_delay), info
+        return StackState(data=d, est=est, step=sensed.step + 1, dr=dr, cmd_delay=sensed.cmd_delay,
+                          qp_x=sensed.qp_x, qp_y=sensed.qp_y), info
 
     @full_precision
     def act(self, sensed: Sensed, cmd: BodyCommand, foot_pos_des, foot_vel_des, contact):

@@ -101,10 +101,13 @@ def _safe_command(cmd: BodyCommand, view: RobotView):
     return cmd, ok
 
 
-def wbc(cfg: WBCConfig, view: RobotView, cmd: BodyCommand, foot_pos_des, foot_vel_des, contact) -> WBCOutput:
-    """Motor impedance commands for a body command, swing-foot targets (trunk frame, (4,3)) and contact mask."""
+def wbc(cfg: WBCConfig, view: RobotView, cmd: BodyCommand, foot_pos_des, foot_vel_des, contact,
+        warm_start: qp.QPSolution | None = None) -> WBCOutput:
+    """Motor impedance commands for a body command, swing-foot targets (trunk frame, (4,3)) and contact mask.
+
+    warm_start: a previous QP solution (x (12,), y (N_ROWS,)) to start the QP from (qp.solve warm_start)."""
     with jax.default_matmul_precision("highest"):
-        return _wbc(cfg, view, cmd, foot_pos_des, foot_vel_des, contact)
+        return _wbc(cfg, view, cmd, foot_pos_des, foot_vel_des, contact, warm_start)
 
 
 def qp_problem(cfg: WBCConfig, view: RobotView, cmd: BodyCommand, foot_pos_des, foot_vel_des, contact):
@@ -114,9 +117,10 @@ def qp_problem(cfg: WBCConfig, view: RobotView, cmd: BodyCommand, foot_pos_des, 
     return p["P"], p["q"], p["A"], p["l"], p["u"]
 
 
-def _wbc(cfg, view, cmd, foot_pos_des, foot_vel_des, contact):
+def _wbc(cfg, view, cmd, foot_pos_des, foot_vel_des, contact, warm_start=None):
     p = _plan(cfg, view, cmd, foot_pos_des, foot_vel_des, contact)
-    sol = qp.solve(p["P"], p["q"], p["A"], p["l"], p["u"], iters=cfg.qp_iterations, impl=cfg.qp_impl)
+    sol = qp.solve(p["P"], p["q"], p["A"], p["l"], p["u"], iters=cfg.qp_iterations, impl=cfg.qp_impl,
+                   warm_start=warm_start)
     F = sol.x
     d_fb = p["G"] @ F - p["g0"]
     tau_raw = p["T"] @ F + p["t0"]
