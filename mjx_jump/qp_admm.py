@@ -99,7 +99,8 @@ def solve(P, q, A, l, u, *, iters: int = 20, warm_start: QPSolution | None = Non
     x = z = y = 0.  Unlike the interior-point impls this one has no polish: after a fixed count the
     iterate is an approximation whose accuracy depends on iters (and, warm, on how close the start was);
     status is SOLVED when OSQP's termination test (eps_abs, eps_rel) holds at the end, PRIMAL_INFEASIBLE
-    when the last dual step is OSQP's infeasibility certificate, else MAX_ITER.
+    when the last dual step is OSQP's infeasibility certificate, else MAX_ITER (measured: a two-row
+    contradiction is certified at 20 iterations, infeasible friction pyramids are not: MAX_ITER).
     """
     with jax.default_matmul_precision("highest"):
         return _solve(P, q, A, l, u, iters, warm_start, eps_abs, eps_rel, rho, adapt_rho)
