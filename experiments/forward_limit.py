@@ -1,0 +1,98 @@
+"""Why forward jumps saturate near 0.5 m (RESULTS.md, "maximum forward distance"): the controller alone under
+variants of the acceleration controller's limits, same initial states and tasks in every variant.
+
+    python experiments/forward_limit.py [--distances 0.6 1.0 1.5] [--jumps 2] [--trials 3]
+        [--variant NAME:FIELD=VALUE,FIELD=VALUE ...] [--out experiments/results/forward_limit.json]
+
+Per variant (default: the controller as configured, a wider kinematic box in xy, in z, a doubled acceleration
+clip, all three) and
+commanded distance: landing error of every jump, the peak horizontal speed of the trunk in stance, and the speed
+at each scheduled lift-off (the last stance step). A ballistic flight of gait.swing seconds needs
+distance / swing m/s at lift-off. If a limit of the acceleration controller binds, widening it lengthens the jump.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+
+import numpy as np
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+from experiments import trajectories as T  # noqa: E402
+from mjx_jump.config import env_preset  # noqa: E402
+from mjx_jump.env import JumpEnv  # noqa: E402
+
+SCRIPT = "forward_limit.py"
+VARIANTS = ["default:", "wide_box_xy:accel.box_xy=(0.3,0.08)", "wide_box_z:accel.box_z=(0.08,0.45)",
+            "double_acc:accel.max_lin_acc=(30.0,30.0,25.0)",
+            "all_three:accel.box_xy=(0.3,0.08),accel.box_z=(0.08,0.45),accel.max_lin_acc=(30.0,30.0,25.0)"]
+
+
+def parse_variant(text: str, base) -> tuple[str, dict]:
+    name, sep, rest = text.partition(":")
+    if not sep or not name:
+        raise SystemExit(f"--variant {text!r}: expected NAME:FIELD=VALUE[,FIELD=VALUE...] (or NAME: for none)")
+    items, depth, cur = [], 0, ""
+    for ch in rest:  # split on commas outside parentheses
+        depth += (ch == "(") - (ch == ")")
+        if ch == "," and depth == 0:
+            items.append(cur)
+            cur = ""
+        else:
+            cur += ch
+    if cur:
+        items.append(cur)
+    return name, T.parse_sets(items, base)
+
+
+def main(argv=None) -> dict:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--distances", type=float, nargs="+", default=[0.6, 1.0, 1.5])
+    p.add_argument("--jumps", type=int, default=2, help="consecutive identical jumps per episode")
+    p.add_argument("--trials", type=int, default=3, help="episodes per distance (initial states of trial_keys)")
+    p.add_argument("--variant", nargs="+", default=VARIANTS, metavar="NAME:FIELD=VALUE,...")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", default=os.path.join(T.RESULTS_DIR, "forward_limit.json"))
+    a = p.parse_args(argv)
+    t0 = time.perf_counter()
+    base = env_preset("controller_only", tasks=((1.0, 0.0, 0.0),) * a.jumps)
+    variants = [parse_variant(v, base) for v in a.variant]
+    n = len(a.distances) * a.trials
+    keys = np.tile(np.asarray(T.trial_keys(a.seed, a.trials)), (len(a.distances), 1))
+    tasks = np.zeros((n, a.jumps, 3), np.float32)
+    tasks[:, :, 0] = np.repeat(a.distances, a.trials)[:, None]
+    rows = []
+    for name, ov in variants:
+        env = JumpEnv(env_preset("controller_only", tasks=((1.0, 0.0, 0.0),) * a.jumps, **ov))
+        tr = T.record(env, keys=keys, tasks=tasks)
+        speed = np.linalg.norm(tr["lin_vel"][..., :2], axis=-1)  # (B, T)
+        ns, nc = int(tr["n_stance"]), int(tr["n_cycle"])
+        liftoff = [nc * j + ns - 1 for j in range(a.jumps)]
+        for di, d in enumerate(a.distances):
+            sl = slice(di * a.trials, (di + 1) * a.trials)
+            stance = tr["stance"][sl].astype(bool)
+            rows.append({
+                "variant": name, "overrides": {k: v for k, v in ov.items()}, "distance_m": d,
+                "needed_liftoff_speed_m_s": d / env.cfg.gait.swing,
+                "landing_error_m": tr["jump_landing_error"][sl].tolist(),
+                "jump_completed": tr["jump_completed"][sl].tolist(),
+                "peak_stance_speed_m_s": float(np.max(np.where(stance, speed[sl], 0.0))),
+                "liftoff_speed_m_s": speed[sl][:, liftoff].tolist(),
+            })
+            r = rows[-1]
+            print(f"[forward_limit] {name} d={d}: landing error {np.round(r['landing_error_m'], 3).tolist()}, "
+                  f"lift-off speed {np.round(r['liftoff_speed_m_s'], 2).tolist()} m/s (needed "
+                  f"{r['needed_liftoff_speed_m_s']:.2f}), peak {r['peak_stance_speed_m_s']:.2f}", flush=True)
+    out = {"command": T.command_line(SCRIPT, argv), "device": T.device_label(), "date": time.strftime("%Y-%m-%d"),
+           "git_revision": __import__("mjx_jump.evaluate", fromlist=["_git_revision"])._git_revision(),
+           "wall_s_including_compile": round(time.perf_counter() - t0, 1), "what": __doc__.split("\n\n")[0],
+           "gait": {"stance_s": base.gait.stance, "swing_s": base.gait.swing}, "rows": rows}
+    T.write_json(a.out, out)
+    print(f"[forward_limit] wrote {a.out}", flush=True)
+    return out
+
+
+if __name__ == "__main__":
+    main()
