@@ -6,6 +6,7 @@ import jax
 import jax.numpy as jnp
 
 from mjx_jump.qp import MAX_ITER, NONFINITE_INPUT, PRIMAL_INFEASIBLE, SOLVED, QPSolution
+from mjx_jump.qp_fused import _tri_inv
 
 _BIG = 1e20          # |bound| >= _BIG counts as infinite (OSQP convention)
 _SIGMA = 1e-6        # proximal weight on x (OSQP default)
@@ -61,17 +62,6 @@ def _chol(K):
         ljj = jnp.sqrt(jnp.where(v[j] > 1e-12 * jnp.abs(K[j, j]), v[j], 1e30))
         cols.append(jnp.where(row > j, v / ljj, jnp.where(row == j, ljj, 0.0)))
     return jnp.stack(cols, 1)
-
-
-def _tri_inv(L):
-    """L^-1 of a lower-triangular L: forward substitution on the identity, n elementwise steps."""
-    n = L.shape[0]
-    inv = 1.0 / jnp.diagonal(L)
-    R, X = jnp.eye(n, dtype=L.dtype), []
-    for i in range(n):
-        X.append(R[i] * inv[i])
-        R = R - L[:, i][:, None] * X[i][None, :]
-    return jnp.stack(X)
 
 
 def _spd_inverse(K):
