@@ -148,6 +148,11 @@ def test_warm_start_beats_cold_start():
     assert np.median(res["warm"]) < 0.8 * np.median(res["cold"])
 
 
+# One compiled solver for every case below (a fresh jax.jit per case would recompile the unrolled iterations).
+_SOLVE = jax.jit(functools.partial(qp.solve, iters=ITERS_RAND, impl="admm"))
+_SOLVE_WARM = jax.jit(lambda P, q, A, l, u, w: qp.solve(P, q, A, l, u, iters=ITERS_RAND, impl="admm", warm_start=w))
+
+
 @pytest.mark.parametrize("where", ["q", "P", "A", "l", "inf_in_q", "warm_start"])
 def test_nonfinite_input(where):
     rng = np.random.default_rng(1)
@@ -167,9 +172,8 @@ def test_nonfinite_input(where):
         warm = qp.QPSolution(x=jnp.full(8, jnp.nan), y=jnp.zeros(14), prim_res=jnp.zeros(()),
                              dual_res=jnp.zeros(()), status=jnp.zeros((), jnp.int32),
                              iterations=jnp.zeros((), jnp.int32))
-    f = jax.jit(functools.partial(qp.solve, iters=ITERS_RAND, impl="admm"))
-    sol = jax.jit(lambda *a: qp.solve(*a[:5], iters=ITERS_RAND, impl="admm", warm_start=a[5]))(
-        *_f32((P, q, A, l, u)), warm) if warm is not None else f(*_f32((P, q, A, l, u)))
+    f = _SOLVE
+    sol = _SOLVE_WARM(*_f32((P, q, A, l, u)), warm) if warm is not None else f(*_f32((P, q, A, l, u)))
     assert np.all(np.isfinite(np.asarray(sol.x))) and np.all(np.isfinite(np.asarray(sol.y)))
     if where == "warm_start":
         cold = f(*_f32((P, q, A, l, u)))

@@ -1,7 +1,7 @@
 """Closed-loop behaviour of the 500 Hz stack (KF estimator + WBC + QP + MJX physics) on CPU, 3 envs x 2 s.
 
-Env 0 stands still at 0.27 m, env 1 tracks a +-3 cm 1 Hz vertical sine, env 2 a +-0.1 rad 1 Hz pitch sine;
-the controller sees the Kalman-filter estimate (not ground truth). Measured on CPU, 2026-12-13 (float32):
+Env 0 stands still at 0.27 m, env 1 tracks a +-3 cm 1 Hz vertical sine, env 2 a +-0.1 rad 1 Hz pitch sine, env 3
+gets a NaN command (it must hold still); the controller sees the Kalman-filter estimate (not ground truth). Measured on CPU, 2026-12-13 (float32):
 standing height error 0.8 mm, drift 4 mm; z-sine RMS 0.8 mm; pitch-sine RMS 0.8 mrad; estimator velocity
 RMS 0.03 m/s (mostly the first 0.1 s). The bounds below leave ~4x margin on those and are far below what a
 broken controller gives (a robot that sags or falls misses them by centimetres).
@@ -26,9 +26,10 @@ def runs(stack):
         SineCommand.stand(0.27),
         SineCommand.stand(0.27, amp_pos=(0.0, 0.0, 0.03), freq_hz=1.0),
         SineCommand.stand(0.27, amp_rpy=(0.0, 0.1, 0.0), freq_hz=1.0),
+        SineCommand.stand(0.27).replace(center_pos=jnp.full(3, jnp.nan)),  # env 3: non-finite command
     ])
     run = make_rollout(stack, T)
-    _, m = run(cmds, jax.random.split(jax.random.PRNGKey(0), 3), 0.03)
+    _, m = run(cmds, jax.random.split(jax.random.PRNGKey(0), 4), 0.03)
     return jax.tree.map(np.asarray, m)
 
 
@@ -46,7 +47,7 @@ def test_stands_at_commanded_height_without_drift(runs):
 
 
 def test_limits_hold_every_step(runs):
-    assert runs["finite"].all() and runs["command_ok"].all()
+    assert runs["finite"].all() and runs["command_ok"][:, :3].all()
     assert (runs["qp_status"] == qp.SOLVED).all(), np.bincount(runs["qp_status"].ravel())
     # planned forces inside the controller's friction pyramid and above the normal-force floor
     assert runs["cone_violation"].max() <= 1e-3
@@ -77,18 +78,13 @@ def test_estimator_velocity_error(runs):
     assert runs["est_pos_err"].max() < 0.02
 
 
-def test_nan_command_gives_hold_still_and_finite_output(stack):
-    """Documented safe output: a non-finite command is replaced by 'hold the current pose'."""
-    state = stack.init(stack.stand_qpos())
-    nan_cmd = BodyCommand(*(jnp.full(3, jnp.nan) for _ in range(6)))
-    step = jax.jit(stack.step)
-    z43 = jnp.zeros((4, 3))
-    for _ in range(20):
-        state, info = step(state, nan_cmd, z43, z43, jnp.ones(4))
-    assert not bool(info.wbc.command_ok)
-    assert np.all(np.isfinite(np.asarray(info.tau)))
-    assert np.all(np.isfinite(np.asarray(state.data.qpos)))
-    assert abs(float(state.data.qpos[2]) - 0.27) < 0.01
+def test_nan_command_gives_hold_still_and_finite_output(runs):
+    """Documented safe output: a non-finite command is replaced by 'hold the current pose' (env 3, NaN command for
+    the whole 2 s)."""
+    assert not runs["command_ok"][:, 3].any()
+    assert runs["finite"][:, 3].all() and np.all(np.isfinite(runs["tau_ratio"][:, 3]))
+    assert np.max(np.abs(runs["pos"][SETTLE:, 3, 2] - 0.27)) < 0.01
+    assert np.max(np.abs(runs["rpy"][SETTLE:, 3, :])) < 0.02
 
 
 def test_bad_shapes_raise_clear_errors():
