@@ -50,6 +50,21 @@ def plane(env, theta0, normalizer, d1, d2, alphas, betas, episodes: int = 4, see
     return r.reshape(len(a), len(b))
 
 
+def survey(env, theta0, normalizer, line_dirs, alphas, d1, d2, betas, episodes: int = 4, seed: int = 0,
+           hidden: int = policy.HIDDEN):
+    """Every line (theta0 + alpha * line_dirs[i]) and the plane (theta0 + a d1 + b d2, a and b over `betas`) in ONE
+    batched call (one compile per env, the largest batch for the GPU). Returns (lines (L, A), plane (B, B)), the
+    same values as `line` and `plane` give one by one (every row uses the same episode seeds)."""
+    a, b = jnp.asarray(alphas, jnp.float32), jnp.asarray(betas, jnp.float32)
+    dirs = jnp.asarray(line_dirs, jnp.float32).reshape(-1, theta0.shape[0])
+    lines = theta0[None, None, :] + a[None, :, None] * dirs[:, None, :]
+    grid = theta0[None, None, :] + b[:, None, None] * d1 + b[None, :, None] * d2
+    rows = jnp.concatenate([lines.reshape(-1, theta0.shape[0]), grid.reshape(-1, theta0.shape[0])])
+    r = returns(env, rows, normalizer, episodes, seed, hidden)
+    n = dirs.shape[0] * a.shape[0]
+    return r[:n].reshape(dirs.shape[0], a.shape[0]), r[n:].reshape(b.shape[0], b.shape[0])
+
+
 def roughness_1d(values, alphas) -> dict:
     """Total variation sum |r_{i+1} - r_i|, normalised TV (by the range of r), number of strict interior local
     maxima, and the finite-difference Lipschitz estimate max |dr / dalpha|."""

@@ -312,7 +312,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--merge", nargs="+", default=None, metavar="SIM2SIM_JSON",
                    help="instead of running: join the physics columns of earlier sim2sim.json reports of the same "
                         "evaluation (checkpoint, tasks, trials, seed, env), e.g. MJX columns from a GPU and native "
-                        "ones from a CPU, into one table; each column keeps its own device and timing")
+                        "ones from a CPU, into one table; each column keeps its own device and timing. A plain "
+                        "`python -m mjx_jump.evaluate` success.json counts as the `mjx` column")
     p.add_argument("--quiet", action="store_true")
     return p
 
@@ -321,11 +322,31 @@ def build_parser() -> argparse.ArgumentParser:
 _MERGE_KEYS = ("preset", "trials", "jumps_per_trial", "seed", "success_definition", "tasks", "columns", "env")
 
 
+def from_evaluate_report(ev: dict) -> dict:
+    """A `python -m mjx_jump.evaluate` report (success.json, no randomisation) as a sim2sim report with the one
+    column `mjx`: evaluate runs the env's own MJX model with the scene's solver, which is that column exactly."""
+    if "physics" in ev:
+        return ev
+    if "results" not in ev or "conditions" in ev:
+        raise ValueError("not a sim2sim report nor a plain evaluate success table (robustness reports have "
+                         "randomised conditions and cannot stand for the `mjx` column)")
+    g, dt = ev["env"]["gait"], ev["env"]["stack"]["sim"]["timestep"]
+    episode_steps = round((ev["jumps_per_trial"] * (g["stance"] + g["swing"]) + g["stance"]) / dt)
+    steps = len(ev["columns"]) * len(ev["tasks"]) * ev["trials"] * episode_steps
+    return {**ev, "physics": ["mjx"], "physics_descriptions": {"mjx": PHYSICS["mjx"].description},
+            "mujoco_version": ev.get("mujoco_version", "(not recorded)"),
+            "timing": {"mjx": {"wall_s": ev["wall_s"], "env_steps_per_s": steps / ev["wall_s"],
+                               "device": ev["device"]}},
+            "results": {"mjx": ev["results"]}}
+
+
 def merge_reports(reports: list[dict]) -> dict:
-    """One report with the physics columns of several (the same evaluation run on different machines); raises
-    ValueError naming the first field that differs or a physics setting that appears twice."""
+    """One report with the physics columns of several (the same evaluation run on different machines); a plain
+    evaluate success table counts as the `mjx` column (`from_evaluate_report`). Raises ValueError naming the first
+    field that differs or a physics setting that appears twice."""
     if not reports:
         raise ValueError("merge_reports: no reports")
+    reports = [from_evaluate_report(r) for r in reports]
     base = reports[0]
     ck = lambda r: None if r["checkpoint"] is None else (r["checkpoint"]["step"], r["checkpoint"]["preset"])
     for i, r in enumerate(reports[1:], 1):

@@ -9,6 +9,7 @@ import os
 import sys
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
@@ -184,3 +185,29 @@ def test_landscape_roughness_metrics():
     assert r2["local_maxima"] == 1 and r2["lipschitz"] == pytest.approx(1.5)
     d = np.asarray(landscape.random_directions(jax.random.PRNGKey(0), 50, 3))
     np.testing.assert_allclose(np.linalg.norm(d, axis=1), 1.0, rtol=1e-5)
+
+
+def test_landscape_survey_equals_line_and_plane(monkeypatch):
+    """survey() evaluates every line and the plane in one batched call and returns exactly what line() and plane()
+    give slice by slice (toy returns, no env: the layout of rows and seeds is what is tested)."""
+    from mjx_jump import landscape
+    w = jnp.linspace(-1.0, 2.0, 7)
+    calls = []
+
+    def fake_returns_fn(env, hidden):
+        def evaluate(flat, norm, keys):
+            calls.append(flat.shape[0])
+            noise = jax.vmap(lambda k: jax.random.uniform(k))(keys)
+            return jnp.sin(flat @ w) + 0.01 * noise, None
+        return evaluate
+
+    monkeypatch.setattr(landscape, "_returns_fn", fake_returns_fn)
+    theta0 = jnp.linspace(0.0, 0.3, 7)
+    dirs = landscape.random_directions(jax.random.PRNGKey(3), 7, 4)
+    alphas, betas = np.linspace(-1, 1, 5), np.linspace(-0.5, 0.5, 3)
+    lines, grid = landscape.survey(None, theta0, None, dirs[:2], alphas, dirs[2], dirs[3], betas, episodes=2)
+    assert calls == [2 * (2 * 5 + 3 * 3)]
+    for i in range(2):
+        np.testing.assert_allclose(lines[i], landscape.line(None, theta0, None, dirs[i], alphas, 2), rtol=1e-6)
+    np.testing.assert_allclose(grid, landscape.plane(None, theta0, None, dirs[2], dirs[3], betas, betas, 2),
+                               rtol=1e-6)

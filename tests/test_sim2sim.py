@@ -98,7 +98,7 @@ def test_merge_joins_columns_of_the_same_evaluation(tmp_path, capsys):
     """--merge: MJX columns from one machine and native ones from another in one table; refuses reports of
     different evaluations or with a physics setting twice, naming the field."""
     src = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "experiments", "results",
-                       "sim2sim", "sim2sim.json")
+                       "sim2sim_cpu_20", "sim2sim.json")
     full = json.load(open(src))
     a, b = _split(full, ["mjx", "mjx_accurate"]), _split(full, ["native", "native_accurate"])
     b = {**b, "device": "another machine", "command": "python -m mjx_jump.sim2sim --physics native ..."}
@@ -120,3 +120,18 @@ def test_merge_joins_columns_of_the_same_evaluation(tmp_path, capsys):
     with pytest.raises(SystemExit):
         sim2sim.main(["--merge", str(tmp_path / "a.json"), str(tmp_path / "a.json"), "--out", str(out), "--quiet"])
     assert "appear in more than one report" in capsys.readouterr().err
+
+
+def test_merge_takes_an_evaluate_table_as_the_mjx_column(tmp_path, capsys):
+    """A plain `python -m mjx_jump.evaluate` table (the committed GPU Table 1 of the residual) is the `mjx` column
+    beside native columns of the same evaluation (the committed CPU run); a robustness report is refused."""
+    res = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "experiments", "results")
+    ev = os.path.join(res, "residual", "success.json")
+    merged = sim2sim.main(["--merge", ev, os.path.join(res, "sim2sim_native_100", "sim2sim.json"),
+                           "--out", str(tmp_path / "m"), "--quiet"])
+    assert merged["physics"] == ["mjx", "native", "native_accurate"]
+    assert merged["results"]["mjx"] == json.load(open(ev))["results"]
+    assert merged["timing"]["mjx"]["env_steps_per_s"] > 0 and "H100" in merged["timing"]["mjx"]["device"]
+    with pytest.raises(SystemExit):
+        sim2sim.main(["--merge", ev, os.path.join(res, "robustness.json"), "--out", str(tmp_path / "r"), "--quiet"])
+    assert "robustness reports" in capsys.readouterr().err
