@@ -5,7 +5,7 @@ variants of the acceleration controller's limits, same initial states and tasks 
         [--variant NAME:FIELD=VALUE,FIELD=VALUE ...] [--out experiments/results/forward_limit.json]
 
 Per variant (default: the controller as configured, a wider kinematic box in xy, in z, a doubled acceleration
-clip, all three) and
+clip, all three, and the per-axis fallback, which lets the horizontal push use the whole stance) and
 commanded distance: landing error of every jump, the peak horizontal speed of the trunk in stance, and the speed
 at each scheduled lift-off (the last stance step). A ballistic flight of gait.swing seconds needs
 distance / swing m/s at lift-off. If a limit of the acceleration controller binds, widening it lengthens the jump.
@@ -34,7 +34,8 @@ from mjx_jump.robot import TORQUE_LIMIT  # noqa: E402
 SCRIPT = "forward_limit.py"
 VARIANTS = ["default:", "wide_box_xy:accel.box_xy=(0.3,0.08)", "wide_box_z:accel.box_z=(0.08,0.45)",
             "double_acc:accel.max_lin_acc=(30.0,30.0,25.0)",
-            "all_three:accel.box_xy=(0.3,0.08),accel.box_z=(0.08,0.45),accel.max_lin_acc=(30.0,30.0,25.0)"]
+            "all_three:accel.box_xy=(0.3,0.08),accel.box_z=(0.08,0.45),accel.max_lin_acc=(30.0,30.0,25.0)",
+            "per_axis:accel.per_axis_fallback=True"]
 
 
 def parse_variant(text: str, base) -> tuple[str, dict]:

@@ -59,12 +59,19 @@ def accel_controller(cfg: AccelConfig, pos, vel, yaw_rate, feet_center, displace
     p_lo = predict_liftoff(pos, vel, a_lin, t_left)
     rel = p_lo - feet_center
     bxy = jnp.asarray(cfg.box_xy)
-    inside = jnp.all(jnp.abs(rel[0:2]) <= bxy) & (rel[2] >= cfg.box_z[0]) & (rel[2] <= cfg.box_z[1])
+    in_xy = jnp.all(jnp.abs(rel[0:2]) <= bxy)
+    in_z = (rel[2] >= cfg.box_z[0]) & (rel[2] <= cfg.box_z[1])
+    inside = in_xy & in_z
     # Otherwise: PD toward a low-standing preparation pose above the feet, no yaw acceleration.
     prep = jnp.array([feet_center[0], feet_center[1], feet_center[2] + cfg.prep_height])
     a_prep = jnp.clip(cfg.prep_kp * (prep - pos) - cfg.prep_kd * vel, -lim, lim)
-    a = jnp.where(inside, a_lin, a_prep)
-    ay = jnp.where(inside, a_yaw, 0.0)
+    if cfg.per_axis_fallback:  # static config: horizontal and vertical fall back on their own box test
+        ok = jnp.array([in_xy, in_xy, in_z])
+        a = jnp.where(ok, a_lin, a_prep)
+        ay = jnp.where(in_xy, a_yaw, 0.0)
+    else:
+        a = jnp.where(inside, a_lin, a_prep)
+        ay = jnp.where(inside, a_yaw, 0.0)
     action = jnp.concatenate([a, ay[None], jnp.zeros(2)])
     action = jnp.where(stance, action, 0.0)
     return AccelOutput(action=action, v_liftoff=v_lo, liftoff_pos=p_lo, use_prep=~inside & stance)

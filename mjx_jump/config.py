@@ -300,6 +300,10 @@ class AccelConfig:
     prep_height: float = 0.17  # low-standing preparation pose, m
     prep_kp: float = 100.0
     prep_kd: float = 20.0
+    # False (the paper): a predicted lift-off point outside the box sends ALL axes to the preparation pose. True:
+    # the horizontal axes (and yaw) fall back only when the horizontal prediction leaves box_xy, the vertical axis
+    # only when the vertical one leaves box_z, so the horizontal push can use the whole stance.
+    per_axis_fallback: bool = False
 
     def validate(self) -> "AccelConfig":
         n = type(self).__name__
@@ -316,6 +320,8 @@ class AccelConfig:
         _check(n, "prep_height", self.prep_height, self.box_z[0], self.box_z[1])
         _check(n, "prep_kp", self.prep_kp, 0.0, 1e4)
         _check(n, "prep_kd", self.prep_kd, 0.0, 1e3)
+        if not isinstance(self.per_axis_fallback, bool):
+            raise ConfigError(f"{n}.per_axis_fallback = {self.per_axis_fallback!r}: must be True or False")
         return self
 
 

@@ -73,6 +73,24 @@ def test_preparation_pose_fallback_when_liftoff_leaves_box():
     np.testing.assert_allclose(out.action, 0.0)
 
 
+def test_per_axis_fallback_keeps_the_horizontal_push():
+    """accel.per_axis_fallback: with the vertical prediction above the box but the horizontal one inside it, x/y
+    (and yaw) track the lift-off velocity while z goes to the preparation pose; the paper's rule sends all to prep."""
+    import dataclasses
+    base = AccelConfig()
+    split = dataclasses.replace(base, per_axis_fallback=True).validate()
+    pos, vel, disp, t = [0.0, 0.0, 0.27], [0.0, 0.0, 0.0], [0.1, 0.0, 0.2], 0.4  # 0.1 m ahead: x stays in the box
+    paper, ours = _ctrl(base, pos, vel, disp, t), _ctrl(split, pos, vel, disp, t)
+    assert bool(paper.use_prep) and bool(ours.use_prep)
+    prep_z = base.prep_kp * (0.023 + base.prep_height - 0.27)
+    np.testing.assert_allclose([paper.action[2], ours.action[2]], [prep_z, prep_z], rtol=1e-5)  # z: prep in both
+    np.testing.assert_allclose(paper.action[0], 0.0, atol=1e-6)  # paper: x held above the feet
+    np.testing.assert_allclose(ours.action[0], (0.1 / 0.5 - 0.0) / t, rtol=1e-5)  # ours: x pushes toward v_lo
+    np.testing.assert_allclose([paper.action[3], ours.action[3]], [0.0, (0.2 / 0.5) / t], rtol=1e-5, atol=1e-6)
+    with pytest.raises(ConfigError, match="per_axis_fallback"):
+        dataclasses.replace(base, per_axis_fallback=1).validate()
+
+
 def test_swing_trajectory_endpoints_and_smoothness():
     cfg = SwingConfig()
     lo = kinematics.feet_under_hips(0.3)
