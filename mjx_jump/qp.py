@@ -68,6 +68,25 @@ def _max_step(v, dv, mask):
     return jnp.minimum(1.0, jnp.min(jnp.where(neg, -v / jnp.where(neg, dv, -1.0), 1.0)))
 
 
+def standardize(P, q, A, l, u):
+    """The input check and row classes every solver here starts with (OSQP conventions): float32 or wider, P
+    symmetrised, |bound| >= 1e20 -> inf; NaN anywhere or inf outside l/u -> bad (then P = I, q = A = 0, bounds
+    free: a problem with the safe zero solution). Returns (P, q, A, l, u, bad, finite l, finite u, equality rows)."""
+    n = q.shape[0]
+    dt = jnp.result_type(P, q, A, l, u, jnp.float32)
+    P, q, A, l, u = (jnp.asarray(v, dt) for v in (P, q, A, l, u))
+    # ---- input check: NaN anywhere, or inf outside l/u -> NONFINITE_INPUT, safe zeros.
+    bad = ~(jnp.all(jnp.isfinite(P)) & jnp.all(jnp.isfinite(q)) & jnp.all(jnp.isfinite(A))
+            & ~jnp.any(jnp.isnan(l)) & ~jnp.any(jnp.isnan(u)))
+    P = jnp.where(bad, jnp.eye(n, dtype=dt), 0.5 * (P + P.T))
+    q, A = jnp.where(bad, 0.0, q), jnp.where(bad, 0.0, A)
+    l = jnp.where(bad | (l <= -_BIG), -jnp.inf, l)
+    u = jnp.where(bad | (u >= _BIG), jnp.inf, u)
+    fl, fu = jnp.isfinite(l), jnp.isfinite(u)
+    eq = fl & fu & (u - l <= 1e-7 * (1.0 + jnp.abs(l) + jnp.abs(u)))
+    return P, q, A, l, u, bad, fl, fu, eq
+
+
 IMPLS = ("auto", "library", "fused", "admm")
 
 
@@ -122,19 +141,10 @@ def solve(P, q, A, l, u, *, iters: int = 20, warm_start: QPSolution | None = Non
 
 def _solve(P, q, A, l, u, iters, warm_start, eps_abs, eps_rel, polish):
     n, m = q.shape[0], l.shape[0]
-    dt = jnp.result_type(P, q, A, l, u, jnp.float32)
-    P, q, A, l, u = (jnp.asarray(v, dt) for v in (P, q, A, l, u))
+    P, q, A, l, u, bad, fl, fu, eq = standardize(P, q, A, l, u)
+    dt = P.dtype
     eps = jnp.finfo(dt).eps
-    # ---- input check: NaN anywhere, or inf outside l/u -> NONFINITE_INPUT, safe zeros.
-    bad = ~(jnp.all(jnp.isfinite(P)) & jnp.all(jnp.isfinite(q)) & jnp.all(jnp.isfinite(A))
-            & ~jnp.any(jnp.isnan(l)) & ~jnp.any(jnp.isnan(u)))
-    P = jnp.where(bad, jnp.eye(n, dtype=dt), 0.5 * (P + P.T))
-    q, A = jnp.where(bad, 0.0, q), jnp.where(bad, 0.0, A)
-    l = jnp.where(bad | (l <= -_BIG), -jnp.inf, l)
-    u = jnp.where(bad | (u >= _BIG), jnp.inf, u)
     # ---- row classes as masks (fixed shapes): lower / upper bound, equality, free.
-    fl, fu = jnp.isfinite(l), jnp.isfinite(u)
-    eq = fl & fu & (u - l <= 1e-7 * (1.0 + jnp.abs(l) + jnp.abs(u)))
     ml, mu, free = fl & ~eq, fu & ~eq, ~(fl | fu)
     fml, fmu, feq = (v.astype(dt) for v in (ml, mu, eq))
 

@@ -5,10 +5,9 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from mjx_jump.qp import MAX_ITER, NONFINITE_INPUT, PRIMAL_INFEASIBLE, SOLVED, QPSolution
+from mjx_jump.qp import MAX_ITER, NONFINITE_INPUT, PRIMAL_INFEASIBLE, SOLVED, QPSolution, standardize
 from mjx_jump.qp_fused import _tri_inv
 
-_BIG = 1e20          # |bound| >= _BIG counts as infinite (OSQP convention)
 _SIGMA = 1e-6        # proximal weight on x (OSQP default)
 _ALPHA = 1.6         # over-relaxation (OSQP default)
 _RHO = 1.0           # ADMM penalty of inequality rows (scaled, preconditioned problem: cost curvature ~1)
@@ -98,17 +97,8 @@ def solve(P, q, A, l, u, *, iters: int = 20, warm_start: QPSolution | None = Non
 
 def _solve(P, q, A, l, u, iters, warm_start, eps_abs, eps_rel, rho0, adapt_rho):
     n, m = q.shape[0], l.shape[0]
-    dt = jnp.result_type(P, q, A, l, u, jnp.float32)
-    P, q, A, l, u = (jnp.asarray(v, dt) for v in (P, q, A, l, u))
-    # ---- input check: NaN anywhere, or inf outside l/u -> NONFINITE_INPUT, safe zeros.
-    bad = ~(jnp.all(jnp.isfinite(P)) & jnp.all(jnp.isfinite(q)) & jnp.all(jnp.isfinite(A))
-            & ~jnp.any(jnp.isnan(l)) & ~jnp.any(jnp.isnan(u)))
-    P = jnp.where(bad, jnp.eye(n, dtype=dt), 0.5 * (P + P.T))
-    q, A = jnp.where(bad, 0.0, q), jnp.where(bad, 0.0, A)
-    l = jnp.where(bad | (l <= -_BIG), -jnp.inf, l)
-    u = jnp.where(bad | (u >= _BIG), jnp.inf, u)
-    fl, fu = jnp.isfinite(l), jnp.isfinite(u)
-    eq = fl & fu & (u - l <= 1e-7 * (1.0 + jnp.abs(l) + jnp.abs(u)))
+    P, q, A, l, u, bad, fl, fu, eq = standardize(P, q, A, l, u)
+    dt = P.dtype
     free = ~(fl | fu)
     A = jnp.where(free[:, None], 0.0, A)
     P0, q0, A0 = P, q, A

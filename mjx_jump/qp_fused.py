@@ -6,9 +6,10 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
+from mjx_jump.qp import standardize
+
 SOLVED, MAX_ITER, PRIMAL_INFEASIBLE, NONFINITE_INPUT = 0, 1, 2, 3
 
-_BIG = 1e20        # |bound| >= _BIG counts as infinite (OSQP convention)
 _TAU = 0.99        # fraction-to-the-boundary factor of the step length
 _RHO_EQ = 10.0     # weight of equality rows in the Newton matrix (proximal multipliers)
 _N_FINAL = 2       # last iterations aim at mu = 0 (no floor), see the mu floor below
@@ -197,19 +198,10 @@ def solve(P, q, A, l, u, *, iters: int = 20, warm_start: QPSolution | None = Non
 
 def _solve(P, q, A, l, u, iters, warm_start, eps_abs, eps_rel, polish):
     n, m = q.shape[0], l.shape[0]
-    dt = jnp.result_type(P, q, A, l, u, jnp.float32)
-    P, q, A, l, u = (jnp.asarray(v, dt) for v in (P, q, A, l, u))
+    P, q, A, l, u, bad, fl, fu, eq = standardize(P, q, A, l, u)
+    dt = P.dtype
     eps = jnp.finfo(dt).eps
-    # ---- input check: NaN anywhere, or inf outside l/u -> NONFINITE_INPUT, safe zeros.
-    bad = ~(jnp.all(jnp.isfinite(P)) & jnp.all(jnp.isfinite(q)) & jnp.all(jnp.isfinite(A))
-            & ~jnp.any(jnp.isnan(l)) & ~jnp.any(jnp.isnan(u)))
-    P = jnp.where(bad, jnp.eye(n, dtype=dt), 0.5 * (P + P.T))
-    q, A = jnp.where(bad, 0.0, q), jnp.where(bad, 0.0, A)
-    l = jnp.where(bad | (l <= -_BIG), -jnp.inf, l)
-    u = jnp.where(bad | (u >= _BIG), jnp.inf, u)
     # ---- row classes as masks (fixed shapes): lower / upper bound, equality, free.
-    fl, fu = jnp.isfinite(l), jnp.isfinite(u)
-    eq = fl & fu & (u - l <= 1e-7 * (1.0 + jnp.abs(l) + jnp.abs(u)))
     ml, mu, free = fl & ~eq, fu & ~eq, ~(fl | fu)
     fml, fmu, feq = (v.astype(dt) for v in (ml, mu, eq))
 
