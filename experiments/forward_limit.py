@@ -28,6 +28,7 @@ import numpy as np
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 from experiments import trajectories as T  # noqa: E402
 from mjx_jump.config import env_preset  # noqa: E402
+from mjx_jump.evaluate import _git_revision  # noqa: E402
 from mjx_jump.env import JumpEnv  # noqa: E402
 from mjx_jump.robot import TORQUE_LIMIT  # noqa: E402
 
@@ -126,7 +127,7 @@ def main(argv=None) -> dict:
                   f"{r['needed_liftoff_speed_m_s']:.2f}), peak {r['peak_stance_speed_m_s']:.2f}", flush=True)
     trace = push_trace(a.trace_distance) if a.trace_distance > 0 else []
     out = {"command": T.command_line(SCRIPT, argv), "device": T.device_label(), "date": time.strftime("%Y-%m-%d"),
-           "git_revision": __import__("mjx_jump.evaluate", fromlist=["_git_revision"])._git_revision(),
+           "git_revision": _git_revision(),
            "wall_s_including_compile": round(time.perf_counter() - t0, 1), "what": __doc__.split("\n\n")[0],
            "gait": {"stance_s": base.gait.stance, "swing_s": base.gait.swing}, "rows": rows, "push_trace": {"distance_m": a.trace_distance, "rows": trace}}
     T.write_json(a.out, out)
