@@ -92,3 +92,62 @@ def roughness_2d(values, alphas, betas) -> dict:
     lip = max(float(np.max(np.abs(ga / da[:, None]))) if ga.size else 0.0,
               float(np.max(np.abs(gb / db[None, :]))) if gb.size else 0.0)
     return {"total_variation": tv, "local_maxima": maxima, "lipschitz": lip}
+
+
+# The notebook's settings by size: env overrides, line points (alphas), lines, episodes per point, plane points per
+# axis. tiny: the test suite (one short in-place jump); cpu: 2 cores, ~10 min; gpu: the paper's 5-jump episode.
+SIZES = {
+    "tiny": {"env": {"tasks": ((0.0, 0.0, 0.0),), "gait.stance": 0.1, "gait.swing": 0.1},
+             "alphas": (-1.0, 1.0, 5), "lines": 1, "episodes": 1, "plane": 3},
+    "cpu": {"env": {}, "alphas": (-2.0, 2.0, 21), "lines": 2, "episodes": 1, "plane": 9},
+    "gpu": {"env": {}, "alphas": (-2.0, 2.0, 41), "lines": 4, "episodes": 4, "plane": 21},
+}
+
+
+def study(presets, size: str, init_seed: int = 1, direction_seed: int = 7, seed: int = 0,
+          env_overrides: dict | None = None) -> dict:
+    """The notebook's survey: for each preset, the initial policy (init_params(PRNGKey(init_seed))), `lines` random
+    unit directions and a plane of two more (PRNGKey(direction_seed)), all in one batched call per preset, and
+    their roughness. env_overrides (dotted EnvConfig fields) go on top of the size's. Returns {preset: {alphas, lines, plane_axis, plane, rough_1d, rough_2d, n_params}}."""
+    from mjx_jump.env import make_env
+
+    if size not in SIZES:
+        raise ValueError(f"size = {size!r}: allowed {sorted(SIZES)}")
+    s = SIZES[size]
+    alphas = np.linspace(*s["alphas"])
+    b = np.linspace(alphas[0], alphas[-1], s["plane"])
+    out = {}
+    for preset in presets:
+        env = make_env(preset, **{**s["env"], **(env_overrides or {})})
+        n_params = policy.param_count(env.observation_size, env.action_size)
+        theta0 = policy.init_params(jax.random.PRNGKey(init_seed), env.observation_size, env.action_size)
+        norm = policy.init_normalizer(env.observation_size)
+        dirs = random_directions(jax.random.PRNGKey(direction_seed), n_params, s["lines"] + 2)
+        lines, grid = survey(env, theta0, norm, dirs[:s["lines"]], alphas, dirs[-2], dirs[-1], b, s["episodes"], seed)
+        out[preset] = {"alphas": alphas, "lines": lines, "plane_axis": b, "plane": grid, "n_params": n_params,
+                       "rough_1d": [roughness_1d(line_, alphas) for line_ in lines],
+                       "rough_2d": roughness_2d(grid, b, b)}
+    return out
+
+
+def save_study(path: str, results: dict, meta: dict) -> None:
+    """Write `study`'s arrays to path (.npz) with `meta` (size, device, command, revision...) as JSON inside."""
+    import json
+    arrays = {f"{p}/{k}": np.asarray(r[k]) for p, r in results.items() for k in ("alphas", "lines", "plane_axis",
+                                                                                  "plane")}
+    arrays["meta"] = np.asarray(json.dumps({**meta, "presets": list(results)}))
+    np.savez_compressed(path, **arrays)
+
+
+def load_study(path: str) -> tuple[dict, dict]:
+    """(results, meta) as `study` returned and `save_study` wrote them; the roughness is recomputed from the arrays."""
+    import json
+    with np.load(path) as z:
+        meta = json.loads(str(z["meta"]))
+        results = {}
+        for p in meta["presets"]:
+            r = {k: z[f"{p}/{k}"] for k in ("alphas", "lines", "plane_axis", "plane")}
+            r["rough_1d"] = [roughness_1d(line_, r["alphas"]) for line_ in r["lines"]]
+            r["rough_2d"] = roughness_2d(r["plane"], r["plane_axis"], r["plane_axis"])
+            results[p] = r
+    return results, meta
