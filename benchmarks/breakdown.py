@@ -20,7 +20,8 @@ import jax
 import jax.numpy as jnp
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-from mjx_jump import estimator, physics, qp, robot, wbc  # noqa: E402
+from mjx_jump import estimator, physics, qp, robot, train, wbc  # noqa: E402
+from mjx_jump.config import ConfigError, replace, stack_preset  # noqa: E402
 from mjx_jump.env import make_env  # noqa: E402
 from mjx_jump.rollout import SineCommand  # noqa: E402
 
@@ -39,10 +40,17 @@ def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--envs", type=int, default=64)
     p.add_argument("--repeats", type=int, default=20)
+    p.add_argument("--set", dest="overrides", nargs="+", action="extend", default=[], metavar="KEY=VALUE",
+                   help="stack config overrides, e.g. wbc.qp_impl=admm wbc.qp_warm_start=True")
     p.add_argument("--out", default=None)
     a = p.parse_args(argv)
+    try:
+        stack_cfg = replace(stack_preset("default"), **train.parse_field_sets(a.overrides, stack_preset("default"),
+                                                                            "stack")).validate()
+    except ConfigError as e:
+        p.error(str(e))
     n = a.envs
-    env = make_env("controller_only")
+    env = make_env("controller_only", stack=stack_cfg)
     stack = env.stack
     mx = stack.mjx_model
     cfg = stack.cfg
@@ -77,7 +85,7 @@ def main(argv=None):
             return wbc._plan(cfg.wbc, v, cmd, z43, z43, ones)
 
     def solve(pr):
-        return qp.solve(*pr, iters=cfg.wbc.qp_iterations).x
+        return qp.solve(*pr, iters=cfg.wbc.qp_iterations, impl=cfg.wbc.qp_impl).x  # cold start
 
     def advance(sd, o):
         tau = robot.motor_torque(cfg.motor, sd.view.q, sd.view.qd, o.q_des, o.qd_des, o.tau_ff)
@@ -105,7 +113,8 @@ def main(argv=None):
     if a.out:
         with open(a.out, "w") as f:
             json.dump({"device": dev.device_kind, "envs": n, "date": time.strftime("%Y-%m-%d"),
-                       "qp_iterations": cfg.wbc.qp_iterations, "rows": rows}, f, indent=1)
+                       "qp_iterations": cfg.wbc.qp_iterations, "qp_impl": cfg.wbc.qp_impl,
+                       "overrides": a.overrides, "rows": rows}, f, indent=1)
 
 
 if __name__ == "__main__":

@@ -95,7 +95,7 @@ def main(argv=None) -> dict:
     write_json(a.out + ".json", out)
     plt = None if a.no_plot else pyplot()
     if plt is not None:
-        fig, ax = plt.subplots(figsize=(6.4, 4.0))
+        fig, ax = plt.subplots(figsize=(6.4, 4.8))
         for m, c in curves.items():
             ax.plot(c["episodes"], c["mean"], label=f"{LABELS[m]} ({c['seeds']} seeds)")
             ax.fill_between(c["episodes"], c["mean"] - c["std"], c["mean"] + c["std"], alpha=0.25)
@@ -104,7 +104,8 @@ def main(argv=None) -> dict:
         ax.set_xlabel("training episodes")
         ax.set_ylabel(f"episode return ({a.column})")
         ax.legend(fontsize=8)
-        save_figure(fig, a.out + ".png", command, a.label or "learning curves")
+        save_figure(fig, a.out + ".png", command, a.label or "learning curves",
+                    title="Learning curves (paper Fig. learning_curves)", bottom=0.1)
     print(f"[fig_learning_curves] wrote {a.out}.json in {time.time() - t0:.1f} s"
           + (f"; data efficiency {out['data_efficiency']}" if "data_efficiency" in out else ""))
     return out
