@@ -5,7 +5,8 @@ Usage:  python benchmarks/breakdown.py --envs 4096 --out benchmarks/results/brea
 Stages: physics sense (position/velocity forward pass), Kalman filter update, WBC planning (IK, task
 accelerations, dynamics, QP assembly), QP solve, motors + physics advance (actuation, contact solve,
 integration), and for reference the whole stack step and the whole jumping-env step. Times are the median of
-`--repeats` calls (each blocked on), in ms per call for the whole batch, and the share of the stack step.
+`--repeats` calls (each blocked on), in ms per call for the whole batch, and the share of the stack step; beside
+them, the kernels each stage launches when compiled alone (benchmarks/kernel_count.py's count of its HLO).
 """
 from __future__ import annotations
 
@@ -19,7 +20,8 @@ import time
 import jax
 import jax.numpy as jnp
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+sys.path[:0] = [os.path.dirname(os.path.dirname(os.path.abspath(__file__))), os.path.dirname(os.path.abspath(__file__))]
+import kernel_count  # noqa: E402
 from mjx_jump import estimator, physics, qp, robot, train, wbc  # noqa: E402
 from mjx_jump.config import ConfigError, replace, stack_preset  # noqa: E402
 from mjx_jump.env import make_env  # noqa: E402
@@ -27,7 +29,7 @@ from mjx_jump.rollout import SineCommand  # noqa: E402
 
 
 def bench(fn, *args, repeats=20):
-    jax.block_until_ready(fn(*args))  # compile
+    jax.block_until_ready(fn(*args))  # warm-up
     times = []
     for _ in range(repeats):
         t0 = time.perf_counter()
@@ -102,14 +104,19 @@ def main(argv=None):
     }
     dev = jax.devices()[0]
     print(f"device: {dev.device_kind}, envs {n}")
-    res = {}
+    res, ops = {}, {}
     for name, (fn, args) in stages.items():
-        res[name] = bench(jax.jit(jax.vmap(fn)), *args, repeats=a.repeats)
+        compiled = jax.jit(jax.vmap(fn)).lower(*args).compile()
+        ops[name] = kernel_count.count_hlo(compiled.as_text())  # kernels launched by this stage alone
+        res[name] = bench(compiled, *args, repeats=a.repeats)
     total = res["stack_step"]
     rows = []
     for name, ms in res.items():
-        rows.append({"stage": name, "ms": ms, "share_of_stack_step": ms / total, "steps_per_s": n / (ms / 1e3)})
-        print(f"{name:>24} {ms:9.3f} ms  {ms / total * 100:6.1f} %  {n / (ms / 1e3):14,.0f} env-steps/s")
+        k = ops[name]
+        rows.append({"stage": name, "ms": ms, "share_of_stack_step": ms / total, "steps_per_s": n / (ms / 1e3),
+                     "launches": k["launches"], "while_trips": k["while_trips"]})
+        print(f"{name:>24} {ms:9.3f} ms  {ms / total * 100:6.1f} %  {n / (ms / 1e3):14,.0f} env-steps/s  "
+              f"{k['launches']:7.0f} launches  {k['while_trips']:4.0f} while trips")
     if a.out:
         with open(a.out, "w") as f:
             json.dump({"device": dev.device_kind, "envs": n, "date": time.strftime("%Y-%m-%d"),

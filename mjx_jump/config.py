@@ -116,12 +116,15 @@ class WBCConfig:
     f_min: float = 1.0  # minimal normal force of a stance foot, N
     f_max: float = 250.0  # maximal normal force of a stance foot, N
     qp_iterations: int = 20
-    # QP implementation (mjx_jump.qp.solve impl): "auto" = the library-call solver on CPU, the fused one on GPU;
-    # "admm" = mjx_jump.qp_admm (OSQP-style ADMM, one factorisation, qp_iterations cheap iterations).
-    qp_impl: str = "auto"
+    # QP implementation (mjx_jump.qp.solve impl). "admm" (default since 2026-12-14) = mjx_jump.qp_admm (OSQP-style
+    # ADMM, one factorisation, qp_iterations cheap iterations): 2.4x the stack's GPU throughput of the interior
+    # point, the same Table 1 (BENCHMARKS.md), but only approximate on impact QPs. The interior point (accurate to
+    # OSQP's tolerance on every WBC QP; stack preset "interior_point_qp"): "auto" = the library-call solver on CPU,
+    # the fused one on GPU; or "library" / "fused" explicitly.
+    qp_impl: str = "admm"
     # Warm-start each 500 Hz QP from the previous control step's solution (x, y), kept in StackState.qp_x/qp_y
     # (cold start at reset); meant for qp_impl="admm" (the interior-point impls gain little from it).
-    qp_warm_start: bool = False
+    qp_warm_start: bool = True
     damping: float = 1e-6  # damped least squares for leg Jacobian inverses, m^2
 
     def validate(self) -> "WBCConfig":
@@ -261,6 +264,15 @@ STACK_PRESETS: dict[str, StackConfig] = {
     "default": StackConfig(),
     # More solver iterations (pyramidal cones as the scene; sim2sim.py adds elliptic cones): a reference physics.
     "accurate_physics": StackConfig(sim=SimConfig(solver_iterations=4, ls_iterations=8)),
+    # The interior-point QP (the default until 2026-12-14; the committed residual policy was trained with it).
+    "interior_point_qp": StackConfig(wbc=WBCConfig(qp_impl="auto", qp_warm_start=False)),
+}
+
+# Fields whose default changed after configs were stored without them (train.py's config.json, checkpoints): a
+# stored config that lacks the field was written when the field did not exist, i.e. with this value.
+STORED_DEFAULTS: dict[str, object] = {
+    "stack.wbc.qp_impl": "auto",  # before qp_impl existed the WBC used the interior-point QP
+    "stack.wbc.qp_warm_start": False,
 }
 
 

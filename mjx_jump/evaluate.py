@@ -501,7 +501,9 @@ def robustness_table(columns: Sequence[tuple], conditions: Mapping[str, Randomiz
 
 def env_config_from_json(d: Mapping, base: EnvConfig | None = None) -> EnvConfig:
     """The EnvConfig stored by train.py (config.json / checkpoint config 'env'): lists -> tuples, repo-relative
-    asset paths -> absolute. Fields missing from `d` keep `base`'s value (checkpoints of older versions)."""
+    asset paths -> absolute. Fields missing from `d` keep `base`'s value (checkpoints of older versions), except
+    those in config.STORED_DEFAULTS, whose default changed since: they get the value they had before."""
+    from mjx_jump.config import STORED_DEFAULTS
     from mjx_jump.train import PROJECT_DIR, _coerce
 
     def build(obj, data, path):
@@ -513,6 +515,8 @@ def env_config_from_json(d: Mapping, base: EnvConfig | None = None) -> EnvConfig
         kw = {}
         for f in dataclasses.fields(obj):
             if f.name not in data:
+                if f"{path}{f.name}" in STORED_DEFAULTS:  # the field's value before it was stored
+                    kw[f.name] = STORED_DEFAULTS[f"{path}{f.name}"]
                 continue
             cur, val = getattr(obj, f.name), data[f.name]
             if dataclasses.is_dataclass(cur):

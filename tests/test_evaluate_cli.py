@@ -13,9 +13,11 @@ import numpy as np
 import pytest
 
 from mjx_jump import ars, checkpoint, evaluate, policy
-from mjx_jump.config import ConfigError, env_preset
+from mjx_jump.config import ConfigError, EnvConfig, env_preset
 from mjx_jump.env import JumpEnv
 from mjx_jump.train import _jsonable
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 # 3 trials in chunks of 2: the second chunk is padded.
 TINY = ["--tasks", "in_place", "--trials", "3", "--jumps-per-trial", "1", "--batch", "2", "--quiet"]
@@ -118,6 +120,19 @@ def test_env_config_round_trips_through_json():
     assert back == cfg
     with pytest.raises(ConfigError, match="unknown fields"):
         evaluate.env_config_from_json({"gait": {"stance": 0.5, "bogus": 1}})
+
+
+def test_stored_configs_without_a_field_get_its_old_default():
+    # the QP default became ADMM + warm start; configs stored before the fields existed ran the interior point
+    assert EnvConfig().stack.wbc.qp_impl == "admm" and EnvConfig().stack.wbc.qp_warm_start is True
+    old = evaluate.env_config_from_json({"stack": {"wbc": {"qp_iterations": 20}}})
+    assert (old.stack.wbc.qp_impl, old.stack.wbc.qp_warm_start) == ("auto", False)
+    with open(os.path.join(ROOT, "experiments", "results", "residual", "config.json")) as f:
+        committed = evaluate.env_config_from_json(json.load(f)["env"])  # trained before qp_warm_start existed
+    assert (committed.stack.wbc.qp_impl, committed.stack.wbc.qp_warm_start) == ("auto", False)
+    # a stored value always wins, and a config stored now round-trips with the new default
+    new = evaluate.env_config_from_json(json.loads(json.dumps(_jsonable(EnvConfig()))))
+    assert (new.stack.wbc.qp_impl, new.stack.wbc.qp_warm_start) == ("admm", True)
 
 
 def test_task_stats_definitions():

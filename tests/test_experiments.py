@@ -211,3 +211,31 @@ def test_landscape_survey_equals_line_and_plane(monkeypatch):
         np.testing.assert_allclose(lines[i], landscape.line(None, theta0, None, dirs[i], alphas, 2), rtol=1e-6)
     np.testing.assert_allclose(grid, landscape.plane(None, theta0, None, dirs[2], dirs[3], betas, betas, 2),
                                rtol=1e-6)
+
+
+def test_landscape_study_saves_and_loads(monkeypatch, tmp_path):
+    """study() runs the notebook's sizes through survey(); save_study/load_study round-trip its arrays and metadata
+    and recompute the same roughness (toy returns, no compile)."""
+    from mjx_jump import landscape
+
+    def fake_returns_fn(env, hidden):
+        def evaluate(flat, norm, keys):
+            return jnp.sin(jnp.sum(flat, axis=1) * 3.0) + 0.1 * jnp.cos(flat[:, 0] * 50.0), None
+        return evaluate
+
+    monkeypatch.setattr(landscape, "_returns_fn", fake_returns_fn)
+    with pytest.raises(ValueError, match="allowed"):
+        landscape.study(["residual"], "huge")
+    res = landscape.study(["residual", "e2e"], "tiny")
+    s = landscape.SIZES["tiny"]
+    assert res["residual"]["lines"].shape == (s["lines"], s["alphas"][2])
+    assert res["e2e"]["plane"].shape == (s["plane"], s["plane"])
+    assert res["residual"]["n_params"] != res["e2e"]["n_params"]  # e2e acts on 12 joints, residual on 6
+    path = str(tmp_path / "study.npz")
+    landscape.save_study(path, res, {"size": "tiny", "device": "toy"})
+    back, meta = landscape.load_study(path)
+    assert meta == {"size": "tiny", "device": "toy", "presets": ["residual", "e2e"]}
+    for p in res:
+        for k in ("alphas", "lines", "plane_axis", "plane"):
+            np.testing.assert_array_equal(back[p][k], np.asarray(res[p][k]))
+        assert back[p]["rough_1d"] == res[p]["rough_1d"] and back[p]["rough_2d"] == res[p]["rough_2d"]
