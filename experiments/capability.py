@@ -24,7 +24,7 @@ import time
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 from experiments import trajectories as T  # noqa: E402
 from mjx_jump import evaluate  # noqa: E402
-from mjx_jump.config import env_preset  # noqa: E402
+from mjx_jump.config import env_preset, replace  # noqa: E402
 from mjx_jump.env import JumpEnv  # noqa: E402
 
 SCRIPT = "capability.py"
@@ -48,6 +48,9 @@ def main(argv=None) -> dict:
                    help="flight durations (s) for the height sweep (empty: skip it)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--batch", type=int, default=1024)
+    p.add_argument("--set", nargs="*", default=[], metavar="FIELD=VALUE",
+                   help="EnvConfig overrides on top of the run's (or controller_only's) env, e.g. "
+                        "yaw_rate_feedthrough=True accel.per_axis_fallback=True")
     p.add_argument("--out", default=DEFAULT_OUT)
     a = p.parse_args(argv)
     if a.trials < 1 or a.jumps_per_trial < 1 or not 0 < a.threshold <= 1:
@@ -61,6 +64,9 @@ def main(argv=None) -> dict:
     else:
         base, params, norm, hidden = env_preset("controller_only"), None, None, 256
         label = "controller only"
+    if a.set:
+        base = replace(base, **T.parse_sets(a.set, base)).validate()
+        label += " [" + ", ".join(a.set) + "]"
     env = JumpEnv(evaluate.trial_env_config(base, a.jumps_per_trial))
     tasks = {f"fwd_{d:g}": (d, 0.0, 0.0) for d in a.distances}
     tasks.update({f"turn_{y:g}": (0.0, 0.0, y) for y in a.turns})

@@ -8,17 +8,21 @@ Variants (default): the controller as configured; the per-axis fallback (the acc
 may use the whole stance instead of the last ~0.1 s, as for the forward push, forward_limit.py); no yaw damping in
 the whole-body controller (kd_base_ang z = 0: the paper's interface sets the desired angular velocity to 0, so the
 WBC's derivative term brakes the commanded turn with kd * yaw rate); both; both with a doubled yaw-acceleration
-clip; both with the controller's friction pyramid at 0.7 (the simulated floor is 0.8, the default 0.5).
+clip; both with the controller's friction pyramid at 0.7 (the simulated floor is 0.8, the default 0.5); the
+current yaw rate as the desired one (env.desired_yaw_rate="current": no yaw damping in the WBC's PD nor in the
+stance legs' joint velocity targets, which the IK computes from the body command's angular velocity); the
+acceleration controller's lift-off yaw rate as the desired one ("liftoff": damping toward the commanded turn);
+each of the last two also with the per-axis fallback.
 
 Per variant and commanded yaw per jump: the yaw change of every jump (heading at touch-down minus heading at the
 jump's start, the env's yaw_change), the world-z angular velocity at each scheduled lift-off (the last stance
 step), and the mean in flight. Holding the lift-off rate for the whole scheduled swing would turn dyaw if it were
 the lift-off velocity the acceleration controller asks for: the remaining yaw / swing.
 
-Then a trace (default configuration, no initial noise, --trace-yaw, the stance that launches the second jump):
-every 25 steps the commanded yaw acceleration (acceleration controller), the WBC's commanded and planned yaw
-acceleration (feed-forward + PD, and what the QP realised), the yaw rate, and whether the preparation-pose
-fallback (which zeroes the yaw push) is on.
+Then a trace per --trace-variants (default: the default configuration and "both"; no initial noise, --trace-yaw,
+the stance that launches the second jump): every 25 steps the WBC's commanded yaw acceleration (the acceleration
+controller's, zero in its preparation-pose fallback, plus the WBC's PD), the yaw acceleration its QP planned, the
+measured one (mean over the preceding 25 steps) and the yaw rate.
 """
 from __future__ import annotations
 
@@ -41,16 +45,20 @@ SCRIPT = "turn_limit.py"
 _BOTH = "accel.per_axis_fallback=True,stack.wbc.kd_base_ang=(20.0,20.0,0.0)"
 VARIANTS = ["default:", "per_axis:accel.per_axis_fallback=True", "no_yaw_damping:stack.wbc.kd_base_ang=(20.0,20.0,0.0)",
             f"both:{_BOTH}", f"both_double_yaw_acc:{_BOTH},accel.max_yaw_acc=120.0",
-            f"both_friction_0.7:{_BOTH},stack.wbc.friction_coef=0.7"]
+            f"both_friction_0.7:{_BOTH},stack.wbc.friction_coef=0.7",
+            "rate_current:desired_yaw_rate=current",
+            "rate_current_per_axis:desired_yaw_rate=current,accel.per_axis_fallback=True",
+            "rate_liftoff:desired_yaw_rate=liftoff",
+            "rate_liftoff_per_axis:desired_yaw_rate=liftoff,accel.per_axis_fallback=True"]
 
 
-def turn_trace(dyaw: float, every: int = 25) -> list[dict]:
-    """The stance launching the second of two `dyaw` in-place jump-turns, controller alone, default config."""
+def turn_trace(dyaw: float, overrides: dict, every: int = 25) -> list[dict]:
+    """The stance launching the second of two `dyaw` in-place jump-turns, controller alone, with `overrides`."""
     import jax
     import jax.numpy as jnp
 
     env = JumpEnv(env_preset("controller_only", tasks=((0.0, 0.0, dyaw),) * 2, init_joint_noise=0.0,
-                             init_yaw_range=0.0))
+                             init_yaw_range=0.0, **overrides))
 
     def episode(key):
         def body(s, _):
@@ -58,20 +66,22 @@ def turn_trace(dyaw: float, every: int = 25) -> list[dict]:
             w = p.stack.wbc
             s2 = env.finish(p, env.advance(p))
             return s2, {"yaw_acc_wbc_cmd": w.base_acc_cmd[5], "yaw_acc_planned": w.base_acc[5],
-                        "yaw_rate": s2.stack.data.qvel[5], "used_prep": p.info["used_prep"][p.jump],
-                        "qp_status": w.qp.status}
+                        "yaw_rate": s2.stack.data.qvel[5], "qp_status": w.qp.status}
         return jax.lax.scan(body, env.reset(key), None, length=env.episode_steps)[1]
 
     tr = jax.device_get(jax.jit(episode)(jax.random.PRNGKey(0)))
     ns, nc = int(round(env.cfg.gait.stance / env.dt)), int(round((env.cfg.gait.stance + env.cfg.gait.swing) / env.dt))
+    rate = np.asarray(tr["yaw_rate"], np.float64)
     rows = []
     for k in list(range(nc, nc + ns, every)) + [nc + ns - 1]:
+        k0 = max(k - every, 0)  # measured yaw acceleration: the mean over the preceding window
         rows.append({"step": k, "time_left_s": round((nc + ns - k) * env.dt, 3),
-                     **{key: round(float(np.asarray(v[k])), 3) for key, v in tr.items()}})
+                     **{key: round(float(np.asarray(v[k])), 3) for key, v in tr.items()},
+                     "yaw_acc_measured": round(float((rate[k] - rate[k0]) / ((k - k0) * env.dt)), 3)})
         r = rows[-1]
         print(f"[turn_limit] trace, {r['time_left_s']:.3f} s left: WBC yaw acc cmd {r['yaw_acc_wbc_cmd']:7.2f}, "
-              f"planned {r['yaw_acc_planned']:7.2f} rad/s^2, yaw rate {r['yaw_rate']:5.2f} rad/s, "
-              f"fallback {bool(r['used_prep'])}", flush=True)
+              f"planned {r['yaw_acc_planned']:7.2f}, measured {r['yaw_acc_measured']:7.2f} rad/s^2, yaw rate "
+              f"{r['yaw_rate']:5.2f} rad/s", flush=True)
     return rows
 
 
@@ -83,11 +93,16 @@ def main(argv=None) -> dict:
     p.add_argument("--variant", nargs="+", default=VARIANTS, metavar="NAME:FIELD=VALUE,...")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--trace-yaw", type=float, default=math.pi / 2, help="yaw per jump of the trace (0: no trace)")
+    p.add_argument("--trace-variants", nargs="+", default=["default", "both", "rate_liftoff_per_axis"], metavar="NAME",
+                   help="variants (by name) to trace")
     p.add_argument("--out", default=os.path.join(T.RESULTS_DIR, "turn_limit.json"))
     a = p.parse_args(argv)
     t0 = time.perf_counter()
     base = env_preset("controller_only", tasks=((0.0, 0.0, 1.0),) * a.jumps)
     variants = [parse_variant(v, base) for v in a.variant]
+    unknown = sorted(set(a.trace_variants) - {n for n, _ in variants})
+    if unknown:
+        raise SystemExit(f"--trace-variants {unknown}: not among the variants {[n for n, _ in variants]}")
     n = len(a.yaws) * a.trials
     keys = np.tile(np.asarray(T.trial_keys(a.seed, a.trials)), (len(a.yaws), 1))
     tasks = np.zeros((n, a.jumps, 3), np.float32)
@@ -117,11 +132,14 @@ def main(argv=None) -> dict:
             print(f"[turn_limit] {name} dyaw={math.degrees(dyaw):.0f} deg: yaw per jump {ych:.1f} deg, lift-off "
                   f"rate {np.round(r['liftoff_yaw_rate_rad_s'], 2).tolist()} rad/s, flight mean "
                   f"{r['flight_yaw_rate_mean_rad_s'] or float('nan'):.2f}", flush=True)
-    trace = turn_trace(a.trace_yaw) if a.trace_yaw > 0 else []
+    trace = {}
+    for name in a.trace_variants if a.trace_yaw > 0 else []:
+        print(f"[turn_limit] trace of {name}", flush=True)
+        trace[name] = turn_trace(a.trace_yaw, dict(variants)[name])
     out = {"command": T.command_line(SCRIPT, argv), "device": T.device_label(), "date": time.strftime("%Y-%m-%d"),
            "git_revision": _git_revision(), "wall_s_including_compile": round(time.perf_counter() - t0, 1),
            "what": __doc__.split("\n\n")[0], "gait": {"stance_s": base.gait.stance, "swing_s": base.gait.swing},
-           "rows": rows, "trace": {"dyaw_rad": a.trace_yaw, "rows": trace}}
+           "rows": rows, "trace": {"dyaw_rad": a.trace_yaw, "variants": trace}}
     T.write_json(a.out, out)
     print(f"[turn_limit] wrote {a.out}", flush=True)
     return out

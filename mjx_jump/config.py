@@ -376,6 +376,12 @@ class EnvConfig:
     tasks: tuple[tuple[float, float, float], ...] = ((0.0, 0.0, 0.0), (1.0, 0.0, 0.0), (-0.5, 0.0, 0.0),
                                                      (0.0, 0.2, 0.0), (0.0, -0.2, 0.0))
     use_controller: bool = True  # False: the action is the whole 6-D stance command (policy-only ablation)
+    # Stance body command's desired yaw rate (roll/pitch rates stay 0). "zero", the paper's interface: the WBC's
+    # task-space PD (kd_base_ang) and the stance legs' joint velocity targets (IK of the body velocity) both damp a
+    # commanded turn. "current": the current yaw rate, as the desired linear velocity is the current one (no yaw
+    # damping at all). "liftoff": the acceleration controller's lift-off yaw rate (damping toward the turn it
+    # asks for; in non-turning jumps that is ~0, as in the paper). Measured in experiments/turn_limit.py.
+    desired_yaw_rate: str = "zero"
     # "stance": the action drives the stance controller (residual / policy-only). "e2e": end-to-end baseline,
     # the action is 12 joint position targets (stand pose + e2e_scale * action) at e2e_rate_hz through the
     # motors' PD loop (feed-forward torque 0), no acceleration/swing/whole-body controller.
@@ -412,6 +418,9 @@ class EnvConfig:
             _check_len(n, f"tasks[{i}]", t, 3)
             _check(n, f"tasks[{i}][0:2]", tuple(t[:2]), -2.0, 2.0)
             _check(n, f"tasks[{i}][2]", t[2], -3.2, 3.2)
+        if self.desired_yaw_rate not in ("zero", "current", "liftoff"):
+            raise ConfigError(f"{n}.desired_yaw_rate = {self.desired_yaw_rate!r}: allowed values are 'zero', "
+                              f"'current', 'liftoff'")
         if self.control not in ("stance", "e2e"):
             raise ConfigError(f"{n}.control = {self.control!r}: allowed values are 'stance', 'e2e'")
         _check(n, "e2e_rate_hz", self.e2e_rate_hz, 1.0, 1.0 / self.stack.sim.timestep)
@@ -447,6 +456,10 @@ ENV_PRESETS: dict[str, EnvConfig] = {
     "policy_only": EnvConfig(use_controller=False),
     # Baseline: end-to-end policy, 12 joint position targets at 50 Hz (same observation and reward).
     "e2e": EnvConfig(control="e2e", use_controller=False),
+    # Ours beyond the paper: controller + residual with the WBC's desired yaw rate = the acceleration controller's
+    # lift-off yaw rate instead of 0 (controller alone: 74 deg per jump at a 90 deg command instead of 34 deg, same
+    # forward jumps; experiments/turn_limit.py, capability_controller_only_plus.json).
+    "residual_plus": EnvConfig(desired_yaw_rate="liftoff"),
 }
 
 

@@ -42,6 +42,18 @@ def _yaw_of(quat):
     return rot_to_rpy(quat_to_rot(quat))[2]
 
 
+def stance_command(desired_yaw_rate: str, base_pos, base_vel, rpy, act6, yaw_rate, liftoff_yaw_rate,
+                   in_stance) -> BodyCommand:
+    """The WBC's body command from the 6-D stance action [ax, ay, az, yaw_acc, roll, pitch] (paper, Interface
+    with Stance Controller): 4 accelerations and roll/pitch from the action; pose and linear velocity = current;
+    roll/pitch accelerations 0; angular velocity 0 (the paper), except the yaw rate with desired_yaw_rate
+    "current" (the current yaw rate) or "liftoff" (the acceleration controller's lift-off yaw rate) in stance."""
+    w_z = {"zero": 0.0, "current": yaw_rate, "liftoff": liftoff_yaw_rate}[desired_yaw_rate]
+    w_des = jnp.zeros(3).at[2].set(jnp.where(in_stance, w_z, 0.0))
+    return BodyCommand(pos=base_pos, rpy=jnp.array([act6[4], act6[5], rpy[2]]), lin_vel=base_vel, ang_vel=w_des,
+                       lin_acc=act6[0:3], ang_acc=jnp.array([0.0, 0.0, act6[3]]))
+
+
 def _jump_target(pos, yaw, task):
     """(jump start, landing target) as (x, y, yaw) for a task (dx, dy, dyaw) given in the heading frame."""
     start = jnp.concatenate([pos[:2], yaw[None]])
@@ -211,10 +223,8 @@ class JumpEnv:
             act6 = ctrl.action + a if cfg.use_controller else a
             info["used_prep"] = info["used_prep"].at[jump].max(ctrl.use_prep.astype(jnp.float32))
 
-            # Interface with the WBC (paper): 4 accelerations and roll/pitch from the action; pose and linear
-            # velocity = current, angular velocity 0, roll/pitch accelerations 0.
-            cmd = BodyCommand(pos=v.base_pos, rpy=jnp.array([act6[4], act6[5], rpy[2]]), lin_vel=v.base_vel,
-                              ang_vel=jnp.zeros(3), lin_acc=act6[0:3], ang_acc=jnp.array([0.0, 0.0, act6[3]]))
+            cmd = stance_command(cfg.desired_yaw_rate, v.base_pos, v.base_vel, rpy, act6, yaw_rate,
+                                 ctrl.v_liftoff[3], ph.stance | early)
 
             # Swing: Raibert landing points, min-jerk flight trajectory (swing frame -> trunk frame; the swing frame
             # is the yaw frame unless attitude_compensation < 1, see swing.swing_frame).

@@ -91,6 +91,27 @@ def test_per_axis_fallback_keeps_the_horizontal_push():
         dataclasses.replace(base, per_axis_fallback=1).validate()
 
 
+def test_stance_command_desired_yaw_rate():
+    """env.desired_yaw_rate: the paper's zero angular velocity, the current yaw rate, or the acceleration
+    controller's lift-off yaw rate, in stance only; the rest of the body command is the paper's interface."""
+    import dataclasses
+    from mjx_jump.config import EnvConfig
+    from mjx_jump.env import stance_command
+    act6 = jnp.array([1.0, 2.0, 3.0, 4.0, 0.1, -0.2])
+    args = (jnp.array([0.1, 0.2, 0.3]), jnp.array([0.5, 0.0, 1.0]), jnp.array([0.0, 0.0, 0.7]), act6, 1.5, 3.0)
+    for mode, wz in (("zero", 0.0), ("current", 1.5), ("liftoff", 3.0)):
+        c = stance_command(mode, *args, jnp.array(True))
+        np.testing.assert_allclose(c.ang_vel, [0.0, 0.0, wz])
+        np.testing.assert_allclose(c.rpy, [0.1, -0.2, 0.7])
+        np.testing.assert_allclose(c.lin_acc, [1.0, 2.0, 3.0])
+        np.testing.assert_allclose(c.ang_acc, [0.0, 0.0, 4.0])
+        np.testing.assert_allclose(c.lin_vel, [0.5, 0.0, 1.0])
+        np.testing.assert_allclose(stance_command(mode, *args, jnp.array(False)).ang_vel, 0.0)
+    assert EnvConfig().desired_yaw_rate == "zero"  # the paper's interface by default
+    with pytest.raises(ConfigError, match="desired_yaw_rate"):
+        dataclasses.replace(EnvConfig(), desired_yaw_rate="spin").validate()
+
+
 def test_swing_trajectory_endpoints_and_smoothness():
     cfg = SwingConfig()
     lo = kinematics.feet_under_hips(0.3)
