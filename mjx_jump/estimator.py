@@ -8,7 +8,7 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from mjx_jump import kinematics
+from mjx_jump import kinematics, linalg
 from mjx_jump.config import EstimatorConfig
 from mjx_jump.robot import FOOT_RADIUS, GRAVITY, quat_to_rot
 
@@ -142,7 +142,8 @@ def update(state: EstimatorState, cfg: EstimatorConfig, dt: float, base_quat, gy
     # Correct (Joseph form), the three axes batched.
     CP = C @ P  # (3, 12, 6)
     S = CP @ jnp.swapaxes(C, 1, 2) + jax.vmap(jnp.diag)(Rn)
-    K = jnp.swapaxes(jnp.linalg.solve(S, CP), 1, 2)  # (3, 6, 12) = P C^T S^-1
+    # P C^T S^-1 by an unrolled Cholesky inverse of S (SPD: R > 0), no pivot loops (mjx_jump.linalg)
+    K = jnp.swapaxes(jax.vmap(linalg.spd_inverse)(S) @ CP, 1, 2)  # (3, 6, 12)
     xa = xa + jnp.einsum("aij,aj->ai", K, y - jnp.einsum("aij,aj->ai", C, xa))
     IKC = jnp.eye(NA) - K @ C
     P = IKC @ P @ jnp.swapaxes(IKC, 1, 2) + (K * Rn[:, None, :]) @ jnp.swapaxes(K, 1, 2)

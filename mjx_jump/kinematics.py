@@ -6,6 +6,7 @@ import math
 import jax
 import jax.numpy as jnp
 
+from mjx_jump import linalg
 from mjx_jump.robot import (CALF_LENGTH, FOOT_RADIUS, HIP_OFFSETS, JOINT_LOWER, JOINT_UPPER, THIGH_LENGTH,
                             THIGH_OFFSET_Y)
 
@@ -107,4 +108,5 @@ def solve_legs(jac, rhs, damping: float = 1e-6):
     """Damped least-squares solve J x = rhs per leg: (4,3,3), (4,3) -> (4,3); finite at singularities."""
     jt = jnp.swapaxes(jac, -1, -2)
     a = jt @ jac + damping * jnp.eye(3)
-    return jnp.linalg.solve(a, jnp.einsum("lji,lj->li", jac, rhs)[..., None])[..., 0]
+    # J^T J + damping I is SPD: unrolled Cholesky per leg (mjx_jump.linalg), no pivot loops
+    return jnp.einsum("lij,lj->li", jax.vmap(linalg.spd_inverse)(a), jnp.einsum("lji,lj->li", jac, rhs))

@@ -6,7 +6,7 @@ import jax
 import jax.numpy as jnp
 
 from mjx_jump.qp import MAX_ITER, NONFINITE_INPUT, PRIMAL_INFEASIBLE, SOLVED, QPSolution, standardize
-from mjx_jump.qp_fused import _tri_inv
+from mjx_jump.linalg import cholesky as _chol, tri_inv as _tri_inv
 
 _SIGMA = 1e-6        # proximal weight on x (OSQP default)
 _ALPHA = 1.6         # over-relaxation (OSQP default)
@@ -45,22 +45,6 @@ def _ruiz(P, A, iters):
         cn = jnp.maximum(jnp.max(jnp.abs(Ps), 0), jnp.max(jnp.abs(As), 0))
         D, E = D / jnp.sqrt(fix(cn)), E / jnp.sqrt(fix(jnp.max(jnp.abs(As), 1)))
     return D, E
-
-
-def _chol(K):
-    """Lower Cholesky factor of a symmetric positive definite K, unrolled column by column (elementwise steps, no
-    library calls).  A pivot that round-off made tiny or negative is replaced by a huge one (that direction
-    frozen) instead of giving NaN."""
-    n = K.shape[0]
-    row = jnp.arange(n)
-    cols = []
-    for j in range(n):
-        v = K[:, j]
-        for k in range(j):
-            v = v - cols[k] * cols[k][j]
-        ljj = jnp.sqrt(jnp.where(v[j] > 1e-12 * jnp.abs(K[j, j]), v[j], 1e30))
-        cols.append(jnp.where(row > j, v / ljj, jnp.where(row == j, ljj, 0.0)))
-    return jnp.stack(cols, 1)
 
 
 def _spd_inverse(K):

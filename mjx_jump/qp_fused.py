@@ -6,6 +6,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
+from mjx_jump.linalg import cholesky as _chol, pairwise_sum as _sum, tri_inv as _tri_inv
 from mjx_jump.qp import standardize
 
 SOLVED, MAX_ITER, PRIMAL_INFEASIBLE, NONFINITE_INPUT = 0, 1, 2, 3
@@ -58,14 +59,6 @@ def _ruiz(P, A, iters=10):
 _MATVEC = "reduce"
 
 
-def _sum(terms):
-    """Pairwise sum of a list of same-shape arrays (elementwise adds, depth log2(len))."""
-    while len(terms) > 1:
-        terms = [terms[i] + terms[i + 1] if i + 1 < len(terms) else terms[i]
-                 for i in range(0, len(terms), 2)]
-    return terms[0]
-
-
 def _mv(A, x):
     """A @ x."""
     if _MATVEC == "reduce":
@@ -90,23 +83,6 @@ def _gram(A, w):
 
 def _dot(a, b):
     return jnp.sum(a * b)
-
-
-def _chol(H, tol):
-    """Cholesky H = L L^T, unrolled over the static size, column by column (elementwise).
-
-    A pivot that cancellation made tiny or negative is replaced by a huge value, which
-    freezes that direction of the step (S. Wright, "Modified Cholesky factorizations in
-    interior-point algorithms", 1999).  Never NaN for finite H.
-    """
-    n = H.shape[0]
-    row = jnp.arange(n)
-    cols = []
-    for j in range(n):
-        v = _sum([H[:, j]] + [-cols[k] * cols[k][j] for k in range(j)])
-        ljj = jnp.sqrt(jnp.where(v[j] > tol * jnp.abs(H[j, j]), v[j], 1e30))
-        cols.append(jnp.where(row > j, v / ljj, jnp.where(row == j, ljj, 0.0)))
-    return jnp.stack(cols, 1)
 
 
 def _chol_solve(L, b):
@@ -142,17 +118,6 @@ def _spd_inv(H, tol):
         c = jnp.where(k_ == k, -1.0, S[:, k])
         S = jnp.where((k_[:, None] == k) | (k_[None, :] == k), 0.0, S) - (c[:, None] * c[None, :]) * dinv
     return -(sc[:, None] * S * sc[None, :])  # sweeping every index gives -H^-1
-
-
-def _tri_inv(L):
-    """L^-1 of a lower-triangular L by forward substitution on the identity: n fused steps."""
-    n = L.shape[0]
-    inv = 1.0 / jnp.diagonal(L)
-    R, X = jnp.eye(n, dtype=L.dtype), []
-    for i in range(n):
-        X.append(R[i] * inv[i])
-        R = R - L[:, i][:, None] * X[i][None, :]
-    return jnp.stack(X)
 
 
 _LINSOLVE = "cinv"

@@ -5,7 +5,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from mjx_jump import kinematics, qp
+from mjx_jump import kinematics, linalg, qp
 from mjx_jump.config import WBCConfig
 from mjx_jump.robot import (GRAVITY, JOINT_LOWER, JOINT_UPPER, SPEED_LIMIT, TORQUE_LIMIT, TOTAL_MASS,
                             quat_to_rot, rot_log, rot_to_rpy, rpy_to_rot, skew)
@@ -193,8 +193,9 @@ def _plan(cfg, view, cmd, foot_pos_des, foot_vel_des, contact):
     h = M @ qdd_cmd + view.bias
     Mbb, Mjb = M[:6, :6], M[6:, :6]
     Jb, Jj = Jc[:, :6], Jc[:, 6:]
-    G = jnp.linalg.solve(Mbb, Jb.T)  # (6, 12): d_fb = G F - g0
-    g0 = jnp.linalg.solve(Mbb, h[:6])
+    Mbb_inv = linalg.spd_inverse(Mbb)  # the base block of M is SPD; unrolled, no pivot loops (reads its lower half)
+    G = Mbb_inv @ Jb.T  # (6, 12): d_fb = G F - g0
+    g0 = Mbb_inv @ h[:6]
     W = jnp.array([cfg.w_base_lin] * 3 + [cfg.w_base_ang] * 3)
     n_stance = jnp.sum(m)
     f_total = TOTAL_MASS * (a_lin + jnp.array([0.0, 0.0, GRAVITY]))
