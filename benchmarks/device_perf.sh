@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
 # One GPU call (issue 6), by priority, each run under its own limit (compiles on the GPU take 20-50 s each):
-# raw physics vs stack vs jumping env at 4096 envs, the same with the warm-started ADMM QP, the trained policy's
-# Table 1 with the ADMM QP (RUN, default experiments/results/residual), GPU kernel launches per step. VARIANTS=1:
-# the per-stage breakdown and raw vs stack at 1024 / 16384 / 32768; VARIANTS=2: XLA command buffers
+# raw physics vs stack vs jumping env at 4096 envs with the default QP (warm-started ADMM since 2026-12-14), the same
+# with the interior-point QP (the before), the per-stage breakdown (each stage's time, launches and while trips).
+# VARIANTS=1: GPU kernel counts, raw vs stack at 1024 / 16384 / 32768, and the trained policy's Table 1 with the ADMM
+# QP (RUN, default experiments/results/residual, which stores the interior point); VARIANTS=2: XLA command buffers
 # (WHILE/CONDITIONAL captured in CUDA graphs). Extra stack overrides: SET="wbc.qp_iterations=12 ..." (throughput).
 # Usage (device, repo root):  [VARIANTS=1|2] [RUN=DIR] bash benchmarks/device_perf.sh OUTDIR
 set -uo pipefail
@@ -12,23 +13,24 @@ BASE=--xla_gpu_triton_gemm_any=true
 export XLA_FLAGS=$BASE
 filter() { grep -v -i "import.*warp"; }
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv | tee "$OUT/gpu.txt"
-ADMM="wbc.qp_impl=admm wbc.qp_warm_start=True"
+IPM="wbc.qp_impl=auto wbc.qp_warm_start=False"
 if [ -z "${VARIANTS:-}" ]; then
   timeout 150 python3 benchmarks/throughput.py --envs 4096 --only all --steps 200 --repeats 2 ${SET:+--set $SET} \
     --out "$OUT/throughput_4096.json" 2>&1 | filter | tail -n 4
-  # The ADMM QP (20 unrolled iterations, warm-started from the previous step): speed, then the policy's Table 1 with it.
-  timeout 150 python3 benchmarks/throughput.py --envs 4096 --only all --steps 200 --repeats 2 --set $ADMM ${SET:-} \
-    --out "$OUT/throughput_admm_4096.json" 2>&1 | filter | tail -n 4
+  # the interior-point QP (the default until 2026-12-14), same card, same call: the before of the ADMM default
+  timeout 150 python3 benchmarks/throughput.py --envs 4096 --only all --steps 200 --repeats 2 --set $IPM ${SET:-} \
+    --out "$OUT/throughput_ipm_4096.json" 2>&1 | filter | tail -n 4
+  # each stage compiles on its own (about 20-40 s each): 100 s was too short on 2026-12-14, 121 s on the H200
+  timeout 260 python3 benchmarks/breakdown.py --envs 4096 --repeats 10 ${SET:+--set $SET} \
+    --out "$OUT/breakdown_4096.json" 2>&1 | filter | tail -n 12
+elif [ "${VARIANTS}" = 1 ]; then
+  timeout 120 python3 benchmarks/kernel_count.py --envs 4096 ${SET:+--set $SET} --out "$OUT/kernels_4096.json" 2>&1 \
+    | filter | tail -n 4
+  timeout 200 python3 benchmarks/throughput.py --envs 1024 16384 32768 --only both --steps 200 --repeats 2 ${SET:+--set $SET} \
+    --out "$OUT/throughput_sizes.json" 2>&1 | filter | tail -n 5
   timeout 150 python3 -m mjx_jump.evaluate --checkpoint "${RUN:-experiments/results/residual}" --trials 100 \
     --set env.stack.wbc.qp_impl=admm env.stack.wbc.qp_warm_start=True --out "$OUT/eval_admm" 2>&1 | filter \
     | grep -A 8 "^| Task" | head -n 9
-  timeout 120 python3 benchmarks/kernel_count.py --envs 4096 --out "$OUT/kernels_4096.json" 2>&1 | filter | tail -n 4
-elif [ "${VARIANTS}" = 1 ]; then
-  # Each stage compiles on its own (about 20-40 s each on an H100): 100 s was too short on 2026-12-14.
-  timeout 260 python3 benchmarks/breakdown.py --envs 4096 --repeats 10 --out "$OUT/breakdown_4096.json" 2>&1 \
-    | filter | tail -n 12
-  timeout 200 python3 benchmarks/throughput.py --envs 1024 16384 32768 --only both --steps 200 --repeats 2 ${SET:+--set $SET} \
-    --out "$OUT/throughput_sizes.json" 2>&1 | filter | tail -n 5
 else
   XLA_FLAGS="$BASE --xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,WHILE,CONDITIONAL --xla_gpu_graph_min_graph_size=1" \
     timeout 150 python3 benchmarks/throughput.py --envs 4096 --only all --steps 200 --repeats 2 ${SET:+--set $SET} \
