@@ -22,8 +22,8 @@ import jax.numpy as jnp
 
 sys.path[:0] = [os.path.dirname(os.path.dirname(os.path.abspath(__file__))), os.path.dirname(os.path.abspath(__file__))]
 import kernel_count  # noqa: E402
-from mjx_jump import estimator, physics, qp, robot, train, wbc  # noqa: E402
-from mjx_jump.config import ConfigError, replace, stack_preset  # noqa: E402
+import throughput  # noqa: E402
+from mjx_jump import estimator, physics, qp, robot, wbc  # noqa: E402
 from mjx_jump.env import make_env  # noqa: E402
 from mjx_jump.rollout import SineCommand  # noqa: E402
 
@@ -46,11 +46,7 @@ def main(argv=None):
                    help="stack config overrides, e.g. wbc.qp_impl=admm wbc.qp_warm_start=True")
     p.add_argument("--out", default=None)
     a = p.parse_args(argv)
-    try:
-        stack_cfg = replace(stack_preset("default"), **train.parse_field_sets(a.overrides, stack_preset("default"),
-                                                                            "stack")).validate()
-    except ConfigError as e:
-        p.error(str(e))
+    stack_cfg, _ = throughput.stack_config(p, a.overrides)
     n = a.envs
     env = make_env("controller_only", stack=stack_cfg)
     stack = env.stack

@@ -28,8 +28,6 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path[:0] = [os.path.dirname(HERE), HERE]
 import throughput  # noqa: E402
 
-from mjx_jump import train  # noqa: E402
-from mjx_jump.config import ConfigError, replace, stack_preset  # noqa: E402
 from mjx_jump.env import make_env  # noqa: E402
 from mjx_jump.stack import Stack  # noqa: E402
 
@@ -159,11 +157,7 @@ def main(argv=None) -> dict:
     a = p.parse_args(argv)
     if a.envs < 1:
         p.error("--envs must be >= 1")
-    try:
-        ov = train.parse_field_sets(a.overrides, stack_preset("default"), "stack")
-        stack_cfg = replace(stack_preset("default"), **ov).validate()
-    except ConfigError as e:
-        p.error(str(e))
+    stack_cfg, ov = throughput.stack_config(p, a.overrides)
     dev = jax.devices()[0]
     res = {"device": dev.device_kind, "platform": dev.platform, "jax": jax.__version__,
            "date": time.strftime("%Y-%m-%d"), "envs": a.envs, "overrides": ov,

@@ -110,6 +110,16 @@ def time_fn(fn, states, n_steps, n_envs, repeats):
     return {"steps_per_s": n_envs * n_steps / best, "compile_s": compile_s, "run_s": best, "memory": mem}
 
 
+def stack_config(parser, overrides, preset: str = "default"):
+    """(StackConfig, parsed overrides) of the --set KEY=VALUE overrides on a stack preset; a bad field or value
+    ends the command through parser.error, naming it, before anything compiles (shared by the benchmarks)."""
+    try:
+        ov = train.parse_field_sets(overrides, stack_preset(preset), "stack")
+        return replace(stack_preset(preset), **ov).validate(), ov
+    except ConfigError as e:
+        parser.error(str(e))
+
+
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--envs", type=int, nargs="+", default=[64])
@@ -122,11 +132,7 @@ def main(argv=None):
                    help="stack config overrides, e.g. wbc.qp_iterations=12 wbc.qp_impl=library")
     p.add_argument("--out", default=None, help="JSON file for the results")
     a = p.parse_args(argv)
-    try:
-        overrides = train.parse_field_sets(a.overrides, stack_preset(a.preset), "stack")
-        stack_cfg = replace(stack_preset(a.preset), **overrides).validate()
-    except ConfigError as e:
-        p.error(str(e))
+    stack_cfg, overrides = stack_config(p, a.overrides, a.preset)
     stack = Stack(stack_cfg)
     env = make_env("residual", stack=stack_cfg) if a.only in ("env", "all") else None
     dev = jax.devices()[0]

@@ -56,6 +56,19 @@ def parse_variant(text: str, base) -> tuple[str, dict]:
     return name, T.parse_sets(items, base)
 
 
+def record_variants(variants, values, axis: int, trials: int, jumps: int, seed: int):
+    """For each (name, overrides) of `variants`: the controller alone on `jumps` identical jumps whose task has
+    `values[i]` on `axis` (0 forward distance, 2 yaw), `trials` initial states per value (trial_keys(seed), the same
+    in every variant); rows of the batch are value-major. Yields (name, overrides, env, trajectories)."""
+    keys = np.tile(np.asarray(T.trial_keys(seed, trials)), (len(values), 1))
+    tasks = np.zeros((len(values) * trials, jumps, 3), np.float32)
+    tasks[:, :, axis] = np.repeat(values, trials)[:, None]
+    template = tuple(tuple(1.0 if i == axis else 0.0 for i in range(3)) for _ in range(jumps))
+    for name, ov in variants:
+        env = JumpEnv(env_preset("controller_only", tasks=template, **ov))
+        yield name, ov, env, T.record(env, keys=keys, tasks=tasks)
+
+
 def push_trace(distance: float, every: int = 25) -> list[dict]:
     """The stance launching the second of two `distance` m forward jumps, controller alone, default config."""
     import jax
@@ -99,14 +112,8 @@ def main(argv=None) -> dict:
     t0 = time.perf_counter()
     base = env_preset("controller_only", tasks=((1.0, 0.0, 0.0),) * a.jumps)
     variants = [parse_variant(v, base) for v in a.variant]
-    n = len(a.distances) * a.trials
-    keys = np.tile(np.asarray(T.trial_keys(a.seed, a.trials)), (len(a.distances), 1))
-    tasks = np.zeros((n, a.jumps, 3), np.float32)
-    tasks[:, :, 0] = np.repeat(a.distances, a.trials)[:, None]
     rows = []
-    for name, ov in variants:
-        env = JumpEnv(env_preset("controller_only", tasks=((1.0, 0.0, 0.0),) * a.jumps, **ov))
-        tr = T.record(env, keys=keys, tasks=tasks)
+    for name, ov, env, tr in record_variants(variants, a.distances, 0, a.trials, a.jumps, a.seed):
         speed = np.linalg.norm(tr["lin_vel"][..., :2], axis=-1)  # (B, T)
         ns, nc = int(tr["n_stance"]), int(tr["n_cycle"])
         liftoff = [nc * j + ns - 1 for j in range(a.jumps)]

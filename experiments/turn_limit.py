@@ -36,7 +36,7 @@ import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 from experiments import trajectories as T  # noqa: E402
-from experiments.forward_limit import parse_variant  # noqa: E402
+from experiments.forward_limit import parse_variant, record_variants  # noqa: E402
 from mjx_jump.config import env_preset  # noqa: E402
 from mjx_jump.evaluate import _git_revision  # noqa: E402
 from mjx_jump.env import JumpEnv  # noqa: E402
@@ -103,14 +103,8 @@ def main(argv=None) -> dict:
     unknown = sorted(set(a.trace_variants) - {n for n, _ in variants})
     if unknown:
         raise SystemExit(f"--trace-variants {unknown}: not among the variants {[n for n, _ in variants]}")
-    n = len(a.yaws) * a.trials
-    keys = np.tile(np.asarray(T.trial_keys(a.seed, a.trials)), (len(a.yaws), 1))
-    tasks = np.zeros((n, a.jumps, 3), np.float32)
-    tasks[:, :, 2] = np.repeat(a.yaws, a.trials)[:, None]
     rows = []
-    for name, ov in variants:
-        env = JumpEnv(env_preset("controller_only", tasks=((0.0, 0.0, 1.0),) * a.jumps, **ov))
-        tr = T.record(env, keys=keys, tasks=tasks)
+    for name, ov, env, tr in record_variants(variants, a.yaws, 2, a.trials, a.jumps, a.seed):
         ns, nc = int(tr["n_stance"]), int(tr["n_cycle"])
         liftoff = [nc * j + ns - 1 for j in range(a.jumps)]
         flight = (tr["foot_contact"].sum(-1) == 0) & (tr["done"] < 0.5)

@@ -143,7 +143,7 @@ def update(state: EstimatorState, cfg: EstimatorConfig, dt: float, base_quat, gy
     CP = C @ P  # (3, 12, 6)
     S = CP @ jnp.swapaxes(C, 1, 2) + jax.vmap(jnp.diag)(Rn)
     # P C^T S^-1 by an unrolled Cholesky inverse of S (SPD: R > 0), no pivot loops (mjx_jump.linalg)
-    K = jnp.swapaxes(jax.vmap(linalg.spd_inverse)(S) @ CP, 1, 2)  # (3, 6, 12)
+    K = jnp.swapaxes(jax.vmap(linalg.spd_solve)(S, CP), 1, 2)  # (3, 6, 12)
     xa = xa + jnp.einsum("aij,aj->ai", K, y - jnp.einsum("aij,aj->ai", C, xa))
     IKC = jnp.eye(NA) - K @ C
     P = IKC @ P @ jnp.swapaxes(IKC, 1, 2) + (K * Rn[:, None, :]) @ jnp.swapaxes(K, 1, 2)

@@ -109,4 +109,4 @@ def solve_legs(jac, rhs, damping: float = 1e-6):
     jt = jnp.swapaxes(jac, -1, -2)
     a = jt @ jac + damping * jnp.eye(3)
     # J^T J + damping I is SPD: unrolled Cholesky per leg (mjx_jump.linalg), no pivot loops
-    return jnp.einsum("lij,lj->li", jax.vmap(linalg.spd_inverse)(a), jnp.einsum("lji,lj->li", jac, rhs))
+    return jax.vmap(linalg.spd_solve)(a, jnp.einsum("lji,lj->li", jac, rhs))

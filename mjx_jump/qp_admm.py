@@ -6,7 +6,7 @@ import jax
 import jax.numpy as jnp
 
 from mjx_jump.qp import MAX_ITER, NONFINITE_INPUT, PRIMAL_INFEASIBLE, SOLVED, QPSolution, standardize
-from mjx_jump.linalg import cholesky as _chol, tri_inv as _tri_inv
+from mjx_jump.linalg import cholesky as _chol, spd_inverse as _spd_inverse, tri_inv as _tri_inv
 
 _SIGMA = 1e-6        # proximal weight on x (OSQP default)
 _ALPHA = 1.6         # over-relaxation (OSQP default)
@@ -45,12 +45,6 @@ def _ruiz(P, A, iters):
         cn = jnp.maximum(jnp.max(jnp.abs(Ps), 0), jnp.max(jnp.abs(As), 0))
         D, E = D / jnp.sqrt(fix(cn)), E / jnp.sqrt(fix(jnp.max(jnp.abs(As), 1)))
     return D, E
-
-
-def _spd_inverse(K):
-    """K^-1 = L^-T L^-1 of a symmetric positive definite K."""
-    Li = _tri_inv(_chol(K))
-    return _mm(Li.T, Li)
 
 
 def solve(P, q, A, l, u, *, iters: int = 20, warm_start: QPSolution | None = None, eps_abs: float = 1e-4,
