@@ -122,6 +122,23 @@ SUCCESS_DEFINITION = (
     "needs the final stance); jump success rate = successful jumps / attempted jumps (jumps after a termination "
     "are not attempted). Statistics (landing error, apex, flight time, yaw change) are over successful jumps. "
     "Trial i of every task and column starts from the same initial state (common random numbers).")
+# Accurate landing: a stricter reading than "did not fall" (a policy that stands in place succeeds by the definition
+# above). A successful jump is accurate if its landing error (m) <= ABS + REL * commanded distance and its yaw error
+# |yaw change - commanded yaw| (rad) <= ABS + REL * |commanded yaw|; an accurate trial succeeds with every jump accurate.
+ACCURACY_ABS, ACCURACY_REL = 0.10, 0.25
+ACCURACY_DEFINITION = (
+    f"Accurate jump: a successful jump that lands within {ACCURACY_ABS:g} m + {ACCURACY_REL:.0%} of the commanded "
+    f"distance of its target and turns within {ACCURACY_ABS:g} rad + {ACCURACY_REL:.0%} of the commanded yaw; an "
+    "accurate trial is a successful trial whose jumps are all accurate.")
+
+
+def accurate_jumps(landing_error: np.ndarray, yaw_change: np.ndarray, task: Sequence[float]) -> np.ndarray:
+    """Boolean mask, same shape as the inputs, of jumps meeting ACCURACY_DEFINITION (NaN never does)."""
+    dist, dyaw = float(np.hypot(task[0], task[1])), float(task[2])
+    with np.errstate(invalid="ignore"):
+        pos = landing_error <= ACCURACY_ABS + ACCURACY_REL * dist
+        yaw = np.abs(yaw_change - dyaw) <= ACCURACY_ABS + ACCURACY_REL * abs(dyaw)
+    return pos & yaw
 
 
 def parse_task(text: str, flag: str = "--tasks") -> tuple[str, tuple[float, float, float]]:
@@ -266,6 +283,7 @@ def task_stats(raw: dict[str, np.ndarray], task: Sequence[float]) -> dict:
     n, n_jumps = jump_ok.shape
     attempted = np.concatenate([np.ones((n, 1), bool), jump_ok[:, :-1]], axis=1)
     ok = jump_ok
+    accurate = ok & accurate_jumps(raw["landing_error"], raw["yaw_change"], task)
     return {
         "task": [float(v) for v in task],
         "trials": int(n), "jumps_per_trial": int(n_jumps),
@@ -274,6 +292,9 @@ def task_stats(raw: dict[str, np.ndarray], task: Sequence[float]) -> dict:
         "jumps_attempted": int(attempted.sum()), "jumps_succeeded": int(ok.sum()),
         "landing_error_m": _stat(raw["landing_error"][ok]), "apex_height_m": _stat(raw["apex"][ok]),
         "flight_time_s": _stat(raw["flight_time"][ok]), "yaw_change_rad": _stat(raw["yaw_change"][ok]),
+        "yaw_error_rad": _stat(np.abs(raw["yaw_change"][ok] - float(task[2]))),
+        "accurate_jump_rate": float(accurate.sum() / attempted.sum()),
+        "accurate_trial_rate": float(np.mean(trial_ok & accurate.all(axis=1))),
         "real_flight_rate": float(np.mean(raw["flight_time"][ok] >= REAL_FLIGHT_S)) if ok.any() else None,
         "return": _stat(raw["return"]),
         "terminations": {r: int(np.sum(raw["term_reason"] == i)) for i, r in enumerate(TERM_REASONS) if i > 0},
@@ -763,6 +784,13 @@ def to_markdown(report: dict) -> str:
         cells = [f"{100 * r['trial_success_rate']:.0f}% ({100 * r['jump_success_rate']:.1f}%)"
                  for r in (report["results"][c][name] for c in cols)]
         lines.append(f"| {name} | {t[0]:g}, {t[1]:g}, {t[2]:.3g} | " + " | ".join(cells) + " |")
+    if all("accurate_trial_rate" in r for c in cols for r in report["results"][c].values()):  # older reports lack it
+        lines += ["", f"Accurate trials (accurate jumps in brackets). {ACCURACY_DEFINITION}", "",
+                  "| Task | " + " | ".join(COLUMN_TITLES.get(c, c) for c in cols) + " |", "|---|" + "---|" * len(cols)]
+        for name in report["tasks"]:
+            lines.append(f"| {name} | " + " | ".join(
+                f"{100 * r['accurate_trial_rate']:.0f}% ({100 * r['accurate_jump_rate']:.1f}%)"
+                for r in (report["results"][c][name] for c in cols)) + " |")
     for c in cols:
         lines += ["", f"## {COLUMN_TITLES.get(c, c)}", "",
                   ("| task | trials | trial success | jump success | landing error (m) | apex (m) | flight time (s) "
@@ -916,6 +944,7 @@ def _report_header(args, argv, plan, t0) -> dict:
                                                  "preset": ckpt.config["preset"]},
         "preset": plan["preset"], "trials": args.trials, "jumps_per_trial": args.jumps_per_trial,
         "seed": args.seed, "batch": args.batch, "success_definition": SUCCESS_DEFINITION,
+        "accuracy_definition": ACCURACY_DEFINITION,
         "tasks": {k: list(v) for k, v in plan["tasks"].items()},
     }
 

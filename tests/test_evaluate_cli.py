@@ -147,6 +147,16 @@ def test_task_stats_definitions():
     assert s["landing_error_m"]["mean"] == pytest.approx((0.1 + 0.2 + 0.3 + 0.5) / 4)
     assert s["terminations"] == {"height": 0, "upright": 1, "body_contact": 1, "nonfinite": 0}
     assert s["per_trial"]["jumps_succeeded"] == [2, 1, 1] and s["per_trial"]["success"] == [True, False, False]
+    # accurate (in place: within 0.10 m and 0.10 rad): only trial 0's first jump; no trial has all jumps accurate
+    assert s["accurate_jump_rate"] == pytest.approx(1 / 6) and s["accurate_trial_rate"] == 0.0
+    # a 1 m forward jump-turn of 0.5 rad: position within 0.35 m, yaw within 0.225 rad of the command
+    raw2 = {**raw, "done": np.zeros(3), "jump_completed": np.ones((3, 2)),
+            "landing_error": np.array([[0.3, 0.34], [0.36, 0.1], [0.1, 0.1]]),
+            "yaw_change": np.array([[0.5, 0.3], [0.5, 0.5], [0.2, 0.5]])}
+    s2 = evaluate.task_stats(raw2, (1.0, 0.0, 0.5))
+    assert s2["trial_success_rate"] == 1.0 and s2["accurate_jump_rate"] == pytest.approx(4 / 6)
+    assert s2["accurate_trial_rate"] == pytest.approx(1 / 3)  # trial 1 misses in position, trial 2 in yaw
+    assert s2["yaw_error_rad"]["mean"] == pytest.approx((0 + 0.2 + 0 + 0 + 0.3 + 0) / 6)
 
 
 def test_controller_only_run_writes_tables(ctrl):
