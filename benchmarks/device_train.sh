@@ -4,7 +4,8 @@
 # resumable checkpoints in OUT/residual_s0), then `python -m mjx_jump.evaluate` of the final checkpoint.
 # Set MJX_JUMP_REVISION=<commit> when running from an exported snapshot (no .git of its own), so the reports
 # record the code that ran.
-# Usage (device, repo root):  [TRAIN_MINUTES=6] [EXTRA_SET="key=value ..."] [RESUME_FROM=RUN] bash benchmarks/device_train.sh OUTDIR
+# Usage (device, repo root):  [TRAIN_MINUTES=6] [PRESET=residual|residual_plus] [EXTRA_SET="key=value ..."] [RESUME_FROM=RUN]
+#   bash benchmarks/device_train.sh OUTDIR   (the run lands in OUTDIR/<PRESET>_s0.tgz)
 set -uo pipefail
 OUT=${1:?output folder}
 MIN=${TRAIN_MINUTES:-6}
@@ -29,14 +30,15 @@ PY
 then
   SET="$SET env.stack.wbc.qp_impl=library"; echo "[device_train] QP dispatch check failed: library QP"
 fi
-RUN="$OUT/residual_s0"
+PRESET=${PRESET:-residual}
+RUN="$OUT/${PRESET}_s0"
 RESUME=""; if [ -n "${RESUME_FROM:-}" ]; then cp -r "$RESUME_FROM" "$RUN"; RESUME="--resume"; fi
 t0=$(date +%s)
 timeout $((MIN * 60 + 150)) python3 benchmarks/time_to_table.py --run-dir "$RUN" --out "$OUT/time_to_table.json" \
-  --eval-every 5 --trials 100 --max-minutes "$MIN" --keep-training $RESUME --set $SET 2>&1 | filter | tail -n 60
+  --preset "$PRESET" --eval-every 5 --trials 100 --max-minutes "$MIN" --keep-training $RESUME --set $SET 2>&1 | filter | tail -n 60
 echo "[device_train] training call wall $(( $(date +%s) - t0 )) s"
 # The device returns files at most 16 folders deep; orbax checkpoints nest deeper: ship the run as one archive
 # (unpack with `tar -xzf residual_s0.tgz`; `python -m mjx_jump.evaluate --checkpoint residual_s0` reads it).
-tar -czf "$OUT/residual_s0.tgz" -C "$OUT" residual_s0 && ls -l "$OUT/residual_s0.tgz"
-timeout 240 python3 -m mjx_jump.evaluate --checkpoint "$RUN" --trials 100 --out "$OUT/residual_s0_eval" 2>&1 \
+tar -czf "$RUN.tgz" -C "$OUT" "${PRESET}_s0" && ls -l "$RUN.tgz"
+timeout 240 python3 -m mjx_jump.evaluate --checkpoint "$RUN" --trials 100 --out "${RUN}_eval" 2>&1 \
   | filter | tail -n 30

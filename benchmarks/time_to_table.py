@@ -3,7 +3,7 @@
     python benchmarks/time_to_table.py --run-dir runs/ttt --out benchmarks/results/time_to_table.json
         [--eval-every 5] [--trials 100] [--max-minutes 10] [--keep-training] [--set ars.num_directions=512 ars.top_directions=256 ...]
 
-Trains the `residual` preset with `python -m mjx_jump.train` (GPU-sized ARS settings, `--size gpu`, plus --set
+Trains the `residual` preset (or --preset residual_plus) with `python -m mjx_jump.train` (GPU-sized ARS settings, `--size gpu`, plus --set
 overrides) in this process, into --run-dir with a checkpoint every --eval-every iterations, and at each of them
 evaluates the centre policy with `evaluate.success_table` (--trials trials of 5 consecutive jumps per Table-1 task) beside the controller alone on the same trials (common random
 numbers). It stops when both hold:
@@ -40,6 +40,8 @@ def pooled_return(table: dict) -> float:
 def main(argv=None) -> dict:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--size", choices=sorted(train.SIZES), default="gpu")
+    p.add_argument("--preset", choices=("residual", "residual_plus"), default="residual",
+                   help="the trainable preset (residual_plus: desired yaw rate = lift-off rate)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--eval-every", type=int, default=5)
     p.add_argument("--trials", type=int, default=100)
@@ -63,8 +65,8 @@ def main(argv=None) -> dict:
                 "--max-minutes > 0")
     t_start = time.perf_counter()
     size = train.SIZES[a.size]
-    env_ov, ars_ov = train.parse_overrides(a.overrides, "residual", size["env"])
-    env = make_env("residual", **{**size["env"], **env_ov})
+    env_ov, ars_ov = train.parse_overrides(a.overrides, a.preset, size["env"])
+    env = make_env(a.preset, **{**size["env"], **env_ov})
     cfg = dataclasses.replace(size["ars"], seed=a.seed, **ars_ov).validate()
     eval_env = JumpEnv(evaluate.trial_env_config(env.cfg, a.jumps_per_trial))
     t0 = time.perf_counter()
@@ -83,7 +85,8 @@ def main(argv=None) -> dict:
         ret = pooled_return(table)
         ok = all(table[t]["trial_success_rate"] >= PAPER_TABLE[t] for t in a.tasks) and ret > base_ret
         ev = {"iteration": it, "elapsed_s": time.perf_counter() - t_start, "pooled_return": ret,
-              "success": {t: table[t]["trial_success_rate"] for t in a.tasks}, "reached": ok}
+              "success": {t: table[t]["trial_success_rate"] for t in a.tasks},
+              "accurate": {t: table[t]["accurate_trial_rate"] for t in a.tasks}, "reached": ok}
         log.append(ev)
         print(f"[time_to_table] iter {it}: {ev['elapsed_s']:.0f} s, return {ret:.1f} (controller {base_ret:.1f}), "
               f"success {ev['success']}", flush=True)
@@ -92,7 +95,7 @@ def main(argv=None) -> dict:
         return ok and not a.keep_training
 
     remaining = a.max_minutes - (time.perf_counter() - t_start) / 60.0
-    train_argv = ["--size", a.size, "--preset", "residual", "--seed", str(a.seed), "--out", a.run_dir,
+    train_argv = ["--size", a.size, "--preset", a.preset, "--seed", str(a.seed), "--out", a.run_dir,
                   "--iterations", str(a.max_iterations), "--checkpoint-every", str(a.eval_every),
                   "--time-limit", f"{max(remaining, 0.01):.3f}", "--no-progress"]
     if a.resume:
@@ -105,7 +108,7 @@ def main(argv=None) -> dict:
     reached = reached[0] if reached else None
     dev = jax.devices()[0]
     out = {"command": "python benchmarks/time_to_table.py " + " ".join(argv if argv is not None else sys.argv[1:]),
-           "device": dev.device_kind, "n_devices": len(jax.devices()), "date": time.strftime("%Y-%m-%d"),
+           "preset": a.preset, "device": dev.device_kind, "n_devices": len(jax.devices()), "date": time.strftime("%Y-%m-%d"),
            "ars": dataclasses.asdict(cfg), "episode_steps": env.episode_steps,
            "train_compile_s": rows[0]["compile_s"] if rows else None, "run_dir": a.run_dir, "controller_eval_s": first_eval, "controller_return": base_ret,
            "controller_success": {t: baseline[t]["trial_success_rate"] for t in a.tasks},
