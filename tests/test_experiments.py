@@ -239,3 +239,28 @@ def test_landscape_study_saves_and_loads(monkeypatch, tmp_path):
         for k in ("alphas", "lines", "plane_axis", "plane"):
             np.testing.assert_array_equal(back[p][k], np.asarray(res[p][k]))
         assert back[p]["rough_1d"] == res[p]["rough_1d"] and back[p]["rough_2d"] == res[p]["rough_2d"]
+
+
+def test_landscape_survey_merge(tmp_path):
+    """landscape_survey.py --merge joins per-preset outputs (the GPU runs one process per preset) into one study
+    whose arrays are the parts' own, and refuses a preset given twice."""
+    from experiments import landscape_survey
+    from mjx_jump import landscape
+    a = np.linspace(-1.0, 1.0, 5)
+    paths = []
+    for i, p in enumerate(("residual", "e2e")):
+        res = {p: {"alphas": a, "lines": np.stack([np.cos(a) * (i + 1)]), "plane_axis": a[::2],
+                   "plane": np.arange(9.0).reshape(3, 3) + i}}
+        paths.append(str(tmp_path / f"{p}.npz"))
+        landscape.save_study(paths[-1], res, {"size": "tiny", "device": "toy", "command": f"cmd {p}", "date": "d",
+                                              "git_revision": "r", "wall_s_including_compile": 10.0 + i,
+                                              "settings": {"lines": 1}})
+    out = str(tmp_path / "merged.npz")
+    summary = landscape_survey.main(["--merge", *paths, "--out", out])
+    back, meta = landscape.load_study(out)
+    assert meta["presets"] == ["residual", "e2e"] and meta["wall_s_including_compile"] == 21.0
+    assert [p["command"] for p in meta["parts"]] == ["cmd residual", "cmd e2e"]
+    np.testing.assert_array_equal(back["e2e"]["plane"], np.arange(9.0).reshape(3, 3) + 1)
+    assert set(summary["roughness"]) == {"residual", "e2e"} and os.path.exists(str(tmp_path / "merged.json"))
+    with pytest.raises(SystemExit, match="twice"):
+        landscape_survey.main(["--merge", paths[0], paths[0], "--out", out])
