@@ -132,13 +132,14 @@ ACCURACY_DEFINITION = (
     "accurate trial is a successful trial whose jumps are all accurate.")
 
 
-def accurate_jumps(landing_error: np.ndarray, yaw_change: np.ndarray, task: Sequence[float]) -> np.ndarray:
-    """Boolean mask, same shape as the inputs, of jumps meeting ACCURACY_DEFINITION (NaN never does)."""
+def accurate_jumps(landing_error: np.ndarray, yaw_change: np.ndarray, task: Sequence[float]):
+    """(position, yaw) boolean masks, same shape as the inputs, of jumps within ACCURACY_DEFINITION's position and
+    yaw tolerances (NaN never is); a jump is accurate where both hold."""
     dist, dyaw = float(np.hypot(task[0], task[1])), float(task[2])
     with np.errstate(invalid="ignore"):
         pos = landing_error <= ACCURACY_ABS + ACCURACY_REL * dist
         yaw = np.abs(yaw_change - dyaw) <= ACCURACY_ABS + ACCURACY_REL * abs(dyaw)
-    return pos & yaw
+    return pos, yaw
 
 
 def parse_task(text: str, flag: str = "--tasks") -> tuple[str, tuple[float, float, float]]:
@@ -283,7 +284,8 @@ def task_stats(raw: dict[str, np.ndarray], task: Sequence[float]) -> dict:
     n, n_jumps = jump_ok.shape
     attempted = np.concatenate([np.ones((n, 1), bool), jump_ok[:, :-1]], axis=1)
     ok = jump_ok
-    accurate = ok & accurate_jumps(raw["landing_error"], raw["yaw_change"], task)
+    pos_ok, yaw_ok = accurate_jumps(raw["landing_error"], raw["yaw_change"], task)
+    accurate = ok & pos_ok & yaw_ok
     return {
         "task": [float(v) for v in task],
         "trials": int(n), "jumps_per_trial": int(n_jumps),
@@ -295,6 +297,8 @@ def task_stats(raw: dict[str, np.ndarray], task: Sequence[float]) -> dict:
         "yaw_error_rad": _stat(np.abs(raw["yaw_change"][ok] - float(task[2]))),
         "accurate_jump_rate": float(accurate.sum() / attempted.sum()),
         "accurate_trial_rate": float(np.mean(trial_ok & accurate.all(axis=1))),
+        "accurate_position_jump_rate": float((ok & pos_ok).sum() / attempted.sum()),
+        "accurate_yaw_jump_rate": float((ok & yaw_ok).sum() / attempted.sum()),
         "real_flight_rate": float(np.mean(raw["flight_time"][ok] >= REAL_FLIGHT_S)) if ok.any() else None,
         "return": _stat(raw["return"]),
         "terminations": {r: int(np.sum(raw["term_reason"] == i)) for i, r in enumerate(TERM_REASONS) if i > 0},
@@ -785,11 +789,13 @@ def to_markdown(report: dict) -> str:
                  for r in (report["results"][c][name] for c in cols)]
         lines.append(f"| {name} | {t[0]:g}, {t[1]:g}, {t[2]:.3g} | " + " | ".join(cells) + " |")
     if all("accurate_trial_rate" in r for c in cols for r in report["results"][c].values()):  # older reports lack it
-        lines += ["", f"Accurate trials (accurate jumps in brackets). {ACCURACY_DEFINITION}", "",
+        lines += ["", (f"Accurate trials (accurate jumps; jumps within the position tolerance; jumps within the yaw "
+                       f"tolerance). {ACCURACY_DEFINITION}"), "",
                   "| Task | " + " | ".join(COLUMN_TITLES.get(c, c) for c in cols) + " |", "|---|" + "---|" * len(cols)]
         for name in report["tasks"]:
             lines.append(f"| {name} | " + " | ".join(
-                f"{100 * r['accurate_trial_rate']:.0f}% ({100 * r['accurate_jump_rate']:.1f}%)"
+                f"{100 * r['accurate_trial_rate']:.0f}% ({100 * r['accurate_jump_rate']:.0f}%; "
+                f"{100 * r['accurate_position_jump_rate']:.0f}%; {100 * r['accurate_yaw_jump_rate']:.0f}%)"
                 for r in (report["results"][c][name] for c in cols)) + " |")
     for c in cols:
         lines += ["", f"## {COLUMN_TITLES.get(c, c)}", "",

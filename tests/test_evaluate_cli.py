@@ -156,6 +156,8 @@ def test_task_stats_definitions():
     s2 = evaluate.task_stats(raw2, (1.0, 0.0, 0.5))
     assert s2["trial_success_rate"] == 1.0 and s2["accurate_jump_rate"] == pytest.approx(4 / 6)
     assert s2["accurate_trial_rate"] == pytest.approx(1 / 3)  # trial 1 misses in position, trial 2 in yaw
+    assert s2["accurate_position_jump_rate"] == pytest.approx(5 / 6)
+    assert s2["accurate_yaw_jump_rate"] == pytest.approx(5 / 6)
     assert s2["yaw_error_rad"]["mean"] == pytest.approx((0 + 0.2 + 0 + 0 + 0.3 + 0) / 6)
 
 
