@@ -30,6 +30,8 @@ from mjx_jump.robot import FOOT_RADIUS, GRAVITY, quat_to_rot
 NX = 18
 NA = 6  # states per axis: p, v, 4 feet
 AXIS_INDEX = np.array([[a, 3 + a, 6 + a, 9 + a, 12 + a, 15 + a] for a in range(3)])  # (3, 6) into x
+_COV_AXES = np.array([0, 2])  # covariance blocks propagated: x (shared with y) and z
+_XYZ = np.array([0, 0, 1])  # those two blocks -> the three axes
 
 
 @struct.dataclass
@@ -124,7 +126,10 @@ def update(state: EstimatorState, cfg: EstimatorConfig, dt: float, base_quat, gy
     swing = 1.0 - contact
     foot_q = cfg.foot_process_noise**2 + swing * cfg.swing_foot_process_noise**2  # (4,)
     q_diag = dt * jnp.concatenate([jnp.array([cfg.position_process_noise**2, cfg.accel_noise**2]), foot_q])
-    P = A @ state.P @ A.T + jnp.diag(q_diag)  # (3, 6, 6)
+    # The covariance and the gain depend on the contact weights alone, and the x and y filters share their model,
+    # noise and initial covariance (`init`), so their covariances stay equal: they are propagated once, for x
+    # (reused for y), and once for z. state.P[1] (y) is read as equal to state.P[0].
+    P = A @ state.P[_COV_AXES] @ A.T + jnp.diag(q_diag)  # (2, 6, 6): x (= y), z
 
     y_pos, y_vel = _measure(q, qd, gyro, R)
     is_z = jnp.array([0.0, 0.0, 1.0], xa.dtype)
@@ -139,15 +144,17 @@ def update(state: EstimatorState, cfg: EstimatorConfig, dt: float, base_quat, gy
     Rn = jnp.concatenate([jnp.broadcast_to(trust * cfg.foot_position_noise**2, (3, 4)),
                           jnp.broadcast_to(trust * cfg.foot_velocity_noise**2, (3, 4)), r_h], axis=1)  # (3, 12)
 
-    # Correct (Joseph form), the three axes batched.
-    CP = C @ P  # (3, 12, 6)
-    S = CP @ jnp.swapaxes(C, 1, 2) + jax.vmap(jnp.diag)(Rn)
+    # Correct (Joseph form): the gain for x (= y) and z, batched, then the three axes' states.
+    Cc, Rc = C[_COV_AXES], Rn[_COV_AXES]  # the x and y rows are equal
+    CP = Cc @ P  # (2, 12, 6)
+    S = CP @ jnp.swapaxes(Cc, 1, 2) + jax.vmap(jnp.diag)(Rc)
     # P C^T S^-1 by an unrolled Cholesky inverse of S (SPD: R > 0), no pivot loops (mjx_jump.linalg)
-    K = jnp.swapaxes(jax.vmap(linalg.spd_solve)(S, CP), 1, 2)  # (3, 6, 12)
+    K = jnp.swapaxes(jax.vmap(linalg.spd_solve)(S, CP), 1, 2)  # (2, 6, 12)
+    IKC = jnp.eye(NA) - K @ Cc
+    P = IKC @ P @ jnp.swapaxes(IKC, 1, 2) + (K * Rc[:, None, :]) @ jnp.swapaxes(K, 1, 2)
+    P = 0.5 * (P + jnp.swapaxes(P, 1, 2))[_XYZ]  # (3, 6, 6)
+    K = K[_XYZ]  # (3, 6, 12)
     xa = xa + jnp.einsum("aij,aj->ai", K, y - jnp.einsum("aij,aj->ai", C, xa))
-    IKC = jnp.eye(NA) - K @ C
-    P = IKC @ P @ jnp.swapaxes(IKC, 1, 2) + (K * Rn[:, None, :]) @ jnp.swapaxes(K, 1, 2)
-    P = 0.5 * (P + jnp.swapaxes(P, 1, 2))
     x = xa.T.reshape(NX)
     ok = jnp.all(jnp.isfinite(x)) & jnp.all(jnp.isfinite(P))
     # Non-finite sensor input: keep the prediction-free previous estimate (documented safe output).
