@@ -27,8 +27,11 @@ import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 from mjx_jump import evaluate, train  # noqa: E402
+from mjx_jump.config import ENV_PRESETS  # noqa: E402
 from mjx_jump.env import JumpEnv, make_env  # noqa: E402
 
+# trainable presets whose policy is a residual on the controller: the controller alone is their baseline
+RESIDUAL_PRESETS = [p for p in train.trainable_presets() if ENV_PRESETS[p].use_controller]
 PAPER_TABLE = {"forward": 1.0, "backward": 0.8, "left": 1.0, "right": 1.0, "jump_turn": 1.0}
 
 
@@ -40,8 +43,8 @@ def pooled_return(table: dict) -> float:
 def main(argv=None) -> dict:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--size", choices=sorted(train.SIZES), default="gpu")
-    p.add_argument("--preset", choices=("residual", "residual_plus"), default="residual",
-                   help="the trainable preset (residual_plus: desired yaw rate = lift-off rate)")
+    p.add_argument("--preset", choices=RESIDUAL_PRESETS, default="residual",
+                   help="a trainable preset with the controller (the table compares it with the controller alone)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--eval-every", type=int, default=5)
     p.add_argument("--trials", type=int, default=100)

@@ -72,7 +72,8 @@ def merge(paths, out: str, argv=None) -> dict:
         if set(r) & set(res):
             raise SystemExit(f"--merge: preset(s) {sorted(set(r) & set(res))} appear twice (in {path})")
         if parts and (m["size"], m.get("settings")) != (parts[0]["size"], parts[0].get("settings")):
-            raise SystemExit(f"--merge: {path} has size {m['size']!r}, the first part {parts[0]['size']!r}")
+            raise SystemExit(f"--merge: {path} has size {m['size']!r} / settings {m.get('settings')}, the first part "
+                             f"{parts[0]['size']!r} / {parts[0].get('settings')}")
         res.update(r)
         parts.append({k: v for k, v in m.items() if k != "presets"})
     first = parts[0]
