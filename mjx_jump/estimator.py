@@ -3,7 +3,6 @@ from __future__ import annotations
 
 import functools
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 from flax import struct
@@ -24,8 +23,8 @@ from mjx_jump.robot import FOOT_RADIUS, GRAVITY, quat_to_rot
 # Every matrix of this model acts on the x, y and z components alike and separately (A, B, C, Q and the noise R
 # are per-axis copies, R diagonal), so a covariance that starts block-diagonal over the axes stays so: the filter
 # is exactly three independent 6-state filters, one per axis, on [p_a, v_a, p_foot_1..4,a] with 4 position and 4
-# velocity rows (and, for z, the 4 foot-height rows). `update` runs those three (12-row innovation solves,
-# padded rows for x and y are exact no-ops); `update_joint` is the 18-state, 28-row form it equals (the
+# velocity rows (and, for z, the 4 foot-height rows). `update` runs those three with the rows folded in one
+# at a time (scalar updates, elementwise only); `update_joint` is the 18-state, 28-row batch form it equals (the
 # reference the tests compare with).
 NX = 18
 NA = 6  # states per axis: p, v, 4 feet
@@ -72,23 +71,6 @@ def axis_covariance(P_full) -> jnp.ndarray:
 
 
 @functools.lru_cache(maxsize=8)
-def _axis_model(dt: float):
-    """Constant per-axis (A, B, C) of the filter: A (6, 6), B (6,), C (3, 12, 6); the x and y axes have no
-    height rows (zero rows 8-11)."""
-    A = np.eye(NA)
-    A[0, 1] = dt
-    B = np.zeros(NA)
-    B[1] = dt
-    C = np.zeros((3, 12, NA))
-    for i in range(4):
-        C[:, i, 0] = 1.0
-        C[:, i, 2 + i] = -1.0
-        C[:, 4 + i, 1] = 1.0
-        C[2, 8 + i, 2 + i] = 1.0
-    return A, B, C
-
-
-@functools.lru_cache(maxsize=8)
 def _model(dt: float):
     """Constant (A, B, C) of the filter, built once per timestep in NumPy (trace-time constants)."""
     A = np.eye(NX)
@@ -111,51 +93,67 @@ def _measure(q, qd, gyro, R):
     return -(r @ R.T), -((jnp.cross(gyro[None, :], r) + rv) @ R.T)
 
 
+def _correct_row(P, x, terms, y, r):
+    """Fold one scalar measurement y_a = c . x_a + noise (variance r) into the covariance blocks and the states.
+
+    P (2, 6, 6): the x (= y) and z covariance blocks; x (3, 6): the three axes' states; terms: [(state index,
+    coefficient (2,) per block)], the nonzeros of c (0 = not measured: an exact no-op); y (3,) per axis.
+    P - (P c)(P c)^T / s with s = c P c + r is the Kalman update by this row alone (symmetric by construction);
+    for a diagonal noise covariance a sequence of them equals the batch update over all rows."""
+    pc = linalg.pairwise_sum([c[:, None] * P[:, :, i] for i, c in terms])  # (2, 6) = P c
+    s = linalg.pairwise_sum([c * pc[:, i] for i, c in terms]) + r  # (2,)
+    P = P - pc[:, :, None] * pc[:, None, :] / s[:, None, None]
+    gain = (pc / s[:, None])[_XYZ]  # (3, 6)
+    e = y - linalg.pairwise_sum([c[_XYZ] * x[:, i] for i, c in terms])  # (3,) innovations
+    return P, x + gain * e[:, None]
+
+
 def update(state: EstimatorState, cfg: EstimatorConfig, dt: float, base_quat, gyro, accel, q, qd,
            contact) -> EstimatorState:
     """One predict + correct step. contact: (4,) in [0, 1], 1 = stance (trusted), 0 = swing.
 
-    Three per-axis 6-state filters (see the model note above); equal to `update_joint` up to float rounding."""
-    A, B, C = (jnp.asarray(a, jnp.float32) for a in _axis_model(float(dt)))
+    The three per-axis 6-state filters of the model note above, with the measurement rows folded in one at a time
+    (the noise is diagonal, so this is the batch update exactly) and every product written out over the model's
+    sparsity (each row of C has one or two unit entries): elementwise arithmetic on the covariance blocks, no
+    matrix products, no solves. The four leg-odometry rows measure the same state (v) and are folded as one,
+    their precision-weighted mean (exact for independent noise). Equal to `update_joint` (the 18-state, 28-row
+    batch form) up to float rounding."""
     R = quat_to_rot(base_quat)
     a_world = R @ accel + jnp.array([0.0, 0.0, -GRAVITY])
-    xa = state.x.reshape(NA, 3).T  # (3, 6): row a = x[AXIS_INDEX[a]]
+    x = state.x.reshape(NA, 3).T  # (3, 6): row a = x[AXIS_INDEX[a]]
+    dtype = x.dtype
 
-    # Predict (per axis: p += dt v, v += dt a_a, feet constant).
-    xa = xa @ A.T + a_world[:, None] * B[None, :]
-    swing = 1.0 - contact
-    foot_q = cfg.foot_process_noise**2 + swing * cfg.swing_foot_process_noise**2  # (4,)
-    q_diag = dt * jnp.concatenate([jnp.array([cfg.position_process_noise**2, cfg.accel_noise**2]), foot_q])
-    # The covariance and the gain depend on the contact weights alone, and the x and y filters share their model,
+    # Predict (per axis: p += dt v, v += dt a_a, feet constant): P <- A P A^T + Q with A = I + dt e_p e_v^T.
+    x = x.at[:, 0].add(dt * x[:, 1]).at[:, 1].add(dt * a_world)
+    # The covariance and gain depend on the contact weights alone, and the x and y filters share their model,
     # noise and initial covariance (`init`), so their covariances stay equal: they are propagated once, for x
     # (reused for y), and once for z. state.P[1] (y) is read as equal to state.P[0].
-    P = A @ state.P[_COV_AXES] @ A.T + jnp.diag(q_diag)  # (2, 6, 6): x (= y), z
+    P = state.P[_COV_AXES]  # (2, 6, 6)
+    P = P.at[:, 0, :].add(dt * P[:, 1, :])
+    P = P.at[:, :, 0].add(dt * P[:, :, 1])
+    swing = 1.0 - contact
+    foot_q = cfg.foot_process_noise**2 + swing * cfg.swing_foot_process_noise**2  # (4,)
+    P = P + jnp.diag(dt * jnp.concatenate([jnp.array([cfg.position_process_noise**2, cfg.accel_noise**2]), foot_q]))
 
-    y_pos, y_vel = _measure(q, qd, gyro, R)
-    is_z = jnp.array([0.0, 0.0, 1.0], xa.dtype)
-    y = jnp.concatenate([y_pos.T, y_vel.T, jnp.broadcast_to(FOOT_RADIUS * is_z[:, None], (3, 4))], axis=1)  # (3, 12)
-    used = (contact >= 0.5).astype(xa.dtype)
-    rows = jnp.concatenate([jnp.broadcast_to(used, (3, 4)), jnp.broadcast_to(used, (3, 4)),
-                            is_z[:, None] * used[None, :]], axis=1)  # (3, 12)
-    C = C * rows[:, :, None]
-    y = y * rows
-    trust = 1.0 + (cfg.swing_measurement_scale - 1.0) * swing
-    r_h = jnp.where(is_z[:, None] > 0, trust[None, :] * cfg.foot_height_noise**2, 1.0)  # x, y: padded rows
-    Rn = jnp.concatenate([jnp.broadcast_to(trust * cfg.foot_position_noise**2, (3, 4)),
-                          jnp.broadcast_to(trust * cfg.foot_velocity_noise**2, (3, 4)), r_h], axis=1)  # (3, 12)
+    # Correct: feet with contact < 0.5 give no measurement; contact in [0.5, 1) inflates the measurement noise.
+    y_pos, y_vel = _measure(q, qd, gyro, R)  # (4, 3) each, world frame
+    used = (contact >= 0.5).astype(dtype)
+    trust = 1.0 + (cfg.swing_measurement_scale - 1.0) * swing  # noise variance multiplier per foot
+    both, z_only = jnp.ones(2, dtype), jnp.array([0.0, 1.0], dtype)  # the height rows exist for z only
+    for i in range(4):  # p - p_foot_i
+        P, x = _correct_row(P, x, [(0, used[i] * both), (2 + i, -used[i] * both)], y_pos[i],
+                            trust[i] * cfg.foot_position_noise**2)
+    w = used / (trust * cfg.foot_velocity_noise**2)  # (4,) precisions of the velocity rows
+    w_sum = jnp.sum(w)
+    seen = (w_sum > 0).astype(dtype)
+    w_sum = jnp.where(w_sum > 0, w_sum, 1.0)
+    P, x = _correct_row(P, x, [(1, seen * both)], (w @ y_vel) / w_sum, 1.0 / w_sum)  # v, all legs at once
+    for i in range(4):  # p_foot_i,z
+        P, x = _correct_row(P, x, [(2 + i, used[i] * z_only)], jnp.full(3, FOOT_RADIUS, dtype),
+                            trust[i] * cfg.foot_height_noise**2)
 
-    # Correct (Joseph form): the gain for x (= y) and z, batched, then the three axes' states.
-    Cc, Rc = C[_COV_AXES], Rn[_COV_AXES]  # the x and y rows are equal
-    CP = Cc @ P  # (2, 12, 6)
-    S = CP @ jnp.swapaxes(Cc, 1, 2) + jax.vmap(jnp.diag)(Rc)
-    # P C^T S^-1 by an unrolled Cholesky inverse of S (SPD: R > 0), no pivot loops (mjx_jump.linalg)
-    K = jnp.swapaxes(jax.vmap(linalg.spd_solve)(S, CP), 1, 2)  # (2, 6, 12)
-    IKC = jnp.eye(NA) - K @ Cc
-    P = IKC @ P @ jnp.swapaxes(IKC, 1, 2) + (K * Rc[:, None, :]) @ jnp.swapaxes(K, 1, 2)
-    P = 0.5 * (P + jnp.swapaxes(P, 1, 2))[_XYZ]  # (3, 6, 6)
-    K = K[_XYZ]  # (3, 6, 12)
-    xa = xa + jnp.einsum("aij,aj->ai", K, y - jnp.einsum("aij,aj->ai", C, xa))
-    x = xa.T.reshape(NX)
+    P = P[_XYZ]  # (3, 6, 6)
+    x = x.T.reshape(NX)
     ok = jnp.all(jnp.isfinite(x)) & jnp.all(jnp.isfinite(P))
     # Non-finite sensor input: keep the prediction-free previous estimate (documented safe output).
     return EstimatorState(x=jnp.where(ok, x, state.x), P=jnp.where(ok, P, state.P))

@@ -41,10 +41,55 @@ def tri_inv(L):
     return jnp.stack(X)
 
 
+def _symmetric_from_lower(K):
+    return jnp.tril(K) + jnp.swapaxes(jnp.tril(K, -1), -1, -2)
+
+
+def _pivot(d, kjj, tol):
+    """A Schur-complement pivot, or a huge one where round-off made it tiny or negative (as `cholesky`)."""
+    return jnp.where(d > tol * jnp.abs(kjj), d, 1e30)
+
+
 def spd_inverse(K, tol: float = 1e-12):
-    """K^-1 = L^-T L^-1 of a symmetric positive definite K (one matrix; batch with vmap)."""
-    Li = tri_inv(cholesky(K, tol))
-    return jnp.sum(Li[:, :, None] * Li[:, None, :], 0)  # Li^T Li, elementwise (no dot kernel)
+    """K^-1 of a symmetric positive definite K (one matrix; batch with vmap), reading its lower half.
+
+    Gauss-Jordan sweeps without pivoting (Goodnight, "A tutorial on the SWEEP operator", 1979): n elementwise
+    rank-1 steps over the whole matrix, half the sequential depth of a Cholesky factor plus its triangular
+    inverse. The pivots are the same Schur complements a Cholesky meets (positive for SPD K), and a tiny or
+    negative one is replaced by a huge one, which freezes that direction, as in `cholesky`."""
+    A = _symmetric_from_lower(K)
+    n = A.shape[0]
+    idx = jnp.arange(n)
+    for k in range(n):
+        d = _pivot(A[k, k], K[k, k], tol)
+        c = A[:, k] / d
+        on_row, on_col = (idx == k)[:, None], (idx == k)[None, :]
+        # SWEEP(k): a_ij - a_ik a_kj / d off row and column k, a_ik / d on them, -1 / d at the pivot
+        A = jnp.where(on_row | on_col, jnp.where(on_row & on_col, -1.0 / d, A / d), A - c[:, None] * A[k][None, :])
+    return -A  # sweeping every pivot gives -K^-1
+
+
+def cholesky_and_inverse(K, tol: float = 1e-12):
+    """(L, L^-1) with K = L L^T for a symmetric positive definite K, reading its lower half: Gaussian
+    elimination without pivoting on [K | I], n elementwise steps (against 2n for `cholesky` then `tri_inv`).
+    After it the left block is D L_1^T and the right one L_1^-1 (L_1 unit lower triangular, D the pivots), so
+    L = L_1 D^1/2 and L^-1 = D^-1/2 L_1^-1. Pivots as in `cholesky` (a tiny or negative one frozen)."""
+    A = _symmetric_from_lower(K)
+    n = A.shape[0]
+    idx = jnp.arange(n)
+    M = jnp.concatenate([A, jnp.eye(n, dtype=A.dtype)], 1)  # (n, 2n)
+    piv = []
+    for k in range(n):
+        d = _pivot(M[k, k], K[k, k], tol)
+        piv.append(d)
+        f = jnp.where(idx > k, M[:, k] / d, 0.0)  # eliminate column k below the pivot
+        M = M - f[:, None] * M[k][None, :]
+    piv = jnp.stack(piv)
+    s = 1.0 / jnp.sqrt(piv)  # D^-1/2
+    eye = jnp.eye(n, dtype=A.dtype)
+    # strict upper part of U = D L_1^T scaled by D^-1/2, and sqrt(D) on the diagonal (a frozen pivot: 1e15)
+    L = jnp.swapaxes(jnp.triu(M[:, :n], 1) * s[:, None], 0, 1) + eye * jnp.sqrt(piv)[None, :]
+    return L, jnp.tril(M[:, n:]) * s[:, None]
 
 
 def spd_solve(K, b, tol: float = 1e-12):

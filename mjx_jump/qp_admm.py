@@ -6,7 +6,7 @@ import jax
 import jax.numpy as jnp
 
 from mjx_jump.qp import MAX_ITER, NONFINITE_INPUT, PRIMAL_INFEASIBLE, SOLVED, QPSolution, standardize
-from mjx_jump.linalg import cholesky as _chol, spd_inverse as _spd_inverse, tri_inv as _tri_inv
+from mjx_jump.linalg import cholesky_and_inverse as _chol_inv, spd_inverse as _spd_inverse
 
 _SIGMA = 1e-6        # proximal weight on x (OSQP default)
 _ALPHA = 1.6         # over-relaxation (OSQP default)
@@ -84,8 +84,7 @@ def _solve(P, q, A, l, u, iters, warm_start, eps_abs, eps_rel, rho0, adapt_rho):
         # Change of variables x = L^-T w with P + delta I = L L^T: the cost becomes ~1/2 |w|^2, so ADMM's rate no
         # longer depends on the spread of P's eigenvalues (WBC QPs: 2e-4 .. 40, mostly inactive bounds, where
         # the plain iteration converges at ~1 - lambda_min(P) / rho per step).  Dual y unchanged (same rows).
-        Lp = _chol(P + 1e-6 * jnp.max(jnp.abs(jnp.diagonal(P))) * jnp.eye(n, dtype=dt))
-        Li = _tri_inv(Lp)
+        Lp, Li = _chol_inv(P + 1e-6 * jnp.max(jnp.abs(jnp.diagonal(P))) * jnp.eye(n, dtype=dt))
         P, q, A = _mm(_mm(Li, P), Li.T), _mv(Li, q), _mm(A, Li.T)
         P = 0.5 * (P + P.T)
 

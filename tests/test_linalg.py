@@ -22,12 +22,19 @@ def test_inverse_and_solve_match_lapack(n):
         np.testing.assert_allclose(L, np.linalg.cholesky(K), atol=2e-5 * np.sqrt(cond))
         inv = np.asarray(linalg.spd_inverse(jnp.asarray(K, jnp.float32)))
         np.testing.assert_allclose(inv @ K, np.eye(n), atol=1e-5 * cond)
+        L2, Li = map(np.asarray, linalg.cholesky_and_inverse(jnp.asarray(K, jnp.float32)))
+        np.testing.assert_allclose(L2, np.linalg.cholesky(K), atol=2e-5 * np.sqrt(cond))
+        np.testing.assert_allclose(Li @ L2, np.eye(n), atol=1e-5 * np.sqrt(cond))
+        np.testing.assert_array_equal(np.triu(L2, 1), 0.0)
+        np.testing.assert_array_equal(np.triu(Li, 1), 0.0)
         x = np.asarray(linalg.spd_solve(jnp.asarray(K, jnp.float32), jnp.asarray(b, jnp.float32)))
         np.testing.assert_allclose(x, np.linalg.solve(K, b), rtol=1e-4 * cond, atol=1e-5 * cond)
         # a vector right-hand side, and only the lower half of K is read
         Klow = np.tril(K) + np.triu(np.full_like(K, 7.0), 1)
         x1 = np.asarray(linalg.spd_solve(jnp.asarray(Klow, jnp.float32), jnp.asarray(b[:, 0], jnp.float32)))
         np.testing.assert_allclose(x1, np.linalg.solve(K, b[:, 0]), rtol=1e-4 * cond, atol=1e-5 * cond)
+        Llow, _ = linalg.cholesky_and_inverse(jnp.asarray(Klow, jnp.float32))
+        np.testing.assert_allclose(np.asarray(Llow), L2, rtol=1e-6, atol=1e-7)
 
 
 def test_degenerate_pivots_stay_finite():
@@ -35,12 +42,17 @@ def test_degenerate_pivots_stay_finite():
     inv = np.asarray(linalg.spd_inverse(jnp.asarray(K, jnp.float32)))
     assert np.isfinite(inv).all()
     np.testing.assert_allclose(np.diag(inv), [1.0, 0.0, 0.0, 0.5], atol=1e-6)
+    L, Li = map(np.asarray, linalg.cholesky_and_inverse(jnp.asarray(K, jnp.float32)))
+    assert np.isfinite(L).all() and np.isfinite(Li).all()
+    np.testing.assert_allclose(np.diag(L), np.diag(np.asarray(linalg.cholesky(jnp.asarray(K, jnp.float32)))))
+    np.testing.assert_allclose(np.diag(Li), [1.0, 0.0, 0.0, 0.5**0.5], atol=1e-6)
 
 
 def test_compiles_without_while_loops():
     """The point of the module: no pivot loops (jnp.linalg.solve has one per column)."""
     K = jnp.asarray(_spd(np.random.default_rng(0), 12, 10.0), jnp.float32)
-    ours = jax.jit(jax.vmap(linalg.spd_inverse)).lower(jnp.stack([K, K])).compile().as_text()
+    ours = jax.jit(jax.vmap(lambda k: (linalg.spd_inverse(k), linalg.cholesky_and_inverse(k)))).lower(
+        jnp.stack([K, K])).compile().as_text()
     ref = jax.jit(jax.vmap(lambda k: jnp.linalg.solve(k, jnp.eye(12)))).lower(jnp.stack([K, K])).compile().as_text()
     assert " while(" not in ours and "custom-call" not in ours
     assert " while(" in ref or "custom-call" in ref  # the library form loops (CPU: LAPACK custom call or a loop)
