@@ -125,6 +125,9 @@ class WBCConfig:
     # Warm-start each 500 Hz QP from the previous control step's solution (x, y), kept in StackState.qp_x/qp_y
     # (cold start at reset); meant for qp_impl="admm" (the interior-point impls gain little from it).
     qp_warm_start: bool = True
+    # With the warm start, also carry ADMM's penalty rho from step to step (StackState.qp_rho; OSQP's rule applied
+    # across solves) instead of re-estimating it mid-solve: one factorisation per QP instead of two.
+    qp_rho_carry: bool = True
     damping: float = 1e-6  # damped least squares for leg Jacobian inverses, m^2
 
     def validate(self) -> "WBCConfig":
@@ -148,6 +151,8 @@ class WBCConfig:
                               f"'admm'")
         if not isinstance(self.qp_warm_start, bool):
             raise ConfigError(f"{n}.qp_warm_start = {self.qp_warm_start!r}: must be True or False")
+        if not isinstance(self.qp_rho_carry, bool):
+            raise ConfigError(f"{n}.qp_rho_carry = {self.qp_rho_carry!r}: must be True or False")
         _check(n, "damping", self.damping, 0.0, 1.0)
         return self
 
@@ -273,6 +278,7 @@ STACK_PRESETS: dict[str, StackConfig] = {
 STORED_DEFAULTS: dict[str, object] = {
     "stack.wbc.qp_impl": "auto",  # before qp_impl existed the WBC used the interior-point QP
     "stack.wbc.qp_warm_start": False,
+    "stack.wbc.qp_rho_carry": False,  # added 2026-12-15: before, rho was re-estimated within each solve
 }
 
 

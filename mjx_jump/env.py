@@ -266,6 +266,8 @@ class JumpEnv:
             delay = jnp.where(bad, jnp.broadcast_to(hold, delay.shape), delay)
         if st.qp_x is not None:  # QP warm start back to a cold start
             st = st.replace(qp_x=zero(st.qp_x), qp_y=zero(st.qp_y))
+        if st.qp_rho is not None:
+            st = st.replace(qp_rho=zero(st.qp_rho))
         return st.replace(data=d, est=est, cmd_delay=delay)
 
     def finish(self, pending: "StepPending", next_data) -> State:

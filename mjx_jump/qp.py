@@ -25,6 +25,7 @@ class QPSolution:
     dual_res: jax.Array    # () inf-norm of P x + q + A^T y
     status: jax.Array      # () int32: SOLVED / MAX_ITER / PRIMAL_INFEASIBLE / NONFINITE_INPUT
     iterations: jax.Array  # () int32: iterations run (always the fixed count)
+    rho: jax.Array | None = None  # () ADMM only: the penalty the next, warm-started solve should start from
 
 
 def _ruiz(P, A, iters=10):

@@ -63,7 +63,11 @@ def solve(P, q, A, l, u, *, iters: int = 20, warm_start: QPSolution | None = Non
 
     ``warm_start``: x and y of a previous solution (OSQP sign convention: y > 0 on an active upper bound);
     z starts at A x clipped to the bounds.  A non-finite warm start is ignored (cold start).  Cold start:
-    x = z = y = 0.  Unlike the interior-point impls this one has no polish: after a fixed count the
+    x = z = y = 0.  A warm start that carries ``rho`` (the returned ``QPSolution.rho`` of the previous solve;
+    <= 0 or non-finite: ``rho`` is used) starts from that penalty and does not re-estimate it mid-solve: one
+    factorisation per solve instead of two.  Like OSQP between solves of an updated problem, the penalty then
+    adapts across solves: every solve returns in ``rho`` OSQP's rule applied to its final residuals (the
+    current penalty where the rule is undefined, e.g. no constrained rows).  Unlike the interior-point impls this one has no polish: after a fixed count the
     iterate is an approximation whose accuracy depends on iters (and, warm, on how close the start was);
     status is SOLVED when OSQP's termination test (eps_abs, eps_rel) holds at the end, PRIMAL_INFEASIBLE
     when the last dual step is OSQP's infeasibility certificate, else MAX_ITER (measured: a two-row
@@ -154,19 +158,33 @@ def _solve(P, q, A, l, u, iters, warm_start, eps_abs, eps_rel, rho0, adapt_rho):
             return x, z, y, y_prev
         return jax.lax.fori_loop(0, k, lambda _, s: step(W, w0, rho_v, *s[:3]), (x, z, y, y_prev))
 
-    W, w0, rho_v = iteration_matrix(jnp.asarray(rho0, dt))
-    n1 = iters // 2 if adapt_rho else iters
-    x, z, y, y_prev = run(n1, W, w0, rho_v, x, z, y, y)
-    if adapt_rho and iters - n1 > 0:
-        # OSQP's rule: rho *= sqrt((|r_prim| / max(|Ax|, |z|)) / (|r_dual| / max(|Px|, |A^T y|, |q|))).
+    def next_rho(rho, x, z, y, across_solves=False):
+        # OSQP's rule: rho *= sqrt((|r_prim| / max(|Ax|, |z|)) / (|r_dual| / max(|Px|, |A^T y|, |q|))), kept where
+        # not finite. Across solves it is also kept where a residual is exactly zero (no constrained rows, e.g. a
+        # flight phase's QP), so that such a solve does not hand the next one the bound _RHO_MIN.
         Ax, Px, Aty = _mv(As, x), _mv(Ps, x), _tmv(As, y)
         nrm = lambda v: jnp.max(jnp.abs(v))
         rp = nrm(Ax - z) / (jnp.maximum(nrm(Ax), nrm(z)) + 1e-30)
         rd = nrm(Px + qs + Aty) / (jnp.maximum(jnp.maximum(nrm(Px), nrm(Aty)), nrm(qs)) + 1e-30)
-        rho1 = jnp.clip(rho0 * jnp.sqrt(rp / (rd + 1e-30)), _RHO_MIN, _RHO_MAX)
-        rho1 = jnp.where(jnp.isfinite(rho1), rho1, rho0)
-        W, w0, rho_v = iteration_matrix(rho1)
+        new = jnp.clip(rho * jnp.sqrt(rp / (rd + 1e-30)), _RHO_MIN, _RHO_MAX)
+        keep = ~jnp.isfinite(new)
+        if across_solves:
+            keep = keep | (rp <= 0) | (rd <= 0)
+        return jnp.where(keep, rho, new)
+
+    rho = jnp.asarray(rho0, dt)
+    carry = warm_start is not None and warm_start.rho is not None
+    if carry:  # the previous solve's penalty (unset or invalid: rho0); no mid-solve refactorisation
+        wr = jnp.asarray(warm_start.rho, dt)
+        rho = jnp.where(jnp.isfinite(wr) & (wr > 0) & ~bad, jnp.clip(wr, _RHO_MIN, _RHO_MAX), rho)
+    W, w0, rho_v = iteration_matrix(rho)
+    n1 = iters // 2 if adapt_rho and not carry else iters
+    x, z, y, y_prev = run(n1, W, w0, rho_v, x, z, y, y)
+    if iters - n1 > 0:
+        rho = next_rho(rho, x, z, y)
+        W, w0, rho_v = iteration_matrix(rho)
         x, z, y, y_prev = run(iters - n1, W, w0, rho_v, x, z, y, y_prev)
+    rho_out = next_rho(rho, x, z, y, across_solves=True) if carry else rho
 
     # ---- unscale; OSQP's residuals and termination test, in the original units.
     inf_n = lambda v: jnp.max(jnp.abs(v), initial=0.0)
@@ -192,4 +210,5 @@ def _solve(P, q, A, l, u, iters, warm_start, eps_abs, eps_rel, rho0, adapt_rho):
         solved, SOLVED, jnp.where(pinf, PRIMAL_INFEASIBLE, MAX_ITER))).astype(jnp.int32)
     inf = jnp.asarray(jnp.inf, dt)
     return QPSolution(x=xo, y=yo, prim_res=jnp.where(bad, inf, prim_res), dual_res=jnp.where(bad, inf, dual_res),
-                      status=status, iterations=jnp.asarray(iters, jnp.int32))
+                      status=status, iterations=jnp.asarray(iters, jnp.int32),
+                      rho=jnp.where(bad, jnp.asarray(rho0, dt), rho_out))

@@ -39,6 +39,7 @@ class StackState:
     # reset, which the ADMM solver treats as a cold start).
     qp_x: jax.Array | None = None  # (12,) foot forces
     qp_y: jax.Array | None = None  # (wbc.N_ROWS,) duals
+    qp_rho: jax.Array | None = None  # () ADMM penalty for the next QP (None unless wbc.qp_rho_carry; 0 = unset)
 
 
 @struct.dataclass
@@ -53,6 +54,7 @@ class Sensed:
     cmd_delay: jax.Array | None = None
     qp_x: jax.Array | None = None  # warm start of this step's QP, then (after `control`) its solution
     qp_y: jax.Array | None = None
+    qp_rho: jax.Array | None = None
 
 
 @struct.dataclass
@@ -144,11 +146,13 @@ class Stack:
         if self.delay_steps > 0:  # the delay line starts full of 'hold this pose' commands
             hold = jnp.concatenate([qpos[7:], jnp.zeros(24, qpos.dtype)])
             delay = jnp.tile(hold[None, :], (self.delay_steps + 1, 1))
-        qp_x = qp_y = None
+        qp_x = qp_y = qp_rho = None
         if self.cfg.wbc.qp_warm_start:
             qp_x, qp_y = jnp.zeros(12, qpos.dtype), jnp.zeros(N_ROWS, qpos.dtype)
+            if self.cfg.wbc.qp_rho_carry:
+                qp_rho = jnp.zeros((), qpos.dtype)
         return StackState(data=d, est=est, step=jnp.zeros((), jnp.int32), dr=dr, cmd_delay=delay, qp_x=qp_x,
-                          qp_y=qp_y)
+                          qp_y=qp_y, qp_rho=qp_rho)
 
     # ------------------------------------------------------------------ step
     @full_precision
@@ -179,7 +183,7 @@ class Stack:
         view = RobotView(base_pos=base_pos, base_vel=base_vel, base_quat=quat, gyro=gyro, q=q, qd=qd,
                          mass_matrix=_support.full_m(m, d), bias=d.qfrc_bias - d.qfrc_passive)
         return Sensed(data=d, est=est, view=view, step=state.step, dr=dr, cmd_delay=state.cmd_delay,
-                      qp_x=state.qp_x, qp_y=state.qp_y)
+                      qp_x=state.qp_x, qp_y=state.qp_y, qp_rho=state.qp_rho)
 
     @full_precision
     def control(self, sensed: Sensed, cmd: BodyCommand, foot_pos_des, foot_vel_des, contact) -> "Pending":
@@ -191,10 +195,13 @@ class Stack:
         if sensed.qp_x is not None:
             z = jnp.zeros((), sensed.qp_x.dtype)
             warm = QPSolution(x=sensed.qp_x, y=sensed.qp_y, prim_res=z, dual_res=z,
-                              status=jnp.zeros((), jnp.int32), iterations=jnp.zeros((), jnp.int32))
+                              status=jnp.zeros((), jnp.int32), iterations=jnp.zeros((), jnp.int32),
+                              rho=sensed.qp_rho)
         out = wbc(cfg.wbc, view, cmd, foot_pos_des, foot_vel_des, contact, warm_start=warm)
         if warm is not None:
             sensed = sensed.replace(qp_x=out.qp.x, qp_y=out.qp.y)
+            if sensed.qp_rho is not None and out.qp.rho is not None:  # (the interior-point QPs have none)
+                sensed = sensed.replace(qp_rho=jnp.asarray(out.qp.rho, sensed.qp_rho.dtype))
         return self._motors(sensed, cfg.motor, out.q_des, out.qd_des, out.tau_ff, out)
 
     @full_precision
@@ -240,7 +247,7 @@ class Stack:
             true_ang_vel=d.qvel[3:6], est_pos=est.position, est_vel=est.velocity,
             foot_contact=pending.foot_z < robot.FOOT_RADIUS + 2e-3, body_clearance=pending.clearance, finite=finite)
         return StackState(data=d, est=est, step=sensed.step + 1, dr=dr, cmd_delay=sensed.cmd_delay,
-                          qp_x=sensed.qp_x, qp_y=sensed.qp_y), info
+                          qp_x=sensed.qp_x, qp_y=sensed.qp_y, qp_rho=sensed.qp_rho), info
 
     @full_precision
     def act(self, sensed: Sensed, cmd: BodyCommand, foot_pos_des, foot_vel_des, contact):

@@ -148,6 +148,48 @@ def test_warm_start_beats_cold_start():
     assert np.median(res["warm"]) < 0.8 * np.median(res["cold"])
 
 
+
+def test_rho_carried_across_solves_matches_mid_solve_adaptation():
+    """A warm start that carries rho (one factorisation per solve, the stack's default) tracks a drifting
+    sequence of WBC QPs as accurately as re-estimating rho within each solve (two factorisations); the carried
+    rho stays finite and within bounds, and a QP with no constrained rows hands its rho on unchanged."""
+    from test_qp import make_wbc_problem
+    rng = np.random.default_rng(5)
+    P, q, A, l, u = _stack([make_wbc_problem(rng, n_swing=0) for _ in range(32)])
+    lib = jax.jit(jax.vmap(functools.partial(qp.solve, iters=20, impl="library")))
+    solve = jax.jit(jax.vmap(lambda *a: qp.solve(*a[:5], iters=20, impl="admm", warm_start=a[5])))
+    zeros = lambda *s: jnp.zeros((32,) + s)
+    adapt = qp.QPSolution(x=zeros(12), y=zeros(32), prim_res=zeros(), dual_res=zeros(),
+                          status=zeros().astype(jnp.int32), iterations=zeros().astype(jnp.int32))
+    carry = adapt.replace(rho=zeros())  # 0 = unset: the first solve starts from the default rho
+    drift = np.random.default_rng(1)
+    err = {"adapt": [], "carry": []}
+    for _ in range(20):  # each step: the desired wrench and the torque-limit rows move a little
+        q = q * (1.0 + 0.01 * drift.normal(size=q.shape))
+        d = drift.normal(0, 0.2, l[:, 20:].shape)
+        l, u = l.copy(), u.copy()
+        l[:, 20:] += d
+        u[:, 20:] += d
+        prob = _f32((P, q, A, l, u))
+        ref = np.asarray(lib(*prob).x)
+        adapt, carry = solve(*prob, adapt), solve(*prob, carry)
+        assert adapt.rho is not None and carry.rho is not None
+        for name, s in (("adapt", adapt), ("carry", carry)):
+            err[name].append(np.abs(np.asarray(s.x) - ref).max(1))
+    e = {k: np.array(v)[8:] for k, v in err.items()}  # after the warm starts have settled
+    print(f"\n[admm rho carry, 20 it] |x - x_library| median adapt {np.median(e['adapt']):.2f} carry "
+          f"{np.median(e['carry']):.2f} N, p90 adapt {np.percentile(e['adapt'], 90):.2f} carry "
+          f"{np.percentile(e['carry'], 90):.2f} N")
+    # measured: median 1.80 vs 1.83 N, p90 7.70 vs 7.73 N (forces of 30-80 N per foot)
+    assert np.median(e["carry"]) <= 1.25 * np.median(e["adapt"])
+    assert np.percentile(e["carry"], 90) <= 1.25 * np.percentile(e["adapt"], 90)
+    rho = np.asarray(carry.rho)
+    assert np.all(np.isfinite(rho)) and np.all((rho >= 1e-6) & (rho <= 1e6)) and np.ptp(rho) > 0
+    # no constrained rows (a flight phase's QP: every bound infinite): the rule is undefined, rho is kept
+    free = qp.solve(P[0], q[0], A[0], np.full(32, -np.inf), np.full(32, np.inf), iters=20, impl="admm",
+                    warm_start=jax.tree.map(lambda a: a[0], carry))
+    assert float(free.rho) == float(rho[0])
+
 # One compiled solver for every case below (a fresh jax.jit per case would recompile the unrolled iterations).
 _SOLVE = jax.jit(functools.partial(qp.solve, iters=ITERS_RAND, impl="admm"))
 _SOLVE_WARM = jax.jit(lambda P, q, A, l, u, w: qp.solve(P, q, A, l, u, iters=ITERS_RAND, impl="admm", warm_start=w))
