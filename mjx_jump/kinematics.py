@@ -108,5 +108,5 @@ def solve_legs(jac, rhs, damping: float = 1e-6):
     """Damped least-squares solve J x = rhs per leg: (4,3,3), (4,3) -> (4,3); finite at singularities."""
     jt = jnp.swapaxes(jac, -1, -2)
     a = jt @ jac + damping * jnp.eye(3)
-    # J^T J + damping I is SPD: unrolled Cholesky per leg (mjx_jump.linalg), no pivot loops
-    return jax.vmap(linalg.spd_solve)(a, jnp.einsum("lji,lj->li", jac, rhs))
+    # J^T J + damping I is SPD 3x3: closed-form inverse per leg (mjx_jump.linalg), one fused step, no pivot loops
+    return jnp.einsum("lij,lj->li", jax.vmap(linalg.sym3_inverse)(a), jnp.einsum("lji,lj->li", jac, rhs))

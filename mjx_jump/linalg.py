@@ -92,6 +92,21 @@ def cholesky_and_inverse(K, tol: float = 1e-12):
     return L, jnp.tril(M[:, n:]) * s[:, None]
 
 
+def sym3_inverse(K):
+    """Inverse of a symmetric positive definite 3x3 K (one matrix; batch with vmap) in closed form, adjugate over
+    determinant: one fused elementwise step (the legs' damped normal matrices J^T J + damping I). Reads the lower
+    half. The determinant is kept above 1e-30 * trace^3, so a singular K gives large but finite entries."""
+    a, b, c = K[0, 0], K[1, 1], K[2, 2]
+    d, e, f = K[1, 0], K[2, 0], K[2, 1]  # (1,0), (2,0), (2,1)
+    c00, c11, c22 = b * c - f * f, a * c - e * e, a * b - d * d
+    c01, c02, c12 = e * f - d * c, d * f - b * e, d * e - a * f
+    det = a * c00 + d * c01 + e * c02
+    tr = a + b + c
+    det = jnp.maximum(det, 1e-30 * tr * tr * tr + 1e-37)
+    adj = jnp.stack([jnp.stack([c00, c01, c02]), jnp.stack([c01, c11, c12]), jnp.stack([c02, c12, c22])])
+    return adj / det
+
+
 def spd_solve(K, b, tol: float = 1e-12):
     """K^-1 b for a symmetric positive definite K, b (n,) or (n, k)."""
     Kinv = spd_inverse(K, tol)

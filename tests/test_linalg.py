@@ -37,6 +37,19 @@ def test_inverse_and_solve_match_lapack(n):
         np.testing.assert_allclose(np.asarray(Llow), L2, rtol=1e-6, atol=1e-7)
 
 
+def test_closed_form_3x3_inverse_matches_lapack():
+    rng = np.random.default_rng(3)
+    for cond in (1.0, 1e2, 1e4):
+        for _ in range(5):
+            K = _spd(rng, 3, cond) * rng.uniform(0.01, 10.0)
+            inv = np.asarray(linalg.sym3_inverse(jnp.asarray(K, jnp.float32)))
+            np.testing.assert_allclose(inv @ K, np.eye(3), atol=2e-5 * cond)
+            Klow = np.tril(K) + np.triu(np.full_like(K, 7.0), 1)  # only the lower half is read
+            np.testing.assert_array_equal(np.asarray(linalg.sym3_inverse(jnp.asarray(Klow, jnp.float32))), inv)
+    assert np.isfinite(np.asarray(linalg.sym3_inverse(jnp.ones((3, 3))))).all()  # singular: finite
+    assert np.isfinite(np.asarray(linalg.sym3_inverse(jnp.zeros((3, 3))))).all()
+
+
 def test_degenerate_pivots_stay_finite():
     K = np.diag([1.0, 0.0, -1.0, 2.0])  # a zero and a negative pivot: those directions are frozen, not NaN
     inv = np.asarray(linalg.spd_inverse(jnp.asarray(K, jnp.float32)))
@@ -51,7 +64,8 @@ def test_degenerate_pivots_stay_finite():
 def test_compiles_without_while_loops():
     """The point of the module: no pivot loops (jnp.linalg.solve has one per column)."""
     K = jnp.asarray(_spd(np.random.default_rng(0), 12, 10.0), jnp.float32)
-    ours = jax.jit(jax.vmap(lambda k: (linalg.spd_inverse(k), linalg.cholesky_and_inverse(k)))).lower(
+    ours = jax.jit(jax.vmap(lambda k: (linalg.spd_inverse(k), linalg.cholesky_and_inverse(k),
+                                       linalg.sym3_inverse(k[:3, :3])))).lower(
         jnp.stack([K, K])).compile().as_text()
     ref = jax.jit(jax.vmap(lambda k: jnp.linalg.solve(k, jnp.eye(12)))).lower(jnp.stack([K, K])).compile().as_text()
     assert " while(" not in ours and "custom-call" not in ours
