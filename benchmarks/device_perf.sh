@@ -5,7 +5,9 @@
 # VARIANTS=1: GPU kernel counts, raw vs stack at 1024 / 16384 / 32768, and the trained policy's Table 1 with the ADMM
 # QP (RUN, default experiments/results/residual, which stores the interior point); VARIANTS=2: XLA command buffers
 # (WHILE/CONDITIONAL captured in CUDA graphs). Extra stack overrides: SET="wbc.qp_iterations=12 ..." (throughput).
-# Usage (device, repo root):  [VARIANTS=1|2] [RUN=DIR] bash benchmarks/device_perf.sh OUTDIR
+# BEFORE=DIR (default run): also the stack's throughput from DIR, an exported tree of an older commit (git archive),
+# right after this tree's, for a before/after on the same card in the same call.
+# Usage (device, repo root):  [VARIANTS=1|2] [RUN=DIR] [BEFORE=DIR] bash benchmarks/device_perf.sh OUTDIR
 set -uo pipefail
 OUT=${1:?output folder}
 export PYTHONUNBUFFERED=1 JAX_COMPILATION_CACHE_DIR=/tmp/jax_cache
@@ -17,6 +19,10 @@ IPM="wbc.qp_impl=auto wbc.qp_warm_start=False"
 if [ -z "${VARIANTS:-}" ]; then
   timeout 150 python3 benchmarks/throughput.py --envs 4096 --only all --steps 200 --repeats 2 ${SET:+--set $SET} \
     --out "$OUT/throughput_4096.json" 2>&1 | filter | tail -n 4
+  if [ -n "${BEFORE:-}" ]; then
+    (cd "$BEFORE" && PYTHONPATH="$PWD${PYTHONPATH:+:$PYTHONPATH}" timeout 100 python3 benchmarks/throughput.py --envs 4096 \
+      --only full --steps 200 --repeats 2 --out "$OUT/throughput_before_4096.json" 2>&1 | filter | tail -n 2)
+  fi
   # the interior-point QP (the default until 2026-12-14), same card, same call: the before of the ADMM default
   timeout 150 python3 benchmarks/throughput.py --envs 4096 --only all --steps 200 --repeats 2 --set $IPM ${SET:-} \
     --out "$OUT/throughput_ipm_4096.json" 2>&1 | filter | tail -n 4
