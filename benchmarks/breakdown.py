@@ -6,7 +6,8 @@ Stages: physics sense (position/velocity forward pass), Kalman filter update, WB
 accelerations, dynamics, QP assembly), QP solve, motors + physics advance (actuation, contact solve,
 integration), and for reference the whole stack step and the whole jumping-env step. Times are the median of
 `--repeats` calls (each blocked on), in ms per call for the whole batch, and the share of the stack step; beside
-them, the kernels each stage launches when compiled alone (benchmarks/kernel_count.py's count of its HLO).
+them, the kernels each stage launches when compiled alone (benchmarks/kernel_count.py's count of its HLO), and
+for the whole stack and env steps their launches attributed to the stages (named scopes in the compiled step).
 """
 from __future__ import annotations
 
@@ -110,9 +111,14 @@ def main(argv=None):
     for name, ms in res.items():
         k = ops[name]
         rows.append({"stage": name, "ms": ms, "share_of_stack_step": ms / total, "steps_per_s": n / (ms / 1e3),
-                     "launches": k["launches"], "while_trips": k["while_trips"]})
+                     "launches": k["launches"], "while_trips": k["while_trips"],
+                     "launches_by_stage": k["by_stage"]})
         print(f"{name:>24} {ms:9.3f} ms  {ms / total * 100:6.1f} %  {n / (ms / 1e3):14,.0f} env-steps/s  "
               f"{k['launches']:7.0f} launches  {k['while_trips']:4.0f} while trips")
+    for name in ("stack_step", "env_step"):  # where the whole step's launches come from (named stage scopes)
+        by = ops[name]["by_stage"]
+        print(f"{name} launches by stage: " + ", ".join(f"{k} {by.get(k, 0.0):.0f}"
+                                                         for k in kernel_count.STAGES + ("other",)))
     if a.out:
         with open(a.out, "w") as f:
             json.dump({"device": dev.device_kind, "envs": n, "date": time.strftime("%Y-%m-%d"),

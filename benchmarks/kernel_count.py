@@ -35,6 +35,24 @@ FREE = {"parameter", "constant", "get-tuple-element", "tuple", "bitcast", "after
         "replica-id", "opt-barrier", "add-dependency"}
 _HEADER = re.compile(r"^(ENTRY\s+)?%?([\w.\-]+)\s.*\{\s*$")
 _TRIP = re.compile(r'"known_trip_count":\{"n":"(\d+)"\}')
+_OP_NAME = re.compile(r'op_name="([^"]*)"')
+_WRAPPED = re.compile(r"^[\w]+\((.+)\)$")
+# The stack's stages, as jax.named_scope names in mjx_jump/stack.py and mjx_jump/wbc.py (they reach the HLO
+# metadata's op_name); a launch is attributed to the innermost one on its op_name path, else to "other".
+STAGES = ("physics_sense", "kalman_filter", "wbc_plan", "qp_solve", "motors", "physics_advance")
+
+
+def stage_of(line: str) -> str:
+    """The stage an HLO instruction line belongs to, from its metadata op_name (innermost stage scope)."""
+    m = _OP_NAME.search(line)
+    if not m:
+        return "other"
+    for p in reversed(m.group(1).split("/")):
+        while (w := _WRAPPED.match(p)) is not None:  # transformed scopes print as e.g. vmap(kalman_filter)
+            p = w.group(1)
+        if p in STAGES:
+            return p
+    return "other"
 
 
 def _opcode(line: str) -> str | None:
@@ -84,17 +102,24 @@ def _called(line: str, key: str) -> list[str]:
 
 
 def count(comps: dict[str, list[str]], name: str, memo=None) -> dict:
-    """{'launches', 'while_trips', 'by_opcode'} of one execution of computation `name`."""
+    """{'launches', 'while_trips', 'by_opcode', 'by_stage'} of one execution of computation `name`."""
     memo = {} if memo is None else memo
     if name in memo:
         return memo[name]
-    out = {"launches": 0.0, "while_trips": 0.0, "by_opcode": {}}
+    out = {"launches": 0.0, "while_trips": 0.0, "by_opcode": {}, "by_stage": {}}
 
     def add(sub: dict, w: float = 1.0):
         out["launches"] += w * sub["launches"]
         out["while_trips"] += w * sub["while_trips"]
-        for k, v in sub["by_opcode"].items():
-            out["by_opcode"][k] = out["by_opcode"].get(k, 0.0) + w * v
+        for key in ("by_opcode", "by_stage"):
+            for k, v in sub[key].items():
+                out[key][k] = out[key].get(k, 0.0) + w * v
+
+    def launch(op: str, line: str):
+        out["launches"] += 1
+        out["by_opcode"][op] = out["by_opcode"].get(op, 0.0) + 1
+        st = stage_of(line)
+        out["by_stage"][st] = out["by_stage"].get(st, 0.0) + 1
 
     for line in comps.get(name, []):
         op = _opcode(line)
@@ -116,14 +141,12 @@ def count(comps: dict[str, list[str]], name: str, memo=None) -> dict:
             subs = [count(comps, c, memo) for c in branches]
             if subs:
                 add(max(subs, key=lambda s: s["launches"]))
-            out["launches"] += 1
-            out["by_opcode"]["conditional"] = out["by_opcode"].get("conditional", 0.0) + 1
+            launch("conditional", line)
         elif op == "call":
             for c in _called(line, "to_apply"):
                 add(count(comps, c, memo))
         else:
-            out["launches"] += 1
-            out["by_opcode"][op] = out["by_opcode"].get(op, 0.0) + 1
+            launch(op, line)
     memo[name] = out
     return out
 
@@ -173,6 +196,8 @@ def main(argv=None) -> dict:
         res["counts"][what] = {**c, "compile_s": time.perf_counter() - t0}
         print(f"[kernels] {dev.device_kind} {what} x{a.envs}: {c['launches']:.0f} launches/step, "
               f"{c['while_trips']:.0f} while trips/step; top: " + ", ".join(f"{k} {v:.0f}" for k, v in top),
+              flush=True)
+        print("[kernels]   by stage: " + ", ".join(f"{k} {c['by_stage'].get(k, 0.0):.0f}" for k in STAGES + ("other",)),
               flush=True)
     if a.out:
         os.makedirs(os.path.dirname(os.path.abspath(a.out)), exist_ok=True)

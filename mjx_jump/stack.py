@@ -164,7 +164,8 @@ class Stack:
         cfg = self.cfg
         dr = state.dr
         m = self.model(dr)
-        d = physics.sense(m, state.data)
+        with jax.named_scope("physics_sense"):  # stage names for benchmarks/kernel_count.py (metadata only)
+            d = physics.sense(m, state.data)
         if sensordata is not None:
             d = d.replace(sensordata=jnp.asarray(sensordata, d.sensordata.dtype))
         sd = d.sensordata
@@ -175,13 +176,16 @@ class Stack:
             dr, (k,) = randomize.next_keys(dr, 1)
             quat, gyro, accel, q, qd = randomize.sensor_noise(cfg.randomization, k, quat, gyro, accel, q, qd)
         contact = jnp.asarray(contact, q.dtype)
-        est = estimator.update(state.est, cfg.estimator, self.dt, quat, gyro, accel, q, qd, contact)
+        with jax.named_scope("kalman_filter"):
+            est = estimator.update(state.est, cfg.estimator, self.dt, quat, gyro, accel, q, qd, contact)
         if cfg.estimator.use_ground_truth:
             base_pos, base_vel = d.qpos[0:3], d.qvel[0:3]
         else:
             base_pos, base_vel = est.position, est.velocity
+        with jax.named_scope("physics_sense"):
+            mass_matrix, bias = _support.full_m(m, d), d.qfrc_bias - d.qfrc_passive
         view = RobotView(base_pos=base_pos, base_vel=base_vel, base_quat=quat, gyro=gyro, q=q, qd=qd,
-                         mass_matrix=_support.full_m(m, d), bias=d.qfrc_bias - d.qfrc_passive)
+                         mass_matrix=mass_matrix, bias=bias)
         return Sensed(data=d, est=est, view=view, step=state.step, dr=dr, cmd_delay=state.cmd_delay,
                       qp_x=state.qp_x, qp_y=state.qp_y, qp_rho=state.qp_rho)
 
@@ -213,6 +217,10 @@ class Stack:
     def _motors(self, sensed: Sensed, motor_cfg, q_des, qd_des, tau_ff, out) -> "Pending":
         """Motor impedance loop (on the motors' own, noise-free encoders), through the command delay line and the
         episode's motor strength and gains when randomised."""
+        with jax.named_scope("motors"):
+            return self._motors_impl(sensed, motor_cfg, q_des, qd_des, tau_ff, out)
+
+    def _motors_impl(self, sensed: Sensed, motor_cfg, q_des, qd_des, tau_ff, out) -> "Pending":
         d, dr = sensed.data, sensed.dr
         delay = sensed.cmd_delay
         if delay is not None:
@@ -228,7 +236,8 @@ class Stack:
 
     def advance(self, pending: "Pending") -> mjx.Data:
         """MJX physics: apply the pending torques to the sensed state and integrate one timestep."""
-        return physics.advance(self.model(pending.sensed.dr), pending.sensed.data, pending.tau)
+        with jax.named_scope("physics_advance"):
+            return physics.advance(self.model(pending.sensed.dr), pending.sensed.data, pending.tau)
 
     def finish(self, pending: "Pending", next_data: mjx.Data):
         """The next StackState and the StepInfo from the physics state after the step (`advance(pending)` for

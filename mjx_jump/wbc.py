@@ -118,9 +118,11 @@ def qp_problem(cfg: WBCConfig, view: RobotView, cmd: BodyCommand, foot_pos_des, 
 
 
 def _wbc(cfg, view, cmd, foot_pos_des, foot_vel_des, contact, warm_start=None):
-    p = _plan(cfg, view, cmd, foot_pos_des, foot_vel_des, contact)
-    sol = qp.solve(p["P"], p["q"], p["A"], p["l"], p["u"], iters=cfg.qp_iterations, impl=cfg.qp_impl,
-                   warm_start=warm_start)
+    with jax.named_scope("wbc_plan"):  # stage names for benchmarks/kernel_count.py (metadata only)
+        p = _plan(cfg, view, cmd, foot_pos_des, foot_vel_des, contact)
+    with jax.named_scope("qp_solve"):
+        sol = qp.solve(p["P"], p["q"], p["A"], p["l"], p["u"], iters=cfg.qp_iterations, impl=cfg.qp_impl,
+                       warm_start=warm_start)
     F = sol.x
     d_fb = p["G"] @ F - p["g0"]
     tau_raw = p["T"] @ F + p["t0"]
