@@ -20,8 +20,8 @@ if [ -z "${VARIANTS:-}" ]; then
   timeout 150 python3 benchmarks/throughput.py --envs 4096 --only all --steps 200 --repeats 2 ${SET:+--set $SET} \
     --out "$OUT/throughput_4096.json" 2>&1 | filter | tail -n 4
   if [ -n "${BEFORE:-}" ]; then
-    (cd "$BEFORE" && PYTHONPATH="$PWD${PYTHONPATH:+:$PYTHONPATH}" timeout 100 python3 benchmarks/throughput.py --envs 4096 \
-      --only full --steps 200 --repeats 2 --out "$OUT/throughput_before_4096.json" 2>&1 | filter | tail -n 2)
+    (cd "$BEFORE" && PYTHONPATH="$PWD${PYTHONPATH:+:$PYTHONPATH}" timeout 100 python3 benchmarks/throughput.py \
+      --envs 4096 --only full --steps 200 --repeats 2 --out "$OUT/throughput_before_4096.json" 2>&1 | filter | tail -n 2)
   fi
   # the interior-point QP (the default until 2026-12-14), same card, same call: the before of the ADMM default
   timeout 150 python3 benchmarks/throughput.py --envs 4096 --only all --steps 200 --repeats 2 --set $IPM ${SET:-} \

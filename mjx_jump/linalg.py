@@ -15,6 +15,12 @@ def pairwise_sum(terms):
     return terms[0]
 
 
+def _pivot(d, kjj, tol):
+    """A Schur-complement pivot d of K, or a huge one where round-off made it tiny or negative (below
+    tol * |K_jj|): that direction is then frozen instead of giving NaN."""
+    return jnp.where(d > tol * jnp.abs(kjj), d, 1e30)
+
+
 def cholesky(K, tol: float = 1e-12):
     """Lower Cholesky factor L (K = L L^T) of a symmetric positive definite K, column by column (elementwise
     steps, no library calls). A pivot that round-off made tiny or negative (below tol * |K_jj|) is replaced by a
@@ -25,7 +31,7 @@ def cholesky(K, tol: float = 1e-12):
     cols = []
     for j in range(n):
         v = pairwise_sum([K[:, j]] + [-cols[k] * cols[k][j] for k in range(j)])
-        ljj = jnp.sqrt(jnp.where(v[j] > tol * jnp.abs(K[j, j]), v[j], 1e30))
+        ljj = jnp.sqrt(_pivot(v[j], K[j, j], tol))
         cols.append(jnp.where(row > j, v / ljj, jnp.where(row == j, ljj, 0.0)))
     return jnp.stack(cols, 1)
 
@@ -43,11 +49,6 @@ def tri_inv(L):
 
 def _symmetric_from_lower(K):
     return jnp.tril(K) + jnp.swapaxes(jnp.tril(K, -1), -1, -2)
-
-
-def _pivot(d, kjj, tol):
-    """A Schur-complement pivot, or a huge one where round-off made it tiny or negative (as `cholesky`)."""
-    return jnp.where(d > tol * jnp.abs(kjj), d, 1e30)
 
 
 def spd_inverse(K, tol: float = 1e-12):
@@ -77,7 +78,8 @@ def cholesky_and_inverse(K, tol: float = 1e-12):
     A = _symmetric_from_lower(K)
     n = A.shape[0]
     idx = jnp.arange(n)
-    M = jnp.concatenate([A, jnp.eye(n, dtype=A.dtype)], 1)  # (n, 2n)
+    eye = jnp.eye(n, dtype=A.dtype)
+    M = jnp.concatenate([A, eye], 1)  # (n, 2n)
     piv = []
     for k in range(n):
         d = _pivot(M[k, k], K[k, k], tol)
@@ -86,7 +88,6 @@ def cholesky_and_inverse(K, tol: float = 1e-12):
         M = M - f[:, None] * M[k][None, :]
     piv = jnp.stack(piv)
     s = 1.0 / jnp.sqrt(piv)  # D^-1/2
-    eye = jnp.eye(n, dtype=A.dtype)
     # strict upper part of U = D L_1^T scaled by D^-1/2, and sqrt(D) on the diagonal (a frozen pivot: 1e15)
     L = jnp.swapaxes(jnp.triu(M[:, :n], 1) * s[:, None], 0, 1) + eye * jnp.sqrt(piv)[None, :]
     return L, jnp.tril(M[:, n:]) * s[:, None]

@@ -67,8 +67,9 @@ def solve(P, q, A, l, u, *, iters: int = 20, warm_start: QPSolution | None = Non
     <= 0 or non-finite: ``rho`` is used) starts from that penalty and does not re-estimate it mid-solve: one
     factorisation per solve instead of two.  Like OSQP between solves of an updated problem, the penalty then
     adapts across solves: every solve returns in ``rho`` OSQP's rule applied to its final residuals (the
-    current penalty where the rule is undefined, e.g. no constrained rows).  Unlike the interior-point impls this one has no polish: after a fixed count the
-    iterate is an approximation whose accuracy depends on iters (and, warm, on how close the start was);
+    current penalty where the rule is undefined, e.g. no constrained rows).  Unlike the interior-point impls
+    this one has no polish: after a fixed count the iterate is an approximation whose accuracy depends on
+    iters (and, warm, on how close the start was);
     status is SOLVED when OSQP's termination test (eps_abs, eps_rel) holds at the end, PRIMAL_INFEASIBLE
     when the last dual step is OSQP's infeasibility certificate, else MAX_ITER (measured: a two-row
     contradiction is certified at 20 iterations, infeasible friction pyramids are not: MAX_ITER).

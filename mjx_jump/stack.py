@@ -217,22 +217,21 @@ class Stack:
     def _motors(self, sensed: Sensed, motor_cfg, q_des, qd_des, tau_ff, out) -> "Pending":
         """Motor impedance loop (on the motors' own, noise-free encoders), through the command delay line and the
         episode's motor strength and gains when randomised."""
-        with jax.named_scope("motors"):
-            return self._motors_impl(sensed, motor_cfg, q_des, qd_des, tau_ff, out)
-
-    def _motors_impl(self, sensed: Sensed, motor_cfg, q_des, qd_des, tau_ff, out) -> "Pending":
-        d, dr = sensed.data, sensed.dr
-        delay = sensed.cmd_delay
-        if delay is not None:
-            delay = jnp.concatenate([jnp.concatenate([q_des, qd_des, tau_ff])[None, :], delay[:-1]], axis=0)
-            c = delay[jnp.clip(dr.latency_steps, 0, self.delay_steps)]
-            q_des, qd_des, tau_ff = c[0:12], c[12:24], c[24:36]
-        gains = {} if dr is None else {"strength": dr.strength, "kp_scale": dr.kp_scale, "kd_scale": dr.kd_scale}
-        tau = robot.motor_torque(motor_cfg, d.qpos[7:], d.qvel[6:], q_des, qd_des, tau_ff, **gains)
-        # Poses from this step's sense (before integration), for contact and ground checks.
-        foot_z = d.geom_xpos[self.foot_geoms, 2]
-        clearance = jnp.min(self.ground.clearance(d.geom_xpos, d.geom_xmat))
-        return Pending(sensed=sensed.replace(cmd_delay=delay), tau=tau, wbc=out, foot_z=foot_z, clearance=clearance)
+        with jax.named_scope("motors"):  # stage name for benchmarks/kernel_count.py (metadata only)
+            d, dr = sensed.data, sensed.dr
+            delay = sensed.cmd_delay
+            if delay is not None:
+                delay = jnp.concatenate([jnp.concatenate([q_des, qd_des, tau_ff])[None, :], delay[:-1]], axis=0)
+                c = delay[jnp.clip(dr.latency_steps, 0, self.delay_steps)]
+                q_des, qd_des, tau_ff = c[0:12], c[12:24], c[24:36]
+            gains = {} if dr is None else {"strength": dr.strength, "kp_scale": dr.kp_scale,
+                                           "kd_scale": dr.kd_scale}
+            tau = robot.motor_torque(motor_cfg, d.qpos[7:], d.qvel[6:], q_des, qd_des, tau_ff, **gains)
+            # Poses from this step's sense (before integration), for contact and ground checks.
+            foot_z = d.geom_xpos[self.foot_geoms, 2]
+            clearance = jnp.min(self.ground.clearance(d.geom_xpos, d.geom_xmat))
+            return Pending(sensed=sensed.replace(cmd_delay=delay), tau=tau, wbc=out, foot_z=foot_z,
+                           clearance=clearance)
 
     def advance(self, pending: "Pending") -> mjx.Data:
         """MJX physics: apply the pending torques to the sensed state and integrate one timestep."""
