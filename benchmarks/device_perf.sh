@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
-# One GPU call (issue 6), by priority, each run under its own limit (compiles on the GPU take 20-50 s each; the
-# limits add up to 570 s, under the device's 600 s per call): raw physics vs stack vs jumping env at 4096 envs with
-# the defaults, the per-stage breakdown (each stage's time, launches and while trips).
+# One GPU call (issue 6), by priority, each run under its own limit (compiles on the GPU take 20-50 s each; each
+# mode's limits add up to at most 560 s, under the device's 600 s per call): raw physics vs stack vs jumping env at
+# 4096 envs with the defaults, the per-stage breakdown (each stage's time, launches and while trips).
 # BEFORE=DIR (default run): also the stack's throughput from DIR, an exported tree of an older commit (git archive),
 # right after this tree's, for a before/after on the same card in the same call.
 # VARIANTS=1: GPU kernel counts, raw vs stack at 1024 / 16384 / 32768, the interior-point QP at 4096, and the trained
@@ -35,7 +35,7 @@ elif [ "${VARIANTS}" = 1 ]; then
   # the interior-point QP (the default until 2026-12-14), same card, same call
   timeout 120 python3 benchmarks/throughput.py --envs 4096 --only full --steps 200 --repeats 2 --set $IPM ${SET:-} \
     --out "$OUT/throughput_ipm_4096.json" 2>&1 | filter | tail -n 2
-  timeout 150 python3 -m mjx_jump.evaluate --checkpoint "${RUN:-experiments/results/residual}" --trials 100 \
+  timeout 120 python3 -m mjx_jump.evaluate --checkpoint "${RUN:-experiments/results/residual}" --trials 100 \
     --set env.stack.wbc.qp_impl=admm env.stack.wbc.qp_warm_start=True --out "$OUT/eval_admm" 2>&1 | filter \
     | grep -A 8 "^| Task" | head -n 9
 else
