@@ -148,7 +148,7 @@ def _solve(P, q, A, l, u, iters, warm_start, eps_abs, eps_rel, rho0, adapt_rho):
         xt, zt = t[:n], t[n:]
         x = _ALPHA * xt + (1.0 - _ALPHA) * x
         zr = _ALPHA * zt + (1.0 - _ALPHA) * z
-        z_new = jnp.clip(zr + y * (1.0 / rho_v), ls, us)  # 1 / rho_v is loop-invariant: XLA hoists it
+        z_new = jnp.clip(zr + y * (1.0 / rho_v), ls, us)  # the same 1 / rho_v every iteration: XLA computes it once
         y_new = y + rho_v * (zr - z_new)
         return x, z_new, y_new, y
 
