@@ -31,7 +31,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from mjx_jump import policy
+from mjx_jump import cli, policy
 from mjx_jump.config import ENV_PRESETS, ConfigError, EnvConfig, RandomizationConfig, replace
 from mjx_jump.env import TERM_REASONS, JumpEnv, State
 
@@ -893,6 +893,7 @@ def main(argv=None) -> dict:
     argv = list(sys.argv[1:] if argv is None else argv)
     try:
         plan = resolve(args)
+        cli.writable_dir(plan["out"], "--out")  # before anything compiles: a bad --out loses no results
     except ConfigError as e:
         parser.error(str(e))
     from mjx_jump.train import _jsonable

@@ -166,9 +166,15 @@ def export_policy(path: str, params, normalizer, env_cfg_dict: dict, meta: dict 
               "action": action, "env_config": env_cfg_dict, "training": dict(meta or {})}
     blob = np.frombuffer(json.dumps(header, sort_keys=True).encode("utf-8"), np.uint8)
     path = os.fspath(path)
+    if os.path.isdir(path):
+        raise IsADirectoryError(f"{path!r} is a directory; give the policy file's name (e.g. policy.npz)")
     tmp = path + ".tmp.npz"
-    np.savez(tmp, header=blob, **arrays)
-    os.replace(tmp, path)
+    try:
+        np.savez(tmp, header=blob, **arrays)
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):  # a failed write leaves nothing behind
+            os.remove(tmp)
     return path
 
 
@@ -206,9 +212,16 @@ def main(argv=None):
     p.add_argument("--out", required=True, help="policy file to write (.npz)")
     p.add_argument("--step", type=int, default=None, help="checkpoint iteration (default: the latest)")
     args = p.parse_args(argv)
+    from mjx_jump import cli
+    from mjx_jump.config import ConfigError
+
+    try:
+        cli.writable_file(args.out, "--out")
+    except ConfigError as e:
+        p.error(str(e))
     try:
         path = export_checkpoint(args.checkpoint, args.out, args.step)
-    except (FileNotFoundError, ValueError, RuntimeError) as e:
+    except (OSError, ValueError, RuntimeError) as e:
         sys.exit(f"error: {e}")
     print(load_policy(path), "->", path)
     return path

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import contextlib
 import importlib
+import importlib.util
 import os
 import subprocess
 import sys
@@ -10,6 +11,9 @@ import warnings
 
 import mujoco
 import numpy as np
+
+from mjx_jump import cli
+from mjx_jump.config import ConfigError
 
 # GL backends tried in order when MUJOCO_GL is unset: EGL (GPU machines; also Mesa's llvmpipe where libegl-mesa0 is
 # installed), then OSMesa (CPU-only machines: apt-get install libosmesa6). The choice is stored in MUJOCO_GL.
@@ -249,14 +253,43 @@ def env_rollout(preset: str, seed: int = 0, steps: int | None = None):
     return env.stack.mj_model, qpos, np.concatenate([marks[:, :2], np.zeros((len(marks), 1))], axis=1)
 
 
+def check_args(a) -> None:
+    """Every check of main's arguments that needs no simulation (raises ConfigError naming the flag): the output
+    file and its extension, --steps, --fps, the frame size against the scene's offscreen buffer, --preset and
+    --camera against the model that will be rendered."""
+    from mjx_jump.config import ENV_PRESETS, StackConfig
+    from mjx_jump.robot import load_mj_model
+
+    out = cli.writable_file(a.out, "--out", (".gif", ".mp4"))
+    if out.lower().endswith(".mp4") and importlib.util.find_spec("imageio_ffmpeg") is None:
+        raise ConfigError(f"--out {a.out!r}: MP4 output needs the imageio-ffmpeg package (pip install "
+                          "'imageio-ffmpeg>=0.5,<1'); or write a .gif")
+    if a.steps is not None and a.steps < 1:
+        raise ConfigError(f"--steps {a.steps}: must be >= 1")
+    if not 0 < a.fps <= 500:
+        raise ConfigError(f"--fps {a.fps:g}: allowed range is (0, 500] (500 Hz states)")
+    if a.preset is not None and a.preset not in ENV_PRESETS:
+        raise ConfigError(f"--preset {a.preset!r}: allowed: {', '.join(ENV_PRESETS)}")
+    sim = (ENV_PRESETS[a.preset].stack if a.preset is not None else StackConfig()).sim
+    m = load_mj_model(sim)
+    for flag, v, most in (("--width", a.width, m.vis.global_.offwidth), ("--height", a.height, m.vis.global_.offheight)):
+        if not 1 <= v <= most:
+            raise ConfigError(f"{flag} {v}: allowed range is [1, {most}] (the scene's offscreen buffer)")
+    names = [mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_CAMERA, i) for i in range(m.ncam)]
+    if a.camera not in ("track", "fixed", *names):
+        raise ConfigError(f"--camera {a.camera!r}: use 'track', 'fixed'" + "".join(f", {n!r}" for n in names))
+
+
 def main(argv=None):
     """Render a Go1 rollout (CPU) to a GIF or MP4. Now: the control stack standing or tracking a sine."""
     import argparse
 
     p = argparse.ArgumentParser(prog="python -m mjx_jump.render", description=main.__doc__)
     p.add_argument("--out", required=True, help="output file, .gif (Pillow) or .mp4 (needs imageio-ffmpeg)")
-    p.add_argument("--steps", type=int, default=1000, help="500 Hz control steps to simulate (default 1000 = 2 s)")
-    p.add_argument("--fps", type=float, default=25, help="video frame rate; states are subsampled (default 25)")
+    p.add_argument("--steps", type=int, default=None,
+                   help="500 Hz control steps to simulate (default 1000 = 2 s; with --preset the whole episode)")
+    p.add_argument("--fps", type=cli.finite_float, default=25,
+                   help="video frame rate, <= 500 (the control rate); states are subsampled (default 25)")
     p.add_argument("--width", type=int, default=480, help="frame width, px (<= 640, the scene's buffer; default 480)")
     p.add_argument("--height", type=int, default=360, help="frame height, px (<= 480; default 360)")
     p.add_argument("--mode", choices=("stand", "sine"), default="stand",
@@ -267,14 +300,16 @@ def main(argv=None):
                         "--mode; --steps then defaults to the whole episode; landing targets are drawn as discs")
     p.add_argument("--seed", type=int, default=0, help="episode seed for --preset (default 0)")
     a = p.parse_args(argv)
-    if a.steps < 1:
-        p.error(f"--steps {a.steps}: must be >= 1")
+    try:
+        check_args(a)
+    except ConfigError as e:
+        p.error(str(e))
     gl_backend()  # fail fast, before the rollout, if nothing can render
     target = None
     if a.preset is not None:
-        mj_model, qpos, target = env_rollout(a.preset, a.seed, None if "--steps" not in (argv or sys.argv) else a.steps)
+        mj_model, qpos, target = env_rollout(a.preset, a.seed, a.steps)
     else:
-        mj_model, qpos = stack_rollout(a.mode, a.steps)
+        mj_model, qpos = stack_rollout(a.mode, 1000 if a.steps is None else a.steps)
     path = render_rollout(mj_model, qpos, a.out, width=a.width, height=a.height, fps=a.fps, camera=a.camera,
                           target=target)
     print(f"{path}: {len(frame_indices(len(qpos), a.fps, 0.002))} frames at {a.fps:g} fps, "

@@ -113,6 +113,7 @@ def rollout(stack: Stack, command, n_envs: int, n_steps: int, key: jax.Array, *,
     return make_rollout(stack, n_steps, **kwargs)(commands, jax.random.split(key, n_envs), init_noise)
 
 
+SETTLE_STEPS = 50  # the CLI's statistics leave out the first 0.1 s, where the stack settles from its initial state
 __all__ = ["rollout", "make_rollout", "SineCommand", "step_metrics"]
 
 
@@ -123,17 +124,24 @@ def main(argv=None):
 
     import numpy as np
 
+    from mjx_jump import cli
+
     p = argparse.ArgumentParser(prog="python -m mjx_jump.rollout", description=main.__doc__)
     p.add_argument("--envs", type=int, default=4, help="parallel Go1s (default 4: CPU-sized)")
     p.add_argument("--steps", type=int, default=1000, help="500 Hz steps (default 1000 = 2 s)")
-    p.add_argument("--height", type=float, default=0.27, help="commanded base height, m")
-    p.add_argument("--z-amp", type=float, default=0.03, help="vertical sine amplitude, m")
-    p.add_argument("--pitch-amp", type=float, default=0.1, help="pitch sine amplitude, rad")
-    p.add_argument("--freq", type=float, default=1.0, help="sine frequency, Hz")
+    p.add_argument("--height", type=cli.finite_float, default=0.27, help="commanded base height, m")
+    p.add_argument("--z-amp", type=cli.finite_float, default=0.03, help="vertical sine amplitude, m")
+    p.add_argument("--pitch-amp", type=cli.finite_float, default=0.1, help="pitch sine amplitude, rad")
+    p.add_argument("--freq", type=cli.finite_float, default=1.0, help="sine frequency, Hz")
     p.add_argument("--seed", type=int, default=0)
     a = p.parse_args(argv)
     if not (0.18 <= a.height <= 0.34):
         p.error(f"--height {a.height}: allowed range is [0.18, 0.34] m")
+    if a.envs < 1:
+        p.error(f"--envs {a.envs}: must be >= 1")
+    if a.steps <= SETTLE_STEPS:
+        p.error(f"--steps {a.steps}: must be > {SETTLE_STEPS} (the first {SETTLE_STEPS} steps settle and are "
+                "left out of the statistics)")
     stack = Stack()
     cmd = SineCommand.stand(a.height, amp_pos=(0.0, 0.0, a.z_amp), amp_rpy=(0.0, a.pitch_amp, 0.0), freq_hz=a.freq)
     t0 = time.perf_counter()
@@ -142,8 +150,8 @@ def main(argv=None):
     wall = time.perf_counter() - t0
     rms = lambda x: float(np.sqrt(np.mean(np.square(x))))
     print(f"{a.envs} envs x {a.steps} steps in {wall:.1f} s (compile included) on {jax.devices()[0].device_kind}")
-    print(f"height RMS error   {rms(m['pos'][50:, :, 2] - m['pos_cmd'][50:, :, 2]) * 1e3:8.2f} mm")
-    print(f"pitch RMS error    {rms(m['rpy'][50:, :, 1] - m['rpy_cmd'][50:, :, 1]) * 1e3:8.2f} mrad")
+    print(f"height RMS error   {rms(m['pos'][SETTLE_STEPS:, :, 2] - m['pos_cmd'][SETTLE_STEPS:, :, 2]) * 1e3:8.2f} mm")
+    print(f"pitch RMS error    {rms(m['rpy'][SETTLE_STEPS:, :, 1] - m['rpy_cmd'][SETTLE_STEPS:, :, 1]) * 1e3:8.2f} mrad")
     print(f"estimator vel RMS  {rms(m['est_vel_err']):8.3f} m/s")
     print(f"QP solved          {np.mean(m['qp_status'] == 0) * 100:8.1f} % of steps")
     print(f"max |tau|/limit    {m['tau_ratio'].max():8.3f}")

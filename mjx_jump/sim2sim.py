@@ -38,7 +38,7 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 
-from mjx_jump import evaluate, policy, robot
+from mjx_jump import cli, evaluate, policy, robot
 from mjx_jump.config import ConfigError, EnvConfig, replace
 from mjx_jump.env import JumpEnv
 
@@ -433,11 +433,18 @@ def main(argv=None) -> dict:
     parser = build_parser()
     args = parser.parse_args(argv)
     argv = list(sys.argv[1:] if argv is None else argv)
+    try:
+        cli.writable_dir(args.out, "--out")  # before anything compiles: a bad --out loses no results
+    except ConfigError as e:
+        parser.error(str(e))
     if args.merge:
         reports = []
         for path in args.merge:
-            with open(path) as f:
-                reports.append(json.load(f))
+            try:
+                with open(path) as f:
+                    reports.append(json.load(f))
+            except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+                parser.error(f"--merge {path!r}: cannot read it as a JSON report ({e})")
         try:
             report = merge_reports(reports)
         except ValueError as e:

@@ -13,11 +13,12 @@ import time
 import jax
 import jax.numpy as jnp
 
-from mjx_jump import ars, checkpoint, policy
+from mjx_jump import ars, checkpoint, cli, policy
 from mjx_jump.config import ASSET_DIR, ENV_PRESETS, ConfigError, env_preset
 from mjx_jump.env import make_env
 
 PROJECT_DIR = os.path.dirname(os.path.dirname(ASSET_DIR))
+RUN_FILES = ("config.json", "progress.csv", "checkpoints", "tb")  # what a run directory holds
 
 # --size: ARS preset, env overrides, iterations, checkpoint interval.
 SIZES = {
@@ -249,6 +250,10 @@ def _open_run(out: str, run: dict, ars_cfg: ars.ARSConfig, env, resume: bool, fa
     compat = {"preset": run["preset"], "env": _jsonable(run["env_cfg"]), "ars": _jsonable(ars_cfg),
               "obs_size": obs_size, "act_size": act_size, "hidden": policy.HIDDEN,
               "param_count": policy.param_count(obs_size, act_size)}
+    found = [f for f in RUN_FILES if os.path.exists(os.path.join(out, f))]
+    if found and not resume:
+        fail(f"{out} already holds a training run ({', '.join(found)}); pass --resume to continue it, or choose "
+             "a new or empty --out (nothing was written)")
     os.makedirs(out, exist_ok=True)
     mngr = checkpoint.make_manager(os.path.join(out, "checkpoints"), every=run["checkpoint_every"], keep=run["keep"])
     params0 = policy.init_params(jax.random.fold_in(jax.random.PRNGKey(ars_cfg.seed), 1), obs_size, act_size)
@@ -270,15 +275,28 @@ def _open_run(out: str, run: dict, ars_cfg: ars.ARSConfig, env, resume: bool, fa
 
 
 def main(argv=None, on_iteration=None) -> ars.ARSState:
-    """The CLI. `on_iteration(state, row) -> bool`, if given, is called after every iteration's checkpoint with
+    """The CLI. SIGINT (Ctrl-C) and SIGTERM (kill, timeout, schedulers) during training finish the iteration in
+    hand, save its checkpoint and exit with 128 + the signal number after one line saying so; before training
+    starts they exit at once (nothing to save). `on_iteration(state, row) -> bool`, if given, is called after every iteration's checkpoint with
     the CSV row (plus `compile_s` and `elapsed_s` since this call began); True stops training there (the final
     checkpoint is still written). `benchmarks/time_to_table.py` evaluates through it. Returns the final state
     (with --seeds: the seeds' states stacked on a leading axis, in --seeds order)."""
+    with cli.SignalStop() as stop:
+        try:
+            return _main(argv, on_iteration, stop)
+        except cli.Interrupted as e:
+            print(f"[train] stopped by {e.name} before training started; nothing to save", file=sys.stderr,
+                  flush=True)
+            raise SystemExit(e.exit_code) from None
+
+
+def _main(argv, on_iteration, stop: cli.SignalStop) -> ars.ARSState:
     t_call = time.perf_counter()
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
         run = resolve(args)
+        cli.writable_dir(args.out, "--out")
     except ConfigError as e:
         parser.error(str(e))
     batched = args.seeds is not None
@@ -295,6 +313,10 @@ def main(argv=None, on_iteration=None) -> ars.ARSState:
                  + ", ".join(f"s{r['seed']}: {r['start']}" for r in runs) + "); --seeds resumes them together only "
                  "from the same iteration (resume each with --seed SEED --out DIR/sSEED --resume)")
     start = starts.pop()
+    if start >= run["iterations"]:
+        print(f"[train] {out} is already at iteration {start} (--iterations {run['iterations']}): nothing to "
+              "train; raise --iterations to continue", flush=True)
+        return ars.stack_states([r["state"] for r in runs]) if batched else runs[0]["state"]
     for r in runs:
         info = {**r["compat"], "size": run["size"], "seed": r["seed"], "iterations": run["iterations"],
                 "checkpoint_every": run["checkpoint_every"], "keep": run["keep"],
@@ -330,11 +352,14 @@ def main(argv=None, on_iteration=None) -> ars.ARSState:
     bar = tqdm(range(start, run["iterations"]), initial=start, total=run["iterations"], desc="ARS",
                disable=args.no_progress, dynamic_ncols=True)
     files = []
+    stop.defer()  # from here a signal lets the iteration in hand finish and save; the loop then stops
     try:
         files = [open(r["csv"], "a", newline="") for r in runs]
         writers = [csv.DictWriter(f, CSV_FIELDS) for f in files]
         dt = 0.0
         for _ in bar:
+            if stop.requested:
+                break
             t = time.perf_counter()
             if deadline is not None and t + dt > deadline:
                 print(f"[train] --time-limit {args.time_limit} min reached after iteration "
@@ -378,6 +403,11 @@ def main(argv=None, on_iteration=None) -> ars.ARSState:
         for r in runs:
             r["tb"].close()
             checkpoint.save(r["mngr"], r["state"], r["compat"], force=True)
+    if stop.requested:
+        name = cli.Interrupted(stop.signum)
+        print(f"[train] stopped by {name.name} after iteration {int(runs[0]['state'].iteration)}; checkpoint saved "
+              f"in {out}; --resume continues", file=sys.stderr, flush=True)
+        raise SystemExit(name.exit_code)
     print(f"[train] done: iteration {int(runs[0]['state'].iteration)}, checkpoints {runs[0]['mngr'].all_steps()}"
           + (f" in each of {', '.join(os.path.relpath(r['out'], out) for r in runs)}" if batched else ""),
           flush=True)
