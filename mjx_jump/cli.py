@@ -78,11 +78,11 @@ class Interrupted(BaseException):
     """SIGINT or SIGTERM arrived; `exit_code` is the shell's convention for it (128 + signal number). A
     BaseException, as KeyboardInterrupt, so that no `except Exception` on the way up can swallow it."""
 
-    def __init__(self, signum: int):
-        self.signum = signum
+    def __init__(self, signum: int, detail: str = ""):
+        self.signum, self.detail = signum, detail
         self.name = signal.Signals(signum).name
         self.exit_code = 128 + signum
-        super().__init__(self.name)
+        super().__init__(f"{self.name} {detail}".strip())
 
 
 class SignalStop:
@@ -91,7 +91,7 @@ class SignalStop:
     (nothing is in flight yet); after it, the signal is only recorded in `signum` (first one wins) so that the
     caller can finish the work in hand, save, and stop where it checks. Later signals are then ignored, so a
     second Ctrl-C cannot break the final save (SIGKILL still ends the process; the checkpoints are atomic).
-    Outside the main thread (where Python cannot take signals) it does nothing."""
+    Outside the main thread (where Python cannot take signals) it does nothing; ignored signals stay ignored."""
 
     SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
@@ -118,7 +118,9 @@ class SignalStop:
 
     def __enter__(self) -> "SignalStop":
         if threading.current_thread() is threading.main_thread():
-            self._old = {s: signal.signal(s, self._handle) for s in self.SIGNALS}
+            # a signal the parent set to be ignored (a background job's SIGINT) stays ignored, as Python does
+            self._old = {s: signal.signal(s, self._handle) for s in self.SIGNALS
+                         if signal.getsignal(s) is not signal.SIG_IGN}
         return self
 
     def __exit__(self, *exc) -> None:

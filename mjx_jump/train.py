@@ -275,18 +275,19 @@ def _open_run(out: str, run: dict, ars_cfg: ars.ARSConfig, env, resume: bool, fa
 
 
 def main(argv=None, on_iteration=None) -> ars.ARSState:
-    """The CLI. SIGINT (Ctrl-C) and SIGTERM (kill, timeout, schedulers) during training finish the iteration in
-    hand, save its checkpoint and exit with 128 + the signal number after one line saying so; before training
-    starts they exit at once (nothing to save). `on_iteration(state, row) -> bool`, if given, is called after every iteration's checkpoint with
-    the CSV row (plus `compile_s` and `elapsed_s` since this call began); True stops training there (the final
-    checkpoint is still written). `benchmarks/time_to_table.py` evaluates through it. Returns the final state
-    (with --seeds: the seeds' states stacked on a leading axis, in --seeds order)."""
+    """The CLI. SIGINT (Ctrl-C) and SIGTERM (kill, timeout, schedulers) during training let the iteration in hand
+    finish and save its checkpoint, then exit with 128 + the signal number after one line saying so; before
+    training starts they exit at once (nothing to save). `on_iteration(state, row) -> bool`, if given, is called
+    after every iteration's checkpoint with the CSV row (plus `compile_s` and `elapsed_s` since this call
+    began); True stops training there (the final checkpoint is still written). `benchmarks/time_to_table.py`
+    evaluates through it. Returns the final state (with --seeds: the seeds' states stacked on a leading axis, in
+    --seeds order)."""
     with cli.SignalStop() as stop:
         try:
             return _main(argv, on_iteration, stop)
         except cli.Interrupted as e:
-            print(f"[train] stopped by {e.name} before training started; nothing to save", file=sys.stderr,
-                  flush=True)
+            print(f"[train] stopped by {e.name} {e.detail or 'before training started; nothing to save'}",
+                  file=sys.stderr, flush=True)
             raise SystemExit(e.exit_code) from None
 
 
@@ -404,10 +405,8 @@ def _main(argv, on_iteration, stop: cli.SignalStop) -> ars.ARSState:
             r["tb"].close()
             checkpoint.save(r["mngr"], r["state"], r["compat"], force=True)
     if stop.requested:
-        name = cli.Interrupted(stop.signum)
-        print(f"[train] stopped by {name.name} after iteration {int(runs[0]['state'].iteration)}; checkpoint saved "
-              f"in {out}; --resume continues", file=sys.stderr, flush=True)
-        raise SystemExit(name.exit_code)
+        raise cli.Interrupted(stop.signum, f"after iteration {int(runs[0]['state'].iteration)}; checkpoint saved in "
+                                           f"{out}; --resume continues")
     print(f"[train] done: iteration {int(runs[0]['state'].iteration)}, checkpoints {runs[0]['mngr'].all_steps()}"
           + (f" in each of {', '.join(os.path.relpath(r['out'], out) for r in runs)}" if batched else ""),
           flush=True)

@@ -98,7 +98,72 @@ def killed(tmp_path_factory):
             p.kill()
     r3 = subprocess.run(cmd + ["--out", run, "--resume"], **kw)
     assert r3.returncode == 0, r3.stderr[-3000:]
-    return {"straight": straight, "run": run, "after_mid_save": after_mid_save, "rc2": rc2, "log3": r3.stdout}
+    return {"straight": straight, "run": run, "after_mid_save": after_mid_save, "rc2": rc2, "log3": r3.stdout,
+            "cmd": cmd, "kw": kw}
+
+
+# Run by the signalled processes: SIGINT as an interactive shell leaves it (a test runner started in the background
+# may have set it to be ignored, which the child would inherit and train.main rightly respects).
+_DEFAULT_SIGINT = """
+import signal, sys
+signal.signal(signal.SIGINT, signal.default_int_handler)
+from mjx_jump import train
+train.main(sys.argv[1:])
+"""
+
+
+@pytest.fixture(scope="module")
+def signalled(killed, tmp_path_factory):
+    """The 3-iteration run of `killed`: SIGTERM as iteration 1 is logged, resumed, SIGINT (Ctrl-C) as the next
+    iteration is logged, resumed to the end."""
+    run = str(tmp_path_factory.mktemp("signal") / "run")
+    kw = killed["kw"]
+    args = [sys.executable, "-c", _DEFAULT_SIGINT] + killed["cmd"][3:] + ["--out", run]
+    stops = []
+    for sig, extra in ((signal.SIGTERM, []), (signal.SIGINT, ["--resume"])):
+        err_path = os.path.join(os.path.dirname(run), f"stderr_{sig.name}")
+        with open(err_path, "w") as err:
+            p = subprocess.Popen(args + extra, cwd=kw["cwd"], env=kw["env"], text=True, stdout=subprocess.PIPE,
+                                 stderr=err)
+            try:
+                for line in p.stdout:
+                    if line.startswith("[train] iter "):
+                        p.send_signal(sig)
+                        break
+                p.stdout.read()
+                rc = p.wait(timeout=600)
+            finally:
+                if p.poll() is None:
+                    p.kill()
+        with open(err_path) as f:
+            stops.append({"signal": sig, "rc": rc, "stderr": f.read(),
+                          "steps": checkpoint.make_manager(os.path.join(run, "checkpoints"), every=1,
+                                                           keep=2).all_steps()})
+    r = subprocess.run(args + ["--resume"], **kw)
+    assert r.returncode == 0, r.stderr[-3000:]
+    return {"run": run, "stops": stops, "straight": killed["straight"], "log": r.stdout}
+
+
+def test_sigterm_and_sigint_save_exit_nonzero_with_one_line(signalled):
+    for s in signalled["stops"]:
+        assert s["rc"] == 128 + s["signal"], s
+        assert "Traceback" not in s["stderr"], s["stderr"][-3000:]
+        last = s["stderr"].strip().splitlines()[-1]
+        it = s["steps"][-1]
+        assert last.startswith(f"[train] stopped by {s['signal'].name} after iteration {it}; checkpoint saved"), last
+        assert "--resume continues" in last
+    assert signalled["stops"][0]["steps"][-1] in (1, 2)  # the iteration in hand was finished or not begun
+
+
+def test_sigterm_and_resume_is_bit_identical(signalled):
+    got, cfg_got = _restore_run(signalled["run"])
+    want, cfg_want = _restore_run(signalled["straight"])
+    assert cfg_got == cfg_want and int(got.iteration) == int(want.iteration) == 3
+    for x, y in zip(_np_leaves(got), _np_leaves(want)):
+        np.testing.assert_array_equal(x, y)
+    rows, ref = _csv(signalled["run"]), _csv(signalled["straight"])
+    assert [int(r["iteration"]) for r in rows] == [1, 2, 3]
+    assert [r["return_mean"] for r in rows] == [r["return_mean"] for r in ref]
 
 
 def test_kill_mid_save_leaves_previous_checkpoint(killed):

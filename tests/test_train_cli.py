@@ -94,6 +94,27 @@ def test_resume_with_other_config_is_refused(runs, capsys):
     assert sorted(os.listdir(ck)) == before
 
 
+def test_resume_of_a_finished_run_says_so_before_compiling(runs, capsys, monkeypatch):
+    """--resume of a run already at (or past) --iterations: one line, the restored state, nothing compiled or
+    written."""
+    a = runs["a"]
+    before = {f: open(os.path.join(a, f), "rb").read() for f in ("config.json", "progress.csv")}
+
+    def no_compile(*args, **kw):
+        raise AssertionError("compiled an iteration")
+
+    monkeypatch.setattr(train.ars, "make_iteration", no_compile)
+    capsys.readouterr()
+    for iterations in ("3", "2"):
+        state = train.main(TINY + ["--out", a, "--iterations", iterations, "--resume"])
+        assert int(state.iteration) == 3
+        out = capsys.readouterr().out
+        assert f"is already at iteration 3 (--iterations {iterations}): nothing to train" in out, out
+    for x, y in zip(_np(state), _np(runs["resumed"])):
+        np.testing.assert_array_equal(x, y)
+    assert {f: open(os.path.join(a, f), "rb").read() for f in before} == before
+
+
 @pytest.mark.parametrize("item, field", [("ars.num_dirs=3", "num_dirs"), ("env.nope=1", "nope"),
                                          ("env.stack.wbc.qp_iters=3", "qp_iters"),
                                          ("ars.top_directions=9", "top_directions"),
