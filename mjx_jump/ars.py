@@ -49,6 +49,10 @@ ARS_PRESETS: dict[str, ARSConfig] = {
     # ~9.2k parameters, like ARS's Humanoid (6.4k, N=230): N=256 / b=128; 2N+1 = 513 rollouts per iteration
     # cost about as much wall time on one H100 as 121 (the stack is latency-bound below ~1k envs).
     "gpu": ARSConfig(),
+    # The task space (preset versatile): 2N+1 = 4097 rollouts fill one GPU, where 513 leave it latency-bound. A
+    # direction's +-pair shares its episode key and so its sampled tasks (r+ - r- compares like with like), but
+    # different directions see different tasks, so ranking by max(r+, r-) partly ranks task difficulty: keep half.
+    "gpu_versatile": ARSConfig(num_directions=2048, top_directions=1024),
     # Two CPU cores: a smoke-sized job (smaller step: with b = 2 the normalised step is ~alpha sqrt(P / b)).
     "cpu": ARSConfig(num_directions=4, top_directions=2, step_size=0.01),
 }

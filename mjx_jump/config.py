@@ -371,6 +371,42 @@ class SwingConfig:
 
 
 @dataclasses.dataclass(frozen=True)
+class TaskSpaceConfig:
+    """The space of jump tasks (dx, dy, dyaw) an episode's jumps are drawn from (mjx_jump.tasks.sample).
+
+    Per episode: with probability `fixed_sequence_prob` the env's configured `tasks` (default: the paper's
+    sequence), else one independent draw per jump: in place with probability `in_place_fraction`, a pure turn
+    (in place, yaw uniform in +-max_yaw) with probability `turn_fraction`, otherwise a jump in a uniformly random
+    direction of the heading frame, its distance uniform in [min_distance, max_distance] and its yaw uniform in
+    +-max_yaw (0 unless `turn_while_moving`). `enabled` False: the env keeps its configured sequence.
+    """
+
+    enabled: bool = False
+    max_distance: float = 1.0  # m
+    min_distance: float = 0.0  # m, for the moving jumps
+    max_yaw: float = math.pi / 2  # rad per jump
+    turn_while_moving: bool = True
+    fixed_sequence_prob: float = 0.0
+    in_place_fraction: float = 0.0
+    turn_fraction: float = 0.0
+
+    def validate(self) -> "TaskSpaceConfig":
+        n = type(self).__name__
+        for f in ("enabled", "turn_while_moving"):
+            if not isinstance(getattr(self, f), bool):
+                raise ConfigError(f"{n}.{f} = {getattr(self, f)!r}: must be True or False")
+        _check(n, "max_distance", self.max_distance, 0.0, 2.0)
+        _check(n, "min_distance", self.min_distance, 0.0, self.max_distance)
+        _check(n, "max_yaw", self.max_yaw, 0.0, 3.2)
+        for f in ("fixed_sequence_prob", "in_place_fraction", "turn_fraction"):
+            _check(n, f, getattr(self, f), 0.0, 1.0)
+        if self.in_place_fraction + self.turn_fraction > 1.0:
+            raise ConfigError(f"{n}.in_place_fraction + turn_fraction = "
+                              f"{self.in_place_fraction + self.turn_fraction:g}: must be at most 1")
+        return self
+
+
+@dataclasses.dataclass(frozen=True)
 class EnvConfig:
     """The paper's jumping environment."""
 
@@ -381,6 +417,8 @@ class EnvConfig:
     # Jump sequence: (dx forward, dy left, dyaw) per jump, in the trunk's yaw frame at the start of the jump.
     tasks: tuple[tuple[float, float, float], ...] = ((0.0, 0.0, 0.0), (1.0, 0.0, 0.0), (-0.5, 0.0, 0.0),
                                                      (0.0, 0.2, 0.0), (0.0, -0.2, 0.0))
+    # When enabled, env.reset(rng) without explicit tasks draws the episode's len(tasks) jumps from this space.
+    task_space: TaskSpaceConfig = TaskSpaceConfig()
     use_controller: bool = True  # False: the action is the whole 6-D stance command (policy-only ablation)
     # Stance body command's desired yaw rate (roll/pitch rates stay 0). "zero", the paper's interface: the WBC's
     # task-space PD (kd_base_ang) and the stance legs' joint velocity targets (IK of the body velocity) both damp a
@@ -416,7 +454,9 @@ class EnvConfig:
 
     def validate(self) -> "EnvConfig":
         n = type(self).__name__
-        for sub in (self.stack, self.gait, self.accel, self.swing):
+        if not isinstance(self.task_space, TaskSpaceConfig):
+            raise ConfigError(f"{n}.task_space = {self.task_space!r}: must be a TaskSpaceConfig")
+        for sub in (self.stack, self.gait, self.accel, self.swing, self.task_space):
             sub.validate()
         if not isinstance(self.tasks, tuple) or len(self.tasks) < 1:
             raise ConfigError(f"{n}.tasks = {self.tasks!r}: must be a non-empty tuple of (dx, dy, dyaw)")
@@ -466,6 +506,12 @@ ENV_PRESETS: dict[str, EnvConfig] = {
     # lift-off yaw rate instead of 0 (controller alone: 74 deg per jump at a 90 deg command instead of 34 deg, same
     # forward jumps; experiments/turn_limit.py, capability_controller_only_plus.json).
     "residual_plus": EnvConfig(desired_yaw_rate="liftoff"),
+    # One residual for the whole task space: residual_plus trained on tasks drawn from the task space (any direction up
+    # to 1 m, +-90 deg of yaw per jump), a fifth of the episodes the paper's fixed sequence so Table 1 stays covered,
+    # and some in-place jumps and pure turns (the hardest yaw tasks) on their own.
+    "versatile": EnvConfig(desired_yaw_rate="liftoff",
+                           task_space=TaskSpaceConfig(enabled=True, fixed_sequence_prob=0.2, in_place_fraction=0.1,
+                                                      turn_fraction=0.2)),
 }
 
 

@@ -11,6 +11,7 @@ from mjx_jump.config import EnvConfig, env_preset
 from mjx_jump.robot import FOOT_RADIUS, quat_to_rot, rot_to_rpy
 from mjx_jump.stack import Pending as StackPending
 from mjx_jump.stack import Stack, StackState, full_precision
+from mjx_jump.tasks import sample as sample_tasks
 from mjx_jump.wbc import BodyCommand
 
 OBS_SIZE = 29
@@ -92,8 +93,11 @@ class JumpEnv:
     # ----------------------------------------------------------------------------------------------- reset
     @full_precision
     def reset(self, rng, tasks=None) -> State:
-        """New episode. `tasks` (n_jumps, 3) of (dx, dy, dyaw) overrides the configured sequence."""
+        """New episode. `tasks` (n_jumps, 3) of (dx, dy, dyaw) overrides the configured sequence, which is drawn
+        from `rng` when cfg.task_space is enabled (mjx_jump.tasks.sample)."""
         cfg = self.cfg
+        if tasks is None and cfg.task_space.enabled:  # its own stream: the other draws stay those of `rng`
+            tasks = sample_tasks(jax.random.fold_in(rng, 11), cfg.task_space, self.n_jumps, self.tasks)
         tasks = jnp.asarray(self.tasks if tasks is None else tasks, jnp.float32)
         if tasks.shape != (self.n_jumps, 3):
             raise ValueError(f"tasks must have shape ({self.n_jumps}, 3) = (n_jumps, [dx, dy, dyaw]), got {tasks.shape}")

@@ -26,6 +26,11 @@ SIZES = {
             "checkpoint_every": 2},
     # One GPU: the paper's 5-jump episodes (2750 steps), N=256 -> 513 rollouts/iteration.
     "gpu": {"ars": ars.ARS_PRESETS["gpu"], "env": {}, "iterations": 500, "checkpoint_every": 10},
+    # One GPU, the whole task space (--preset versatile): N=2048 -> 4097 rollouts/iteration (ars.ARS_PRESETS says
+    # why), the paper's 5-jump episode length; a checkpoint every 5 iterations so a call cut off at its
+    # limit loses little (--time-limit stops cleanly; --resume continues).
+    "gpu_versatile": {"ars": ars.ARS_PRESETS["gpu_versatile"], "env": {}, "iterations": 2000,
+                      "checkpoint_every": 5},
 }
 CSV_FIELDS = ["iteration", "wall_s", "episodes_per_s", "env_steps_per_s", "return_mean", "return_max",
               "return_min", "return_center", "sigma_r", "update_norm", "param_norm", "nonfinite_returns",
@@ -33,7 +38,7 @@ CSV_FIELDS = ["iteration", "wall_s", "episodes_per_s", "env_steps_per_s", "retur
 
 
 def trainable_presets() -> list[str]:
-    return [p for p in ("residual", "policy_only", "e2e", "residual_plus") if p in ENV_PRESETS]
+    return [p for p in ("residual", "policy_only", "e2e", "residual_plus", "versatile") if p in ENV_PRESETS]
 
 
 # --------------------------------------------------------------------------------------------- config overrides
@@ -154,7 +159,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="run directory (created); logs, config and checkpoints go here")
     p.add_argument("--size", choices=sorted(SIZES), default="cpu",
                    help="cpu (default): N=4, b=2, one in-place jump (750 steps), 8 iterations, a few minutes on "
-                        "2 cores. gpu: N=256, b=128, the paper's 5-jump episodes (2750 steps), 500 iterations.")
+                        "2 cores. gpu: N=256, b=128, the paper's 5-jump episodes (2750 steps), 500 iterations. "
+                        "gpu_versatile: N=2048, b=1024, 2000 iterations, a checkpoint every 5 (for --preset "
+                        "versatile).")
     p.add_argument("--iterations", type=int, default=None,
                    help="total ARS iterations to reach (with --resume: including those already done); "
                         "default from --size")

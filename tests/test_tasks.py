@@ -1,0 +1,246 @@
+"""The task space (mjx_jump.tasks): the sampler, its env hook, the versatile preset and the versatility protocols."""
+import dataclasses
+import importlib.util
+import json
+import math
+import os
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from mjx_jump import ars, policy, tasks
+from mjx_jump.config import ENV_PRESETS, ConfigError, EnvConfig, TaskSpaceConfig, env_preset
+from mjx_jump.env import make_env
+
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+N = 4000
+
+
+@pytest.fixture(scope="module")
+def draws():
+    """N episodes of 3 jumps from a space with every option on: (tasks (N, 3, 3), fixed (3, 3), space)."""
+    space = TaskSpaceConfig(enabled=True, max_distance=0.8, min_distance=0.2, max_yaw=1.0, fixed_sequence_prob=0.25,
+                            in_place_fraction=0.1, turn_fraction=0.2).validate()
+    fixed = np.array([[0.5, 0.0, 0.0], [0.0, 0.3, 0.1], [-0.4, 0.0, 0.0]], np.float32)
+    keys = jax.random.split(jax.random.PRNGKey(0), N)
+    out = jax.jit(lambda k: tasks.sample_batch(k, space, 3, fixed))(keys)
+    return np.asarray(out), fixed, space
+
+
+def test_sampler_ranges_and_shares(draws):
+    t, fixed, space = draws
+    assert t.shape == (N, 3, 3) and t.dtype == np.float32
+    is_fixed = np.all(t == fixed, axis=(1, 2))
+    assert abs(is_fixed.mean() - 0.25) < 0.03
+    d = t[~is_fixed].reshape(-1, 3)
+    dist, yaw = np.hypot(d[:, 0], d[:, 1]), d[:, 2]
+    still = dist == 0.0
+    moving = ~still
+    assert np.all(dist[moving] >= 0.2 - 1e-6) and np.all(dist[moving] <= 0.8 + 1e-6)
+    assert np.all(np.abs(yaw) <= 1.0 + 1e-6)
+    # in place 10 %, pure turns 20 %, the rest moving (with a turn too: turn_while_moving)
+    in_place = still & (yaw == 0.0)
+    assert abs(in_place.mean() - 0.1) < 0.02 and abs((still & (yaw != 0.0)).mean() - 0.2) < 0.025
+    assert abs(moving.mean() - 0.7) < 0.025 and np.mean(yaw[moving] != 0.0) > 0.99
+    # directions cover every quadrant about evenly, distance and yaw spread over their ranges
+    quad = np.floor_divide(np.arctan2(d[moving, 1], d[moving, 0]) + math.pi, math.pi / 2).astype(int) % 4
+    assert np.all(np.abs(np.bincount(quad, minlength=4) / moving.sum() - 0.25) < 0.03)
+    assert dist[moving].min() < 0.25 and dist[moving].max() > 0.75 and abs(dist[moving].mean() - 0.5) < 0.02
+    assert yaw.min() < -0.95 and yaw.max() > 0.95 and abs(yaw[yaw != 0].mean()) < 0.05
+
+
+def test_sampler_is_pure_and_options_work():
+    space = TaskSpaceConfig(enabled=True)
+    k = jax.random.PRNGKey(3)
+    a, b = tasks.sample(k, space, 5), tasks.sample(k, space, 5)
+    assert np.array_equal(np.asarray(a), np.asarray(b))
+    assert not np.array_equal(np.asarray(a), np.asarray(tasks.sample(jax.random.PRNGKey(4), space, 5)))
+    # default fixed sequence: the paper's, repeated to n_jumps
+    always = dataclasses.replace(space, fixed_sequence_prob=1.0)
+    np.testing.assert_array_equal(np.asarray(tasks.sample(k, always, 7)),
+                                  np.asarray(tasks.PAPER_SEQUENCE + tasks.PAPER_SEQUENCE[:2], np.float32))
+    assert tasks.PAPER_SEQUENCE == EnvConfig().tasks
+    keys = jax.random.split(k, 500)
+    flat = np.asarray(tasks.sample_batch(keys, dataclasses.replace(space, turn_while_moving=False), 4))
+    assert np.all(flat[..., 2] == 0.0) and np.all(np.hypot(flat[..., 0], flat[..., 1]) <= 1.0 + 1e-6)
+    turns = np.asarray(tasks.sample_batch(keys, dataclasses.replace(space, turn_fraction=1.0), 4))
+    assert np.all(turns[..., :2] == 0.0) and np.abs(turns[..., 2]).max() > 1.5
+    with pytest.raises(ConfigError, match="n_jumps"):
+        tasks.sample(k, space, 0)
+
+
+@pytest.mark.parametrize("field,value", [("max_distance", 2.5), ("min_distance", 1.5), ("max_yaw", -0.1),
+                                         ("fixed_sequence_prob", 1.2), ("turn_fraction", -0.5), ("enabled", 1)])
+def test_task_space_validation_names_the_field(field, value):
+    with pytest.raises(ConfigError, match=f"TaskSpaceConfig.{field}"):
+        dataclasses.replace(TaskSpaceConfig(), **{field: value}).validate()
+    with pytest.raises(ConfigError, match="in_place_fraction \\+ turn_fraction"):
+        TaskSpaceConfig(in_place_fraction=0.6, turn_fraction=0.5).validate()
+    with pytest.raises(ConfigError, match="EnvConfig.task_space"):
+        EnvConfig(task_space={"enabled": True}).validate()
+
+
+def test_versatile_preset_and_train_size():
+    from mjx_jump import train
+
+    cfg = env_preset("versatile")
+    assert cfg.task_space.enabled and cfg.desired_yaw_rate == "liftoff" and cfg.tasks == tasks.PAPER_SEQUENCE
+    assert dataclasses.replace(cfg, task_space=TaskSpaceConfig()) == ENV_PRESETS["residual_plus"]
+    assert all(not p.task_space.enabled for n, p in ENV_PRESETS.items() if n != "versatile")
+    args = train.build_parser().parse_args(["--preset", "versatile", "--size", "gpu_versatile", "--out", "x"])
+    run = train.resolve(args)
+    assert run["ars_cfg"].num_directions == 2048 and run["ars_cfg"].top_directions == 1024
+    assert run["checkpoint_every"] == 5 and run["env_cfg"] == cfg
+    # the existing sizes are unchanged
+    assert train.SIZES["gpu"]["ars"] == ars.ARSConfig() and train.SIZES["gpu"]["checkpoint_every"] == 10
+    assert train.SIZES["cpu"]["ars"].num_directions == 4
+    # a --set reaches the task space
+    args = train.build_parser().parse_args(["--preset", "versatile", "--out", "x", "--set",
+                                            "env.task_space.max_distance=0.8"])
+    assert train.resolve(args)["env_cfg"].task_space.max_distance == 0.8
+
+
+def test_stored_configs_round_trip():
+    """Stored configs without the field load with the task space off (old runs unchanged); the versatile one
+    round-trips through config.json's JSON."""
+    from mjx_jump.evaluate import env_config_from_json
+    from mjx_jump.train import _jsonable
+
+    old = _jsonable(ENV_PRESETS["residual_plus"])
+    del old["task_space"]
+    assert env_config_from_json(json.loads(json.dumps(old))) == ENV_PRESETS["residual_plus"]
+    v = env_preset("versatile")
+    assert env_config_from_json(json.loads(json.dumps(_jsonable(v)))) == v
+
+
+def test_antithetic_pairs_share_tasks():
+    """ARS gives a direction's + and - rollouts the same episode key, so the tasks the env samples from it are the
+    same: with returns that depend on the tasks alone, every r+ - r- is 0 (no update) while returns vary."""
+    space = TaskSpaceConfig(enabled=True)
+
+    def evaluate(pb, norm, keys):
+        r = jax.vmap(lambda k: jnp.sum(tasks.sample(k, space, 5) ** 2))(keys)
+        return r, jax.vmap(policy.batch_stats)(jnp.zeros((pb.shape[0], 2, 3)))
+
+    cfg = ars.ARSConfig(num_directions=6, top_directions=3, seed=1)
+    _, m = ars.make_iteration(cfg, evaluate, ars.make_mesh())(ars.init_state(cfg, jnp.zeros(8), 3))
+    assert float(m["sigma_r"]) > 0.0 and float(m["update_norm"]) == 0.0
+
+
+@pytest.fixture(scope="module")
+def resets():
+    """jit(reset) of a 3-jump env with the task space on and of the same env with it off."""
+    on = make_env("versatile", tasks=tasks.PAPER_SEQUENCE[:3])
+    off = make_env("residual_plus", tasks=tasks.PAPER_SEQUENCE[:3])
+    return on, off, jax.jit(on.reset), jax.jit(off.reset)
+
+
+def test_env_hook(resets):
+    on, _, reset_on, reset_off = resets
+    key = jax.random.PRNGKey(5)
+    s = reset_on(key)
+    want = tasks.sample(jax.random.fold_in(key, 11), on.cfg.task_space, 3, on.tasks)
+    np.testing.assert_array_equal(np.asarray(s.info["tasks"]), np.asarray(want))
+    assert np.array_equal(np.asarray(reset_on(key).info["tasks"]), np.asarray(s.info["tasks"]))
+    others = [np.asarray(reset_on(jax.random.PRNGKey(i)).info["tasks"]) for i in range(6, 12)]
+    assert any(not np.array_equal(o, np.asarray(s.info["tasks"])) for o in others)
+    # explicit tasks override the sampling
+    explicit = jnp.asarray([[0.3, 0.0, 0.0]] * 3)
+    np.testing.assert_array_equal(np.asarray(reset_on(key, explicit).info["tasks"]), np.asarray(explicit))
+    # everything but the tasks is drawn as without the task space: the off env given the sampled tasks is identical
+    s_off = reset_off(key, s.info["tasks"])
+    for a, b in zip(jax.tree.leaves(s), jax.tree.leaves(s_off)):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+
+
+def test_env_without_task_space_is_unchanged(resets):
+    _, off, _, reset_off = resets
+    key = jax.random.PRNGKey(5)
+    s = reset_off(key)
+    np.testing.assert_array_equal(np.asarray(s.info["tasks"]), np.asarray(off.tasks))
+    s_explicit = reset_off(key, jnp.asarray(off.tasks))
+    for a, b in zip(jax.tree.leaves(s), jax.tree.leaves(s_explicit)):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+
+
+# ------------------------------------------------------------------------------------------------- protocols
+def test_protocol_task_sets():
+    omni = tasks.omni_tasks()
+    assert len(omni) == 36
+    t = np.asarray(list(omni.values()))
+    np.testing.assert_allclose(sorted(set(np.round(np.hypot(t[:, 0], t[:, 1]), 6))), [0.3, 0.6, 1.0])
+    ang = np.degrees(np.arctan2(t[:, 1], t[:, 0])) % 360
+    np.testing.assert_allclose(sorted(set(np.round(ang, 6))), np.arange(0, 360, 30), atol=1e-4)
+    assert omni["dir000.0_1m"] == (1.0, 0.0, 0.0) and omni["dir090.0_0.3m"] == (0.0, 0.3, 0.0)
+    turns = tasks.turn_tasks()
+    assert max(abs(v[2]) for v in turns.values()) == pytest.approx(math.pi / 2)
+    assert all(v[:2] == (0.0, 0.0) for v in turns.values())
+    cfg = tasks.continuous_config(EnvConfig(), tasks.continuous_space(), 20)
+    assert len(cfg.tasks) == 20 and cfg.task_space.enabled and cfg.task_space.fixed_sequence_prob == 0.0
+    with pytest.raises(ConfigError, match="--directions"):
+        tasks.omni_tasks(0)
+    with pytest.raises(ConfigError, match="--continuous-jumps"):
+        tasks.continuous_config(EnvConfig(), tasks.continuous_space(), 60)
+
+
+def _load_script():
+    spec = importlib.util.spec_from_file_location("versatility", os.path.join(REPO, "experiments", "versatility.py"))
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_continuous_stats_scores_each_jump_against_its_task():
+    v = _load_script()
+    raw = {"done": np.array([0.0, 1.0]), "jump_completed": np.array([[1.0, 1.0, 1.0], [1.0, 0.0, 0.0]]),
+           "tasks": np.array([[[1.0, 0, 0], [0, 0.2, 0], [0, 0, 1.0]], [[0.4, 0, 0], [0.4, 0, 0], [0.4, 0, 0]]]),
+           # errors vs tolerance 0.1 + 0.25 d: 0.3 <= 0.35 ok; 0.2 > 0.15 not; yaw 0.9 vs 1.0 ok (<= 0.35)
+           "landing_error": np.array([[0.3, 0.2, 0.05], [0.1, np.nan, np.nan]]),
+           "yaw_change": np.array([[0.0, 0.0, 0.9], [0.0, np.nan, np.nan]]),
+           "return": np.array([1.0, 0.5]), "term_reason": np.array([0, 1])}
+    s = v.continuous_stats(raw)
+    assert s["trial_success_rate"] == 0.5 and s["jumps_attempted"] == 5 and s["jumps_succeeded"] == 4
+    assert s["accurate_jump_rate"] == pytest.approx(3 / 5) and s["accurate_of_scheduled_jumps"] == pytest.approx(3 / 6)
+    assert s["per_trial"]["jumps_accurate"] == [2, 1] and s["terminations"]["height"] == 1
+
+
+def test_versatility_script_tiny(tmp_path):
+    """The script end to end at 1 trial and one jump per trial. Its omni and turn episodes are the configuration and
+    width (2) of test_evaluate_cli's controller run, so in one session they reuse that compiled runner; the
+    continuous protocol compiles its own (make_episode_fn)."""
+    v = _load_script()
+    out = tmp_path / "v"
+    rep = v.main(["--trials", "1", "--directions", "2", "--distances", "0.3", "--jumps-per-trial", "1",
+                  "--batch", "2", "--continuous-jumps", "1", "--turn-yaws-deg", "30", "-30", "--rate-trials", "0",
+                  "--out", str(out)])
+    saved = json.loads((out / "versatility.json").read_text())
+    assert saved["command"].startswith("python experiments/versatility.py") and saved["trials"] == 1
+    (col,) = saved["columns"]
+    assert col["name"] == "controller_only (controller_only)"
+    assert set(col["omni"]["cells"]) == {"dir000.0_0.3m", "dir180.0_0.3m"}
+    for cell in col["omni"]["cells"].values():
+        assert cell["trials"] == 1 and 0.0 <= cell["accurate_jump_rate"] <= cell["jump_success_rate"] <= 1.0
+    assert col["omni"]["cells"]["dir180.0_0.3m"]["task"] == [-0.3, 0.0, 0.0]
+    c = col["continuous"]
+    assert c["trials"] == 1 and c["jumps_per_trial"] == 1 and 0.0 <= c["accurate_jump_rate"] <= 1.0
+    assert 0.0 <= c["task_distance_m"]["mean"] <= 1.0
+    assert set(col["turn"]["tasks"]) == {"turn+30deg", "turn-30deg"}
+    md = (out / "versatility.md").read_text()
+    assert "Omni-directional" in md and "Continuous" in md and "| +30 deg |" in md
+    assert rep["columns"][0]["omni"]["min_accurate_jump_rate"] == col["omni"]["min_accurate_jump_rate"]
+
+
+def test_flight_yaw_rate_follows_the_turn():
+    """The flight-mean yaw rate of a jump-turn (fig_jump_turn's definition), on the tiny env and batch of one of
+    test_experiments (its compiled recorder is reused in one session): it turns the way it is asked."""
+    from mjx_jump.evaluate import trial_keys
+
+    v = _load_script()
+    env = make_env("controller_only", tasks=((0.0, 0.0, 0.0),), init_yaw_range=0.0,
+                   **{"gait.stance": 0.1, "gait.swing": 0.1})
+    col = v.Column("c", env.cfg, None, None, policy.HIDDEN)
+    (r,) = v.flight_yaw_rates(env, col, {"t": (0.0, 0.0, 0.5)}, np.asarray(trial_keys(0, 1))).values()
+    assert r["trials"] == 1 and r["flight_yaw_rate_rad_s"]["mean"] > 0.3
+    assert r["abs_flight_yaw_rate_vs_paper"] == pytest.approx(r["flight_yaw_rate_rad_s"]["mean"] / 3.5)
