@@ -4,6 +4,7 @@ import importlib.util
 import json
 import math
 import os
+import sys
 
 import jax
 import jax.numpy as jnp
@@ -53,19 +54,19 @@ def test_sampler_ranges_and_shares(draws):
 
 def test_sampler_is_pure_and_options_work():
     space = TaskSpaceConfig(enabled=True)
+    batch = jax.jit(tasks.sample_batch, static_argnums=(1, 2))
     k = jax.random.PRNGKey(3)
-    a, b = tasks.sample(k, space, 5), tasks.sample(k, space, 5)
-    assert np.array_equal(np.asarray(a), np.asarray(b))
-    assert not np.array_equal(np.asarray(a), np.asarray(tasks.sample(jax.random.PRNGKey(4), space, 5)))
+    keys = jax.random.split(k, 500)
+    a, b = np.asarray(batch(keys, space, 5)), np.asarray(batch(keys, space, 5))
+    assert np.array_equal(a, b) and len({x.tobytes() for x in a}) == 500
     # default fixed sequence: the paper's, repeated to n_jumps
     always = dataclasses.replace(space, fixed_sequence_prob=1.0)
-    np.testing.assert_array_equal(np.asarray(tasks.sample(k, always, 7)),
+    np.testing.assert_array_equal(np.asarray(batch(keys[:1], always, 7))[0],
                                   np.asarray(tasks.PAPER_SEQUENCE + tasks.PAPER_SEQUENCE[:2], np.float32))
     assert tasks.PAPER_SEQUENCE == EnvConfig().tasks
-    keys = jax.random.split(k, 500)
-    flat = np.asarray(tasks.sample_batch(keys, dataclasses.replace(space, turn_while_moving=False), 4))
+    flat = np.asarray(batch(keys, dataclasses.replace(space, turn_while_moving=False), 4))
     assert np.all(flat[..., 2] == 0.0) and np.all(np.hypot(flat[..., 0], flat[..., 1]) <= 1.0 + 1e-6)
-    turns = np.asarray(tasks.sample_batch(keys, dataclasses.replace(space, turn_fraction=1.0), 4))
+    turns = np.asarray(batch(keys, dataclasses.replace(space, turn_fraction=1.0), 4))
     assert np.all(turns[..., :2] == 0.0) and np.abs(turns[..., 2]).max() > 1.5
     with pytest.raises(ConfigError, match="n_jumps"):
         tasks.sample(k, space, 0)
@@ -171,8 +172,8 @@ def test_protocol_task_sets():
     assert len(omni) == 36
     t = np.asarray(list(omni.values()))
     np.testing.assert_allclose(sorted(set(np.round(np.hypot(t[:, 0], t[:, 1]), 6))), [0.3, 0.6, 1.0])
-    ang = np.degrees(np.arctan2(t[:, 1], t[:, 0])) % 360
-    np.testing.assert_allclose(sorted(set(np.round(ang, 6))), np.arange(0, 360, 30), atol=1e-4)
+    ang = np.unique(np.round(np.degrees(np.arctan2(t[:, 1], t[:, 0])), 3) % 360)
+    np.testing.assert_allclose(ang, np.arange(0, 360, 30), atol=1e-3)
     assert omni["dir000.0_1m"] == (1.0, 0.0, 0.0) and omni["dir090.0_0.3m"] == (0.0, 0.3, 0.0)
     turns = tasks.turn_tasks()
     assert max(abs(v[2]) for v in turns.values()) == pytest.approx(math.pi / 2)
@@ -186,8 +187,11 @@ def test_protocol_task_sets():
 
 
 def _load_script():
+    if "versatility" in sys.modules:
+        return sys.modules["versatility"]
     spec = importlib.util.spec_from_file_location("versatility", os.path.join(REPO, "experiments", "versatility.py"))
     mod = importlib.util.module_from_spec(spec)
+    sys.modules["versatility"] = mod  # its dataclass resolves annotations through its module
     spec.loader.exec_module(mod)
     return mod
 
