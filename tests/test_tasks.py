@@ -131,39 +131,45 @@ def test_antithetic_pairs_share_tasks():
 
 
 @pytest.fixture(scope="module")
-def resets():
-    """jit(reset) of a 3-jump env with the task space on and of the same env with it off."""
-    on = make_env("versatile", tasks=tasks.PAPER_SEQUENCE[:3])
-    off = make_env("residual_plus", tasks=tasks.PAPER_SEQUENCE[:3])
-    return on, off, jax.jit(on.reset), jax.jit(off.reset)
+def hooked():
+    """A 3-jump env with the task space on and its jitted reset (one compile per call signature)."""
+    env = make_env("versatile", tasks=tasks.PAPER_SEQUENCE[:3])
+    return env, jax.jit(env.reset)
 
 
-def test_env_hook(resets):
-    on, _, reset_on, reset_off = resets
+def test_env_hook(hooked):
+    env, reset = hooked
     key = jax.random.PRNGKey(5)
-    s = reset_on(key)
-    want = tasks.sample(jax.random.fold_in(key, 11), on.cfg.task_space, 3, on.tasks)
+    s = reset(key)
+    want = tasks.sample(jax.random.fold_in(key, 11), env.cfg.task_space, 3, env.tasks)
     np.testing.assert_array_equal(np.asarray(s.info["tasks"]), np.asarray(want))
-    assert np.array_equal(np.asarray(reset_on(key).info["tasks"]), np.asarray(s.info["tasks"]))
-    others = [np.asarray(reset_on(jax.random.PRNGKey(i)).info["tasks"]) for i in range(6, 12)]
-    assert any(not np.array_equal(o, np.asarray(s.info["tasks"])) for o in others)
+    others = [np.asarray(reset(jax.random.PRNGKey(i)).info["tasks"]) for i in range(6, 10)]
+    assert all(not np.array_equal(o, np.asarray(s.info["tasks"])) for o in others)
+    # the sampled tasks are all that changes: reset with them given explicitly (the path without the task space)
+    # is the same state, leaf for leaf
+    s_given = reset(key, s.info["tasks"])
+    for a, b in zip(jax.tree.leaves(s), jax.tree.leaves(s_given)):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
     # explicit tasks override the sampling
     explicit = jnp.asarray([[0.3, 0.0, 0.0]] * 3)
-    np.testing.assert_array_equal(np.asarray(reset_on(key, explicit).info["tasks"]), np.asarray(explicit))
-    # everything but the tasks is drawn as without the task space: the off env given the sampled tasks is identical
-    s_off = reset_off(key, s.info["tasks"])
-    for a, b in zip(jax.tree.leaves(s), jax.tree.leaves(s_off)):
-        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    np.testing.assert_array_equal(np.asarray(reset(key, explicit).info["tasks"]), np.asarray(explicit))
 
 
-def test_env_without_task_space_is_unchanged(resets):
-    _, off, _, reset_off = resets
-    key = jax.random.PRNGKey(5)
-    s = reset_off(key)
-    np.testing.assert_array_equal(np.asarray(s.info["tasks"]), np.asarray(off.tasks))
-    s_explicit = reset_off(key, jnp.asarray(off.tasks))
-    for a, b in zip(jax.tree.leaves(s), jax.tree.leaves(s_explicit)):
-        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+def test_env_without_task_space_never_samples(monkeypatch):
+    """Task space off (every preset but versatile): reset traces exactly as before the hook, which is never
+    reached; the same env with it on does reach it."""
+    import mjx_jump.env as env_mod
+
+    def boom(*a, **k):
+        raise AssertionError("sampled")
+
+    monkeypatch.setattr(env_mod, "sample_tasks", boom)
+    key = jax.random.PRNGKey(0)
+    for name in ENV_PRESETS:
+        if name != "versatile":
+            jax.eval_shape(make_env(name, tasks=((0.0, 0.0, 0.0),)).reset, key)
+    with pytest.raises(AssertionError, match="sampled"):
+        jax.eval_shape(make_env("versatile", tasks=((0.0, 0.0, 0.0),)).reset, key)
 
 
 # ------------------------------------------------------------------------------------------------- protocols
