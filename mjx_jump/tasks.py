@@ -17,7 +17,6 @@ from collections.abc import Sequence
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 
 from mjx_jump.config import ConfigError, EnvConfig, TaskSpaceConfig
 
@@ -114,7 +113,3 @@ def turn_tasks(yaws_deg: Sequence[float] = TURN_YAWS_DEG) -> dict[str, tuple[flo
         raise ConfigError(f"--turn-yaws-deg {list(yaws_deg)}: need at least one, each in [-180, 180]")
     return {f"turn{y:+g}deg": (0.0, 0.0, math.radians(y)) for y in yaws}
 
-
-def task_array(named: dict[str, tuple[float, float, float]]) -> np.ndarray:
-    """(T, 3) float32 of a {name: task} mapping, in its order."""
-    return np.asarray(list(named.values()), np.float32).reshape(-1, 3)
