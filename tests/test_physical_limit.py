@@ -1,0 +1,109 @@
+"""experiments/physical_limit.py: the open-loop push, the rollout's feasibility test and the CEM search, on the
+script's tiny size (8 samples x 2 iterations of 0.3 s rollouts)."""
+import json
+import os
+import sys
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, REPO)
+
+from experiments import physical_limit as PL  # noqa: E402
+from mjx_jump import robot  # noqa: E402
+from mjx_jump.config import ConfigError, MotorConfig  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def tiny_run(tmp_path_factory):
+    d = tmp_path_factory.mktemp("physical_limit")
+    out, png = str(d / "limit.json"), str(d / "limit.png")
+    result, trace = PL.run(["--size", "tiny", "--out", out, "--plot", png, "--no-crosscheck", "--seed", "1"])
+    return result, trace, out, png
+
+
+def test_push_targets_symmetry_rate_and_landing():
+    cfg = PL.PushConfig(objective="yaw", degree=3).validate()
+    z = jnp.asarray(np.random.default_rng(0).uniform(-1, 1, cfg.n_params), jnp.float32)
+    push = PL.decode(cfg, z)
+    stand = jnp.asarray(robot.STAND_JOINTS, jnp.float32)
+    q0, _ = PL.joint_targets(cfg, push, stand, 0.0)
+    assert np.allclose(q0, stand, atol=1e-6)  # every push starts at the stand pose
+    t, h = 0.1, 1e-4
+    q, qd = PL.joint_targets(cfg, push, stand, t)
+    fd = (PL.joint_targets(cfg, push, stand, t + h)[0] - PL.joint_targets(cfg, push, stand, t - h)[0]) / (2 * h)
+    assert np.allclose(qd, fd, atol=2e-2)  # the velocity target is the target's time derivative
+    off = np.asarray(q - stand).reshape(4, 3)
+    # FR/FL: hip = mirror + twist on the right (-) and left (+); abduction shift and knee equal on both sides
+    assert np.isclose(off[0, 0], off[1, 0]) and np.isclose(off[0, 2], off[1, 2])
+    assert not np.isclose(off[0, 1], off[1, 1])
+    late = float(jnp.max(push.duration)) + 0.01
+    q_land, qd_land = PL.joint_targets(cfg, push, stand, late)
+    land = np.asarray(push.landing)
+    assert np.allclose(np.asarray(q_land - stand).reshape(4, 3)[:, 1:], land[[0, 0, 1, 1]], atol=1e-6)
+    assert np.all(np.asarray(qd_land) == 0.0)
+    fwd = PL.PushConfig(objective="forward").validate()
+    qf, _ = PL.joint_targets(fwd, PL.decode(fwd, z[: fwd.n_params]), stand, 0.1)
+    offf = np.asarray(qf - stand).reshape(4, 3)
+    assert np.allclose(offf[0], offf[1]) and np.allclose(offf[2], offf[3]) and np.all(offf[:, 0] == 0.0)
+
+
+def test_config_validation():
+    with pytest.raises(ConfigError, match="objective"):
+        PL.PushConfig(objective="sideways").validate()
+    with pytest.raises(ConfigError, match="push_duration"):
+        PL.PushConfig(push_duration=(0.5, 0.2)).validate()
+    with pytest.raises(ConfigError, match="samples"):
+        PL.CEMConfig(samples=10, restarts=4).validate()
+
+
+def test_score_ranks_feasible_above_failed_above_grounded():
+    plant = PL.Plant.__new__(PL.Plant)  # score() only reads cfg, steps and qpos0
+    plant.cfg, plant.steps, plant.qpos0 = PL.PushConfig(), 100, np.zeros(19, np.float32)
+    base = dict(ended=jnp.array(True), failed=jnp.array(False), alive_steps=jnp.array(100), t_lo=0.0,
+                pos_lo=jnp.zeros(3), vel_lo=jnp.zeros(3), yaw_rate_lo=0.0, yaw_lo=0.0, t_td=0.3,
+                pos_td=jnp.array([0.4, 0.0, 0.3]), yaw_td=0.0, pos_end=jnp.zeros(3), yaw_end=0.0, apex=0.4, yaw=0.0,
+                prev_yaw=0.0, tau_ratio=jnp.zeros(12), speed_ratio=jnp.zeros(12))
+    good = plant.score(PL.Track(phase=jnp.array(2), **base))
+    fell = plant.score(PL.Track(phase=jnp.array(2), **{**base, "failed": jnp.array(True), "alive_steps": 50}))
+    grounded = plant.score(PL.Track(phase=jnp.array(0), **base))
+    assert bool(good[1]) and float(good[2]) == pytest.approx(0.4)
+    assert not bool(fell[1]) and -10.0 < float(fell[2]) < -9.0
+    assert not bool(grounded[1]) and float(grounded[2]) < -18.0
+
+
+def test_tiny_search_output_and_monotone_best(tiny_run):
+    result, _, out, png = tiny_run
+    on_disk = json.load(open(out))
+    assert on_disk["command"].startswith("python experiments/physical_limit.py --size tiny")
+    for k in ("git_revision", "device", "timing", "best", "history", "push_config", "cem_config", "sim", "motor"):
+        assert k in on_disk, k
+    assert on_disk["status"] == "done" and len(on_disk["history"]) == 2
+    assert os.path.isfile(png)
+    so_far = [h["best_score_so_far"] for h in result["history"]]
+    assert so_far[1] >= so_far[0]  # CEM keeps (or improves) its best
+    assert so_far[-1] == pytest.approx(max(h["best_score"] for h in result["history"]))
+    best = result["best"]
+    assert len(best["params"]) == PL.PushConfig().n_params
+    # the replay of the best parameters reproduces the search's score
+    assert best["search_score"] == pytest.approx(so_far[-1], abs=1e-3)
+    assert set(best) >= {"feasible", "objective_value", "torque_peak_ratio", "speed_peak_ratio", "flew"}
+    if best["flew"]:
+        for k in ("liftoff_com_velocity_m_s", "flight_time_s", "ballistic_com", "friction_use_peak", "apex_trunk_m"):
+            assert k in best, k
+
+
+def test_rollout_torques_are_the_motor_model_within_limits(tiny_run):
+    _, trace, _, _ = tiny_run
+    tau, q, qd = trace["tau"], trace["q"], trace["qd"]
+    lim = robot.TORQUE_LIMIT
+    assert np.all(np.abs(tau) <= lim + 1e-5)
+    again = jax.vmap(lambda *a: robot.motor_torque(MotorConfig(), *a, jnp.zeros(12)))(
+        q, qd, trace["q_des"], trace["qd_des"])
+    assert np.allclose(tau, np.asarray(again), atol=1e-4)
+    fast = (np.abs(qd) >= robot.SPEED_LIMIT) & (tau * qd > 0)
+    assert not fast.any()  # no torque accelerates a joint past its speed limit
+    assert np.abs(tau).max() > 1.0  # the push did act
