@@ -118,6 +118,10 @@ class CEMConfig:
     init_std: float = 0.5
     min_std: float = 0.02
     smoothing: float = 0.7  # new mean/std = smoothing * elite statistics + (1 - smoothing) * old
+    # Extra exploration noise, added in quadrature to the sampling std and decaying linearly to 0 over the planned
+    # iterations: a refit from a few hundred elites shrinks the std geometrically, which would stop the search
+    # long before the iteration budget is spent.
+    extra_std: float = 0.2
 
     def validate(self) -> "CEMConfig":
         n = type(self).__name__
@@ -126,6 +130,8 @@ class CEMConfig:
                               f"at least 2 per restart")
         if self.elites < 1:
             raise ConfigError(f"{n}.elite_fraction = {self.elite_fraction}: leaves no elite per restart")
+        if not 0.0 <= self.extra_std <= 1.0:
+            raise ConfigError(f"{n}.extra_std = {self.extra_std}: allowed range is [0, 1]")
         for f, lo, hi in (("elite_fraction", 0.0, 1.0), ("init_std", 1e-3, 2.0), ("min_std", 0.0, 1.0),
                           ("smoothing", 0.0, 1.0)):
             if not lo < getattr(self, f) <= hi:
@@ -145,7 +151,7 @@ SIZES = {  # (PushConfig overrides, CEMConfig, iterations)
     "tiny": ({"push_duration": (0.05, 0.15), "horizon": 0.3, "settle": 0.05, "min_flight": 0.02},
              CEMConfig(samples=8, restarts=1, elite_fraction=0.25), 2),
     "cpu": ({}, CEMConfig(samples=64, restarts=2, elite_fraction=0.125), 10),
-    "gpu": ({}, CEMConfig(samples=8192, restarts=4), 100),
+    "gpu": ({"degree": 4}, CEMConfig(samples=8192, restarts=4), 150),
 }
 
 
@@ -382,10 +388,13 @@ def make_iteration(plant: Plant, cem: CEMConfig):
         return score, obj, feasible, tr
 
     @jax.jit
-    def iteration(state: CEMState, key):
+    def iteration(state: CEMState, key, progress):
+        """progress: () fraction of the planned iterations done (sets the extra exploration noise)."""
         p = state.mean.shape[-1]
         eps = jax.random.normal(key, (r, n, p))
-        z = jnp.clip(state.mean[:, None] + state.std[:, None] * eps, -1.0, 1.0)
+        extra = cem.extra_std * jnp.clip(1.0 - progress, 0.0, 1.0)
+        sample_std = jnp.sqrt(state.std ** 2 + extra ** 2)
+        z = jnp.clip(state.mean[:, None] + sample_std[:, None] * eps, -1.0, 1.0)
         score, obj, feasible, tr = jax.vmap(evaluate)(z.reshape(r * n, p))
         score = jnp.where(jnp.isfinite(score), score, -1e9).reshape(r, n)
         order = jnp.argsort(-score, axis=1)[:, :k]
@@ -408,6 +417,14 @@ def make_iteration(plant: Plant, cem: CEMConfig):
 
 
 # ----------------------------------------------------------------------------------------------- the report
+def best_angle_range(speed: float, drop: float) -> float:
+    """Longest ballistic range at lift-off speed `speed` landing `drop` m below the lift-off height (optimal angle):
+    (v^2 / g) sqrt(1 + 2 g h / v^2)."""
+    if speed <= 0.0:
+        return 0.0
+    return speed ** 2 / GRAVITY * math.sqrt(max(1.0 + 2.0 * GRAVITY * drop / speed ** 2, 0.0))
+
+
 def compile_trace(plant: Plant):
     """The compiled single-rollout replay with its per-step trace (compiled ahead, so that the search knows how
     much time the replays after it need)."""
@@ -459,14 +476,21 @@ def report(plant: Plant, z, replay=None) -> tuple[dict, dict]:
             "displacement_m": float(tr.pos_end[0] - plant.qpos0[0]) if tr.ended else None,
             "lateral_drift_m": float(tr.pos_end[1] - plant.qpos0[1]) if tr.ended else None,
             "yaw_change_rad": float(tr.yaw_end) if tr.ended else None,
+            "yaw_change_before_liftoff_rad": float(tr.yaw_lo),
             "yaw_change_in_flight_rad": float(tr.yaw_td - tr.yaw_lo) if landed else None,
+            "yaw_change_after_touchdown_rad": float(tr.yaw_end - tr.yaw_td) if tr.ended else None,
             "flight_mean_yaw_rate_rad_s": float((tr.yaw_td - tr.yaw_lo) / flight_t) if landed and flight_t else None,
             "ballistic_com": {"flight_time_s": t_ball, "distance_m": float(math.hypot(vc[0], vc[1]) * t_ball),
-                              "range_at_best_angle_m": speed ** 2 / GRAVITY,
-                              "what": "centre-of-mass flight from its lift-off velocity to its touch-down height; "
-                                      "range_at_best_angle: the same speed at 45 degrees, equal heights"},
+                              "range_at_best_angle_m": best_angle_range(speed, z_lo - z_td),
+                              "drop_m": z_lo - z_td,
+                              "what": "centre-of-mass flight from its lift-off velocity down to its touch-down "
+                                      "height; range_at_best_angle: the same lift-off speed and drop at the "
+                                      "angle that maximises the range"},
             "friction_use_peak": use.max(0).tolist(),
-            "friction_use_what": f"per foot, peak over stance (normal force > 5 N) of |tangential|/normal / {mu}",
+            "friction_limited_fraction_of_stance": (np.sum(use >= 0.99, 0) / np.maximum(np.sum(loaded, 0), 1)).tolist(),
+            "friction_use_what": f"per foot, over the loaded stance steps (normal force > 5 N) before lift-off: "
+                                 f"|tangential|/normal / {mu} (1 = on the friction cone), its peak and the fraction of "
+                                 f"steps at >= 0.99",
         })
     tau, qd = rec["tau"], rec["qd"]
     out.update({
@@ -506,6 +530,15 @@ def plot(trace: dict, path: str, title: str) -> None:
 
 
 # ----------------------------------------------------------------------------------------------- CLI
+def out_of_time(elapsed: float, iteration_s: list[float], limit: float | None) -> bool:
+    """Whether another iteration (twice the slowest of the last three, with margin) and the replays and writes
+    after the search (20 s; the replays are compiled before the search) could overrun `limit` s."""
+    if limit is None:
+        return False
+    expected = 2.0 * max(iteration_s[-3:]) if iteration_s else 0.0
+    return elapsed + expected + 20.0 > limit
+
+
 def main(argv=None) -> dict:
     return run(argv)[0]
 
@@ -518,7 +551,7 @@ def run(argv=None) -> tuple[dict, dict]:
     p.add_argument("--iterations", type=int, default=None)
     p.add_argument("--samples", type=int, default=None, help="per iteration, over all restarts")
     p.add_argument("--restarts", type=int, default=None)
-    p.add_argument("--degree", type=int, default=PushConfig.degree)
+    p.add_argument("--degree", type=int, default=None, help="Bezier degree of the push curves (default: the size's)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--time-limit", type=float, default=None, help="s: stop before this wall time and write results")
     p.add_argument("--out", default=None, help="JSON (default experiments/results/physical_limit_OBJECTIVE.json)")
@@ -527,7 +560,8 @@ def run(argv=None) -> tuple[dict, dict]:
     a = p.parse_args(argv)
     t0 = time.perf_counter()
     push_over, cem, iters = SIZES[a.size]
-    cfg = dataclasses.replace(PushConfig(objective=a.objective, degree=a.degree), **push_over).validate()
+    push_over = {**push_over, **({} if a.degree is None else {"degree": a.degree})}
+    cfg = dataclasses.replace(PushConfig(objective=a.objective), **push_over).validate()
     cem = dataclasses.replace(cem, **{k: v for k, v in (("samples", a.samples), ("restarts", a.restarts))
                                       if v is not None}).validate()
     iters = iters if a.iterations is None else a.iterations
@@ -551,14 +585,12 @@ def run(argv=None) -> tuple[dict, dict]:
     stopped = None
     t_iter = []
     for it in range(iters):
-        if a.time_limit is not None and t_iter:
-            reserve = 2 * max(t_iter[-3:]) + 20.0  # the next iteration, with margin, then the replays and writes
-            if time.perf_counter() - t0 + reserve > a.time_limit:
-                stopped = f"time limit: stopped after {it} of {iters} iterations"
-                break
+        if out_of_time(time.perf_counter() - t0, t_iter, a.time_limit):
+            stopped = f"time limit: stopped after {it} of {iters} iterations"
+            break
         key, sub = jax.random.split(key)
         ti = time.perf_counter()
-        state, stats = iteration(state, sub)
+        state, stats = iteration(state, sub, jnp.float32(it / iters))
         stats = jax.device_get(stats)
         t_iter.append(time.perf_counter() - ti)
         row = {"iteration": it, "wall_s": round(t_iter[-1], 3), **{k: float(v) for k, v in stats.items()},

@@ -107,3 +107,17 @@ def test_rollout_torques_are_the_motor_model_within_limits(tiny_run):
     fast = (np.abs(qd) >= robot.SPEED_LIMIT) & (tau * qd > 0)
     assert not fast.any()  # no torque accelerates a joint past its speed limit
     assert np.abs(tau).max() > 1.0  # the push did act
+
+
+def test_time_limit_and_ballistic_range():
+    assert not PL.out_of_time(100.0, [5.0], None)
+    assert not PL.out_of_time(100.0, [5.0, 4.0], 200.0)
+    assert PL.out_of_time(100.0, [5.0, 40.0], 150.0)  # 100 + 2 * 40 + 20 > 150
+    assert PL.out_of_time(190.0, [], 200.0)  # the replays and writes alone would overrun
+    v = 3.0
+    assert PL.best_angle_range(v, 0.0) == pytest.approx(v ** 2 / robot.GRAVITY)  # 45 degrees on level ground
+    # a drop lengthens the best range; brute force over launch angles agrees
+    ang = np.linspace(0.0, np.pi / 2, 20001)
+    vx, vz, h = v * np.cos(ang), v * np.sin(ang), 0.1
+    brute = np.max(vx * (vz + np.sqrt(vz ** 2 + 2 * robot.GRAVITY * h)) / robot.GRAVITY)
+    assert PL.best_angle_range(v, h) == pytest.approx(brute, rel=1e-6)
