@@ -19,10 +19,12 @@ against right) and a common abduction shift per pair (front feet against rear fe
 
 The search is CEM with `restarts` independent populations, every sample of an iteration simulated in one jitted,
 vmapped call. A rollout is feasible when the trunk leaves the ground with all four feet (a flight of at least
-`min_flight`), lands on its feet and, from the start to `settle` s after touch-down, never has a non-foot body
-touching the ground, a trunk below the env's `min_height` or tilted past its `min_upright`. Objectives: forward,
-the trunk's forward travel from lift-off to touch-down (flight distance); displacement, its forward travel from
-the start to the end of the settle window; yaw, the (unwrapped) heading change over the same span.
+`min_flight`), lands on its feet, has come to rest `settle` s after touch-down (horizontal trunk speed below
+`rest_speed`, yaw rate below `rest_yaw_rate`), and over the whole rollout never has a non-foot body touching the
+ground, a trunk below the env's `min_height` or tilted past its `min_upright`. (Without the rest test, pushes that
+land at speed and slide or run on before tumbling pass a short upright window.) Objectives: forward, the trunk's
+forward travel from lift-off to touch-down (flight distance); displacement, its forward travel from the start to
+the end of the settle window; yaw, the (unwrapped) heading change over the same span.
 
 For the best feasible push: lift-off velocity of the trunk and of the centre of mass, yaw rate, flight time,
 flight distance, apex, displacement, yaw change, whether it stayed upright, peak joint torques and speeds against
@@ -74,8 +76,10 @@ class PushConfig:
     offset_range: tuple[float, float, float] = (0.5, 1.5, 1.0)  # rad, max |offset| of push targets (abd, hip, knee)
     twist_range: float = 0.8  # rad, max |offset| of the antisymmetric hip twist
     landing_range: tuple[float, float] = (0.8, 0.8)  # rad, max |offset| of the landing posture (hip, knee)
-    horizon: float = 1.6  # s simulated per rollout
-    settle: float = 0.3  # s after touch-down that must stay upright, on the feet
+    horizon: float = 1.8  # s simulated per rollout
+    settle: float = 0.5  # s after touch-down by which the robot must be at rest
+    rest_speed: float = 0.5  # m/s, horizontal trunk speed at the end of the settle window
+    rest_yaw_rate: float = 1.0  # rad/s, at the end of the settle window
     min_flight: float = 0.04  # s with all four feet off the floor for a flight to count
     init_height: float = EnvConfig().init_height
     min_height: float = EnvConfig().min_height
@@ -105,6 +109,8 @@ class PushConfig:
             raise ConfigError(f"{n}.twist_range = {self.twist_range}: allowed range is [0, 3] rad")
         if not 0.0 < self.settle < self.horizon or not 0.0 < self.min_flight < self.horizon:
             raise ConfigError(f"{n}.settle / min_flight = {self.settle} / {self.min_flight}: must lie in (0, horizon)")
+        if not self.rest_speed > 0.0 or not self.rest_yaw_rate > 0.0:
+            raise ConfigError(f"{n}.rest_speed / rest_yaw_rate = {self.rest_speed} / {self.rest_yaw_rate}: must be > 0")
         return self
 
 
@@ -148,10 +154,10 @@ class CEMConfig:
 
 
 SIZES = {  # (PushConfig overrides, CEMConfig, iterations)
-    "tiny": ({"push_duration": (0.05, 0.15), "horizon": 0.3, "settle": 0.05, "min_flight": 0.02},
+    "tiny": ({"push_duration": (0.05, 0.15), "horizon": 0.3, "settle": 0.05, "min_flight": 0.02, "rest_speed": 2.0},
              CEMConfig(samples=8, restarts=1, elite_fraction=0.25), 2),
-    "cpu": ({}, CEMConfig(samples=64, restarts=2, elite_fraction=0.125), 10),
-    "gpu": ({"degree": 4}, CEMConfig(samples=8192, restarts=4), 150),
+    "cpu": ({}, CEMConfig(samples=128, restarts=2, elite_fraction=0.125), 15),
+    "gpu": ({"degree": 4}, CEMConfig(samples=8192, restarts=4), 110),
 }
 
 
@@ -219,7 +225,8 @@ class Track:
 
     phase: jax.Array  # () 0 on the ground before the flight, 1 in flight, 2 landed
     ended: jax.Array  # () bool: the settle window after touch-down is over
-    failed: jax.Array  # () bool: fell, body touched the ground, or non-finite, before the window ended
+    at_rest: jax.Array  # () bool: slow enough at the end of the settle window
+    failed: jax.Array  # () bool: fell, body touched the ground, or non-finite
     alive_steps: jax.Array  # () steps before the first failure
     t_lo: jax.Array
     pos_lo: jax.Array  # (3,)
@@ -290,19 +297,19 @@ class Plant:
         yaw = tr.yaw + _wrap(o["yaw"] - tr.prev_yaw)
         t_td = jnp.where(touchdown, t, tr.t_td)
         end_now = (phase == 2) & ~tr.ended & (t >= t_td + self.settle_steps * dt - 0.5 * dt)
-        live = ~tr.ended
         bad = ((o["clearance"] < 0.0) | (o["upright"] < cfg.min_upright) | (o["pos"][2] < cfg.min_height)
                | ~o["finite"])
-        failed = tr.failed | (live & bad)
+        failed = tr.failed | bad
+        rest = (jnp.linalg.norm(o["vel"][:2]) < cfg.rest_speed) & (jnp.abs(o["yaw_rate"]) < cfg.rest_yaw_rate)
         sel = lambda c, new, old: jnp.where(c, new, old)
         return Track(
-            phase=phase, ended=tr.ended | end_now, failed=failed,
-            alive_steps=tr.alive_steps + (live & ~failed).astype(jnp.int32),
+            phase=phase, ended=tr.ended | end_now, at_rest=sel(end_now, rest, tr.at_rest), failed=failed,
+            alive_steps=tr.alive_steps + (~failed).astype(jnp.int32),
             t_lo=sel(lift, t, tr.t_lo), pos_lo=sel(lift, o["pos"], tr.pos_lo), vel_lo=sel(lift, o["vel"], tr.vel_lo),
             yaw_rate_lo=sel(lift, o["yaw_rate"], tr.yaw_rate_lo), yaw_lo=sel(lift, yaw, tr.yaw_lo),
             t_td=t_td, pos_td=sel(touchdown, o["pos"], tr.pos_td), yaw_td=sel(touchdown, yaw, tr.yaw_td),
             pos_end=sel(end_now, o["pos"], tr.pos_end), yaw_end=sel(end_now, yaw, tr.yaw_end),
-            apex=jnp.where((phase == 1) & live, jnp.maximum(tr.apex, o["pos"][2]), tr.apex),
+            apex=jnp.where(phase == 1, jnp.maximum(tr.apex, o["pos"][2]), tr.apex),
             yaw=yaw, prev_yaw=o["yaw"],
             tau_ratio=jnp.maximum(tr.tau_ratio, jnp.abs(tau) / jnp.asarray(TORQUE_LIMIT)),
             speed_ratio=jnp.maximum(tr.speed_ratio, jnp.abs(qd) / jnp.asarray(SPEED_LIMIT)))
@@ -310,7 +317,8 @@ class Plant:
     def _track0(self) -> Track:
         z, z3 = jnp.zeros(()), jnp.zeros(3)
         p0 = jnp.asarray(self.qpos0[0:3])
-        return Track(phase=jnp.zeros((), jnp.int32), ended=jnp.zeros((), bool), failed=jnp.zeros((), bool),
+        return Track(phase=jnp.zeros((), jnp.int32), ended=jnp.zeros((), bool), at_rest=jnp.zeros((), bool),
+                     failed=jnp.zeros((), bool),
                      alive_steps=jnp.zeros((), jnp.int32), t_lo=z, pos_lo=p0, vel_lo=z3, yaw_rate_lo=z, yaw_lo=z,
                      t_td=z, pos_td=p0, yaw_td=z, pos_end=p0, yaw_end=z, apex=z, yaw=z, prev_yaw=z,
                      tau_ratio=jnp.zeros(12), speed_ratio=jnp.zeros(12))
@@ -346,7 +354,7 @@ class Plant:
         """(objective value, feasible, search score): the objective when feasible, else a penalty graded by how
         long the rollout survived (no flight ranks below a failed landing)."""
         obj = objective_value(self.cfg.objective, tr, self.qpos0)
-        feasible = (tr.phase == 2) & tr.ended & ~tr.failed & jnp.isfinite(obj)
+        feasible = (tr.phase == 2) & tr.ended & tr.at_rest & ~tr.failed & jnp.isfinite(obj)
         survived = tr.alive_steps / self.steps
         flew = tr.phase >= 1
         penalty = jnp.where(flew, -10.0, -20.0) + survived
@@ -448,7 +456,7 @@ def report(plant: Plant, z, replay=None) -> tuple[dict, dict]:
     out = {
         "feasible": bool(feasible), "objective": cfg.objective, "objective_value": float(obj),
         "search_score": float(score), "flew": flew, "landed_on_feet": landed and not bool(tr.failed),
-        "stayed_upright_through_settle": bool(tr.ended) and not bool(tr.failed),
+        "stayed_upright_whole_rollout": not bool(tr.failed), "at_rest_after_settle": bool(tr.at_rest),
         "push": {k: np.asarray(v).tolist() for k, v in dataclasses.asdict(decode(cfg, jnp.asarray(z))).items()},
         "params": np.asarray(z).tolist(),
     }

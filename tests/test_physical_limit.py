@@ -63,13 +63,15 @@ def test_config_validation():
 def test_score_ranks_feasible_above_failed_above_grounded():
     plant = PL.Plant.__new__(PL.Plant)  # score() only reads cfg, steps and qpos0
     plant.cfg, plant.steps, plant.qpos0 = PL.PushConfig(), 100, np.zeros(19, np.float32)
-    base = dict(ended=jnp.array(True), failed=jnp.array(False), alive_steps=jnp.array(100), t_lo=0.0,
+    base = dict(ended=jnp.array(True), at_rest=jnp.array(True), failed=jnp.array(False), alive_steps=jnp.array(100), t_lo=0.0,
                 pos_lo=jnp.zeros(3), vel_lo=jnp.zeros(3), yaw_rate_lo=0.0, yaw_lo=0.0, t_td=0.3,
                 pos_td=jnp.array([0.4, 0.0, 0.3]), yaw_td=0.0, pos_end=jnp.zeros(3), yaw_end=0.0, apex=0.4, yaw=0.0,
                 prev_yaw=0.0, tau_ratio=jnp.zeros(12), speed_ratio=jnp.zeros(12))
     good = plant.score(PL.Track(phase=jnp.array(2), **base))
     fell = plant.score(PL.Track(phase=jnp.array(2), **{**base, "failed": jnp.array(True), "alive_steps": 50}))
     grounded = plant.score(PL.Track(phase=jnp.array(0), **base))
+    sliding = plant.score(PL.Track(phase=jnp.array(2), **{**base, "at_rest": jnp.array(False)}))
+    assert not bool(sliding[1]) and float(sliding[2]) < 0.0  # landed but still moving: not a feasible jump
     assert bool(good[1]) and float(good[2]) == pytest.approx(0.4)
     assert not bool(fell[1]) and -10.0 < float(fell[2]) < -9.0
     assert not bool(grounded[1]) and float(grounded[2]) < -18.0
