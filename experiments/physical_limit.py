@@ -24,7 +24,8 @@ vmapped call. A rollout is feasible when the trunk leaves the ground with all fo
 ground, a trunk below the env's `min_height` or tilted past its `min_upright`. (Without the rest test, pushes that
 land at speed and slide or run on before tumbling pass a short upright window.) Objectives: forward, the trunk's
 forward travel from lift-off to touch-down (flight distance); displacement, its forward travel from the start to
-the end of the settle window; yaw, the (unwrapped) heading change over the same span.
+the end of the settle window or to the end of the rollout, whichever is less; yaw, likewise the (unwrapped)
+heading change.
 
 For the best feasible push: lift-off velocity of the trunk and of the centre of mass, yaw rate, flight time,
 flight distance, apex, displacement, yaw change, whether it stayed upright, peak joint torques and speeds against
@@ -236,8 +237,9 @@ class Track:
     t_td: jax.Array
     pos_td: jax.Array
     yaw_td: jax.Array
-    pos_end: jax.Array
+    pos_end: jax.Array  # at the end of the settle window
     yaw_end: jax.Array
+    pos_last: jax.Array  # at the end of the rollout (the final heading is `yaw`)
     apex: jax.Array  # highest trunk in flight
     yaw: jax.Array  # unwrapped heading
     prev_yaw: jax.Array  # wrapped heading of the previous step
@@ -308,7 +310,7 @@ class Plant:
             t_lo=sel(lift, t, tr.t_lo), pos_lo=sel(lift, o["pos"], tr.pos_lo), vel_lo=sel(lift, o["vel"], tr.vel_lo),
             yaw_rate_lo=sel(lift, o["yaw_rate"], tr.yaw_rate_lo), yaw_lo=sel(lift, yaw, tr.yaw_lo),
             t_td=t_td, pos_td=sel(touchdown, o["pos"], tr.pos_td), yaw_td=sel(touchdown, yaw, tr.yaw_td),
-            pos_end=sel(end_now, o["pos"], tr.pos_end), yaw_end=sel(end_now, yaw, tr.yaw_end),
+            pos_end=sel(end_now, o["pos"], tr.pos_end), yaw_end=sel(end_now, yaw, tr.yaw_end), pos_last=o["pos"],
             apex=jnp.where(phase == 1, jnp.maximum(tr.apex, o["pos"][2]), tr.apex),
             yaw=yaw, prev_yaw=o["yaw"],
             tau_ratio=jnp.maximum(tr.tau_ratio, jnp.abs(tau) / jnp.asarray(TORQUE_LIMIT)),
@@ -320,7 +322,7 @@ class Plant:
         return Track(phase=jnp.zeros((), jnp.int32), ended=jnp.zeros((), bool), at_rest=jnp.zeros((), bool),
                      failed=jnp.zeros((), bool),
                      alive_steps=jnp.zeros((), jnp.int32), t_lo=z, pos_lo=p0, vel_lo=z3, yaw_rate_lo=z, yaw_lo=z,
-                     t_td=z, pos_td=p0, yaw_td=z, pos_end=p0, yaw_end=z, apex=z, yaw=z, prev_yaw=z,
+                     t_td=z, pos_td=p0, yaw_td=z, pos_end=p0, yaw_end=z, pos_last=p0, apex=z, yaw=z, prev_yaw=z,
                      tau_ratio=jnp.zeros(12), speed_ratio=jnp.zeros(12))
 
     @full_precision
@@ -365,8 +367,9 @@ def objective_value(objective: str, tr: Track, qpos0):
     if objective == "forward":
         return tr.pos_td[0] - tr.pos_lo[0]
     if objective == "displacement":
-        return tr.pos_end[0] - qpos0[0]
-    return jnp.abs(tr.yaw_end)
+        # what it keeps: a landing that rocks back after the settle window gives back that travel
+        return jnp.minimum(tr.pos_end[0], tr.pos_last[0]) - qpos0[0]
+    return jnp.minimum(jnp.abs(tr.yaw_end), jnp.abs(tr.yaw))
 
 
 # ----------------------------------------------------------------------------------------------- the search
@@ -483,7 +486,9 @@ def report(plant: Plant, z, replay=None) -> tuple[dict, dict]:
             "apex_trunk_m": float(tr.apex),
             "displacement_m": float(tr.pos_end[0] - plant.qpos0[0]) if tr.ended else None,
             "lateral_drift_m": float(tr.pos_end[1] - plant.qpos0[1]) if tr.ended else None,
+            "displacement_final_m": float(tr.pos_last[0] - plant.qpos0[0]),
             "yaw_change_rad": float(tr.yaw_end) if tr.ended else None,
+            "yaw_change_final_rad": float(tr.yaw),
             "yaw_change_before_liftoff_rad": float(tr.yaw_lo),
             "yaw_change_in_flight_rad": float(tr.yaw_td - tr.yaw_lo) if landed else None,
             "yaw_change_after_touchdown_rad": float(tr.yaw_end - tr.yaw_td) if tr.ended else None,

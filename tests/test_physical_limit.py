@@ -65,7 +65,7 @@ def test_score_ranks_feasible_above_failed_above_grounded():
     plant.cfg, plant.steps, plant.qpos0 = PL.PushConfig(), 100, np.zeros(19, np.float32)
     base = dict(ended=jnp.array(True), at_rest=jnp.array(True), failed=jnp.array(False), alive_steps=jnp.array(100), t_lo=0.0,
                 pos_lo=jnp.zeros(3), vel_lo=jnp.zeros(3), yaw_rate_lo=0.0, yaw_lo=0.0, t_td=0.3,
-                pos_td=jnp.array([0.4, 0.0, 0.3]), yaw_td=0.0, pos_end=jnp.zeros(3), yaw_end=0.0, apex=0.4, yaw=0.0,
+                pos_td=jnp.array([0.4, 0.0, 0.3]), yaw_td=0.0, pos_end=jnp.zeros(3), yaw_end=0.0, pos_last=jnp.zeros(3), apex=0.4, yaw=0.0,
                 prev_yaw=0.0, tau_ratio=jnp.zeros(12), speed_ratio=jnp.zeros(12))
     good = plant.score(PL.Track(phase=jnp.array(2), **base))
     fell = plant.score(PL.Track(phase=jnp.array(2), **{**base, "failed": jnp.array(True), "alive_steps": 50}))
