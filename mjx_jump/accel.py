@@ -5,7 +5,8 @@ import jax.numpy as jnp
 from flax import struct
 
 from mjx_jump.config import AccelConfig
-from mjx_jump.robot import GRAVITY
+from mjx_jump.kinematics import hip_points
+from mjx_jump.robot import CALF_LENGTH, GRAVITY, THIGH_LENGTH
 
 # The paper's 6-D stance action: linear acceleration (3, world frame), yaw acceleration (1), roll, pitch (2).
 ACTION_SIZE = 6
@@ -38,14 +39,25 @@ def predict_liftoff(pos, vel, acc, t_left):
     return pos + vel * t_left + 0.5 * acc * t_left**2
 
 
+def reachable(reach: float, trunk_pos, yaw, feet):
+    """Whether every foot (world, (4, 3) foot-sphere centres) is within reach of its hip pitch joint when the trunk
+    origin is at trunk_pos with heading yaw and no roll or pitch (the stance command's attitude): hip-foot distance
+    at most `reach` times the thigh + calf length."""
+    c, s = jnp.cos(yaw), jnp.sin(yaw)
+    rz = jnp.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    hips = trunk_pos + hip_points() @ rz.T
+    return jnp.all(jnp.linalg.norm(hips - feet, axis=1) <= reach * (THIGH_LENGTH + CALF_LENGTH))
+
+
 def accel_controller(cfg: AccelConfig, pos, vel, yaw_rate, feet_center, displacement, t_left, t_swing: float,
-                     stance) -> AccelOutput:
+                     stance, feet=None, yaw=None) -> AccelOutput:
     """6-D stance action from the estimated base state (world frame) and the remaining landing displacement.
 
     pos, vel: base position and velocity; yaw_rate: world z angular velocity; feet_center: mean stance-foot
     position (world); displacement: (dx, dy, dyaw) from the current pose to the landing target, world frame;
     t_left: time left in stance; stance: whether the schedule is in stance (in flight the output is zero, since
-    the whole-body controller has no contact to act through).
+    the whole-body controller has no contact to act through). feet (4, 3, world) and yaw (trunk heading): needed
+    with cfg.feasibility = "reach" only.
     """
     v_lo = liftoff_velocity(displacement, t_swing)
     t = jnp.maximum(t_left, cfg.min_time_left)
@@ -55,12 +67,17 @@ def accel_controller(cfg: AccelConfig, pos, vel, yaw_rate, feet_center, displace
     a_lin = jnp.clip(a_lin, -lim, lim)
     a_yaw = jnp.clip(a_yaw, -cfg.max_yaw_acc, cfg.max_yaw_acc)
 
-    # Kinematic feasibility of the predicted lift-off position: a box around the stance feet's centre.
     p_lo = predict_liftoff(pos, vel, a_lin, t_left)
     rel = p_lo - feet_center
-    bxy = jnp.asarray(cfg.box_xy)
-    in_xy = jnp.all(jnp.abs(rel[0:2]) <= bxy)
-    in_z = (rel[2] >= cfg.box_z[0]) & (rel[2] <= cfg.box_z[1])
+    if cfg.feasibility == "box":  # the paper: a kinematic box around the stance feet's centre
+        bxy = jnp.asarray(cfg.box_xy)
+        in_xy = jnp.all(jnp.abs(rel[0:2]) <= bxy)
+        in_z = (rel[2] >= cfg.box_z[0]) & (rel[2] <= cfg.box_z[1])
+    else:  # "reach": fall back only where the legs cannot reach the predicted point (or it is below the crouch)
+        if feet is None or yaw is None:
+            raise ValueError('AccelConfig.feasibility = "reach" needs the stance feet and the trunk heading')
+        in_xy = reachable(cfg.reach, p_lo, yaw, feet)
+        in_z = in_xy & (rel[2] >= cfg.box_z[0])
     inside = in_xy & in_z
     # Otherwise: PD toward a low-standing preparation pose above the feet, no yaw acceleration.
     prep = jnp.array([feet_center[0], feet_center[1], feet_center[2] + cfg.prep_height])

@@ -322,6 +322,15 @@ class AccelConfig:
     # the horizontal axes (and yaw) fall back only when the horizontal prediction leaves box_xy, the vertical axis
     # only when the vertical one leaves box_z, so the horizontal push can use the whole stance.
     per_axis_fallback: bool = False
+    # How the predicted lift-off point is judged feasible. "box" (the paper): inside box_xy x box_z around the
+    # stance feet's centre. "reach": every stance foot within `reach` x (thigh + calf) of its hip with the trunk
+    # at the predicted point, level, and the point at least box_z[0] above the feet (box_xy and box_z's top
+    # unused): the push starts as soon as a constant-acceleration push to the lift-off velocity ends inside the
+    # legs' workspace, so it spans the whole leg stroke instead of the box's.
+    feasibility: str = "box"
+    # Fraction of the full leg length (thigh + calf) the "reach" test allows; the knee's joint limit stops the leg at
+    # 0.904 of it.
+    reach: float = 0.85
 
     def validate(self) -> "AccelConfig":
         n = type(self).__name__
@@ -340,6 +349,9 @@ class AccelConfig:
         _check(n, "prep_kd", self.prep_kd, 0.0, 1e3)
         if not isinstance(self.per_axis_fallback, bool):
             raise ConfigError(f"{n}.per_axis_fallback = {self.per_axis_fallback!r}: must be True or False")
+        if self.feasibility not in ("box", "reach"):
+            raise ConfigError(f"{n}.feasibility = {self.feasibility!r}: allowed values are 'box', 'reach'")
+        _check(n, "reach", self.reach, 0.3, 0.9)
         return self
 
 

@@ -216,8 +216,9 @@ class JumpEnv:
             yaw_rate = (R @ v.gyro)[2]
             early = jnp.any(contact > 0.5) & ~ph.stance
             t_left = jnp.where(early, ph.time_left + cfg.gait.stance, ph.time_left)  # to the next scheduled lift-off
+            feet_world = v.base_pos + r_feet @ R.T  # (for accel.feasibility = "reach")
             ctrl = accel.accel_controller(cfg.accel, v.base_pos, v.base_vel, yaw_rate, feet_center, disp,
-                                          t_left, cfg.gait.swing, ph.stance | early)
+                                          t_left, cfg.gait.swing, ph.stance | early, feet=feet_world, yaw=rpy[2])
             a = jnp.clip(jnp.asarray(action, jnp.float32), -1.0, 1.0) * jnp.asarray(cfg.action_scale)
             a = jnp.where(jnp.isfinite(a), a, 0.0)
             act6 = ctrl.action + a if cfg.use_controller else a

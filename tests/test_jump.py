@@ -91,6 +91,58 @@ def test_per_axis_fallback_keeps_the_horizontal_push():
         dataclasses.replace(base, per_axis_fallback=1).validate()
 
 
+def test_reach_test_on_hand_built_states():
+    """accel.reachable: feet under the hips are reachable from a trunk 0.30 m above them, not from one at the knee
+    limit's full extension (0.385 m) nor from one 0.3 m ahead; the heading rotates the hips with the trunk."""
+    feet = np.asarray(kinematics.hip_points()).copy()
+    feet[:, 2] = 0.023
+    ok = lambda z, x=0.0, yaw=0.0, f=feet: bool(accel.reachable(0.85, jnp.array([x, 0.0, z]), yaw, jnp.asarray(f)))
+    assert ok(0.30) and ok(0.023 + 0.85 * 0.426 - 1e-3)
+    assert not ok(0.023 + 0.385) and not ok(0.30, x=0.3)
+    assert not ok(0.30, yaw=np.pi / 2)  # hips turned 90 degrees away from their feet
+    c, s = 0.0, 1.0  # the same feet turned with the trunk
+    turned = feet @ np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]).T
+    turned[:, 2] = 0.023
+    assert ok(0.30, yaw=np.pi / 2, f=turned)
+
+
+def test_reach_feasibility_falls_back_only_when_unreachable():
+    """accel.feasibility = "reach": a push whose predicted lift-off point is above the paper's box top (0.32 m) but
+    within the legs' reach is not sent to the preparation pose; one that ends beyond reach, or below the crouch
+    (box_z[0]), is. The paper's box falls back in the first case too."""
+    import dataclasses
+    box = AccelConfig()
+    reach = dataclasses.replace(box, feasibility="reach").validate()
+    feet = np.asarray(kinematics.hip_points()).copy()
+    feet[:, 2] = 0.023
+    center = jnp.array([0.0, 0.0, 0.023])
+
+    def ctrl(cfg, pos, vel, disp, t_left):
+        return accel.accel_controller(cfg, jnp.asarray(pos), jnp.asarray(vel), 0.0, center, jnp.asarray(disp),
+                                      t_left, 0.5, jnp.asarray(True), feet=jnp.asarray(feet), yaw=0.0)
+
+    # crouched at 0.20 m, at rest, 0.2 s left: a constant push to 2.45 m/s ends 0.245 m higher, 0.42 m above the
+    # feet: beyond reach (0.36 m) for both rules
+    args = ([0.0, 0.0, 0.20], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0], 0.2)
+    assert bool(ctrl(box, *args).use_prep) and bool(ctrl(reach, *args).use_prep)
+    # 0.13 s left: it ends ~0.16 m higher, 0.336 m above the feet: above the box, within reach
+    args = ([0.0, 0.0, 0.20], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0], 0.13)
+    b, r = ctrl(box, *args), ctrl(reach, *args)
+    assert float(r.liftoff_pos[2]) - 0.023 > box.box_z[1]
+    assert bool(b.use_prep) and not bool(r.use_prep)
+    np.testing.assert_allclose(r.action[2], (0.5 * 9.81 * 0.5) / 0.13, rtol=1e-5)
+    # landing, still falling fast: the predicted point lies below the crouch, so both hold the preparation pose
+    args = ([0.0, 0.0, 0.16], [0.0, 0.0, -2.5], [0.0, 0.0, 0.0], 0.45)
+    assert bool(ctrl(box, *args).use_prep) and bool(ctrl(reach, *args).use_prep)
+    with pytest.raises(ValueError, match="feet"):
+        accel.accel_controller(reach, *(jnp.asarray(x) for x in args[:2]), 0.0, center, jnp.asarray(args[2]),
+                               args[3], 0.5, jnp.asarray(True))
+    with pytest.raises(ConfigError, match="feasibility"):
+        dataclasses.replace(box, feasibility="ball").validate()
+    with pytest.raises(ConfigError, match="reach"):
+        dataclasses.replace(box, reach=0.95).validate()
+
+
 def test_stance_command_desired_yaw_rate():
     """env.desired_yaw_rate: the paper's zero angular velocity, the current yaw rate, or the acceleration
     controller's lift-off yaw rate, in stance only; the rest of the body command is the paper's interface."""

@@ -1,0 +1,137 @@
+"""What limits the forward push: a per-step trace of one stance of the controller alone (RESULTS.md, "maximum
+forward distance").
+
+    python experiments/push_diagnosis.py [--distance 1.0] [--jumps 2] [--stance 1] [--every 10]
+        [--set FIELD=VALUE ...] [--out experiments/results/push_diagnosis.json]
+
+One episode of --jumps identical forward jumps, no initial noise, seed 0. For the stance that launches jump
+--stance (0 = the first), every --every control steps: the acceleration controller's command (= the WBC's linear
+feed-forward: its body command's pose and velocity are the current ones, so the linear PD adds nothing), whether it
+is in its preparation-pose fallback, the whole-body plan's base acceleration, the true realised acceleration
+(finite difference of the true base velocity), the QP's status and residuals, which QP rows are active (friction
+pyramid faces, normal-force bounds, torque rows), the motors' torque against the limit and the torque-speed fade,
+joint speeds, and each leg's hip-foot distance against full extension. A summary over the stance says how many
+steps each constraint was active, and the lift-off velocity.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+
+import numpy as np
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+from experiments import trajectories as T  # noqa: E402
+from mjx_jump.config import env_preset, replace  # noqa: E402
+from mjx_jump.env import JumpEnv  # noqa: E402
+from mjx_jump.evaluate import _git_revision  # noqa: E402
+
+SCRIPT = "push_diagnosis.py"
+
+
+def trace(env: JumpEnv) -> dict:
+    import jax
+    import jax.numpy as jnp
+
+    from mjx_jump import kinematics
+    from mjx_jump.robot import quat_to_rot, rot_to_rpy
+    from mjx_jump.robot import CALF_LENGTH, FOOT_RADIUS, SPEED_LIMIT, THIGH_LENGTH, TORQUE_LIMIT
+    from mjx_jump.stack import full_precision
+
+    mu, fmax = env.cfg.stack.wbc.friction_coef, env.cfg.stack.wbc.f_max
+    fade0 = env.cfg.stack.motor.speed_fade_start
+    tau_lim, vmax = jnp.asarray(TORQUE_LIMIT), jnp.asarray(SPEED_LIMIT)
+    reach = THIGH_LENGTH + CALF_LENGTH
+
+    @full_precision
+    def body(s, _):
+        p = env.control(s, jnp.zeros(env.action_size))
+        w = p.stack.wbc
+        d = p.stack.sensed.data
+        s2 = env.finish(p, env.advance(p))
+        F = w.forces  # (4, 3) world
+        fz = jnp.maximum(F[:, 2], 1e-6)
+        qd = d.qvel[6:]
+        r = kinematics.foot_positions(d.qpos[7:])
+        hips = kinematics.hip_points()
+        rec = {
+            "a_cmd": w.base_acc_cmd[:3], "a_plan": w.base_acc[:3],
+            "a_real": (s2.stack.data.qvel[:3] - d.qvel[:3]) / env.dt,
+            "vel": s2.stack.data.qvel[:3], "height": d.qpos[2],
+            "force_sum": jnp.sum(F, 0), "fz_max": jnp.max(F[:, 2]),
+            "friction_ratio": jnp.max(jnp.linalg.norm(F[:, :2], axis=1) / fz),
+            "friction_active": jnp.sum((jnp.abs(F[:, 0]) >= 0.98 * mu * fz) | (jnp.abs(F[:, 1]) >= 0.98 * mu * fz)),
+            "fmax_active": jnp.sum(F[:, 2] >= 0.98 * fmax),
+            "tau_ff_at_limit": jnp.sum(jnp.abs(w.tau_ff_raw) >= 0.98 * tau_lim),
+            "tau_ff_ratio": jnp.max(jnp.abs(w.tau_ff_raw) / tau_lim),
+            "tau_applied_ratio": jnp.max(jnp.abs(p.tau) / tau_lim),
+            "tau_ff_vs_applied": jnp.max(jnp.abs(w.tau_ff - p.tau)),
+            "speed_ratio": jnp.max(jnp.abs(qd) / vmax),
+            "faded": jnp.sum((jnp.abs(qd) > fade0 * vmax) & (p.tau * qd > 0)),
+            "leg_ext": jnp.max(jnp.linalg.norm(r - hips, axis=1) / reach),
+            "qp_status": w.qp.status, "qp_prim_res": w.qp.prim_res, "qp_dual_res": w.qp.dual_res,
+            "rpy": rot_to_rpy(quat_to_rot(d.qpos[3:7])),
+            "contacts": jnp.sum(p.stack.foot_z < FOOT_RADIUS + 2e-3),
+        }
+        return s2, rec
+
+    s0 = env.reset(jax.random.PRNGKey(0))
+    fin, tr = jax.jit(lambda s: jax.lax.scan(body, s, None, length=env.episode_steps))(s0)
+    tr = jax.device_get(tr)
+    return {k: np.asarray(v) for k, v in tr.items()}, np.asarray(fin.info["landing_error"]), \
+        np.asarray(fin.info["used_prep"])
+
+
+def main(argv=None) -> dict:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--distance", type=float, default=1.0)
+    p.add_argument("--jumps", type=int, default=2)
+    p.add_argument("--stance", type=int, default=1, help="which stance to print (0 = the first)")
+    p.add_argument("--every", type=int, default=10)
+    p.add_argument("--landing", action="store_true", help="also print the touch-down before that stance, every 5 steps")
+    p.add_argument("--preset", default="controller_only")
+    p.add_argument("--set", nargs="*", default=[], metavar="FIELD=VALUE")
+    p.add_argument("--out", default=None)
+    a = p.parse_args(argv)
+    t0 = time.perf_counter()
+    base = env_preset(a.preset, tasks=((a.distance, 0.0, 0.0),) * a.jumps, init_joint_noise=0.0,
+                      init_yaw_range=0.0)
+    if a.set:
+        base = replace(base, **T.parse_sets(a.set, base)).validate()
+    env = JumpEnv(base)
+    tr, err, prep = trace(env)
+    ns, nc = int(round(base.gait.stance / env.dt)), int(round((base.gait.stance + base.gait.swing) / env.dt))
+    k0 = nc * a.stance
+    rows = []
+    steps = list(range(k0, k0 + ns, a.every))
+    if a.landing and a.stance > 0:
+        steps = list(range(k0 - 50, k0 + 150, 5)) + [k for k in steps if k >= k0 + 150]
+    for k in steps:
+        r = {"step": k, "t_left": round((k0 + ns - k) * env.dt, 3),
+             **{key: np.round(np.asarray(v[k], np.float64), 3).tolist() for key, v in tr.items()}}
+        rows.append(r)
+        print(f"{r['t_left']:.3f} a_cmd {np.round(r['a_cmd'], 1)} plan {np.round(r['a_plan'], 1)} real "
+              f"{np.round(r['a_real'], 1)} v {np.round(r['vel'], 2)} h {r['height']:.3f} F {np.round(r['force_sum'], 0)}"
+              f" fr {r['friction_ratio']:.2f}/{r['friction_active']} fz {r['fz_max']:.0f} tauff {r['tau_ff_ratio']:.2f}"
+              f" tau {r['tau_applied_ratio']:.2f} sp {r['speed_ratio']:.2f} fade {r['faded']} ext {r['leg_ext']:.2f}"
+              f" rpy {np.round(r['rpy'], 2)} qp {r['qp_status']} {r['qp_prim_res']:.1e} c{r['contacts']}", flush=True)
+    st = slice(k0, k0 + ns)
+    summary = {key: int(np.sum(tr[key][st] > 0)) for key in ("friction_active", "fmax_active", "tau_ff_at_limit",
+                                                              "faded")}
+    summary["qp_not_solved_steps"] = int(np.sum(tr["qp_status"][st] != 0))  # qp.SOLVED
+    summary["liftoff_vel"] = np.round(tr["vel"][k0 + ns - 1], 3).tolist()
+    summary["landing_error_m"] = np.round(err, 3).tolist()
+    summary["used_prep"] = prep.tolist()
+    print(summary, flush=True)
+    out = {"command": T.command_line(SCRIPT, argv), "device": T.device_label(), "date": time.strftime("%Y-%m-%d"),
+           "git_revision": _git_revision(), "wall_s_including_compile": round(time.perf_counter() - t0, 1),
+           "summary": summary, "rows": rows}
+    if a.out:
+        T.write_json(a.out, out)
+    return out
+
+
+if __name__ == "__main__":
+    main()
