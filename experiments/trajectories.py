@@ -235,7 +235,7 @@ def controller_column(base: EnvConfig, n_jumps: int, args=None, hidden: int = po
 
 
 def run_column(run: Run, n_jumps: int, args=None, name: str | None = None) -> Column:
-    names = {"residual": OURS, "residual_plus": OURS, "controller_only": OURS, "policy_only": POLICY_ONLY,
+    names = {"residual": OURS, "residual_plus": OURS, "versatile": OURS, "controller_only": OURS, "policy_only": POLICY_ONLY,
              "e2e": "end-to-end"}
     env = JumpEnv(trial_config(run.cfg, n_jumps, args))
     acts = policy.act_size_of(int(run.params.shape[-1]), env.observation_size, run.hidden)

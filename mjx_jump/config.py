@@ -478,6 +478,13 @@ ENV_PRESETS: dict[str, EnvConfig] = {
     # lift-off yaw rate instead of 0 (controller alone: 74 deg per jump at a 90 deg command instead of 34 deg, same
     # forward jumps; experiments/turn_limit.py, capability_controller_only_plus.json).
     "residual_plus": EnvConfig(desired_yaw_rate="liftoff"),
+    # Ours beyond the paper, for versatile jumps (controller + residual): residual_plus, and the acceleration
+    # controller's push over the legs' whole stroke (feasibility "reach", per-axis fallback) instead of the last
+    # ~0.1 s of stance that the paper's box leaves it, with the WBC's friction pyramid closer to the floor's
+    # (experiments/RESULTS.md, "maximum forward distance"; experiments/push_diagnosis.py).
+    "versatile": EnvConfig(desired_yaw_rate="liftoff",
+                           accel=AccelConfig(feasibility="reach", per_axis_fallback=True),
+                           stack=StackConfig(wbc=WBCConfig(friction_coef=0.7))),
 }
 
 

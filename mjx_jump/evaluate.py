@@ -609,8 +609,8 @@ def load_checkpoint(path: str, step: int | None = None) -> LoadedCheckpoint:
 # ===============================================================================================================
 # CLI.
 
-POLICY_COLUMN = {"residual": "controller+policy", "residual_plus": "controller+policy", "policy_only": "policy_only",
-                 "e2e": "e2e"}
+POLICY_COLUMN = {"residual": "controller+policy", "residual_plus": "controller+policy", "versatile": "controller+policy",
+                 "policy_only": "policy_only", "e2e": "e2e"}
 CONTROLLER_COLUMN = "controller_only"
 COLUMN_TITLES = {"controller+policy": "Controller + Policy", "controller_only": "Controller Only",
                  "policy_only": "Policy Only", "e2e": "End-to-end"}

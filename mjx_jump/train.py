@@ -33,7 +33,7 @@ CSV_FIELDS = ["iteration", "wall_s", "episodes_per_s", "env_steps_per_s", "retur
 
 
 def trainable_presets() -> list[str]:
-    return [p for p in ("residual", "policy_only", "e2e", "residual_plus") if p in ENV_PRESETS]
+    return [p for p in ("residual", "policy_only", "e2e", "residual_plus", "versatile") if p in ENV_PRESETS]
 
 
 # --------------------------------------------------------------------------------------------- config overrides

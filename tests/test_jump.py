@@ -289,3 +289,36 @@ def test_e2e_baseline_holds_joint_targets_at_50hz():
     stand = np.asarray(env.stack.stand_qpos(env.cfg.init_height)[7:])
     np.testing.assert_allclose(targets[0], stand + env.cfg.e2e_scale * np.asarray(actions[0]), rtol=1e-5, atol=1e-6)
     assert done.max() == 0 and z.min() > 0.2  # PD around the stand pose holds the robot up
+
+
+def test_versatile_preset_leaves_the_paper_presets_alone():
+    """The `versatile` preset validates and changes only the controller options it names; the paper's presets keep
+    the paper's box, the all-axes fallback and the WBC's friction pyramid (stored runs depend on them)."""
+    from mjx_jump.config import ENV_PRESETS, EnvConfig, replace
+    v = env_preset("versatile")
+    assert v.accel.feasibility == "reach" and v.accel.per_axis_fallback and v.desired_yaw_rate == "liftoff"
+    assert v.stack.wbc.friction_coef < v.stack.sim.floor_friction  # the plan stays inside the floor's cone
+    expected = replace(EnvConfig(), desired_yaw_rate=v.desired_yaw_rate, accel=v.accel,
+                       **{"stack.wbc.friction_coef": v.stack.wbc.friction_coef})
+    assert v == expected
+    for name in ("controller_only", "residual", "policy_only", "e2e", "residual_plus"):
+        cfg = ENV_PRESETS[name]
+        assert cfg.accel.feasibility == "box" and cfg.accel == AccelConfig(), name
+        assert cfg.stack.wbc.friction_coef == 0.5, name
+
+
+def test_versatile_controller_jumps_forward_finite():
+    """One 0.6 m forward jump of the controller alone in the `versatile` preset: finite, no fall, lands within
+    0.15 m (the paper's box falls back for most of the stance and lands ~0.1-0.2 m short at this distance)."""
+    env = make_env("versatile", tasks=((0.6, 0.0, 0.0),), init_yaw_range=0.0, init_joint_noise=0.0)
+
+    def run(key):
+        def body(s, _):
+            s = env.step(s, jnp.zeros(6))
+            return s, s.obs
+        return jax.lax.scan(body, env.reset(key), None, length=env.episode_steps)
+
+    final, obs = jax.tree.map(np.asarray, jax.jit(run)(jax.random.PRNGKey(0)))
+    assert np.all(np.isfinite(obs)) and final.done == 0.0
+    assert final.info["jump_completed"][0] == 1.0 and final.info["nonfinite_resets"] == 0
+    assert final.info["landing_error"][0] < 0.15, final.info["landing_error"]
