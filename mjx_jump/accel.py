@@ -17,7 +17,7 @@ class AccelOutput:
     action: jnp.ndarray  # (6,) [ax, ay, az, yaw_acc, roll, pitch]
     v_liftoff: jnp.ndarray  # (4,) desired lift-off velocity (vx, vy, vz, v_yaw)
     liftoff_pos: jnp.ndarray  # (3,) predicted lift-off position under a_des
-    use_prep: jnp.ndarray  # () bool: the prediction left the kinematic box, preparation pose used
+    use_prep: jnp.ndarray  # () bool: the prediction was judged infeasible (box or reach), preparation pose used
 
 
 def liftoff_velocity(displacement, t_swing: float):
@@ -80,7 +80,11 @@ def accel_controller(cfg: AccelConfig, pos, vel, yaw_rate, feet_center, displace
         in_z = in_xy & (rel[2] >= cfg.box_z[0])
     inside = in_xy & in_z
     # Otherwise: PD toward a low-standing preparation pose above the feet, no yaw acceleration.
+    # (prep_lean > 0: the crouch leans back against the coming push, so the push's horizontal travel starts behind
+    # the feet and the reachable push is longer.)
     prep = jnp.array([feet_center[0], feet_center[1], feet_center[2] + cfg.prep_height])
+    if cfg.prep_lean > 0.0:  # static config (the paper's pose is left exactly as it was)
+        prep = prep.at[0:2].add(-cfg.prep_lean * v_lo[0:2])
     a_prep = jnp.clip(cfg.prep_kp * (prep - pos) - cfg.prep_kd * vel, -lim, lim)
     if cfg.per_axis_fallback:  # static config: horizontal and vertical fall back on their own box test
         ok = jnp.array([in_xy, in_xy, in_z])

@@ -328,6 +328,9 @@ class AccelConfig:
     # unused): the push starts as soon as a constant-acceleration push to the lift-off velocity ends inside the
     # legs' workspace, so it spans the whole leg stroke instead of the box's.
     feasibility: str = "box"
+    # s; the preparation pose's horizontal position is the stance feet's centre minus prep_lean x the desired lift-off
+    # velocity (0, the paper: above the centre).
+    prep_lean: float = 0.0
     # Fraction of the full leg length (thigh + calf) the "reach" test allows; the knee's joint limit stops the leg at
     # 0.904 of it.
     reach: float = 0.85
@@ -352,6 +355,7 @@ class AccelConfig:
         if self.feasibility not in ("box", "reach"):
             raise ConfigError(f"{n}.feasibility = {self.feasibility!r}: allowed values are 'box', 'reach'")
         _check(n, "reach", self.reach, 0.3, 0.9)
+        _check(n, "prep_lean", self.prep_lean, 0.0, 0.2)
         return self
 
 
