@@ -322,6 +322,18 @@ class AccelConfig:
     # the horizontal axes (and yaw) fall back only when the horizontal prediction leaves box_xy, the vertical axis
     # only when the vertical one leaves box_z, so the horizontal push can use the whole stance.
     per_axis_fallback: bool = False
+    # How the predicted lift-off point is judged feasible. "box" (the paper): inside box_xy x box_z around the
+    # stance feet's centre. "reach": every stance foot within `reach` x (thigh + calf) of its hip with the trunk
+    # at the predicted point, level, and the point at least box_z[0] above the feet (box_xy and box_z's top
+    # unused): the push starts as soon as a constant-acceleration push to the lift-off velocity ends inside the
+    # legs' workspace, so it spans the whole leg stroke instead of the box's.
+    feasibility: str = "box"
+    # s; the preparation pose's horizontal position is the stance feet's centre minus prep_lean x the desired lift-off
+    # velocity (0, the paper: above the centre).
+    prep_lean: float = 0.0
+    # Fraction of the full leg length (thigh + calf) the "reach" test allows; the knee's joint limit stops the leg at
+    # 0.904 of it.
+    reach: float = 0.85
 
     def validate(self) -> "AccelConfig":
         n = type(self).__name__
@@ -340,6 +352,10 @@ class AccelConfig:
         _check(n, "prep_kd", self.prep_kd, 0.0, 1e3)
         if not isinstance(self.per_axis_fallback, bool):
             raise ConfigError(f"{n}.per_axis_fallback = {self.per_axis_fallback!r}: must be True or False")
+        if self.feasibility not in ("box", "reach"):
+            raise ConfigError(f"{n}.feasibility = {self.feasibility!r}: allowed values are 'box', 'reach'")
+        _check(n, "reach", self.reach, 0.3, 0.9)
+        _check(n, "prep_lean", self.prep_lean, 0.0, 0.2)
         return self
 
 
@@ -506,10 +522,15 @@ ENV_PRESETS: dict[str, EnvConfig] = {
     # lift-off yaw rate instead of 0 (controller alone: 74 deg per jump at a 90 deg command instead of 34 deg, same
     # forward jumps; experiments/turn_limit.py, capability_controller_only_plus.json).
     "residual_plus": EnvConfig(desired_yaw_rate="liftoff"),
-    # One residual for the whole task space: residual_plus trained on tasks drawn from the task space (any direction up
-    # to 1 m, +-90 deg of yaw per jump), a fifth of the episodes the paper's fixed sequence so Table 1 stays covered,
-    # and some in-place jumps and pure turns (the hardest yaw tasks) on their own.
+    # Ours beyond the paper, for versatile jumps: residual_plus with the acceleration controller's push over the
+    # legs' whole stroke (feasibility "reach", per-axis fallback) instead of the last ~0.1 s of stance that the
+    # paper's box leaves it, the WBC's friction pyramid closer to the floor's (experiments/RESULTS.md, "maximum
+    # forward distance"; experiments/push_diagnosis.py), and training on the whole task space (any direction up to
+    # 1 m, +-90 deg of yaw per jump; a fifth of the episodes the paper's fixed sequence so Table 1 stays covered,
+    # some in-place jumps and pure turns on their own). The task space only changes `reset(rng)` without tasks.
     "versatile": EnvConfig(desired_yaw_rate="liftoff",
+                           accel=AccelConfig(feasibility="reach", per_axis_fallback=True),
+                           stack=StackConfig(wbc=WBCConfig(friction_coef=0.7)),
                            task_space=TaskSpaceConfig(enabled=True, fixed_sequence_prob=0.2, in_place_fraction=0.1,
                                                       turn_fraction=0.2)),
 }

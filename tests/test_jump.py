@@ -91,6 +91,77 @@ def test_per_axis_fallback_keeps_the_horizontal_push():
         dataclasses.replace(base, per_axis_fallback=1).validate()
 
 
+def test_reach_test_on_hand_built_states():
+    """accel.reachable: feet under the hips are reachable from a trunk 0.30 m above them, not from one at the knee
+    limit's full extension (0.385 m) nor from one 0.3 m ahead; the heading rotates the hips with the trunk."""
+    feet = np.asarray(kinematics.hip_points()).copy()
+    feet[:, 2] = 0.023
+    ok = lambda z, x=0.0, yaw=0.0, f=feet: bool(accel.reachable(0.85, jnp.array([x, 0.0, z]), yaw, jnp.asarray(f)))
+    assert ok(0.30) and ok(0.023 + 0.85 * 0.426 - 1e-3)
+    assert not ok(0.023 + 0.385) and not ok(0.30, x=0.3)
+    assert not ok(0.30, yaw=np.pi / 2)  # hips turned 90 degrees away from their feet
+    c, s = 0.0, 1.0  # the same feet turned with the trunk
+    turned = feet @ np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]).T
+    turned[:, 2] = 0.023
+    assert ok(0.30, yaw=np.pi / 2, f=turned)
+
+
+def test_reach_feasibility_falls_back_only_when_unreachable():
+    """accel.feasibility = "reach": a push whose predicted lift-off point is above the paper's box top (0.32 m) but
+    within the legs' reach is not sent to the preparation pose; one that ends beyond reach, or below the crouch
+    (box_z[0]), is. The paper's box falls back in the first case too."""
+    import dataclasses
+    box = AccelConfig()
+    reach = dataclasses.replace(box, feasibility="reach").validate()
+    feet = np.asarray(kinematics.hip_points()).copy()
+    feet[:, 2] = 0.023
+    center = jnp.array([0.0, 0.0, 0.023])
+
+    def ctrl(cfg, pos, vel, disp, t_left):
+        return accel.accel_controller(cfg, jnp.asarray(pos), jnp.asarray(vel), 0.0, center, jnp.asarray(disp),
+                                      t_left, 0.5, jnp.asarray(True), feet=jnp.asarray(feet), yaw=0.0)
+
+    # crouched at 0.20 m, at rest, 0.2 s left: a constant push to 2.45 m/s ends 0.245 m higher, 0.42 m above the
+    # feet: beyond reach (0.36 m) for both rules
+    args = ([0.0, 0.0, 0.20], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0], 0.2)
+    assert bool(ctrl(box, *args).use_prep) and bool(ctrl(reach, *args).use_prep)
+    # 0.13 s left: it ends ~0.16 m higher, 0.336 m above the feet: above the box, within reach
+    args = ([0.0, 0.0, 0.20], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0], 0.13)
+    b, r = ctrl(box, *args), ctrl(reach, *args)
+    assert float(r.liftoff_pos[2]) - 0.023 > box.box_z[1]
+    assert bool(b.use_prep) and not bool(r.use_prep)
+    np.testing.assert_allclose(r.action[2], (0.5 * 9.81 * 0.5) / 0.13, rtol=1e-5)
+    # landing, still falling fast: the predicted point lies below the crouch, so both hold the preparation pose
+    args = ([0.0, 0.0, 0.16], [0.0, 0.0, -2.5], [0.0, 0.0, 0.0], 0.45)
+    assert bool(ctrl(box, *args).use_prep) and bool(ctrl(reach, *args).use_prep)
+    with pytest.raises(ValueError, match="feet"):
+        accel.accel_controller(reach, *(jnp.asarray(x) for x in args[:2]), 0.0, center, jnp.asarray(args[2]),
+                               args[3], 0.5, jnp.asarray(True))
+    with pytest.raises(ConfigError, match="feasibility"):
+        dataclasses.replace(box, feasibility="ball").validate()
+    with pytest.raises(ConfigError, match="reach"):
+        dataclasses.replace(box, reach=0.95).validate()
+
+
+def test_prep_lean_moves_the_crouch_against_the_jump():
+    """accel.prep_lean: in the fallback the preparation pose sits prep_lean x v_liftoff behind the feet's centre
+    (horizontally); 0 keeps the paper's pose above the centre."""
+    import dataclasses
+    base = AccelConfig()
+    lean = dataclasses.replace(base, prep_lean=0.05).validate()
+    pos, vel, disp, t = [0.0, 0.0, 0.25], [0.1, 0.0, 0.0], [1.0, -0.5, 0.0], 0.45
+    a, b = _ctrl(base, pos, vel, disp, t), _ctrl(lean, pos, vel, disp, t)
+    assert bool(a.use_prep) and bool(b.use_prep)
+    v_lo = np.array([2.0, -1.0])
+    np.testing.assert_allclose(a.action[0:2], base.prep_kp * (0.0 - np.array([0.0, 0.0])) - base.prep_kd * np.array(
+        [0.1, 0.0]), rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(b.action[0:2], np.clip(base.prep_kp * (-0.05 * v_lo) - base.prep_kd * np.array(
+        [0.1, 0.0]), -15.0, 15.0), rtol=1e-5)
+    np.testing.assert_allclose(a.action[2], b.action[2], rtol=1e-6)
+    with pytest.raises(ConfigError, match="prep_lean"):
+        dataclasses.replace(base, prep_lean=-0.1).validate()
+
+
 def test_stance_command_desired_yaw_rate():
     """env.desired_yaw_rate: the paper's zero angular velocity, the current yaw rate, or the acceleration
     controller's lift-off yaw rate, in stance only; the rest of the body command is the paper's interface."""
@@ -237,3 +308,36 @@ def test_e2e_baseline_holds_joint_targets_at_50hz():
     stand = np.asarray(env.stack.stand_qpos(env.cfg.init_height)[7:])
     np.testing.assert_allclose(targets[0], stand + env.cfg.e2e_scale * np.asarray(actions[0]), rtol=1e-5, atol=1e-6)
     assert done.max() == 0 and z.min() > 0.2  # PD around the stand pose holds the robot up
+
+
+def test_versatile_preset_leaves_the_paper_presets_alone():
+    """The `versatile` preset validates and changes only the controller options it names; the paper's presets keep
+    the paper's box, the all-axes fallback and the WBC's friction pyramid (stored runs depend on them)."""
+    from mjx_jump.config import ENV_PRESETS, EnvConfig, replace
+    v = env_preset("versatile")
+    assert v.accel.feasibility == "reach" and v.accel.per_axis_fallback and v.desired_yaw_rate == "liftoff"
+    assert v.stack.wbc.friction_coef < v.stack.sim.floor_friction  # the plan stays inside the floor's cone
+    expected = replace(EnvConfig(), desired_yaw_rate=v.desired_yaw_rate, accel=v.accel,
+                       **{"stack.wbc.friction_coef": v.stack.wbc.friction_coef})
+    assert v == expected
+    for name in ("controller_only", "residual", "policy_only", "e2e", "residual_plus"):
+        cfg = ENV_PRESETS[name]
+        assert cfg.accel.feasibility == "box" and cfg.accel == AccelConfig(), name
+        assert cfg.stack.wbc.friction_coef == 0.5, name
+
+
+def test_versatile_controller_jumps_forward_finite():
+    """One 0.6 m forward jump of the controller alone in the `versatile` preset: finite, no fall, lands within
+    0.2 m of the target."""
+    env = make_env("versatile", tasks=((0.6, 0.0, 0.0),), init_yaw_range=0.0, init_joint_noise=0.0)
+
+    def run(key):
+        def body(s, _):
+            s = env.step(s, jnp.zeros(6))
+            return s, s.obs
+        return jax.lax.scan(body, env.reset(key), None, length=env.episode_steps)
+
+    final, obs = jax.tree.map(np.asarray, jax.jit(run)(jax.random.PRNGKey(0)))
+    assert np.all(np.isfinite(obs)) and final.done == 0.0
+    assert final.info["jump_completed"][0] == 1.0 and final.info["nonfinite_resets"] == 0
+    assert final.info["landing_error"][0] < 0.2, final.info["landing_error"]
