@@ -7,9 +7,9 @@ Problems: `wbc.qp_problem` on standing Go1s (as benchmarks/breakdown.py builds t
 random commanded base accelerations (friction / torque rows become active) and, for a quarter of them, a
 diagonal pair of feet in swing.  Each variant is jitted and vmapped over the batch; times are the median of
 `--repeats` calls (each blocked on), ms per call for the whole batch.  Variants:
-  old            mjx_jump.qp impl='library' (dots, triangular_solve, eigh polish; the CPU default), 20 it
-  new-<it>[-np]  mjx_jump/qp_fused.py (impl='fused', the GPU default) at <it> iterations (-np: polish=False), its default implementation
-  alt-<impl>-20  (--impls) mjx_jump/qp_fused.py (impl='fused', the GPU default) at 20 iterations with other private switches _MATVEC-_LINSOLVE:
+  old            qp.solve impl='library' (dots, triangular_solve, eigh polish; the CPU default), 20 it
+  new-<it>[-np]  qp.solve impl='fused' (the GPU default) at <it> iterations (-np: polish=False), default QPOptions
+  alt-<impl>-20  (--impls) impl='fused' at 20 iterations with other QPOptions(matvec, linsolve), named matvec-linsolve:
                  matvecs reduce (broadcast-multiply + jnp.sum) / unroll (sums of column terms); solves cinv
                  (Cholesky, triangular inverse, two matvecs) / inv (sweep-operator inverse: less accurate,
                  fails the OSQP tests) / chol (Cholesky + unrolled substitutions)
@@ -37,22 +37,13 @@ import numpy as np
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.dirname(HERE))
-from mjx_jump import qp as qp_library, wbc
-from mjx_jump.env import make_env
-from mjx_jump.rollout import SineCommand
+from mjx_jump import qp, wbc  # noqa: E402
+from mjx_jump.env import make_env  # noqa: E402
+from mjx_jump.rollout import SineCommand  # noqa: E402
 
-from mjx_jump import qp_fused as qp  # noqa: E402  ("new-*" and "alt-*" variants)
 HLO_KEYS = ("fusion(", "custom-call(", " dot(", "triangular-solve(")
 IMPLS = {f"{mv}-{ls}": (mv, ls) for ls in ("cinv", "inv", "chol") for mv in ("reduce", "unroll")}
-DEFAULT_IMPL = f"{qp._MATVEC}-{qp._LINSOLVE}"
-
-
-def load_old():
-    """mjx_jump.qp with impl='library' (dots, triangular_solve, eigh polish)."""
-    class Library:
-        SOLVED = qp_library.SOLVED
-        solve = staticmethod(functools.partial(qp_library.solve, impl="library"))
-    return Library
+DEFAULT_IMPL = f"{qp.QPOptions().matvec}-{qp.QPOptions().linsolve}"
 
 
 def make_problems(n, seed=0):
@@ -168,14 +159,18 @@ def accuracy(probs64, x, x_ref, status):
             "n": len(q)}
 
 
-def variants(iters_list, impls, old):
-    out = [("old", old.solve, {"iters": 20}, None)]
+def variants(iters_list, impls):
+    """(name, qp.solve keyword arguments, matvec-linsolve name or None) of each variant."""
+    out = [("old", {"iters": 20, "impl": "library"}, None)]
     for it in iters_list:
         for pol in (True, False):
-            out.append((f"new-{it}" + ("" if pol else "-np"), qp.solve, {"iters": it, "polish": pol}, DEFAULT_IMPL))
+            out.append((f"new-{it}" + ("" if pol else "-np"), {"iters": it, "polish": pol, "impl": "fused"},
+                        DEFAULT_IMPL))
     for impl in impls:
         if impl != DEFAULT_IMPL:
-            out.append((f"alt-{impl}-20", qp.solve, {"iters": 20}, impl))
+            mv, ls = IMPLS[impl]
+            out.append((f"alt-{impl}-20", {"iters": 20, "impl": "fused",
+                                           "options": qp.QPOptions(matvec=mv, linsolve=ls)}, impl))
     return out
 
 
@@ -191,7 +186,6 @@ def main(argv=None):
     p.add_argument("--out", default=None)
     a = p.parse_args(argv)
     dev = jax.devices()[0]
-    old = load_old()
     nmax = max(a.batch)
     t0 = time.perf_counter()
     probs, cfg_iters = make_problems(nmax)
@@ -203,7 +197,7 @@ def main(argv=None):
     ref_name = "osqp float64"
     if x_ref is None:
         ref_name = "old solver float32, 40 iterations"
-        x_ref = np.asarray(jax.jit(jax.vmap(functools.partial(old.solve, iters=40)))(
+        x_ref = np.asarray(jax.jit(jax.vmap(functools.partial(qp.solve, iters=40, impl="library")))(
             *[v[:acc_n] for v in probs]).x, np.float64)
     print(f"accuracy reference: {ref_name} on {acc_n} problems")
     rows = []
@@ -215,28 +209,23 @@ def main(argv=None):
                            "date": time.strftime("%Y-%m-%d"), "batches": a.batch, "repeats": a.repeats,
                            "default_impl": DEFAULT_IMPL, "accuracy_reference": ref_name, "rows": rows}, f, indent=1)
 
-    for name, solve, kw, impl in variants(a.iters, a.impls, old):
+    for name, kw, impl in variants(a.iters, a.impls):
         if a.only is not None and name not in a.only:
             continue
-        saved = (qp._MATVEC, qp._LINSOLVE)
-        if impl is not None:
-            qp._MATVEC, qp._LINSOLVE = IMPLS[impl]
-        try:
-            fn = jax.vmap(functools.partial(solve, **kw))
-            row = {"variant": name, "impl": impl, **kw, "ms": {}, "compile_s": {}}
-            for bi, nb in enumerate(a.batch):
-                args = tuple(v[:nb] for v in probs)
-                tc = time.perf_counter()
-                comp = jax.jit(fn).lower(*args).compile()     # traced now, with the switches above
-                row["compile_s"][nb] = time.perf_counter() - tc
-                if bi == 0:
-                    row["hlo"] = hlo_counts(comp.as_text())
-                    sol = comp(*args)
-                    row["accuracy"] = accuracy(probs64, np.asarray(sol.x[:acc_n]), x_ref, sol.status[:acc_n])
-                    row["solved_frac_batch"] = float(np.mean(np.asarray(sol.status) == qp.SOLVED))
-                row["ms"][nb] = timed(comp, args, a.repeats)
-        finally:
-            qp._MATVEC, qp._LINSOLVE = saved
+        fn = jax.vmap(functools.partial(qp.solve, **kw))
+        row = {"variant": name, "impl": impl, **{k: v for k, v in kw.items() if k in ("iters", "polish")},
+               "ms": {}, "compile_s": {}}
+        for bi, nb in enumerate(a.batch):
+            args = tuple(v[:nb] for v in probs)
+            tc = time.perf_counter()
+            comp = jax.jit(fn).lower(*args).compile()
+            row["compile_s"][nb] = time.perf_counter() - tc
+            if bi == 0:
+                row["hlo"] = hlo_counts(comp.as_text())
+                sol = comp(*args)
+                row["accuracy"] = accuracy(probs64, np.asarray(sol.x[:acc_n]), x_ref, sol.status[:acc_n])
+                row["solved_frac_batch"] = float(np.mean(np.asarray(sol.status) == qp.SOLVED))
+            row["ms"][nb] = timed(comp, args, a.repeats)
         rows.append(row)
         dump(rows)
         h, acc = row["hlo"], row["accuracy"]

@@ -116,7 +116,7 @@ class WBCConfig:
     f_min: float = 1.0  # minimal normal force of a stance foot, N
     f_max: float = 250.0  # maximal normal force of a stance foot, N
     qp_iterations: int = 20
-    # QP implementation (mjx_jump.qp.solve impl). "admm" (default since 2026-12-14) = mjx_jump.qp_admm (OSQP-style
+    # QP implementation (mjx_jump.qp.solve impl). "admm" (default since 2026-12-14) = mjx_jump.qp.admm (OSQP-style
     # ADMM, one factorisation, qp_iterations cheap iterations): 2.4x the stack's GPU throughput of the interior
     # point, the same Table 1 (BENCHMARKS.md), but only approximate on impact QPs. The interior point (accurate to
     # OSQP's tolerance on every WBC QP; stack preset "interior_point_qp"): "auto" = the library-call solver on CPU,

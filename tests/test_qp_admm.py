@@ -1,4 +1,4 @@
-"""The ADMM QP (mjx_jump.qp_admm, qp.solve impl='admm'): KKT conditions and agreement with impl='library' on random
+"""The ADMM QP (mjx_jump.qp.admm, qp.solve impl='admm'): KKT conditions and agreement with impl='library' on random
 convex QPs and on the WBC's own QPs, warm start, non-finite input, infeasibility, and a closed-loop jump.
 
 The tolerances below are the measured worst cases (CPU, float32, `pytest -s` prints them) with ~3-10x margin."""
@@ -9,7 +9,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from mjx_jump import qp, qp_admm
+from mjx_jump import qp
+from mjx_jump.qp import admm as qp_admm
 
 N_RAND, ITERS_RAND = 64, 100
 
@@ -264,7 +265,8 @@ def test_impl_is_dispatched_and_configurable():
     rng = np.random.default_rng(2)
     args = _f32(make_random_qp(rng))
     a = jax.jit(functools.partial(qp.solve, iters=30, impl="admm"))(*args)
-    b = jax.jit(functools.partial(qp_admm.solve, iters=30))(*args)
+    with jax.default_matmul_precision("highest"):  # as qp.solve sets it
+        b = jax.jit(functools.partial(qp_admm.solve, iters=30))(*args)
     np.testing.assert_array_equal(np.asarray(a.x), np.asarray(b.x))
 
 
