@@ -117,6 +117,15 @@ def test_wbc_qps_match_library(wbc_problems):
     assert dx.max() <= 0.5                       # newtons, forces of ~30-80 N per foot
     # flight (all rows free, F_des = 0): exactly zero forces
     np.testing.assert_array_equal(np.asarray(admm.x)[3::4], 0.0)
+    # the opt-in active-set polish: solves at least as many to OSQP's tolerance, as close to the library solution
+    pol = jax.jit(jax.vmap(functools.partial(qp.solve, iters=20, impl="admm",
+                                             options=qp.QPOptions(polish_passes=2))))(*args)
+    dp = np.abs(np.asarray(pol.x) - np.asarray(lib.x)).max(1)
+    print(f"[admm WBC, 20 it, polish_passes=2] |x - x_library| (N): {np.array2string(dp, precision=3)}; status "
+          f"{np.asarray(pol.status)}")
+    assert np.all(np.isfinite(np.asarray(pol.x)))
+    assert np.sum(np.asarray(pol.status) == qp.SOLVED) >= np.sum(np.asarray(admm.status) == qp.SOLVED)
+    assert dp.max() <= 0.5
 
 
 def test_warm_start_beats_cold_start():
