@@ -25,7 +25,6 @@ rows (N, Nm, float64), the MAX_ITER fraction and the non-finite count.
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
 import os
 import sys
@@ -39,6 +38,9 @@ import numpy as np
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.dirname(HERE))
 from mjx_jump import qp  # noqa: E402
+
+sys.path.insert(0, HERE)
+from qp_bench import _quiet_fd1  # noqa: E402  (OSQP's C code prints on fd 1 even with verbose=False)
 
 PHASES = ("stance", "liftoff", "flight", "touchdown", "touchdown_partial", "partial")
 SIZES = {"tiny": {"envs": 1, "steps": 700}, "cpu": {"envs": 3, "steps": None}, "gpu": {"envs": 8, "steps": None}}
@@ -109,20 +111,6 @@ def phases(u, env, window: int):
             a = after[n_feet[after] > 0]
             tag[a] = np.where(n_feet[a] == 4, 3, 4)
     return tag
-
-
-@contextlib.contextmanager
-def _quiet_fd1():
-    """OSQP's C code prints on fd 1 even with verbose=False."""
-    sys.stdout.flush()
-    fd = os.dup(1)
-    with open(os.devnull, "w") as null:
-        os.dup2(null.fileno(), 1)
-        try:
-            yield
-        finally:
-            os.dup2(fd, 1)
-            os.close(fd)
 
 
 def reference(P, q, A, l, u):
