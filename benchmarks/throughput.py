@@ -24,8 +24,8 @@ import jax
 import jax.numpy as jnp
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-from mjx_jump import physics, policy, train  # noqa: E402
-from mjx_jump.config import ConfigError, replace, stack_preset  # noqa: E402
+from mjx_jump import physics, policy  # noqa: E402
+from mjx_jump.config import ConfigError, parse_overrides, replace, stack_preset  # noqa: E402
 from mjx_jump.env import make_env  # noqa: E402
 from mjx_jump.rollout import SineCommand  # noqa: E402
 from mjx_jump.stack import Stack  # noqa: E402
@@ -114,7 +114,8 @@ def stack_config(parser, overrides, preset: str = "default"):
     """(StackConfig, parsed overrides) of the --set KEY=VALUE overrides on a stack preset; a bad field or value
     ends the command through parser.error, naming it, before anything compiles (shared by the benchmarks)."""
     try:
-        ov = train.parse_field_sets(overrides, stack_preset(preset), "stack")
+        ov = parse_overrides(overrides, {"stack": stack_preset(preset)}, bare="stack",
+                             example="wbc.qp_iterations=12")["stack"]
         return replace(stack_preset(preset), **ov).validate(), ov
     except ConfigError as e:
         parser.error(str(e))

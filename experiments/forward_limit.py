@@ -28,7 +28,7 @@ import numpy as np
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 from experiments import trajectories as T  # noqa: E402
 from mjx_jump.config import env_preset  # noqa: E402
-from mjx_jump.evaluate import _git_revision  # noqa: E402
+from mjx_jump.reports import git_revision as _git_revision  # noqa: E402
 from mjx_jump.env import JumpEnv  # noqa: E402
 from mjx_jump.robot import TORQUE_LIMIT  # noqa: E402
 

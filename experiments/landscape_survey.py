@@ -18,7 +18,7 @@ import time
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 from experiments import trajectories as T  # noqa: E402
 from mjx_jump import landscape  # noqa: E402
-from mjx_jump.evaluate import _git_revision  # noqa: E402
+from mjx_jump.reports import git_revision as _git_revision  # noqa: E402
 
 SCRIPT = "landscape_survey.py"
 PRESETS = ("residual", "policy_only", "e2e")

@@ -45,7 +45,7 @@ if REPO not in sys.path:
     sys.path.insert(0, REPO)
 
 from mjx_jump import gait, policy  # noqa: E402
-from mjx_jump.config import ENV_PRESETS, ConfigError, EnvConfig, replace  # noqa: E402
+from mjx_jump.config import ENV_PRESETS, ConfigError, EnvConfig, parse_overrides, replace  # noqa: E402
 from mjx_jump.env import JumpEnv  # noqa: E402
 from mjx_jump.robot import FOOT_RADIUS, LEGS, quat_to_rot, rot_to_rpy  # noqa: E402
 from mjx_jump.stack import full_precision  # noqa: E402
@@ -107,7 +107,7 @@ def record(env: JumpEnv, params=None, normalizer=None, keys=None, tasks=None, hi
     (PRNGKey(0)); tasks: None (the env's configured sequence), (J, 3) for every episode or (B, J, 3), with
     J = env.n_jumps; B is taken from whichever of keys/tasks has a batch axis (the other is broadcast).
     """
-    from mjx_jump.evaluate import _policy_or_zero
+    from mjx_jump.protocol import policy_or_zero
 
     keys = jax.random.PRNGKey(0) if keys is None else jnp.asarray(keys)
     keys = keys[None] if keys.ndim == 1 else keys
@@ -120,7 +120,7 @@ def record(env: JumpEnv, params=None, normalizer=None, keys=None, tasks=None, hi
         raise ValueError(f"batch sizes of keys ({keys.shape[0]}) and tasks ({tasks.shape[0]}) differ")
     keys = jnp.broadcast_to(keys, (b,) + keys.shape[1:])
     tasks = np.broadcast_to(tasks, (b,) + tasks.shape[1:])
-    flat, norm = _policy_or_zero(env, params, normalizer, hidden)
+    flat, norm = policy_or_zero(env, params, normalizer, hidden)
     traj, final = jax.device_get(_recorder(env, hidden)(keys, jnp.asarray(tasks), flat, norm))
     out = {k: np.asarray(v) for k, v in {**traj, **final}.items()}
     n_stance = int(round(env.cfg.gait.stance / env.dt))
@@ -173,11 +173,12 @@ class Run:
 
 
 def load_run(path: str, step: int | None = None) -> Run:
-    """A training run (python -m mjx_jump.train --out DIR) via mjx_jump.evaluate.load_checkpoint."""
-    from mjx_jump.evaluate import env_config_from_json, load_checkpoint
+    """A training run (python -m mjx_jump.train --out DIR) via mjx_jump.checkpoint.load_checkpoint."""
+    from mjx_jump.checkpoint import load_checkpoint
+    from mjx_jump.config import from_json
 
     ck = load_checkpoint(path, step)
-    cfg = env_config_from_json(ck.config["env"])
+    cfg = from_json(ck.config["env"])
     return Run(cfg, ck.params, ck.normalizer, int(ck.config["hidden"]), str(ck.config["preset"]), ck.directory,
                ck.step)
 
@@ -198,20 +199,8 @@ def trial_config(base: EnvConfig, n_jumps: int, args=None) -> EnvConfig:
 def parse_sets(items: Sequence[str], base: EnvConfig) -> dict:
     """['stack.wbc.qp_iterations=10', 'env.init_joint_noise=0'] -> EnvConfig overrides (an 'env.' prefix is
     optional)."""
-    from mjx_jump.train import _coerce, _field, _parse_value
-
-    ov = {}
-    for item in items:
-        key, eq, text = item.partition("=")
-        key = key.strip()
-        key = key[4:] if key.startswith("env.") else key
-        if not eq or not key:
-            raise ConfigError(f"--set {item!r}: expected FIELD=VALUE (dotted for nested fields, e.g. "
-                              f"stack.wbc.qp_iterations=10)")
-        if key == "tasks":
-            raise ConfigError(f"--set {item!r}: each script sets its own tasks")
-        ov[key] = _coerce(_parse_value(text), _field(base, key, "env"))
-    return ov
+    return parse_overrides(items, {"env": base}, bare="env", example="stack.wbc.qp_iterations=10",
+                           refuse={("env", "tasks"): "each script sets its own tasks"})["env"]
 
 
 @dataclasses.dataclass
@@ -282,7 +271,7 @@ def device_label() -> str:
 
 def header(command: str, columns: Sequence[Column], t0: float, args) -> dict:
     """Top of every JSON: the exact command first, then what ran where."""
-    from mjx_jump.evaluate import _git_revision
+    from mjx_jump.reports import git_revision as _git_revision
 
     return {
         "command": command,
@@ -369,8 +358,8 @@ def rms(x: np.ndarray) -> float | None:
 
 
 def trial_keys(seed: int, n: int) -> jax.Array:
-    """Key of trial i = fold_in(PRNGKey(seed), i), as mjx_jump.evaluate."""
-    from mjx_jump.evaluate import trial_keys as tk
+    """Key of trial i = fold_in(PRNGKey(seed), i), as mjx_jump.protocol."""
+    from mjx_jump.protocol import trial_keys as tk
     return tk(seed, n)
 
 

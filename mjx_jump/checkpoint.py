@@ -1,16 +1,20 @@
-"""Orbax checkpoints of ARS training state (params, normaliser, RNG, iteration, config), atomic, last-M kept."""
+"""Orbax checkpoints of ARS training state (params, normaliser, RNG, iteration, config), atomic, last-M kept, and
+loading a training run's policy for evaluation (`load_checkpoint`)."""
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import os
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 import orbax.checkpoint as ocp
 
 from mjx_jump import policy
-from mjx_jump.ars import ARSState
+from mjx_jump.ars import ARSConfig, ARSState, init_state
+from mjx_jump.config import ConfigError
 
 
 class CheckpointMismatch(ValueError):
@@ -147,3 +151,51 @@ def restore(mngr: ocp.CheckpointManager, like: ARSState, config: dict, step: int
     if digest is not None and _digest(out) != digest:
         raise _corrupt(mngr, step, "state arrays do not match the SHA-256 saved with them")
     return _from_tree(jax.tree.map(jax.numpy.asarray, out))
+
+
+@dataclasses.dataclass
+class LoadedCheckpoint:
+    directory: str  # the checkpoints/ directory
+    step: int
+    config: dict  # what train.py stored with it (preset, env, ars, obs_size, act_size, hidden, param_count)
+    params: jax.Array
+    normalizer: policy.Normalizer
+
+
+def checkpoint_dir(path: str) -> str:
+    """A run directory (with checkpoints/) or its checkpoints/ directory -> the checkpoints/ directory."""
+    if not os.path.isdir(path):
+        raise ConfigError(f"--checkpoint {path!r}: no such directory (pass a training run's --out directory or "
+                          f"its checkpoints/ directory)")
+    sub = os.path.join(path, "checkpoints")
+    return os.path.abspath(sub if os.path.isdir(sub) else path)
+
+
+def load_checkpoint(path: str, step: int | None = None) -> LoadedCheckpoint:
+    """Policy parameters, normaliser and stored config of checkpoint `step` (default: the latest) of a run."""
+    ck = checkpoint_dir(path)
+    steps = sorted(int(s) for s in os.listdir(ck) if s.isdigit() and os.path.isdir(os.path.join(ck, s)))
+    if not steps:
+        raise ConfigError(f"--checkpoint {path!r}: no checkpoints in {ck}")
+    if step is not None and step not in steps:
+        raise ConfigError(f"--step {step}: not among the checkpoints of {ck}; allowed: {steps}")
+    mngr = make_manager(ck, every=1, keep=max(len(steps), 1) + 1000)
+    step = steps[-1] if step is None else step
+    try:
+        saved = saved_config(mngr, step)
+    except (OSError, ValueError, RuntimeError) as e:  # unreadable / corrupt (checkpoint.CheckpointCorrupt)
+        raise ConfigError(f"--checkpoint {path!r}: cannot read step {step}: {e}") from e
+    for k in ("obs_size", "act_size", "param_count", "env", "preset"):
+        if k not in saved:
+            raise ConfigError(f"--checkpoint {path!r}: stored config of step {step} lacks {k!r} (not written by "
+                              f"python -m mjx_jump.train?)")
+    hidden = int(saved.get("hidden", policy.HIDDEN))
+    like = init_state(ARSConfig(), jnp.zeros(int(saved["param_count"]), jnp.float32), int(saved["obs_size"]))
+    try:
+        state = restore(mngr, like, saved, step)  # checks the stored leaf shapes (and checksum)
+    except (OSError, ValueError, RuntimeError) as e:
+        raise ConfigError(f"--checkpoint {path!r}: cannot restore step {step}: {e}") from e
+    if policy.param_count(int(saved["obs_size"]), int(saved["act_size"]), hidden) != state.params.shape[-1]:
+        raise ConfigError(f"--checkpoint {path!r}: {state.params.shape[-1]} parameters do not form an MLP "
+                          f"{saved['obs_size']}-{hidden}-{saved['act_size']}")
+    return LoadedCheckpoint(ck, step, {**saved, "hidden": hidden}, state.params, state.normalizer)

@@ -16,7 +16,7 @@ Physics (PHYSICS): `mjx`, `mjx_accurate` (MJX: Newton, 4 iterations, 8 line-sear
 `native` (C engine, the scene's solver settings exactly: Euler dt 0.002, Newton, 1 iteration, 5 line-search
 iterations, pyramidal cones), `native_accurate` (C engine: Newton, 100 iterations, 50 line-search iterations,
 tolerance 1e-10, elliptic cones; no noslip: MJX has no equivalent and it changes the contact model rather than
-its accuracy). Trials, tasks and statistics are evaluate.py's (Table 1 protocol, common random numbers).
+its accuracy). Trials, tasks and statistics are mjx_jump.protocol's (Table 1, common random numbers).
 
 CLI: `python -m mjx_jump.sim2sim [--checkpoint RUN] [--tasks ...] [--trials N] [--physics ...] --out DIR` writes
 sim2sim.json and sim2sim.md.
@@ -38,8 +38,9 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 
-from mjx_jump import evaluate, policy, robot
-from mjx_jump.config import ConfigError, EnvConfig, replace
+from mjx_jump import evaluate, policy, protocol, robot
+from mjx_jump.reports import COLUMN_TITLES, fmt_stat, write_report
+from mjx_jump.config import ConfigError, EnvConfig, replace, to_json
 from mjx_jump.env import JumpEnv
 
 
@@ -199,7 +200,7 @@ def native_rollout(env: JumpEnv, m: mujoco.MjModel, keys, tasks, params=None, no
                    log: Callable[[str], None] | None = None):
     """Episodes of `env` (reset by keys (N, 2), tasks (N, J, 3)) on the C engine `m`. Returns (final State, returns
     (N,), trace) where trace (trace=True) is the plant's qpos and qvel after each step, (steps, N, nq / nv)."""
-    flat, norm = evaluate._policy_or_zero(env, params, normalizer, hidden)
+    flat, norm = protocol.policy_or_zero(env, params, normalizer, hidden)
     start, cycle, last = native_fns(env, hidden)
     steps = env.episode_steps if steps is None else steps
     s0 = jax.jit(jax.vmap(env.reset))(jnp.asarray(keys), jnp.asarray(tasks, jnp.float32))
@@ -232,13 +233,13 @@ RAW_KEYS = ("apex", "flight_time", "landing_error", "yaw_change", "jump_complete
 
 
 def run_trials_native(env: JumpEnv, m: mujoco.MjModel, params, normalizer, tasks: np.ndarray, trials: int,
-                      seed: int = 0, batch: int = evaluate.DEFAULT_BATCH, hidden: int = policy.HIDDEN,
+                      seed: int = 0, batch: int = protocol.DEFAULT_BATCH, hidden: int = policy.HIDDEN,
                       threads: int = 1, log: Callable[[str], None] | None = None) -> dict[str, np.ndarray]:
-    """evaluate.run_trials on the C engine: the same trials (keys, task-major rows, chunks of `batch`), the same
+    """protocol.run_trials on the C engine: the same trials (keys, task-major rows, chunks of `batch`), the same
     raw arrays with leading axes (T tasks, trials[, J jumps])."""
     tasks = np.asarray(tasks, np.float32).reshape(-1, 3)
     n_tasks, n_jumps = tasks.shape[0], env.n_jumps
-    keys = np.asarray(evaluate.trial_keys(seed, trials))
+    keys = np.asarray(protocol.trial_keys(seed, trials))
     rows_keys = np.tile(keys, (n_tasks, 1))
     rows_tasks = np.repeat(np.repeat(tasks[:, None, :], n_jumps, axis=1), trials, axis=0)
     n = rows_keys.shape[0]
@@ -259,19 +260,19 @@ def run_trials_native(env: JumpEnv, m: mujoco.MjModel, params, normalizer, tasks
     return {k: v.reshape((n_tasks, trials) + v.shape[1:]) for k, v in out.items()}
 
 
-def success_table(env: JumpEnv, physics: str, params=None, normalizer=None, tasks=evaluate.DEFAULT_TASKS,
-                  trials: int = evaluate.DEFAULT_TRIALS, seed: int = 0, batch: int = evaluate.DEFAULT_BATCH,
+def success_table(env: JumpEnv, physics: str, params=None, normalizer=None, tasks=protocol.DEFAULT_TASKS,
+                  trials: int = protocol.DEFAULT_TRIALS, seed: int = 0, batch: int = protocol.DEFAULT_BATCH,
                   hidden: int = policy.HIDDEN, threads: int = 1, log=None) -> dict[str, dict]:
-    """evaluate.success_table under one physics setting: {task name: statistics (evaluate.task_stats)}."""
+    """protocol.success_table under one physics setting: {task name: statistics (protocol.task_stats)}."""
     if physics not in PHYSICS:
         raise ConfigError(f"--physics {physics!r}: allowed: {', '.join(PHYSICS)}")
-    named = evaluate.resolve_tasks(tasks)
+    named = protocol.resolve_tasks(tasks)
     if PHYSICS[physics].engine == "mjx":
-        return evaluate.success_table(physics_env(env, physics), params, normalizer, named, trials, seed, batch,
+        return protocol.success_table(physics_env(env, physics), params, normalizer, named, trials, seed, batch,
                                       hidden, log)
     raw = run_trials_native(env, native_model(env.cfg, physics), params, normalizer, np.array(list(named.values())),
                             trials, seed, batch, hidden, threads, log)
-    return {name: evaluate.task_stats({k: v[i] for k, v in raw.items()}, t) for i, (name, t) in enumerate(named.items())}
+    return {name: protocol.task_stats({k: v[i] for k, v in raw.items()}, t) for i, (name, t) in enumerate(named.items())}
 
 
 # ===============================================================================================================
@@ -280,7 +281,7 @@ def success_table(env: JumpEnv, physics: str, params=None, normalizer=None, task
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="python -m mjx_jump.sim2sim",
-        description="Success rates (evaluate.py's Table 1 protocol) of the controller (+ a trained policy) under "
+        description="Success rates (the Table 1 protocol of python -m mjx_jump.evaluate) of the controller (+ a trained policy) under "
                     "several physics: MJX and native MuJoCo (C engine), each with the scene's solver and an accurate "
                     "one. Writes sim2sim.json and sim2sim.md in --out.",
         formatter_class=argparse.RawDescriptionHelpFormatter,
@@ -293,12 +294,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="training run (or its checkpoints/ dir): its policy in the run's env; without: controller")
     p.add_argument("--step", type=int, default=None, help="checkpoint iteration (default: the latest)")
     p.add_argument("--preset", default=None, help="env preset (as python -m mjx_jump.evaluate)")
-    p.add_argument("--tasks", nargs="+", default=list(evaluate.DEFAULT_TASKS), metavar="TASK",
-                   help=f"task names or 'dx,dy,dyaw' (default: {' '.join(evaluate.DEFAULT_TASKS)})")
-    p.add_argument("--trials", type=int, default=evaluate.DEFAULT_TRIALS, help="trials per task")
-    p.add_argument("--jumps-per-trial", type=int, default=evaluate.DEFAULT_JUMPS)
+    p.add_argument("--tasks", nargs="+", default=list(protocol.DEFAULT_TASKS), metavar="TASK",
+                   help=f"task names or 'dx,dy,dyaw' (default: {' '.join(protocol.DEFAULT_TASKS)})")
+    p.add_argument("--trials", type=int, default=protocol.DEFAULT_TRIALS, help="trials per task")
+    p.add_argument("--jumps-per-trial", type=int, default=protocol.DEFAULT_JUMPS)
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--batch", type=int, default=evaluate.DEFAULT_BATCH,
+    p.add_argument("--batch", type=int, default=protocol.DEFAULT_BATCH,
                    help="most envs per chunk (MJX: per jitted call; native: per lock-step batch of MjData)")
     p.add_argument("--physics", nargs="+", default=list(DEFAULT_PHYSICS), choices=list(PHYSICS),
                    help=f"physics settings, one column each (default: {' '.join(DEFAULT_PHYSICS)})")
@@ -375,19 +376,11 @@ def merge_reports(reports: list[dict]) -> dict:
 
 
 def _evaluate_plan(args) -> dict:
-    """evaluate.resolve on the equivalent evaluate CLI arguments: the same env config, checkpoint and columns."""
-    argv = ["--tasks", *args.tasks, "--trials", str(args.trials), "--jumps-per-trial", str(args.jumps_per_trial),
-            "--seed", str(args.seed), "--batch", str(args.batch), "--out", args.out]
-    for flag, val in (("--checkpoint", args.checkpoint), ("--step", args.step), ("--preset", args.preset)):
-        if val is not None:
-            argv += [flag, str(val)]
-    if args.overrides:
-        argv += ["--set", *args.overrides]
-    if args.controller_only:
-        argv.append("--controller-only")
-    if args.compare_controller is not None:
-        argv.append("--compare-controller" if args.compare_controller else "--no-compare-controller")
-    return evaluate.resolve(evaluate.build_parser().parse_args(argv))
+    """evaluate.plan of the same choices: the same env config, checkpoint and columns."""
+    return evaluate.plan(checkpoint=args.checkpoint, step=args.step, preset=args.preset, tasks=args.tasks,
+                         trials=args.trials, jumps_per_trial=args.jumps_per_trial, seed=args.seed, batch=args.batch,
+                         out=args.out, overrides=args.overrides, controller_only=args.controller_only,
+                         compare_controller=args.compare_controller)
 
 
 def _cell(r: dict) -> str:
@@ -410,12 +403,12 @@ def to_markdown(report: dict) -> str:
         lines.append(f"- **{PHYSICS[k].title}** (`{k}`): {PHYSICS[k].description}. Wall {t['wall_s']:.0f} s "
                      f"({t['env_steps_per_s']:.0f} env-steps/s, {t['device']}).")
     for col in report["columns"]:
-        lines += ["", f"## {evaluate.COLUMN_TITLES.get(col, col)}", "",
+        lines += ["", f"## {COLUMN_TITLES.get(col, col)}", "",
                   "Trial success rate (jump success rate in brackets) / landing error of successful jumps (m):", "",
                   "| Task | " + " | ".join(PHYSICS[k].title for k in phys) + " |", "|---|" + "---|" * len(phys)]
         for name in report["tasks"]:
             rs = [report["results"][k][col][name] for k in phys]
-            lines.append(f"| {name} | " + " | ".join(f"{_cell(r)} / {evaluate._fmt(r['landing_error_m'])}"
+            lines.append(f"| {name} | " + " | ".join(f"{_cell(r)} / {fmt_stat(r['landing_error_m'])}"
                                                       for r in rs) + " |")
         lines += ["", "| Task | physics | trials | jump success | apex (m) | flight time (s) | yaw change (rad) "
                   "| terminations |", "|---|---|---|---|---|---|---|---|"]
@@ -424,8 +417,8 @@ def to_markdown(report: dict) -> str:
                 r = report["results"][k][col][name]
                 term = ", ".join(f"{a} {b}" for a, b in r["terminations"].items() if b) or "none"
                 lines.append(f"| {name} | {k} | {r['trials']} | {100 * r['jump_success_rate']:.1f}% "
-                             f"({r['jumps_succeeded']}/{r['jumps_attempted']}) | {evaluate._fmt(r['apex_height_m'])} "
-                             f"| {evaluate._fmt(r['flight_time_s'])} | {evaluate._fmt(r['yaw_change_rad'])} | {term} |")
+                             f"({r['jumps_succeeded']}/{r['jumps_attempted']}) | {fmt_stat(r['apex_height_m'])} "
+                             f"| {fmt_stat(r['flight_time_s'])} | {fmt_stat(r['yaw_change_rad'])} | {term} |")
     return "\n".join(lines) + "\n"
 
 
@@ -442,7 +435,7 @@ def main(argv=None) -> dict:
             report = merge_reports(reports)
         except ValueError as e:
             parser.error(f"--merge: {e}")
-        md = evaluate.write_report(args.out, "sim2sim", report, to_markdown(report))
+        md = write_report(args.out, "sim2sim", report, to_markdown(report))
         if not args.quiet:
             print(md, flush=True)
         return report
@@ -455,8 +448,6 @@ def main(argv=None) -> dict:
                 native_model(plan["cfg"], ph)  # refuses configs the C plant cannot reproduce, before compiling
     except ConfigError as e:
         parser.error(str(e))
-    from mjx_jump.train import _jsonable
-
     log = None if args.quiet else (lambda msg: print(msg, flush=True))
     dev = jax.devices()[0]
     device = f"{dev.platform} ({dev.device_kind}) x{jax.device_count()}"
@@ -487,12 +478,12 @@ def main(argv=None) -> dict:
         "checkpoint": None if ckpt is None else {"directory": ckpt.directory, "step": ckpt.step,
                                                  "preset": ckpt.config["preset"]},
         "preset": plan["preset"], "trials": args.trials, "jumps_per_trial": args.jumps_per_trial, "seed": args.seed,
-        "batch": args.batch, "success_definition": evaluate.SUCCESS_DEFINITION,
+        "batch": args.batch, "success_definition": protocol.SUCCESS_DEFINITION,
         "tasks": {k: list(v) for k, v in plan["tasks"].items()}, "physics": physics,
         "physics_descriptions": {k: PHYSICS[k].description for k in physics}, "timing": timing,
-        "columns": [c[0] for c in plan["columns"]], "results": results, "env": _jsonable(plan["cfg"]),
+        "columns": [c[0] for c in plan["columns"]], "results": results, "env": to_json(plan["cfg"]),
     }
-    md = evaluate.write_report(args.out, "sim2sim", report, to_markdown(report))
+    md = write_report(args.out, "sim2sim", report, to_markdown(report))
     if log:
         print(md, flush=True)
         print(f"[sim2sim] wrote {os.path.join(args.out, 'sim2sim.json')} and sim2sim.md", flush=True)

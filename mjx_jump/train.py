@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import argparse
-import ast
 import csv
 import dataclasses
 import json
@@ -14,10 +13,9 @@ import jax
 import jax.numpy as jnp
 
 from mjx_jump import ars, checkpoint, policy
-from mjx_jump.config import ASSET_DIR, ENV_PRESETS, ConfigError, env_preset
+from mjx_jump.config import ENV_PRESETS, ConfigError, env_preset, to_json
+from mjx_jump.config import parse_overrides as parse_overrides_of
 from mjx_jump.env import make_env
-
-PROJECT_DIR = os.path.dirname(os.path.dirname(ASSET_DIR))
 
 # --size: ARS preset, env overrides, iterations, checkpoint interval.
 SIZES = {
@@ -37,74 +35,11 @@ def trainable_presets() -> list[str]:
 
 
 # --------------------------------------------------------------------------------------------- config overrides
-def _parse_value(text: str):
-    try:
-        return ast.literal_eval(text)
-    except (ValueError, SyntaxError):
-        low = text.strip().lower()
-        return {"true": True, "false": False}.get(low, text)
-
-
-def _coerce(value, current):
-    """Match the parsed value to the type of the field's current value (int -> float, list -> tuple)."""
-    if isinstance(current, bool) or current is None:
-        return value
-    if isinstance(current, float) and isinstance(value, int) and not isinstance(value, bool):
-        return float(value)
-    if isinstance(current, tuple) and isinstance(value, (list, tuple)):
-        inner = current[0] if current else None
-        return tuple(_coerce(v, inner) for v in value)
-    return value
-
-
-def _field(obj, dotted: str, section: str):
-    for part in dotted.split("."):
-        if not dataclasses.is_dataclass(obj) or part not in {f.name for f in dataclasses.fields(obj)}:
-            names = sorted(f.name for f in dataclasses.fields(obj)) if dataclasses.is_dataclass(obj) else []
-            raise ConfigError(f"--set {section}.{dotted}: unknown field {part!r} of {type(obj).__name__}; "
-                              f"fields are {names}")
-        obj = getattr(obj, part)
-    return obj
-
-
-def parse_field_sets(items: list[str], base, section: str) -> dict:
-    """['wbc.qp_iterations=12', ...] -> {dotted field: value coerced to the field's type} for the dataclass `base`
-    (e.g. a StackConfig); unknown fields and items without '=' raise ConfigError naming `section.KEY`."""
-    out = {}
-    for item in items:
-        key, eq, text = item.partition("=")
-        key = key.strip()
-        if not eq or not key:
-            raise ConfigError(f"--set {item!r}: expected FIELD=VALUE (dotted for nested fields, e.g. "
-                              f"wbc.qp_iterations=12)")
-        out[key] = _coerce(_parse_value(text), _field(base, key, section))
-    return out
-
-
 def parse_overrides(items: list[str], preset: str, env_base: dict) -> tuple[dict, dict]:
-    """['env.tasks=((0,0,0),)', 'ars.num_directions=8', ...] -> (env overrides, ARS overrides)."""
-    env_ov, ars_ov = {}, {}
-    env_cfg = env_preset(preset, **env_base)
-    for item in items:
-        key, eq, text = item.partition("=")
-        key = key.strip()
-        section, _, name = key.partition(".")
-        if not eq or not name or section not in ("env", "ars"):
-            raise ConfigError(f"--set {item!r}: expected env.FIELD=VALUE or ars.FIELD=VALUE "
-                              f"(dotted for nested env fields, e.g. env.stack.wbc.qp_iterations=10)")
-        current = _field(env_cfg if section == "env" else ars.ARSConfig(), name, section)
-        (env_ov if section == "env" else ars_ov)[name] = _coerce(_parse_value(text), current)
-    return env_ov, ars_ov
-
-
-def _jsonable(x):
-    if dataclasses.is_dataclass(x):
-        return {f.name: _jsonable(getattr(x, f.name)) for f in dataclasses.fields(x)}
-    if isinstance(x, (tuple, list)):
-        return [_jsonable(v) for v in x]
-    if isinstance(x, str) and os.path.isabs(x) and x.startswith(PROJECT_DIR + os.sep):
-        return os.path.relpath(x, PROJECT_DIR)  # machine-independent asset paths
-    return x
+    """['env.tasks=((0,0,0),)', 'ars.num_directions=8', ...] -> (env overrides, ARS overrides) (config.parse_overrides
+    on the preset's EnvConfig with `env_base` applied and on ARSConfig)."""
+    ov = parse_overrides_of(items, {"env": env_preset(preset, **env_base), "ars": ars.ARSConfig()})
+    return ov["env"], ov["ars"]
 
 
 # --------------------------------------------------------------------------------------------------- evaluation
@@ -246,7 +181,7 @@ def _write_csv_atomic(path: str, rows: list[dict]):
 def _open_run(out: str, run: dict, ars_cfg: ars.ARSConfig, env, resume: bool, fail) -> dict:
     """One seed's run directory: checkpoint manager, the compatibility record, and the initial or restored state."""
     obs_size, act_size = env.observation_size, env.action_size
-    compat = {"preset": run["preset"], "env": _jsonable(run["env_cfg"]), "ars": _jsonable(ars_cfg),
+    compat = {"preset": run["preset"], "env": to_json(run["env_cfg"]), "ars": to_json(ars_cfg),
               "obs_size": obs_size, "act_size": act_size, "hidden": policy.HIDDEN,
               "param_count": policy.param_count(obs_size, act_size)}
     os.makedirs(out, exist_ok=True)

@@ -15,7 +15,7 @@ import pytest
 from mjx_jump import ars, checkpoint, evaluate, policy
 from mjx_jump.config import ConfigError, EnvConfig, env_preset
 from mjx_jump.env import JumpEnv
-from mjx_jump.train import _jsonable
+from mjx_jump.config import to_json as _jsonable
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 

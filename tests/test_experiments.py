@@ -104,7 +104,7 @@ def zero_run(tmp_path_factory):
     exactly the controller's."""
     from mjx_jump import ars, checkpoint, policy
     from mjx_jump.config import env_preset
-    from mjx_jump.train import _jsonable
+    from mjx_jump.config import to_json as _jsonable
 
     d = str(tmp_path_factory.mktemp("run"))
     obs, act = 29, 6

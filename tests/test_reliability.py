@@ -300,7 +300,7 @@ def _random_policy(key=0, count=True):
     if count:
         obs = jax.random.normal(k3, (500, 29)) * jnp.linspace(0.001, 3.0, 29) + jnp.linspace(-2.0, 2.0, 29)
         norm = policy.update(norm, policy.batch_stats(obs))
-    env_cfg = json.loads(json.dumps(__import__("mjx_jump.train", fromlist=["_jsonable"])._jsonable(
+    env_cfg = json.loads(json.dumps(__import__("mjx_jump.config", fromlist=["to_json"]).to_json(
         env_preset("residual", **TINY_ENV))))
     return flat, norm, env_cfg
 
