@@ -27,6 +27,7 @@ import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 from experiments import trajectories as T  # noqa: E402
+from mjx_jump.rollout import episode, zero_actor  # noqa: E402
 from mjx_jump.config import env_preset  # noqa: E402
 from mjx_jump.reports import git_revision as _git_revision  # noqa: E402
 from mjx_jump.env import JumpEnv  # noqa: E402
@@ -77,17 +78,16 @@ def push_trace(distance: float, every: int = 25) -> list[dict]:
     env = JumpEnv(env_preset("controller_only", tasks=((distance, 0.0, 0.0),) * 2, init_joint_noise=0.0,
                              init_yaw_range=0.0))
 
-    def episode(key):
-        def body(s, _):
-            p = env.control(s, jnp.zeros(env.action_size))
-            w = p.stack.wbc
-            s2 = env.finish(p, env.advance(p))
-            return s2, {"a_cmd": w.base_acc_cmd[:3], "a_plan": w.base_acc[:3], "force_sum": jnp.sum(w.forces, 0),
-                        "torque_limited": jnp.sum(jnp.abs(w.tau_ff_raw) > jnp.asarray(TORQUE_LIMIT)),
-                        "qp_status": w.qp.status, "vel": s2.stack.data.qvel[:3]}
-        return jax.lax.scan(body, env.reset(key), None, length=env.episode_steps)[1]
+    def collect(t):
+        w = t.pending.stack.wbc
+        return {"a_cmd": w.base_acc_cmd[:3], "a_plan": w.base_acc[:3], "force_sum": jnp.sum(w.forces, 0),
+                "torque_limited": jnp.sum(jnp.abs(w.tau_ff_raw) > jnp.asarray(TORQUE_LIMIT)),
+                "qp_status": w.qp.status, "vel": t.next.stack.data.qvel[:3]}
 
-    tr = jax.device_get(jax.jit(episode)(jax.random.PRNGKey(0)))
+    def run(key):
+        return episode(env, zero_actor(env), key, collect=collect)[2]
+
+    tr = jax.device_get(jax.jit(run)(jax.random.PRNGKey(0)))
     ns, nc = int(round(env.cfg.gait.stance / env.dt)), int(round((env.cfg.gait.stance + env.cfg.gait.swing) / env.dt))
     rows = []
     for k in range(nc, nc + ns, every):

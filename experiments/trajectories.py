@@ -23,7 +23,7 @@ hidden), cached) and returns NumPy arrays with a leading batch axis B and a time
   and per-episode arrays from the final env info: jump_landing_error, jump_yaw_change, jump_completed, jump_apex,
   jump_flight_time (B,J), term_reason, term_step (B,), tasks (B,J,3); scalars dt, n_stance, n_cycle.
 
-The step is exactly `env.step` (control, advance, finish), recording the pending step's foot heights on the way.
+The step is exactly `env.step` (mjx_jump.episode), recording the pending step's foot heights on the way.
 """
 from __future__ import annotations
 
@@ -47,6 +47,7 @@ if REPO not in sys.path:
 from mjx_jump import gait, policy  # noqa: E402
 from mjx_jump.config import ENV_PRESETS, ConfigError, EnvConfig, parse_overrides, replace  # noqa: E402
 from mjx_jump.env import JumpEnv  # noqa: E402
+from mjx_jump.rollout import episode, policy_actor  # noqa: E402
 from mjx_jump.robot import FOOT_RADIUS, LEGS, quat_to_rot, rot_to_rpy  # noqa: E402
 from mjx_jump.stack import full_precision  # noqa: E402
 
@@ -67,29 +68,24 @@ def _recorder(env: JumpEnv, hidden: int):
         return _RECORDERS[cache_key]
     dt, gcfg = env.dt, env.cfg.gait
 
+    def collect(t):
+        p, s2, a = t.pending, t.next, t.action
+        ph = gait.phase(t.state.info["step"], dt, gcfg)
+        d = s2.stack.data
+        R = quat_to_rot(d.qpos[3:7])
+        w_body = d.qvel[3:6]
+        return {
+            "pos": d.qpos[0:3], "lin_vel": d.qvel[0:3], "rpy": rot_to_rpy(R), "ang_vel": R @ w_body,
+            "ang_vel_body": w_body, "est_pos": s2.stack.est.position,
+            "foot_contact": (p.stack.foot_z < FOOT_RADIUS + 2e-3).astype(jnp.float32),
+            "desired_contact": ph.contact, "stance": ph.stance, "cycle": ph.cycle,
+            "done": s2.done, "reward": s2.reward, "action": jnp.asarray(a, jnp.float32),
+            "target": s2.info["target"], "jump_start": s2.info["jump_start"],
+        }
+
     def one(key, tasks, flat, norm):
-        s0 = env.reset(key, tasks)
-
-        @full_precision
-        def body(s, _):
-            ph = gait.phase(s.info["step"], dt, gcfg)
-            a = policy.apply(flat, norm, s.obs, hidden)
-            p = env.control(s, a)
-            s2 = env.finish(p, env.advance(p))
-            d = s2.stack.data
-            R = quat_to_rot(d.qpos[3:7])
-            w_body = d.qvel[3:6]
-            rec = {
-                "pos": d.qpos[0:3], "lin_vel": d.qvel[0:3], "rpy": rot_to_rpy(R), "ang_vel": R @ w_body,
-                "ang_vel_body": w_body, "est_pos": s2.stack.est.position,
-                "foot_contact": (p.stack.foot_z < FOOT_RADIUS + 2e-3).astype(jnp.float32),
-                "desired_contact": ph.contact, "stance": ph.stance, "cycle": ph.cycle,
-                "done": s2.done, "reward": s2.reward, "action": jnp.asarray(a, jnp.float32),
-                "target": s2.info["target"], "jump_start": s2.info["jump_start"],
-            }
-            return s2, rec
-
-        s, traj = jax.lax.scan(body, s0, None, length=env.episode_steps)
+        s, _, traj = episode(env, policy_actor(flat, norm, hidden), key, tasks,
+                                     collect=full_precision(collect))
         final = {v: s.info[k] for k, v in FINAL_KEYS.items()}
         return traj, final
 

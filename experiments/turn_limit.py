@@ -37,6 +37,7 @@ import numpy as np
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 from experiments import trajectories as T  # noqa: E402
 from experiments.forward_limit import parse_variant, record_variants  # noqa: E402
+from mjx_jump.rollout import episode, zero_actor  # noqa: E402
 from mjx_jump.config import env_preset  # noqa: E402
 from mjx_jump.reports import git_revision as _git_revision  # noqa: E402
 from mjx_jump.env import JumpEnv  # noqa: E402
@@ -55,21 +56,19 @@ VARIANTS = ["default:", "per_axis:accel.per_axis_fallback=True", "no_yaw_damping
 def turn_trace(dyaw: float, overrides: dict, every: int = 25) -> list[dict]:
     """The stance launching the second of two `dyaw` in-place jump-turns, controller alone, with `overrides`."""
     import jax
-    import jax.numpy as jnp
 
     env = JumpEnv(env_preset("controller_only", tasks=((0.0, 0.0, dyaw),) * 2, init_joint_noise=0.0,
                              init_yaw_range=0.0, **overrides))
 
-    def episode(key):
-        def body(s, _):
-            p = env.control(s, jnp.zeros(env.action_size))
-            w = p.stack.wbc
-            s2 = env.finish(p, env.advance(p))
-            return s2, {"yaw_acc_wbc_cmd": w.base_acc_cmd[5], "yaw_acc_planned": w.base_acc[5],
-                        "yaw_rate": s2.stack.data.qvel[5], "qp_status": w.qp.status}
-        return jax.lax.scan(body, env.reset(key), None, length=env.episode_steps)[1]
+    def collect(t):
+        w = t.pending.stack.wbc
+        return {"yaw_acc_wbc_cmd": w.base_acc_cmd[5], "yaw_acc_planned": w.base_acc[5],
+                "yaw_rate": t.next.stack.data.qvel[5], "qp_status": w.qp.status}
 
-    tr = jax.device_get(jax.jit(episode)(jax.random.PRNGKey(0)))
+    def run(key):
+        return episode(env, zero_actor(env), key, collect=collect)[2]
+
+    tr = jax.device_get(jax.jit(run)(jax.random.PRNGKey(0)))
     ns, nc = int(round(env.cfg.gait.stance / env.dt)), int(round((env.cfg.gait.stance + env.cfg.gait.swing) / env.dt))
     rate = np.asarray(tr["yaw_rate"], np.float64)
     rows = []

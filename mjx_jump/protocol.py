@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import time
 from collections.abc import Callable, Mapping, Sequence
 
 import jax
@@ -14,28 +13,24 @@ import numpy as np
 from mjx_jump import policy
 from mjx_jump.config import ConfigError, EnvConfig
 from mjx_jump.env import TERM_REASONS, JumpEnv, State
+from mjx_jump.rollout import chunked_trials, episode, episode_return, policy_actor, zero_actor
+# trial_keys (common random numbers) is part of the protocol's public names.
+from mjx_jump.rollout import trial_keys  # noqa: F401
 
 
 def make_episode_fn(env: JumpEnv, action_fn: Callable[[State], jax.Array] | None = None):
-    """Jitted `run(keys) -> summary` over a batch of seeds: one full episode per key, under one jit.
+    """Jitted `run(keys) -> summary` over a batch of seeds: one full episode per key (the env's configured tasks),
+    under one jit.
 
     action_fn(state) gives the action (default: zeros, the controller alone). The summary holds per-env,
     per-jump arrays (apex, flight_time, landing_error, yaw_change, jump_completed), the return, and the
     termination reason/step; no per-step trajectories are kept (cheap at thousands of envs).
     """
-    action_fn = action_fn or (lambda s: jnp.zeros(env.action_size))
+    act = action_fn or zero_actor(env)
 
     def one(key):
-        s0 = env.reset(key)
-
-        def body(s, _):
-            s = env.step(s, action_fn(s))
-            return s, s.reward
-
-        s, rewards = jax.lax.scan(body, s0, None, length=env.episode_steps)
-        keys = ("apex", "flight_time", "landing_error", "yaw_change", "jump_completed", "used_prep",
-                "term_reason", "term_step", "tasks")
-        out = {k: s.info[k] for k in keys}
+        s, _, rewards = episode(env, act, key, collect=episode_return)
+        out = {k: s.info[k] for k in RAW_KEYS + ("used_prep", "tasks")}
         out["return"] = jnp.sum(rewards)
         out["done"] = s.done
         return out
@@ -162,6 +157,8 @@ def trial_env_config(cfg: EnvConfig, jumps_per_trial: int) -> EnvConfig:
 
 
 _RUNNERS: dict = {}
+# Per-episode results of a trial: per-jump arrays (J,) and the termination reason and step.
+RAW_KEYS = ("apex", "flight_time", "landing_error", "yaw_change", "jump_completed", "term_reason", "term_step")
 
 
 def _runner(env: JumpEnv, hidden: int):
@@ -172,15 +169,9 @@ def _runner(env: JumpEnv, hidden: int):
         return _RUNNERS[cache_key]
 
     def one(key, tasks, flat, norm):
-        s0 = env.reset(key, tasks)
-
-        def body(s, _):
-            s = env.step(s, policy.apply(flat, norm, s.obs, hidden))
-            return s, s.reward
-
-        s, rewards = jax.lax.scan(body, s0, None, length=env.episode_steps)
-        out = {k: s.info[k] for k in ("apex", "flight_time", "landing_error", "yaw_change", "jump_completed",
-                                      "term_reason", "term_step")}
+        s, _, rewards = episode(env, policy_actor(flat, norm, hidden), key, tasks,
+                                        collect=episode_return)
+        out = {k: s.info[k] for k in RAW_KEYS}
         out["return"] = jnp.sum(rewards)
         out["done"] = s.done
         return out
@@ -188,12 +179,6 @@ def _runner(env: JumpEnv, hidden: int):
     fn = jax.jit(jax.vmap(one, in_axes=(0, 0, None, None)))
     _RUNNERS[cache_key] = fn
     return fn
-
-
-def trial_keys(seed: int, trials: int) -> jax.Array:
-    """Key of trial i = fold_in(PRNGKey(seed), i): independent of the batch size and of the task."""
-    base = jax.random.PRNGKey(seed)
-    return jax.vmap(lambda i: jax.random.fold_in(base, i))(jnp.arange(trials, dtype=jnp.uint32))
 
 
 def policy_or_zero(env: JumpEnv, params, normalizer, hidden: int):
@@ -226,25 +211,11 @@ def run_trials(env: JumpEnv, params, normalizer, tasks: np.ndarray, trials: int,
     """
     if trials < 1 or batch < 1:
         raise ConfigError(f"trials = {trials}, batch = {batch}: both must be >= 1")
-    tasks = np.asarray(tasks, np.float32).reshape(-1, 3)
-    n_tasks, n_jumps = tasks.shape[0], env.n_jumps
     flat, norm = policy_or_zero(env, params, normalizer, hidden)
     fn = _runner(env, hidden)
-    keys = np.asarray(trial_keys(seed, trials))
-    rows_keys = np.tile(keys, (n_tasks, 1))  # task-major: row = task * trials + trial
-    rows_tasks = np.repeat(np.repeat(tasks[:, None, :], n_jumps, axis=1), trials, axis=0)
-    n = rows_keys.shape[0]
-    chunk = min(batch, n)
-    parts = []
-    for start in range(0, n, chunk):
-        idx = np.minimum(np.arange(start, start + chunk), n - 1)  # pad the last chunk with its last row
-        t0 = time.perf_counter()
-        out = jax.device_get(fn(jnp.asarray(rows_keys[idx]), jnp.asarray(rows_tasks[idx]), flat, norm))
-        parts.append({k: v[: min(chunk, n - start)] for k, v in out.items()})
-        if log:
-            log(f"  episodes {start + len(parts[-1]['done'])}/{n} ({time.perf_counter() - t0:.1f} s)")
-    out = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
-    return {k: v.reshape((n_tasks, trials) + v.shape[1:]) for k, v in out.items()}
+    return chunked_trials(lambda keys, tasks: jax.device_get(fn(jnp.asarray(keys), jnp.asarray(tasks), flat,
+                                                                        norm)),
+                                  tasks, env.n_jumps, trials, seed, batch, log)
 
 
 def _stat(x: np.ndarray) -> dict:

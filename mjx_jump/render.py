@@ -227,20 +227,16 @@ def env_rollout(preset: str, seed: int = 0, steps: int | None = None):
     import jax
     import jax.numpy as jnp
 
+    from mjx_jump.rollout import episode, zero_actor
     from mjx_jump.env import make_env
 
     env = make_env(preset)
     steps = env.episode_steps if steps is None else steps
 
-    def run(key):
-        s0 = env.reset(key)
-
-        def body(s, _):
-            s = env.step(s, jnp.zeros(env.action_size))
-            return s, (s.stack.data.qpos, s.info["target"])
-
-        _, (qpos, targets) = jax.lax.scan(body, s0, None, length=steps)
-        return jnp.concatenate([s0.stack.data.qpos[None], qpos]), targets
+    def run(key):  # the state before every step, then the final one; the target after every step
+        s, _, (qpos, targets) = episode(env, zero_actor(env), key, length=steps,
+                                                collect=lambda t: (t.state.stack.data.qpos, t.next.info["target"]))
+        return jnp.concatenate([qpos, s.stack.data.qpos[None]]), targets
 
     qpos, targets = jax.jit(run)(jax.random.PRNGKey(seed))
     qpos, targets = np.asarray(qpos), np.asarray(targets)

@@ -25,19 +25,23 @@ def fmt_stat(s: dict, digits: int = 3) -> str:
     return "–" if s["mean"] is None else f"{s['mean']:.{digits}f} ± {s['std']:.{digits}f}"
 
 
+def heading(title: str, report: dict, run: str, *setup: str) -> list[str]:
+    """The top of a report's Markdown: title, command, `run` (date, device), the policy, `setup` lines."""
+    ck = report["checkpoint"]
+    return [f"# {title}", "", f"- command: `{report['command']}`", run,
+            f"- policy: {ck['directory']} step {ck['step']} (preset {ck['preset']})" if ck else
+            "- policy: none (the controller alone)", *setup]
+
+
 def success_markdown(report: dict) -> str:
     """success.md of a success.json report."""
     cols = report["columns"]
-    ck = report["checkpoint"]
-    lines = ["# Jump success rates", "",
-             f"- command: `{report['command']}`",
-             f"- date: {report['date']}; device: {report['device']}; wall time {report['wall_s']:.1f} s",
-             f"- policy: {ck['directory']} step {ck['step']} (preset {ck['preset']})" if ck else
-             "- policy: none (the controller alone)",
-             (f"- env preset: {report['preset']}; {report['trials']} trials per task, "
-              f"{report['jumps_per_trial']} consecutive jumps per trial, seed {report['seed']}"),
-             f"- {report['success_definition']}", "",
-             "Trial success rate (jump success rate in brackets):", "",
+    lines = heading("Jump success rates", report,
+                    f"- date: {report['date']}; device: {report['device']}; wall time {report['wall_s']:.1f} s",
+                    f"- env preset: {report['preset']}; {report['trials']} trials per task, "
+                    f"{report['jumps_per_trial']} consecutive jumps per trial, seed {report['seed']}",
+                    f"- {report['success_definition']}")
+    lines += ["", "Trial success rate (jump success rate in brackets):", "",
              "| Task | dx (m), dy (m), dyaw (rad) | " + " | ".join(COLUMN_TITLES.get(c, c) for c in cols) + " |",
              "|---|---|" + "---|" * len(cols)]
     for name, t in report["tasks"].items():
@@ -85,19 +89,18 @@ def robustness_markdown(report: dict) -> str:
     conds = report["conditions"]
     tasks = list(report["tasks"])
     notes = caveats(report)
-    lines = ["# Robustness to domain randomisation", "",
-             f"- command: `{report['command']}`",
-             (f"- date: {report['date']}; device: {report['device']}; wall time {report['wall_s']:.1f} s; "
-              f"source {report.get('git') or 'unknown'}"),
-             f"- policy: {ck['directory']} step {ck['step']} (preset {ck['preset']})" if ck else
-             "- policy: none (the controller alone)",
-             (f"- env preset: {report['preset']}; tasks {', '.join(tasks)}; {report['trials']} trials per task and "
-              f"condition, {report['jumps_per_trial']} consecutive jumps per trial, seed {report['seed']}"),
-             ("- conditions: each row draws its factors per episode, uniformly in LOW:HIGH (one number on a range "
-              "factor = fixed; mass_scale per link, motor_strength per motor); every other factor nominal. latency "
-              "in s (2 ms steps), noise = Gaussian std per step, push_velocity = largest push (m/s, every "
-              "push_interval s). Trial i starts from the same initial state in every row and column."),
-             f"- {report['success_definition']}"]
+    lines = heading("Robustness to domain randomisation", report,
+                    (f"- date: {report['date']}; device: {report['device']}; wall time {report['wall_s']:.1f} s; "
+                     f"source {report.get('git') or 'unknown'}"),
+                    (f"- env preset: {report['preset']}; tasks {', '.join(tasks)}; {report['trials']} trials per "
+                     f"task and condition, {report['jumps_per_trial']} consecutive jumps per trial, seed "
+                     f"{report['seed']}"),
+                    ("- conditions: each row draws its factors per episode, uniformly in LOW:HIGH (one number on a "
+                     "range factor = fixed; mass_scale per link, motor_strength per motor); every other factor "
+                     "nominal. latency in s (2 ms steps), noise = Gaussian std per step, push_velocity = largest "
+                     "push (m/s, every push_interval s). Trial i starts from the same initial state in every row "
+                     "and column."),
+                    f"- {report['success_definition']}")
     if notes:
         lines += ["", f"**Interim result: {'; '.join(notes)}.** Not the acceptance run (that needs the trained "
                   f"residual policy, >= {DEFAULT_TRIALS} trials per task, on the GPU)."]

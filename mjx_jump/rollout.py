@@ -1,14 +1,18 @@
-"""Jitted rollout API: N environments for T steps under one `jit`, returning per-step metrics."""
+"""Rollouts: the stack under body commands (`make_rollout`, `rollout`), and the one episode loop of the jumping env
+(`episode`) with the chunked (task, trial) runs of the evaluations (`trial_keys`, `chunked_trials`)."""
 from __future__ import annotations
 
-from typing import Callable
+import time
+from typing import Any, Callable
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from flax import struct
 
+from mjx_jump import policy
 from mjx_jump.robot import TORQUE_LIMIT
-from mjx_jump.stack import Stack, StackState, StepInfo
+from mjx_jump.stack import Stack, StackState, StepInfo, full_precision
 from mjx_jump.wbc import BodyCommand
 
 
@@ -113,7 +117,103 @@ def rollout(stack: Stack, command, n_envs: int, n_steps: int, key: jax.Array, *,
     return make_rollout(stack, n_steps, **kwargs)(commands, jax.random.split(key, n_envs), init_noise)
 
 
-__all__ = ["rollout", "make_rollout", "SineCommand", "step_metrics"]
+# ---------------------------------------------------------------------------------------------------------------
+# The jumping env's episode loop (as Brax keeps one `acting` module for training and evaluation).
+
+@struct.dataclass
+class Transition:
+    """One env step as the episode loop took it: the state before, the action, the pending step (after
+    `env.control`, before physics: WBC output, torques) and the state after."""
+
+    state: Any
+    action: jax.Array
+    pending: Any
+    next: Any
+
+
+@full_precision
+def _env_step(env, state, action):
+    """`env.step`, keeping the pending step for `collect` / `fold`."""
+    p = env.control(state, action)
+    return p, env.finish(p, env.advance(p))
+
+
+def episode(env, act_fn: Callable, key, tasks=None, *, collect: Callable | None = None, fold=None,
+            length: int | None = None):
+    """One episode of `env` (unbatched; vmap and jit it at the call site): `env.reset(key, tasks)`, then a
+    fixed-length `lax.scan` of `length` (default `env.episode_steps`) steps `env.step(state, act_fn(state))`. A
+    terminated env keeps stepping (reward 0, its jump statistics latched), so every episode has the same length.
+
+    act_fn(state) -> action, traced outside the step's full-precision scope (as a policy is, see `policy_actor`).
+    collect(Transition) -> pytree, stacked over the steps into (T, ...) arrays; fold = (init, fn(acc, Transition)
+    -> acc), carried through the episode (returns, observation statistics). Returns (final state, the folded
+    accumulator or None, the collected arrays or None)."""
+    s0 = env.reset(key) if tasks is None else env.reset(key, tasks)
+    init, fn = (None, None) if fold is None else fold
+
+    def body(carry, _):
+        s, acc = carry
+        a = act_fn(s)
+        p, s2 = _env_step(env, s, a)
+        t = Transition(s, a, p, s2)
+        return (s2, acc if fn is None else fn(acc, t)), (None if collect is None else collect(t))
+
+    (s, acc), ys = jax.lax.scan(body, (s0, init), None, length=env.episode_steps if length is None else length)
+    return s, acc, ys
+
+
+def policy_actor(flat, norm, hidden: int = policy.HIDDEN) -> Callable:
+    """act_fn of a flat MLP policy and its observation normaliser (policy.apply on state.obs)."""
+    return lambda s: policy.apply(flat, norm, s.obs, hidden)
+
+
+def zero_actor(env) -> Callable:
+    """act_fn of the zero action: the controller alone in the residual / controller_only presets."""
+    return lambda s: jnp.zeros(env.action_size)
+
+
+def episode_return(t: Transition):
+    """collect function of the per-step rewards (their sum over the steps is the episode's return)."""
+    return t.next.reward
+
+
+def trial_keys(seed: int, trials: int) -> jax.Array:
+    """Key of trial i = fold_in(PRNGKey(seed), i): independent of the batch size and of the task (common random
+    numbers: trial i of every task and column starts from the same state)."""
+    base = jax.random.PRNGKey(seed)
+    return jax.vmap(lambda i: jax.random.fold_in(base, i))(jnp.arange(trials, dtype=jnp.uint32))
+
+
+def chunked_trials(run_chunk: Callable, tasks, n_jumps: int, trials: int, seed: int = 0, batch: int = 1024,
+                   log: Callable[[str], None] | None = None) -> dict[str, np.ndarray]:
+    """`trials` episodes per task, in chunks of W = min(batch, T * trials) episodes: arrays with leading axes
+    (T tasks, trials[, ...]).
+
+    tasks (T, 3): each repeated for the `n_jumps` jumps of a trial. Rows are task-major (row = task * trials +
+    trial) with the key trial_keys(seed)[trial]; the last chunk is padded with copies of its last row, so every
+    call has width W. run_chunk(keys (W, 2), tasks (W, n_jumps, 3)) -> {name: (W, ...) array}, NumPy in and out.
+    A trial's result depends on its key, task and W only, not on where it falls among the chunks."""
+    tasks = np.asarray(tasks, np.float32).reshape(-1, 3)
+    n_tasks = tasks.shape[0]
+    keys = np.asarray(trial_keys(seed, trials))
+    rows_keys = np.tile(keys, (n_tasks, 1))
+    rows_tasks = np.repeat(np.repeat(tasks[:, None, :], n_jumps, axis=1), trials, axis=0)
+    n = rows_keys.shape[0]
+    chunk = min(batch, n)
+    parts = []
+    for start in range(0, n, chunk):
+        idx = np.minimum(np.arange(start, start + chunk), n - 1)
+        t0 = time.perf_counter()
+        out = run_chunk(rows_keys[idx], rows_tasks[idx])
+        parts.append({k: np.asarray(v)[: min(chunk, n - start)] for k, v in out.items()})
+        if log:
+            log(f"  episodes {start + min(chunk, n - start)}/{n} ({time.perf_counter() - t0:.1f} s)")
+    out = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+    return {k: v.reshape((n_tasks, trials) + v.shape[1:]) for k, v in out.items()}
+
+
+__all__ = ["rollout", "make_rollout", "SineCommand", "step_metrics", "episode", "Transition", "policy_actor",
+           "zero_actor", "episode_return", "trial_keys", "chunked_trials"]
 
 
 def main(argv=None):

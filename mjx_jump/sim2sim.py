@@ -39,9 +39,10 @@ import mujoco
 import numpy as np
 
 from mjx_jump import evaluate, policy, protocol, robot
-from mjx_jump.reports import COLUMN_TITLES, fmt_stat, write_report
 from mjx_jump.config import ConfigError, EnvConfig, replace, to_json
 from mjx_jump.env import JumpEnv
+from mjx_jump.rollout import chunked_trials
+from mjx_jump.reports import COLUMN_TITLES, fmt_stat, heading, write_report
 
 
 @dataclasses.dataclass(frozen=True)
@@ -229,35 +230,17 @@ def native_rollout(env: JumpEnv, m: mujoco.MjModel, keys, tasks, params=None, no
     return s, ret, tr
 
 
-RAW_KEYS = ("apex", "flight_time", "landing_error", "yaw_change", "jump_completed", "term_reason", "term_step")
-
-
 def run_trials_native(env: JumpEnv, m: mujoco.MjModel, params, normalizer, tasks: np.ndarray, trials: int,
                       seed: int = 0, batch: int = protocol.DEFAULT_BATCH, hidden: int = policy.HIDDEN,
                       threads: int = 1, log: Callable[[str], None] | None = None) -> dict[str, np.ndarray]:
-    """protocol.run_trials on the C engine: the same trials (keys, task-major rows, chunks of `batch`), the same
-    raw arrays with leading axes (T tasks, trials[, J jumps])."""
-    tasks = np.asarray(tasks, np.float32).reshape(-1, 3)
-    n_tasks, n_jumps = tasks.shape[0], env.n_jumps
-    keys = np.asarray(protocol.trial_keys(seed, trials))
-    rows_keys = np.tile(keys, (n_tasks, 1))
-    rows_tasks = np.repeat(np.repeat(tasks[:, None, :], n_jumps, axis=1), trials, axis=0)
-    n = rows_keys.shape[0]
-    chunk = min(batch, n)
-    parts = []
-    for start in range(0, n, chunk):
-        idx = np.minimum(np.arange(start, start + chunk), n - 1)
-        t0 = time.perf_counter()
-        s, ret, _ = native_rollout(env, m, rows_keys[idx], rows_tasks[idx], params, normalizer, hidden,
-                                   threads=threads, log=log)
-        out = {k: np.asarray(s.info[k]) for k in RAW_KEYS}
-        out["return"] = np.asarray(ret)
-        out["done"] = np.asarray(s.done)
-        parts.append({k: v[: min(chunk, n - start)] for k, v in out.items()})
-        if log:
-            log(f"  episodes {start + len(parts[-1]['done'])}/{n} ({time.perf_counter() - t0:.1f} s)")
-    out = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
-    return {k: v.reshape((n_tasks, trials) + v.shape[1:]) for k, v in out.items()}
+    """protocol.run_trials on the C engine: the same trials (chunked_trials: keys, task-major rows, chunks
+    of `batch`), the same raw arrays with leading axes (T tasks, trials[, J jumps])."""
+    def run_chunk(keys, rows_tasks):
+        s, ret, _ = native_rollout(env, m, keys, rows_tasks, params, normalizer, hidden, threads=threads, log=log)
+        return {**{k: np.asarray(s.info[k]) for k in protocol.RAW_KEYS}, "return": np.asarray(ret),
+                "done": np.asarray(s.done)}
+
+    return chunked_trials(run_chunk, tasks, env.n_jumps, trials, seed, batch, log)
 
 
 def success_table(env: JumpEnv, physics: str, params=None, normalizer=None, tasks=protocol.DEFAULT_TASKS,
@@ -388,16 +371,13 @@ def _cell(r: dict) -> str:
 
 
 def to_markdown(report: dict) -> str:
-    ck = report["checkpoint"]
     phys = report["physics"]
-    lines = ["# Sim2sim: jump success rates across physics engines and solvers", "",
-             f"- command: `{report['command']}`",
-             f"- date: {report['date']}; controller device: {report['device']}; mujoco {report['mujoco_version']}",
-             f"- policy: {ck['directory']} step {ck['step']} (preset {ck['preset']})" if ck else
-             "- policy: none (the controller alone)",
-             f"- {report['trials']} trials per task, {report['jumps_per_trial']} consecutive jumps per trial, "
-             f"seed {report['seed']}; trial i starts from the same state in every column",
-             f"- {report['success_definition']}", "", "Physics:", ""]
+    lines = heading("Sim2sim: jump success rates across physics engines and solvers", report,
+                    f"- date: {report['date']}; controller device: {report['device']}; "
+                    f"mujoco {report['mujoco_version']}",
+                    f"- {report['trials']} trials per task, {report['jumps_per_trial']} consecutive jumps per "
+                    f"trial, seed {report['seed']}; trial i starts from the same state in every column",
+                    f"- {report['success_definition']}") + ["", "Physics:", ""]
     for k in phys:
         t = report["timing"][k]
         lines.append(f"- **{PHYSICS[k].title}** (`{k}`): {PHYSICS[k].description}. Wall {t['wall_s']:.0f} s "

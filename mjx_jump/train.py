@@ -16,6 +16,7 @@ from mjx_jump import ars, checkpoint, policy
 from mjx_jump.config import ENV_PRESETS, ConfigError, env_preset, to_json
 from mjx_jump.config import parse_overrides as parse_overrides_of
 from mjx_jump.env import make_env
+from mjx_jump.rollout import episode, policy_actor
 
 # --size: ARS preset, env overrides, iterations, checkpoint interval.
 SIZES = {
@@ -47,20 +48,16 @@ def make_evaluate(env, hidden: int = policy.HIDDEN):
     """`evaluate(params (M, P), normalizer, keys (M, 2)) -> (returns (M,), obs stats (M,))`: one episode of
     `env.episode_steps` steps per row; return = sum of rewards; statistics of the observations the policy acted
     on while the env was not terminated."""
-    obs_size = env.observation_size
+    def fold(acc, t):
+        ret, st = acc
+        return ret + t.next.reward, policy.add_sample(st, t.state.obs, t.state.done == 0)
 
-    def episode(flat, norm, key):
-        def body(carry, _):
-            s, ret, st = carry
-            st = policy.add_sample(st, s.obs, s.done == 0)
-            s = env.step(s, policy.apply(flat, norm, s.obs, hidden))
-            return (s, ret + s.reward, st), None
-
-        init = (env.reset(key), jnp.zeros((), jnp.float32), policy.init_normalizer(obs_size))
-        (_, ret, st), _ = jax.lax.scan(body, init, None, length=env.episode_steps)
+    def one(flat, norm, key):
+        init = (jnp.zeros((), jnp.float32), policy.init_normalizer(env.observation_size))
+        _, (ret, st), _ = episode(env, policy_actor(flat, norm, hidden), key, fold=(init, fold))
         return ret, st
 
-    return jax.vmap(episode, in_axes=(0, None, 0))
+    return jax.vmap(one, in_axes=(0, None, 0))
 
 
 # ------------------------------------------------------------------------------------------------------- CLI

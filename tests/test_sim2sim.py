@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from mjx_jump import evaluate, sim2sim
+from mjx_jump.rollout import episode, zero_actor
 from mjx_jump.env import make_env
 
 SHORT = {"gait.stance": 0.1, "gait.swing": 0.1, "tasks": ((0.0, 0.0, 0.0),)}  # 150 steps, one in-place jump
@@ -61,6 +62,27 @@ def test_native_tracks_mjx(short_env, starts, mjx_trace):
     assert np.all(np.asarray(s.done) == 0)
     # The env's own state after the native rollout is the plant's (cast to float32).
     np.testing.assert_array_equal(np.asarray(s.stack.data.qpos), qn[-1].astype(np.float32))
+
+
+def test_episode_loop_is_env_step(short_env, starts, mjx_trace):
+    """rollout.episode: `collect` sees the state before and after each env.step and the action; `fold` carries the
+    return. It matches per-step jitted env.step to float rounding (one jit of the whole scan fuses differently)."""
+    keys, tasks, s0 = starts
+
+    def one(key, task):
+        fold = (jnp.zeros(()), lambda ret, t: ret + t.next.reward)
+        return episode(short_env, zero_actor(short_env), key, task, length=STEPS, fold=fold,
+                       collect=lambda t: (t.state.stack.data.qpos, t.next.stack.data.qpos, t.action))
+
+    s, ret, (before, after, act) = jax.jit(jax.vmap(one))(jnp.asarray(keys), jnp.asarray(tasks))
+    qm = np.stack([np.asarray(x.stack.data.qpos) for x in mjx_trace])
+    before, after = np.asarray(before), np.asarray(after)  # (N, STEPS, 19)
+    np.testing.assert_allclose(before[:, 0], np.asarray(s0.stack.data.qpos), atol=1e-6)
+    np.testing.assert_array_equal(before[:, 1:], after[:, :-1])
+    np.testing.assert_allclose(np.swapaxes(after, 0, 1), qm, atol=1e-4)
+    np.testing.assert_array_equal(np.asarray(s.stack.data.qpos), after[:, -1])
+    assert np.asarray(act).shape == (N, STEPS, short_env.action_size) and not np.asarray(act).any()
+    np.testing.assert_allclose(np.asarray(ret), sum(np.asarray(x.reward) for x in mjx_trace), rtol=1e-5)
 
 
 def test_native_model_solver_override(short_env):
