@@ -11,7 +11,7 @@ from flax import struct
 from jax.sharding import Mesh, NamedSharding, PartitionSpec as P
 
 from mjx_jump import policy
-from mjx_jump.config import ConfigError, _check
+from mjx_jump.fields import Checked, _check, bounded, flag
 
 # evaluate(params_batch (M, P), normalizer, keys (M, 2)) -> (returns (M,), obs_stats: policy.Normalizer with a
 # leading (M,) axis: the statistics of the observations each rollout saw while not terminated)
@@ -19,29 +19,22 @@ Evaluate = Callable[[jax.Array, policy.Normalizer, jax.Array], tuple[jax.Array, 
 
 
 @dataclasses.dataclass(frozen=True)
-class ARSConfig:
+class ARSConfig(Checked):
     """ARS V2-t hyperparameters. Defaults: the GPU / paper-scale run (see `ARS_PRESETS`)."""
 
-    num_directions: int = 256  # N: random directions per iteration
-    top_directions: int = 128  # b: directions used in the update (by max(r+, r-))
-    step_size: float = 0.02  # alpha
-    noise_std: float = 0.02  # nu: exploration noise on the parameters
-    episodes_per_direction: int = 1  # E: episodes per perturbed policy (mean return); +/- share env seeds
-    normalize_observations: bool = True  # V2: running state normaliser (frozen within an iteration)
-    eval_center: bool = True  # also run E episodes of the unperturbed policy (logged, not used in the update)
-    seed: int = 0
+    num_directions: int = bounded(256, 1, 1 << 20, integer=True)  # N: random directions per iteration
+    top_directions: int = bounded(128, 1, 1 << 20, integer=True)  # b <= N: directions in the update (by max(r+, r-))
+    step_size: float = bounded(0.02, 1e-8, 10.0)  # alpha
+    noise_std: float = bounded(0.02, 1e-8, 10.0)  # nu: exploration noise on the parameters
+    # E: episodes per perturbed policy (mean return); +/- share env seeds
+    episodes_per_direction: int = bounded(1, 1, 1 << 16, integer=True)
+    normalize_observations: bool = flag(True)  # V2: running state normaliser (frozen within an iteration)
+    eval_center: bool = flag(True)  # also run E episodes of the unperturbed policy (logged, not used in the update)
+    seed: int = bounded(0, 0, 2 ** 31 - 1, integer=True)
 
     def validate(self) -> "ARSConfig":
-        n = type(self).__name__
-        _check(n, "num_directions", self.num_directions, 1, 1 << 20, integer=True)
-        _check(n, "top_directions", self.top_directions, 1, self.num_directions, integer=True)
-        _check(n, "step_size", self.step_size, 1e-8, 10.0)
-        _check(n, "noise_std", self.noise_std, 1e-8, 10.0)
-        _check(n, "episodes_per_direction", self.episodes_per_direction, 1, 1 << 16, integer=True)
-        _check(n, "seed", self.seed, 0, 2 ** 31 - 1, integer=True)
-        for f in ("normalize_observations", "eval_center"):
-            if not isinstance(getattr(self, f), bool):
-                raise ConfigError(f"{n}.{f} = {getattr(self, f)!r}: must be True or False")
+        super().validate()
+        _check(type(self).__name__, "top_directions", self.top_directions, 1, self.num_directions, integer=True)
         return self
 
 
