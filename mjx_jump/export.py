@@ -132,7 +132,7 @@ def load_policy(path: str) -> ExportedPolicy:
 # --------------------------------------------------------------------------------------------- exporter
 def export_policy(path: str, params, normalizer, env_cfg_dict: dict, meta: dict | None = None) -> str:
     """Write the policy `params` (flat, as trained) with `normalizer` (policy.Normalizer) and the training env's
-    config (`train._jsonable(EnvConfig)`, as stored in checkpoints) to ONE file `path` (.npz; written to a
+    config (`config.to_json(EnvConfig)`, as stored in checkpoints) to ONE file `path` (.npz; written to a
     temporary name, then renamed). `meta`: training info stored under header['training'] (JSON-serialisable).
     Returns `path`."""
     from mjx_jump import policy  # the exporter needs the training code; the loader above does not

@@ -65,24 +65,28 @@ def test_native_tracks_mjx(short_env, starts, mjx_trace):
 
 
 def test_episode_loop_is_env_step(short_env, starts, mjx_trace):
-    """rollout.episode: `collect` sees the state before and after each env.step and the action; `fold` carries the
-    return. It matches per-step jitted env.step to float rounding (one jit of the whole scan fuses differently)."""
+    """rollout.episode: `collect` sees the state before and after each env.step and the action, `fold` carries the
+    return, the states chain step by step. The trajectory is env.step's; one jit of the whole scan rounds
+    differently from per-step jitted calls, which the contact steps amplify (as in test_native_tracks_mjx)."""
     keys, tasks, s0 = starts
 
     def one(key, task):
         fold = (jnp.zeros(()), lambda ret, t: ret + t.next.reward)
         return episode(short_env, zero_actor(short_env), key, task, length=STEPS, fold=fold,
-                       collect=lambda t: (t.state.stack.data.qpos, t.next.stack.data.qpos, t.action))
+                       collect=lambda t: (t.state.stack.step, t.next.stack.step, t.state.stack.data.qpos,
+                                          t.next.stack.data.qpos, t.action))
 
-    s, ret, (before, after, act) = jax.jit(jax.vmap(one))(jnp.asarray(keys), jnp.asarray(tasks))
-    qm = np.stack([np.asarray(x.stack.data.qpos) for x in mjx_trace])
-    before, after = np.asarray(before), np.asarray(after)  # (N, STEPS, 19)
+    s, ret, ys = jax.jit(jax.vmap(one))(jnp.asarray(keys), jnp.asarray(tasks))
+    k_before, k_after, before, after, act = (np.asarray(y) for y in ys)  # (N, STEPS, ...)
+    np.testing.assert_array_equal(k_before, np.broadcast_to(np.arange(STEPS), (N, STEPS)))
+    np.testing.assert_array_equal(k_after, k_before + 1)
     np.testing.assert_allclose(before[:, 0], np.asarray(s0.stack.data.qpos), atol=1e-6)
     np.testing.assert_array_equal(before[:, 1:], after[:, :-1])
-    np.testing.assert_allclose(np.swapaxes(after, 0, 1), qm, atol=1e-4)
     np.testing.assert_array_equal(np.asarray(s.stack.data.qpos), after[:, -1])
-    assert np.asarray(act).shape == (N, STEPS, short_env.action_size) and not np.asarray(act).any()
-    np.testing.assert_allclose(np.asarray(ret), sum(np.asarray(x.reward) for x in mjx_trace), rtol=1e-5)
+    qm = np.stack([np.asarray(x.stack.data.qpos) for x in mjx_trace])
+    np.testing.assert_allclose(np.swapaxes(after, 0, 1), qm, atol=2e-2)
+    assert act.shape == (N, STEPS, short_env.action_size) and not act.any()
+    np.testing.assert_allclose(np.asarray(ret), sum(np.asarray(x.reward) for x in mjx_trace), rtol=1e-3)
 
 
 def test_native_model_solver_override(short_env):
