@@ -84,8 +84,7 @@ def _recorder(env: JumpEnv, hidden: int):
         }
 
     def one(key, tasks, flat, norm):
-        s, _, traj = episode(env, policy_actor(flat, norm, hidden), key, tasks,
-                                     collect=full_precision(collect))
+        s, _, traj = episode(env, policy_actor(flat, norm, hidden), key, tasks, collect=full_precision(collect))
         final = {v: s.info[k] for k, v in FINAL_KEYS.items()}
         return traj, final
 

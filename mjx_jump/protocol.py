@@ -169,8 +169,7 @@ def _runner(env: JumpEnv, hidden: int):
         return _RUNNERS[cache_key]
 
     def one(key, tasks, flat, norm):
-        s, _, rewards = episode(env, policy_actor(flat, norm, hidden), key, tasks,
-                                        collect=episode_return)
+        s, _, rewards = episode(env, policy_actor(flat, norm, hidden), key, tasks, collect=episode_return)
         out = {k: s.info[k] for k in RAW_KEYS}
         out["return"] = jnp.sum(rewards)
         out["done"] = s.done
@@ -213,9 +212,11 @@ def run_trials(env: JumpEnv, params, normalizer, tasks: np.ndarray, trials: int,
         raise ConfigError(f"trials = {trials}, batch = {batch}: both must be >= 1")
     flat, norm = policy_or_zero(env, params, normalizer, hidden)
     fn = _runner(env, hidden)
-    return chunked_trials(lambda keys, tasks: jax.device_get(fn(jnp.asarray(keys), jnp.asarray(tasks), flat,
-                                                                        norm)),
-                                  tasks, env.n_jumps, trials, seed, batch, log)
+
+    def run_chunk(keys, rows_tasks):
+        return jax.device_get(fn(jnp.asarray(keys), jnp.asarray(rows_tasks), flat, norm))
+
+    return chunked_trials(run_chunk, tasks, env.n_jumps, trials, seed, batch, log)
 
 
 def _stat(x: np.ndarray) -> dict:
