@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from mjx_jump import cli, evaluate, export, policy, render, sim2sim, train
-from mjx_jump.config import ConfigError
+from mjx_jump.config import ConfigError, to_json
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 rollout_cli = importlib.import_module("mjx_jump.rollout")  # the package exports the function under that name
@@ -209,7 +209,7 @@ def test_export_out_a_folder(tmp_path, capsys):
     _usage_error(export.main, ["--checkpoint", str(tmp_path / "run"), "--out", str(folder)], capsys, "--out",
                  "is a directory")
     from mjx_jump.config import env_preset
-    env_cfg = json.loads(json.dumps(train._jsonable(env_preset("residual"))))
+    env_cfg = json.loads(json.dumps(to_json(env_preset("residual"))))
     import jax
     flat, norm = policy.init_params(jax.random.PRNGKey(0), 29, 6), policy.init_normalizer(29)
     with pytest.raises(IsADirectoryError, match="is a directory"):

@@ -107,7 +107,7 @@ def test_stored_configs_round_trip():
     """Stored configs without the field load with the task space off (old runs unchanged); the versatile one
     round-trips through config.json's JSON."""
     from mjx_jump.evaluate import env_config_from_json
-    from mjx_jump.train import _jsonable
+    from mjx_jump.config import to_json as _jsonable
 
     old = _jsonable(ENV_PRESETS["residual_plus"])
     del old["task_space"]
