@@ -88,7 +88,9 @@ def test_versatile_preset_and_train_size():
 
     cfg = env_preset("versatile")
     assert cfg.task_space.enabled and cfg.desired_yaw_rate == "liftoff" and cfg.tasks == tasks.PAPER_SEQUENCE
-    assert dataclasses.replace(cfg, task_space=TaskSpaceConfig()) == ENV_PRESETS["residual_plus"]
+    # apart from the task space, the controller options (tests/test_jump.py checks those) and residual_plus's
+    assert dataclasses.replace(cfg, task_space=TaskSpaceConfig(), accel=ENV_PRESETS["residual_plus"].accel,
+                               stack=ENV_PRESETS["residual_plus"].stack) == ENV_PRESETS["residual_plus"]
     assert all(not p.task_space.enabled for n, p in ENV_PRESETS.items() if n != "versatile")
     args = train.build_parser().parse_args(["--preset", "versatile", "--size", "gpu_versatile", "--out", "x"])
     run = train.resolve(args)
