@@ -39,6 +39,16 @@ def predict_liftoff(pos, vel, acc, t_left):
     return pos + vel * t_left + 0.5 * acc * t_left**2
 
 
+def friction_limited(acc, mu: float):
+    """acc (3,) with its planar part scaled down (direction kept) to at most mu (g + a_z): the largest sideways
+    acceleration a point mass standing on feet with friction ratio mu can get from the ground. With g + a_z <= 0
+    (the feet cannot push down) no planar acceleration is left."""
+    cap = mu * jnp.maximum(GRAVITY + acc[2], 0.0)
+    n = jnp.linalg.norm(acc[0:2])
+    scale = jnp.minimum(1.0, cap / jnp.maximum(n, 1e-9))
+    return acc.at[0:2].multiply(scale)
+
+
 def reachable(reach: float, trunk_pos, yaw, feet):
     """Whether every foot (world, (4, 3) foot-sphere centres) is within reach of its hip pitch joint when the trunk
     origin is at trunk_pos with heading yaw and no roll or pitch (the stance command's attitude): hip-foot distance
@@ -65,6 +75,8 @@ def accel_controller(cfg: AccelConfig, pos, vel, yaw_rate, feet_center, displace
     a_yaw = (v_lo[3] - yaw_rate) / t
     lim = jnp.asarray(cfg.max_lin_acc)
     a_lin = jnp.clip(a_lin, -lim, lim)
+    if cfg.friction_clip > 0.0:  # static config (off: the paper's clip alone)
+        a_lin = friction_limited(a_lin, cfg.friction_clip)
     a_yaw = jnp.clip(a_yaw, -cfg.max_yaw_acc, cfg.max_yaw_acc)
 
     p_lo = predict_liftoff(pos, vel, a_lin, t_left)

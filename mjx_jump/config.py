@@ -334,6 +334,11 @@ class AccelConfig:
     # Fraction of the full leg length (thigh + calf) the "reach" test allows; the knee's joint limit stops the leg at
     # 0.904 of it.
     reach: float = 0.85
+    # Friction-aware clip of the push (0: off, the paper). > 0: the planar part of the commanded linear acceleration
+    # is scaled down to at most friction_clip x (g + a_z), the most a point mass on feet with that friction ratio can
+    # be pushed sideways, so the commanded push is one the whole-body controller's friction pyramid can realise and
+    # the lift-off prediction (hence the fallback timing) uses the push the feet can deliver.
+    friction_clip: float = 0.0
 
     def validate(self) -> "AccelConfig":
         n = type(self).__name__
@@ -356,6 +361,7 @@ class AccelConfig:
             raise ConfigError(f"{n}.feasibility = {self.feasibility!r}: allowed values are 'box', 'reach'")
         _check(n, "reach", self.reach, 0.3, 0.9)
         _check(n, "prep_lean", self.prep_lean, 0.0, 0.2)
+        _check(n, "friction_clip", self.friction_clip, 0.0, 2.0)
         return self
 
 

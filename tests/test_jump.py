@@ -162,6 +162,29 @@ def test_prep_lean_moves_the_crouch_against_the_jump():
         dataclasses.replace(base, prep_lean=-0.1).validate()
 
 
+def test_friction_clip_limits_the_planar_push():
+    """accel.friction_clip: the planar push is scaled (direction kept) to at most mu (g + a_z), the vertical one
+    untouched; 0 leaves the paper's per-axis clip alone; a push within the cone is unchanged."""
+    import dataclasses
+    from mjx_jump.robot import GRAVITY
+    base = AccelConfig()
+    fc = dataclasses.replace(base, friction_clip=0.5).validate()
+    # inside the box, moving fast: a_des = (v_lo - v) / t_min is clipped to (15, -15, ...) per axis
+    pos, vel, disp, t = [0.0, 0.0, 0.30], [-0.5, 0.5, 2.0], [0.4, -0.2, 0.0], 0.02
+    a, b = _ctrl(base, pos, vel, disp, t), _ctrl(fc, pos, vel, disp, t)
+    assert not bool(a.use_prep) and not bool(b.use_prep)
+    np.testing.assert_allclose(a.action[0:2], [15.0, -15.0], rtol=1e-6)
+    np.testing.assert_allclose(b.action[2], a.action[2], rtol=1e-6)
+    cap = 0.5 * (GRAVITY + float(a.action[2]))
+    np.testing.assert_allclose(np.linalg.norm(b.action[0:2]), cap, rtol=1e-5)
+    np.testing.assert_allclose(b.action[0:2] / cap, np.array([1.0, -1.0]) / np.sqrt(2.0), rtol=1e-5)
+    np.testing.assert_allclose(accel.friction_limited(jnp.array([1.0, 2.0, 0.0]), 0.5), [1.0, 2.0, 0.0], rtol=1e-6)
+    np.testing.assert_allclose(accel.friction_limited(jnp.array([1.0, 2.0, -12.0]), 0.5), [0.0, 0.0, -12.0],
+                               atol=1e-6)
+    with pytest.raises(ConfigError, match="friction_clip"):
+        dataclasses.replace(base, friction_clip=-0.1).validate()
+
+
 def test_stance_command_desired_yaw_rate():
     """env.desired_yaw_rate: the paper's zero angular velocity, the current yaw rate, or the acceleration
     controller's lift-off yaw rate, in stance only; the rest of the body command is the paper's interface."""
