@@ -339,6 +339,12 @@ class AccelConfig:
     # be pushed sideways, so the commanded push is one the whole-body controller's friction pyramid can realise and
     # the lift-off prediction (hence the fallback timing) uses the push the feet can deliver.
     friction_clip: float = 0.0
+    # Push crouch (0: off, the paper's single preparation height). > 0: in the last crouch_time seconds of stance the
+    # preparation pose sinks to crouch_height above the feet, so the push that follows has a longer leg stroke, while
+    # the landing that opens the stance is still absorbed at prep_height (a deep pose there lets the touch-down
+    # compress the trunk to the ground).
+    crouch_height: float = 0.0
+    crouch_time: float = 0.3
 
     def validate(self) -> "AccelConfig":
         n = type(self).__name__
@@ -362,6 +368,9 @@ class AccelConfig:
         _check(n, "reach", self.reach, 0.3, 0.9)
         _check(n, "prep_lean", self.prep_lean, 0.0, 0.2)
         _check(n, "friction_clip", self.friction_clip, 0.0, 2.0)
+        if self.crouch_height != 0.0:
+            _check(n, "crouch_height", self.crouch_height, 0.05, self.prep_height)
+        _check(n, "crouch_time", self.crouch_time, 0.0, 2.0)
         return self
 
 

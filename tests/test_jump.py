@@ -185,6 +185,24 @@ def test_friction_clip_limits_the_planar_push():
         dataclasses.replace(base, friction_clip=-0.1).validate()
 
 
+def test_crouch_height_lowers_the_late_preparation_pose():
+    """accel.crouch_height: in the fallback the preparation pose is crouch_height above the feet once t_left <=
+    crouch_time, prep_height before (the landing); 0 keeps prep_height throughout; it must lie below prep_height."""
+    import dataclasses
+    base = AccelConfig()
+    cr = dataclasses.replace(base, crouch_height=0.10, crouch_time=0.3).validate()
+    pos, vel, disp = [0.0, 0.0, 0.25], [0.0, 0.0, 0.0], [1.0, 0.0, 0.0]
+    feet_z = 0.023
+    for t_left, h in ((0.45, base.prep_height), (0.25, 0.10)):
+        a, b = _ctrl(base, pos, vel, disp, t_left), _ctrl(cr, pos, vel, disp, t_left)
+        assert bool(a.use_prep) and bool(b.use_prep)
+        np.testing.assert_allclose(a.action[2], base.prep_kp * (feet_z + base.prep_height - 0.25), rtol=1e-5)
+        np.testing.assert_allclose(b.action[2], np.clip(base.prep_kp * (feet_z + h - 0.25), -25.0, 25.0), rtol=1e-5)
+        np.testing.assert_allclose(b.action[0:2], a.action[0:2], rtol=1e-6)
+    with pytest.raises(ConfigError, match="crouch_height"):
+        dataclasses.replace(base, crouch_height=0.2).validate()
+
+
 def test_stance_command_desired_yaw_rate():
     """env.desired_yaw_rate: the paper's zero angular velocity, the current yaw rate, or the acceleration
     controller's lift-off yaw rate, in stance only; the rest of the body command is the paper's interface."""
