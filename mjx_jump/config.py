@@ -341,8 +341,8 @@ class AccelConfig:
     friction_clip: float = 0.0
     # Push crouch (0: off, the paper's single preparation height). > 0: in the last crouch_time seconds of stance the
     # preparation pose sinks to crouch_height above the feet, so the push that follows has a longer leg stroke, while
-    # the landing that opens the stance is still absorbed at prep_height (a deep pose there lets the touch-down
-    # compress the trunk to the ground).
+    # the landing that opens the stance is still absorbed at prep_height (a deep pose over the whole stance costs the
+    # jump-turns their success: experiments/RESULTS.md, "push stroke").
     crouch_height: float = 0.0
     crouch_time: float = 0.3
 
@@ -538,13 +538,16 @@ ENV_PRESETS: dict[str, EnvConfig] = {
     # forward jumps; experiments/turn_limit.py, capability_controller_only_plus.json).
     "residual_plus": EnvConfig(desired_yaw_rate="liftoff"),
     # Ours beyond the paper, for versatile jumps: residual_plus with the acceleration controller's push over the
-    # legs' whole stroke (feasibility "reach", per-axis fallback) instead of the last ~0.1 s of stance that the
-    # paper's box leaves it, the WBC's friction pyramid closer to the floor's (experiments/RESULTS.md, "maximum
-    # forward distance"; experiments/push_diagnosis.py), and training on the whole task space (any direction up to
+    # legs' whole stroke (feasibility "reach" with a little more of the leg's length, per-axis fallback) instead of
+    # the last ~0.1 s of stance that the paper's box leaves it, a deeper crouch for the push late in stance (a longer
+    # stroke; the landing is still absorbed at the paper's height), the WBC's friction pyramid closer to the floor's
+    # (experiments/RESULTS.md, "maximum forward distance" and "push stroke"; experiments/push_diagnosis.py), and
+    # training on the whole task space (any direction up to
     # 1 m, +-90 deg of yaw per jump; a fifth of the episodes the paper's fixed sequence so Table 1 stays covered,
     # some in-place jumps and pure turns on their own). The task space only changes `reset(rng)` without tasks.
     "versatile": EnvConfig(desired_yaw_rate="liftoff",
-                           accel=AccelConfig(feasibility="reach", per_axis_fallback=True),
+                           accel=AccelConfig(feasibility="reach", per_axis_fallback=True, reach=0.88,
+                                             box_z=(0.06, 0.32), crouch_height=0.08, crouch_time=0.3),
                            stack=StackConfig(wbc=WBCConfig(friction_coef=0.7)),
                            task_space=TaskSpaceConfig(enabled=True, fixed_sequence_prob=0.2, in_place_fraction=0.1,
                                                       turn_fraction=0.2)),

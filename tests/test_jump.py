@@ -358,7 +358,8 @@ def test_versatile_preset_leaves_the_paper_presets_alone():
     v = env_preset("versatile")
     assert v.accel.feasibility == "reach" and v.accel.per_axis_fallback and v.desired_yaw_rate == "liftoff"
     assert v.stack.wbc.friction_coef < v.stack.sim.floor_friction  # the plan stays inside the floor's cone
-    expected = replace(EnvConfig(), desired_yaw_rate=v.desired_yaw_rate, accel=v.accel,
+    assert v.accel.crouch_height > 0.0 and v.accel.crouch_height >= v.accel.box_z[0]  # the deeper push crouch
+    expected = replace(EnvConfig(), desired_yaw_rate=v.desired_yaw_rate, accel=v.accel, task_space=v.task_space,
                        **{"stack.wbc.friction_coef": v.stack.wbc.friction_coef})
     assert v == expected
     for name in ("controller_only", "residual", "policy_only", "e2e", "residual_plus"):
