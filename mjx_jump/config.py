@@ -547,7 +547,7 @@ ENV_PRESETS: dict[str, EnvConfig] = {
     # some in-place jumps and pure turns on their own). The task space only changes `reset(rng)` without tasks.
     "versatile": EnvConfig(desired_yaw_rate="liftoff",
                            accel=AccelConfig(feasibility="reach", per_axis_fallback=True, reach=0.88,
-                                             box_z=(0.06, 0.32), crouch_height=0.08, crouch_time=0.3),
+                                             box_z=(0.07, 0.32), crouch_height=0.10, crouch_time=0.3),
                            stack=StackConfig(wbc=WBCConfig(friction_coef=0.7)),
                            task_space=TaskSpaceConfig(enabled=True, fixed_sequence_prob=0.2, in_place_fraction=0.1,
                                                       turn_fraction=0.2)),
