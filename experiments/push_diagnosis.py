@@ -24,7 +24,7 @@ import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 from experiments import trajectories as T  # noqa: E402
-from mjx_jump.config import env_preset, replace  # noqa: E402
+from mjx_jump.config import TaskSpaceConfig, env_preset, replace  # noqa: E402
 from mjx_jump.env import JumpEnv  # noqa: E402
 from mjx_jump.evaluate import _git_revision  # noqa: E402
 
@@ -96,8 +96,9 @@ def main(argv=None) -> dict:
     p.add_argument("--out", default=None)
     a = p.parse_args(argv)
     t0 = time.perf_counter()
+    # The traced jumps are the ones asked for: a preset's training task space (versatile) would draw others.
     base = env_preset(a.preset, tasks=((a.distance, 0.0, 0.0),) * a.jumps, init_joint_noise=0.0,
-                      init_yaw_range=0.0)
+                      init_yaw_range=0.0, task_space=TaskSpaceConfig())
     if a.set:
         base = replace(base, **T.parse_sets(a.set, base)).validate()
     env = JumpEnv(base)

@@ -162,6 +162,47 @@ def test_prep_lean_moves_the_crouch_against_the_jump():
         dataclasses.replace(base, prep_lean=-0.1).validate()
 
 
+def test_friction_clip_limits_the_planar_push():
+    """accel.friction_clip: the planar push is scaled (direction kept) to at most mu (g + a_z), the vertical one
+    untouched; 0 leaves the paper's per-axis clip alone; a push within the cone is unchanged."""
+    import dataclasses
+    from mjx_jump.robot import GRAVITY
+    base = AccelConfig()
+    fc = dataclasses.replace(base, friction_clip=0.5).validate()
+    # inside the box, moving fast: a_des = (v_lo - v) / t_min is clipped to (15, -15, ...) per axis
+    pos, vel, disp, t = [0.0, 0.0, 0.30], [-0.5, 0.5, 2.0], [0.4, -0.2, 0.0], 0.02
+    a, b = _ctrl(base, pos, vel, disp, t), _ctrl(fc, pos, vel, disp, t)
+    assert not bool(a.use_prep) and not bool(b.use_prep)
+    np.testing.assert_allclose(a.action[0:2], [15.0, -15.0], rtol=1e-6)
+    np.testing.assert_allclose(b.action[2], a.action[2], rtol=1e-6)
+    cap = 0.5 * (GRAVITY + float(a.action[2]))
+    np.testing.assert_allclose(np.linalg.norm(b.action[0:2]), cap, rtol=1e-5)
+    np.testing.assert_allclose(b.action[0:2] / cap, np.array([1.0, -1.0]) / np.sqrt(2.0), rtol=1e-5)
+    np.testing.assert_allclose(accel.friction_limited(jnp.array([1.0, 2.0, 0.0]), 0.5), [1.0, 2.0, 0.0], rtol=1e-6)
+    np.testing.assert_allclose(accel.friction_limited(jnp.array([1.0, 2.0, -12.0]), 0.5), [0.0, 0.0, -12.0],
+                               atol=1e-6)
+    with pytest.raises(ConfigError, match="friction_clip"):
+        dataclasses.replace(base, friction_clip=-0.1).validate()
+
+
+def test_crouch_height_lowers_the_late_preparation_pose():
+    """accel.crouch_height: in the fallback the preparation pose is crouch_height above the feet once t_left <=
+    crouch_time, prep_height before (the landing); 0 keeps prep_height throughout; it must lie below prep_height."""
+    import dataclasses
+    base = AccelConfig()
+    cr = dataclasses.replace(base, crouch_height=0.10, crouch_time=0.3).validate()
+    pos, vel, disp = [0.0, 0.0, 0.25], [0.0, 0.0, 0.0], [1.0, 0.0, 0.0]
+    feet_z = 0.023
+    for t_left, h in ((0.45, base.prep_height), (0.25, 0.10)):
+        a, b = _ctrl(base, pos, vel, disp, t_left), _ctrl(cr, pos, vel, disp, t_left)
+        assert bool(a.use_prep) and bool(b.use_prep)
+        np.testing.assert_allclose(a.action[2], base.prep_kp * (feet_z + base.prep_height - 0.25), rtol=1e-5)
+        np.testing.assert_allclose(b.action[2], np.clip(base.prep_kp * (feet_z + h - 0.25), -25.0, 25.0), rtol=1e-5)
+        np.testing.assert_allclose(b.action[0:2], a.action[0:2], rtol=1e-6)
+    with pytest.raises(ConfigError, match="crouch_height"):
+        dataclasses.replace(base, crouch_height=0.2).validate()
+
+
 def test_stance_command_desired_yaw_rate():
     """env.desired_yaw_rate: the paper's zero angular velocity, the current yaw rate, or the acceleration
     controller's lift-off yaw rate, in stance only; the rest of the body command is the paper's interface."""
@@ -317,6 +358,7 @@ def test_versatile_preset_leaves_the_paper_presets_alone():
     v = env_preset("versatile")
     assert v.accel.feasibility == "reach" and v.accel.per_axis_fallback and v.desired_yaw_rate == "liftoff"
     assert v.stack.wbc.friction_coef < v.stack.sim.floor_friction  # the plan stays inside the floor's cone
+    assert v.accel.crouch_height > 0.0 and v.accel.crouch_height >= v.accel.box_z[0]  # the deeper push crouch
     expected = replace(EnvConfig(), desired_yaw_rate=v.desired_yaw_rate, accel=v.accel, task_space=v.task_space,
                        **{"stack.wbc.friction_coef": v.stack.wbc.friction_coef})
     assert v == expected
