@@ -27,6 +27,7 @@ import throughput  # noqa: E402
 from mjx_jump import estimator, physics, qp, robot, wbc  # noqa: E402
 from mjx_jump.env import make_env  # noqa: E402
 from mjx_jump.rollout import SineCommand  # noqa: E402
+from mjx_jump.stack import full_precision  # noqa: E402
 
 
 def bench(fn, *args, repeats=20):
@@ -67,15 +68,14 @@ def main(argv=None):
 
     states = make_states(keys)
     env_states = jax.jit(jax.vmap(env.reset))(keys)
-    sensed = jax.jit(jax.vmap(lambda s: stack.sense(s, ones)))(states)
-    problems = jax.jit(jax.vmap(lambda v: wbc.qp_problem(cfg.wbc, v, cmd, z43, z43, ones)))(sensed.view)
-    outs = jax.jit(jax.vmap(lambda v: wbc.wbc(cfg.wbc, v, cmd, z43, z43, ones)))(sensed.view)
+    sensed, views = jax.jit(jax.vmap(lambda s: stack.sense(s, ones)))(states)
+    problems = jax.jit(jax.vmap(full_precision(lambda v: wbc.qp_problem(cfg.wbc, v, cmd, z43, z43, ones))))(views)
+    outs = jax.jit(jax.vmap(full_precision(lambda v: wbc.wbc(cfg.wbc, v, cmd, z43, z43, ones))))(views)
 
     def sense_only(s):
         return physics.sense(mx, s.data).qfrc_bias
 
-    def kf(sd):
-        v = sd.view
+    def kf(sd, v):
         return estimator.update(sd.est, cfg.estimator, stack.dt, v.base_quat, v.gyro, jnp.array([0, 0, 9.81]),
                                 v.q, v.qd, ones).x
 
@@ -86,16 +86,16 @@ def main(argv=None):
     def solve(pr):
         return qp.solve(*pr, iters=cfg.wbc.qp_iterations, impl=cfg.wbc.qp_impl).x  # cold start
 
-    def advance(sd, o):
-        tau = robot.motor_torque(cfg.motor, sd.view.q, sd.view.qd, o.q_des, o.qd_des, o.tau_ff)
+    def advance(sd, v, o):
+        tau = robot.motor_torque(cfg.motor, v.q, v.qd, o.q_des, o.qd_des, o.tau_ff)
         return physics.advance(mx, sd.data, tau).qpos
 
     stages = {
         "physics_sense": (sense_only, (states,)),
-        "kalman_filter": (kf, (sensed,)),
-        "wbc_plan": (plan, (sensed.view,)),
+        "kalman_filter": (kf, (sensed, views)),
+        "wbc_plan": (plan, (views,)),
         "qp_solve": (solve, (problems,)),
-        "motors_physics_advance": (advance, (sensed, outs)),
+        "motors_physics_advance": (advance, (sensed, views, outs)),
         "stack_step": (lambda s: stack.step(s, cmd, z43, z43, ones)[0].data.qpos, (states,)),
         "env_step": (lambda s: env.step(s, jnp.zeros(6)).obs, (env_states,)),
     }

@@ -40,6 +40,7 @@ sys.path.insert(0, os.path.dirname(HERE))
 from mjx_jump import qp as qp_library, wbc
 from mjx_jump.env import make_env
 from mjx_jump.rollout import SineCommand
+from mjx_jump.stack import full_precision
 
 from mjx_jump import qp_fused as qp  # noqa: E402  ("new-*" and "alt-*" variants)
 HLO_KEYS = ("fusion(", "custom-call(", " dot(", "triangular-solve(")
@@ -63,11 +64,12 @@ def make_problems(n, seed=0):
     k_q, k_acc, k_sw, k_pair = jax.random.split(jax.random.PRNGKey(seed), 4)
 
     @jax.jit
+    @full_precision
     def build(kq, kacc, ksw, kpair):
         def one(kq, kacc, ksw, kpair):
             q = jnp.asarray(stack.stand_qpos()).at[7:].add(jax.random.uniform(kq, (12,), minval=-0.05, maxval=0.05))
             s = stack.init(q)
-            view = stack.sense(s, jnp.ones(4)).view
+            view = stack.sense(s, jnp.ones(4))[1]
             acc = jax.random.normal(kacc, (6,)) * jnp.array([3.0, 3.0, 4.0, 10.0, 10.0, 10.0])
             cmd = wbc.BodyCommand.from_vector(base.at[12:].add(acc))
             pair = jnp.where(jax.random.bernoulli(kpair), jnp.array([1.0, 0.0, 0.0, 1.0]),

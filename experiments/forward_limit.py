@@ -80,7 +80,7 @@ def push_trace(distance: float, every: int = 25) -> list[dict]:
     def episode(key):
         def body(s, _):
             p = env.control(s, jnp.zeros(env.action_size))
-            w = p.stack.wbc
+            w = p.act.wbc
             s2 = env.finish(p, env.advance(p))
             return s2, {"a_cmd": w.base_acc_cmd[:3], "a_plan": w.base_acc[:3], "force_sum": jnp.sum(w.forces, 0),
                         "torque_limited": jnp.sum(jnp.abs(w.tau_ff_raw) > jnp.asarray(TORQUE_LIMIT)),

@@ -47,7 +47,7 @@ if REPO not in sys.path:
 from mjx_jump import gait, policy  # noqa: E402
 from mjx_jump.config import ENV_PRESETS, ConfigError, EnvConfig, replace  # noqa: E402
 from mjx_jump.env import JumpEnv  # noqa: E402
-from mjx_jump.robot import FOOT_RADIUS, LEGS, quat_to_rot, rot_to_rpy  # noqa: E402
+from mjx_jump.robot import LEGS, quat_to_rot, rot_to_rpy  # noqa: E402
 from mjx_jump.stack import full_precision  # noqa: E402
 
 RESULTS_DIR = os.path.join("experiments", "results")
@@ -72,7 +72,7 @@ def _recorder(env: JumpEnv, hidden: int):
 
         @full_precision
         def body(s, _):
-            ph = gait.phase(s.info["step"], dt, gcfg)
+            ph = gait.phase(s.info.step, dt, gcfg)
             a = policy.apply(flat, norm, s.obs, hidden)
             p = env.control(s, a)
             s2 = env.finish(p, env.advance(p))
@@ -82,15 +82,15 @@ def _recorder(env: JumpEnv, hidden: int):
             rec = {
                 "pos": d.qpos[0:3], "lin_vel": d.qvel[0:3], "rpy": rot_to_rpy(R), "ang_vel": R @ w_body,
                 "ang_vel_body": w_body, "est_pos": s2.stack.est.position,
-                "foot_contact": (p.stack.foot_z < FOOT_RADIUS + 2e-3).astype(jnp.float32),
+                "foot_contact": env.stack.foot_contact(p.state.stack).astype(jnp.float32),
                 "desired_contact": ph.contact, "stance": ph.stance, "cycle": ph.cycle,
                 "done": s2.done, "reward": s2.reward, "action": jnp.asarray(a, jnp.float32),
-                "target": s2.info["target"], "jump_start": s2.info["jump_start"],
+                "target": s2.info.target, "jump_start": s2.info.jump_start,
             }
             return s2, rec
 
         s, traj = jax.lax.scan(body, s0, None, length=env.episode_steps)
-        final = {v: s.info[k] for k, v in FINAL_KEYS.items()}
+        final = {v: getattr(s.info, k) for k, v in FINAL_KEYS.items()}
         return traj, final
 
     fn = jax.jit(jax.vmap(one, in_axes=(0, 0, None, None)))

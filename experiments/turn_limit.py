@@ -63,7 +63,7 @@ def turn_trace(dyaw: float, overrides: dict, every: int = 25) -> list[dict]:
     def episode(key):
         def body(s, _):
             p = env.control(s, jnp.zeros(env.action_size))
-            w = p.stack.wbc
+            w = p.act.wbc
             s2 = env.finish(p, env.advance(p))
             return s2, {"yaw_acc_wbc_cmd": w.base_acc_cmd[5], "yaw_acc_planned": w.base_acc[5],
                         "yaw_rate": s2.stack.data.qvel[5], "qp_status": w.qp.status}

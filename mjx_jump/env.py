@@ -1,4 +1,4 @@
-"""The paper's continuous-jumping environment: `reset(rng) -> State`, `step(state, action) -> State` at 500 Hz."""
+"""The paper's jumping task: jump bookkeeping, observation, reward and termination around controller and stack."""
 from __future__ import annotations
 
 import jax
@@ -6,69 +6,94 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from mjx_jump import accel, estimator, gait, kinematics, randomize, swing
+from mjx_jump import gait, kinematics
 from mjx_jump.config import EnvConfig, env_preset
-from mjx_jump.robot import FOOT_RADIUS, quat_to_rot, rot_to_rpy
-from mjx_jump.stack import Pending as StackPending
-from mjx_jump.stack import Stack, StackState, full_precision
-from mjx_jump.wbc import BodyCommand
+from mjx_jump.controller import Controller, ControllerState
+from mjx_jump.robot import LEGS, quat_to_rot, rot_to_rpy, rot_z, wrap_angle
+from mjx_jump.stack import Actuation, Stack, StackState, full_precision
 
-OBS_SIZE = 29
 TERM_REASONS = ("none", "height", "upright", "body_contact", "nonfinite")
+METRICS = ("contact_mismatch", "flight", "height", "landing_error", "yaw_change", "r_position", "r_orientation",
+           "r_contact", "nonfinite")
+
+
+def obs_layout() -> tuple[tuple[str, tuple[str, ...]], ...]:
+    """The observation's parts in order, each (part, its component names): what `JumpEnv` concatenates and what
+    an exported policy's header lists. Frames: the heading (yaw) frame; positions from the estimator."""
+    return (("rel_xy", ("rel_x", "rel_y")),  # base position from the jump's start
+            ("height", ("height",)),
+            ("rpy", ("roll", "pitch", "yaw")),
+            ("vel", ("vel_x", "vel_y", "vel_z")),
+            ("gyro", ("gyro_x", "gyro_y", "gyro_z")),  # trunk frame
+            ("feet", tuple(f"foot_{leg}_{c}" for leg in LEGS for c in "xyz")),  # trunk frame, leg kinematics
+            ("to_target", ("to_target_x", "to_target_y")),
+            ("yaw_to_target", ("yaw_to_target",)),
+            ("cycle_time_left", ("cycle_time_left",)),
+            ("stance", ("stance",)))
+
+
+OBS_SIZE = sum(len(names) for _, names in obs_layout())
+
+
+@struct.dataclass
+class JumpInfo:
+    """The task's bookkeeping: the jump sequence, the current jump's target, per-jump results, why it ended."""
+
+    step: jax.Array  # () int32 control steps taken
+    tasks: jax.Array  # (J, 3) (dx, dy, dyaw) per jump, in the heading frame at the jump's start
+    # The current jump's landing target and start pose, (x, y, yaw): true, and in the estimator's frame.
+    target: jax.Array
+    target_est: jax.Array
+    jump_start: jax.Array
+    jump_start_est: jax.Array
+    apex: jax.Array  # (J,) highest base height, m
+    flight_time: jax.Array  # (J,) s with every foot off the ground
+    landing_error: jax.Array  # (J,) m from the target at the next cycle's start (NaN until then)
+    yaw_change: jax.Array  # (J,) rad turned by then (NaN until then)
+    jump_completed: jax.Array  # (J,) 1.0: the jump landed before any termination
+    used_prep: jax.Array  # (J,) 1.0: the acceleration controller fell back to the preparation pose
+    term_reason: jax.Array  # () int32 TERM_REASONS index (0 = not terminated)
+    term_step: jax.Array  # () int32 control step of the termination (-1 = none)
+    nonfinite_resets: jax.Array  # () int32 steps whose state turned non-finite and was reset
+    nan_actions: jax.Array  # () int32 steps whose action had NaN entries (read as 0)
 
 
 @struct.dataclass
 class State:
-    """Brax/Playground-style env state; `stack` is the pipeline state (physics + estimator)."""
+    """Brax/Playground-style env state, one struct per layer: stack (physics + estimator), controller, task."""
 
     stack: StackState
+    controller: ControllerState
+    info: JumpInfo
     obs: jax.Array
     reward: jax.Array
     done: jax.Array  # 1.0 once terminated (latched)
-    metrics: dict
-    info: dict
+    metrics: dict  # METRICS, scalars of the last step
 
 
-def _rz(yaw):
-    c, s = jnp.cos(yaw), jnp.sin(yaw)
-    return jnp.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+@struct.dataclass
+class Pending:
+    """A step between control and physics: the env state as `control` left it, and the torques to apply."""
 
+    state: State
+    act: Actuation
 
-def _wrap(a):
-    return jnp.arctan2(jnp.sin(a), jnp.cos(a))
-
-
-def _yaw_of(quat):
-    return rot_to_rpy(quat_to_rot(quat))[2]
-
-
-def stance_command(desired_yaw_rate: str, base_pos, base_vel, rpy, act6, yaw_rate, liftoff_yaw_rate,
-                   in_stance) -> BodyCommand:
-    """The WBC's body command from the 6-D stance action [ax, ay, az, yaw_acc, roll, pitch] (paper, Interface
-    with Stance Controller): 4 accelerations and roll/pitch from the action; pose and linear velocity = current;
-    roll/pitch accelerations 0; angular velocity 0 (the paper), except the yaw rate with desired_yaw_rate
-    "current" (the current yaw rate) or "liftoff" (the acceleration controller's lift-off yaw rate) in stance."""
-    w_z = {"zero": 0.0, "current": yaw_rate, "liftoff": liftoff_yaw_rate}[desired_yaw_rate]
-    w_des = jnp.zeros(3).at[2].set(jnp.where(in_stance, w_z, 0.0))
-    return BodyCommand(pos=base_pos, rpy=jnp.array([act6[4], act6[5], rpy[2]]), lin_vel=base_vel, ang_vel=w_des,
-                       lin_acc=act6[0:3], ang_acc=jnp.array([0.0, 0.0, act6[3]]))
+    @property
+    def tau(self) -> jax.Array:
+        """(12,) motor torques to apply for this step."""
+        return self.act.tau
 
 
 def _jump_target(pos, yaw, task):
     """(jump start, landing target) as (x, y, yaw) for a task (dx, dy, dyaw) given in the heading frame."""
     start = jnp.concatenate([pos[:2], yaw[None]])
-    return start, jnp.concatenate([pos[:2] + _rz(yaw)[:2, :2] @ task[:2], (yaw + task[2])[None]])
+    return start, jnp.concatenate([pos[:2] + rot_z(yaw)[:2, :2] @ task[:2], (yaw + task[2])[None]])
 
 
 class JumpEnv:
     """Pronking Go1 jumping through a task sequence (default: in place, 1 m forward, 0.5 m back, 0.2 m left,
-    0.2 m right). One step = one 500 Hz control step of the whole stack.
-
-    Action (6,), in [-1, 1] (clipped) times `action_scale`: with the acceleration controller (presets
-    `controller_only`, `residual`) a residual added to its [ax, ay, az, yaw_acc, roll, pitch]; without it
-    (`policy_only`) the stance command itself. Zero action = the controller alone. Preset `e2e`: action (12,)
-    = joint position offsets from the stand pose (times `e2e_scale`), held for 1/`e2e_rate_hz` s.
-    """
+    0.2 m right). One step = one 500 Hz control step: env -> controller -> stack -> physics -> env.
+    The action is the controller's (mjx_jump.controller.Controller): zero = the controller alone."""
 
     def __init__(self, cfg: EnvConfig):
         self.cfg = cfg.validate()
@@ -77,26 +102,24 @@ class JumpEnv:
         self.n_jumps = len(cfg.tasks)
         self.episode_steps = cfg.episode_steps
         self.tasks = np.asarray(cfg.tasks, np.float32)
-        self._stand_q = jnp.asarray(self.stack.stand_qpos(cfg.init_height)[7:])
+        self.controller = Controller(cfg, self.dt, self.stack.stand_qpos(cfg.init_height)[7:])
         self._reset_qpos = jnp.asarray(self.stack.stand_qpos(cfg.init_height), jnp.float32)  # NaN containment
-        self._e2e_hold = int(round(1.0 / (cfg.e2e_rate_hz * self.dt)))
 
     @property
     def action_size(self) -> int:
-        return 12 if self.cfg.control == "e2e" else accel.ACTION_SIZE
+        return self.controller.action_size
 
     @property
     def observation_size(self) -> int:
         return OBS_SIZE
 
-    # ----------------------------------------------------------------------------------------------- reset
     @full_precision
     def reset(self, rng, tasks=None) -> State:
         """New episode. `tasks` (n_jumps, 3) of (dx, dy, dyaw) overrides the configured sequence."""
-        cfg = self.cfg
+        cfg, nj = self.cfg, self.n_jumps
         tasks = jnp.asarray(self.tasks if tasks is None else tasks, jnp.float32)
-        if tasks.shape != (self.n_jumps, 3):
-            raise ValueError(f"tasks must have shape ({self.n_jumps}, 3) = (n_jumps, [dx, dy, dyaw]), got {tasks.shape}")
+        if tasks.shape != (nj, 3):
+            raise ValueError(f"tasks must have shape ({nj}, 3) = (n_jumps, [dx, dy, dyaw]), got {tasks.shape}")
         k_q, k_yaw, rng = jax.random.split(rng, 3)
         qpos = jnp.asarray(self.stack.stand_qpos(cfg.init_height))
         dq = jax.random.uniform(k_q, (12,), minval=-1.0, maxval=1.0) * cfg.init_joint_noise
@@ -104,241 +127,140 @@ class JumpEnv:
         quat = jnp.array([jnp.cos(yaw / 2), 0.0, 0.0, jnp.sin(yaw / 2)])
         qpos = qpos.at[3:7].set(quat).at[7:].add(dq)
         st = self.stack.init(qpos, key=jax.random.fold_in(rng, 7))  # (its own stream: nominal draws unchanged)
-        nj = self.n_jumps
         start, target = _jump_target(qpos[0:3], yaw, tasks[0])
         start_est, target_est = _jump_target(st.est.position, yaw, tasks[0])
-        info = {
-            "step": jnp.zeros((), jnp.int32),
-            "tasks": tasks,
-            # landing target of the current jump: (x, y, yaw), in the true and in the estimator's frame
-            "target": target, "target_est": target_est, "jump_start": start, "jump_start_est": start_est,
-            "liftoff_feet": jnp.zeros((4, 3)),
-            "apex": jnp.zeros(nj), "flight_time": jnp.zeros(nj), "landing_error": jnp.full(nj, jnp.nan),
-            "yaw_change": jnp.full(nj, jnp.nan), "jump_completed": jnp.zeros(nj),
-            "used_prep": jnp.zeros(nj),
-            # why and when the episode terminated: TERM_REASONS index (0 = not terminated), control step
-            "term_reason": jnp.zeros((), jnp.int32), "term_step": jnp.full((), -1, jnp.int32),
-            "nonfinite_resets": jnp.zeros((), jnp.int32),  # steps whose state turned non-finite and was reset
-        }
-        if cfg.control == "e2e":
-            info["joint_target"] = self._stand_q
-        metrics = {k: jnp.zeros(()) for k in ("contact_mismatch", "flight", "height", "landing_error",
-                                                "yaw_change", "r_position", "r_orientation", "r_contact",
-                                                "nonfinite")}
-        state = State(stack=st, obs=jnp.zeros(OBS_SIZE), reward=jnp.zeros(()), done=jnp.zeros(()),
-                      metrics=metrics, info=info)
+        i32 = lambda v: jnp.full((), v, jnp.int32)
+        info = JumpInfo(step=i32(0), tasks=tasks, target=target, target_est=target_est, jump_start=start,
+                        jump_start_est=start_est, apex=jnp.zeros(nj), flight_time=jnp.zeros(nj),
+                        landing_error=jnp.full(nj, jnp.nan), yaw_change=jnp.full(nj, jnp.nan),
+                        jump_completed=jnp.zeros(nj), used_prep=jnp.zeros(nj), term_reason=i32(0),
+                        term_step=i32(-1), nonfinite_resets=i32(0), nan_actions=i32(0))
         obs = self._observe(st.est.position, st.est.velocity, quat, st.data.qvel[3:6], st.data.qpos[7:],
                             start_est, target_est, gait.phase(0, self.dt, cfg.gait))
-        return state.replace(obs=obs)
+        return State(stack=st, controller=self.controller.init(), info=info, obs=obs, reward=jnp.zeros(()),
+                     done=jnp.zeros(()), metrics={k: jnp.zeros(()) for k in METRICS})
 
-    def _foot_touching(self, st: StackState):
-        """Foot contact sensor: foot sphere within 2 mm of the floor (poses of the last sensed step)."""
-        return st.data.geom_xpos[self.stack.foot_geoms, 2] < FOOT_RADIUS + 2e-3
-
-    def _observe(self, pos, vel, quat, gyro, q, jump_start_est, target_est, ph):
-        R = quat_to_rot(quat)
-        rpy = rot_to_rpy(R)
-        Rz = _rz(rpy[2])
-        rel = Rz.T @ (pos - jump_start_est.at[2].set(0.0))
-        to_target = Rz.T @ jnp.concatenate([target_est[:2] - pos[:2], jnp.zeros(1)])
-        return jnp.concatenate([
-            rel[0:2], pos[2:3], rpy, Rz.T @ vel, gyro, kinematics.foot_positions(q).reshape(12),
-            to_target[0:2], _wrap(target_est[2] - rpy[2])[None], ph.cycle_time_left[None],
-            ph.stance.astype(jnp.float32)[None]])
-
-    # ----------------------------------------------------------------------------------------------- step
     @full_precision
     def step(self, state: State, action) -> State:
         """One 500 Hz step on MJX physics: `finish(p, advance(p))` with `p = control(state, action)`."""
-        p = self.control(state, action)
-        return self.finish(p, self.advance(p))
+        pending = self.control(state, action)
+        return self.finish(pending, self.advance(pending))
 
-    def advance(self, pending: "StepPending"):
+    @full_precision
+    def control(self, state: State, action, sensordata=None) -> Pending:
+        """The step up to the torques, no physics: gait schedule, sensing and filter, the jump's bookkeeping, the
+        controller, WBC and motors. sensordata: the plant's sensors in place of MJX's (sim2sim; Stack.sense)."""
+        action = self._check_action(action)
+        info = state.info
+        ph = gait.phase(info.step, self.dt, self.cfg.gait)
+        touching = self.stack.foot_contact(state.stack)
+        contact = self.controller.contact(ph, touching)
+        stack, view = self.stack.sense(state.stack, contact * touching, sensordata)  # trusts legs down in stance
+        info = self._new_cycle(info, ph, stack.data.qpos, view.base_pos, view.base_quat, state.done)
+        ctrl, inp, use_prep = self.controller.step(state.controller, view, ph, contact, info.target_est, action)
+        info = info.replace(used_prep=info.used_prep.at[self._jump(ph)].max(use_prep.astype(jnp.float32)),
+                            nan_actions=info.nan_actions + jnp.any(jnp.isnan(action)).astype(jnp.int32))
+        stack, act = self.stack.control(stack, view, inp)
+        return Pending(state=state.replace(stack=stack, controller=ctrl, info=info), act=act)
+
+    @full_precision
+    def advance(self, pending: Pending):
         """MJX physics of a pending step: the mjx.Data after applying `pending.tau` for one timestep."""
-        return self.stack.advance(pending.stack)
+        return self.stack.advance(pending.state.stack, pending.act)
 
     @full_precision
-    def control(self, state: State, action, sensordata=None) -> "StepPending":
-        """Everything of a step before physics: sensing, estimator, controllers, the policy's action, motors (delay
-        line and motor model). The torques to apply are `.tau`. sensordata: the plant's sensor readings in place
-        of MJX's (sim2sim: the C engine's; Stack.sense)."""
-        cfg = self.cfg
-        info = dict(state.info)
-        k = info["step"]
-        ph = gait.phase(k, self.dt, cfg.gait)
-        jump = jnp.minimum(ph.cycle, self.n_jumps - 1)
-        in_episode_jump = ph.cycle < self.n_jumps
-
-        # Early touch-down: a foot that touches the ground in the second half of the flight is treated as in
-        # stance (by the WBC, and by the acceleration controller, which then plans for the next lift-off)
-        # rather than held stiffly as a swing leg. The filter trusts only legs that are in stance and touching.
-        touching = self._foot_touching(state.stack)
-        late_swing = (~ph.stance) & (ph.phase_time >= 0.5 * cfg.gait.swing)
-        contact = jnp.maximum(ph.contact, (touching & late_swing).astype(jnp.float32))
-        sensed = self.stack.sense(state.stack, contact * touching, sensordata)
-        v = sensed.view
-        d = sensed.data
-        R = quat_to_rot(v.base_quat)
-        rpy = rot_to_rpy(R)
-        true_pos = d.qpos[0:3]
-        true_yaw = _yaw_of(d.qpos[3:7])
-
-        # New cycle: score the jump that just landed, then record the next target from the current pose.
-        prev = ph.cycle - 1
-        has_prev = ph.cycle_start & (prev >= 0) & (prev < self.n_jumps)
-        prev_i = jnp.clip(prev, 0, self.n_jumps - 1)
-        err = jnp.linalg.norm(true_pos[:2] - info["target"][:2])
-        info["landing_error"] = jnp.where(has_prev, info["landing_error"].at[prev_i].set(err), info["landing_error"])
-        yaw_chg = _wrap(true_yaw - info["jump_start"][2])
-        info["yaw_change"] = jnp.where(has_prev, info["yaw_change"].at[prev_i].set(yaw_chg), info["yaw_change"])
-        alive = 1.0 - state.done
-        info["jump_completed"] = jnp.where(has_prev, info["jump_completed"].at[prev_i].set(alive),
-                                           info["jump_completed"])
-        task = jnp.where(in_episode_jump, info["tasks"][jump], 0.0)  # after the last jump: stand in place
-        start, target = _jump_target(true_pos, true_yaw, task)
-        start_est, target_est = _jump_target(v.base_pos, rpy[2], task)
-        for key, val in (("target", target), ("target_est", target_est), ("jump_start", start),
-                         ("jump_start_est", start_est)):
-            info[key] = jnp.where(ph.cycle_start, val, info[key])
-
-        if cfg.control == "e2e":
-            # End-to-end baseline: joint position targets at e2e_rate_hz (zero-order hold) through the PD loop.
-            a = jnp.clip(jnp.asarray(action, jnp.float32), -1.0, 1.0)
-            a = jnp.where(jnp.isfinite(a), a, 0.0)
-            new_target = self._stand_q + cfg.e2e_scale * a
-            info["joint_target"] = jnp.where(k % self._e2e_hold == 0, new_target, info["joint_target"])
-            sp = self.stack.control_joint_targets(sensed, info["joint_target"])
-        else:
-            # Stance: acceleration controller (+ residual). Displacement left to the target, world frame.
-            r_feet = kinematics.foot_positions(v.q)
-            feet_center = v.base_pos + R @ jnp.mean(r_feet, axis=0)
-            disp = jnp.concatenate([info["target_est"][:2] - v.base_pos[:2], _wrap(info["target_est"][2] - rpy[2])[None]])
-            yaw_rate = (R @ v.gyro)[2]
-            early = jnp.any(contact > 0.5) & ~ph.stance
-            t_left = jnp.where(early, ph.time_left + cfg.gait.stance, ph.time_left)  # to the next scheduled lift-off
-            ctrl = accel.accel_controller(cfg.accel, v.base_pos, v.base_vel, yaw_rate, feet_center, disp,
-                                          t_left, cfg.gait.swing, ph.stance | early)
-            a = jnp.clip(jnp.asarray(action, jnp.float32), -1.0, 1.0) * jnp.asarray(cfg.action_scale)
-            a = jnp.where(jnp.isfinite(a), a, 0.0)
-            act6 = ctrl.action + a if cfg.use_controller else a
-            info["used_prep"] = info["used_prep"].at[jump].max(ctrl.use_prep.astype(jnp.float32))
-
-            cmd = stance_command(cfg.desired_yaw_rate, v.base_pos, v.base_vel, rpy, act6, yaw_rate,
-                                 ctrl.v_liftoff[3], ph.stance | early)
-
-            # Swing: Raibert landing points, min-jerk flight trajectory (swing frame -> trunk frame; the swing frame
-            # is the yaw frame unless attitude_compensation < 1, see swing.swing_frame).
-            Rz = _rz(rpy[2])
-            R_s = swing.swing_frame(cfg.swing, rpy[0], rpy[1])  # swing frame relative to the yaw frame
-            R_rp = R_s.T @ Rz.T @ R  # trunk orientation relative to the swing frame
-            feet_yaw = r_feet @ R_rp.T
-            liftoff = ph.phase_time < 0.5 * self.dt
-            info["liftoff_feet"] = jnp.where((~ph.stance) & liftoff, feet_yaw, info["liftoff_feet"])
-            vel_yaw = R_s.T @ Rz.T @ v.base_vel
-            v_des_yaw = R_s.T @ Rz.T @ jnp.concatenate([ctrl.v_liftoff[0:2], jnp.zeros(1)])
-            landing = swing.raibert_landing(cfg.swing, vel_yaw, v_des_yaw, R_rp)
-            sw_pos, sw_vel = swing.swing_trajectory(cfg.swing, info["liftoff_feet"], landing, ph.phase_time,
-                                                    cfg.gait.swing)
-            foot_pos_des = sw_pos @ R_rp  # R_rp^T p per row
-            foot_vel_des = sw_vel @ R_rp
-
-            sp = self.stack.control(sensed, cmd, foot_pos_des, foot_vel_des, contact)
-        return StepPending(stack=sp, done=state.done, info=info, k=k, task=task, jump=jump,
-                           in_episode_jump=in_episode_jump, has_prev=has_prev, err=err, yaw_chg=yaw_chg,
-                           ph_contact=ph.contact)
-
-    @full_precision
-    def _contain(self, st: StackState, bad) -> StackState:
-        """NaN containment: a stack state that turned non-finite is reset to the standing pose at the origin (the
-        fields the next step reads: qpos, qvel, solver warm start, sensors, controls; the filter; the command delay
-        line; the QP warm start), so the rest of the episode (already done, reward 0) integrates finite numbers. Counted in
-        info['nonfinite_resets']."""
-        d = st.data
-        q0 = self._reset_qpos
-        zero = lambda a: jnp.where(bad, jnp.zeros_like(a), a)
-        d = d.replace(qpos=jnp.where(bad, q0, d.qpos), qvel=zero(d.qvel), qacc=zero(d.qacc),
-                      qacc_warmstart=zero(d.qacc_warmstart), sensordata=zero(d.sensordata), ctrl=zero(d.ctrl))
-        est0 = estimator.init(q0[0:3], q0[3:7], q0[7:], self.cfg.stack.estimator)
-        est = jax.tree.map(lambda a, b: jnp.where(bad, a, b), est0, st.est)
-        delay = st.cmd_delay
-        if delay is not None:
-            hold = jnp.concatenate([q0[7:], jnp.zeros(24, q0.dtype)])
-            delay = jnp.where(bad, jnp.broadcast_to(hold, delay.shape), delay)
-        if st.qp_x is not None:  # QP warm start back to a cold start
-            st = st.replace(qp_x=zero(st.qp_x), qp_y=zero(st.qp_y))
-        if st.qp_rho is not None:
-            st = st.replace(qp_rho=zero(st.qp_rho))
-        return st.replace(data=d, est=est, cmd_delay=delay)
-
-    def finish(self, pending: "StepPending", next_data) -> State:
-        """The next State (rewards, termination, metrics, observation) from the physics state after the step:
-        `advance(pending)` on MJX, or another engine's qpos/qvel in `pending.stack.sensed.data` (Stack.finish)."""
-        cfg = self.cfg
-        info = dict(pending.info)
-        k, task, jump, in_episode_jump = pending.k, pending.task, pending.jump, pending.in_episode_jump
-        has_prev, err, yaw_chg, done_before = pending.has_prev, pending.err, pending.yaw_chg, pending.done
-        st, sinfo = self.stack.finish(pending.stack, next_data)
-        new_R = quat_to_rot(st.data.qpos[3:7])
-        r = reward_terms(cfg, sinfo.true_pos[:2], info["target"][:2], task[:2], sinfo.true_rpy,
-                         sinfo.foot_contact, pending.ph_contact)
-        z = sinfo.true_pos[2]
-        fell = terminated(cfg, z, new_R[2, 2], sinfo.body_clearance)
-        est_finite = jnp.all(jnp.isfinite(st.est.x)) & jnp.all(jnp.isfinite(st.est.P))
-        nonfinite = ~sinfo.finite | ~est_finite | ~jnp.isfinite(r["reward"])
-        st = self._contain(st, nonfinite)
-        info["nonfinite_resets"] = info["nonfinite_resets"] + nonfinite.astype(jnp.int32)
+    def finish(self, pending: Pending, next_data) -> State:
+        """The next State (reward, termination, bookkeeping, observation) from the physics state after the step:
+        `advance(pending)` on MJX, or another engine's qpos/qvel in `pending.state.stack.data` (Stack.finish)."""
+        cfg, s = self.cfg, pending.state
+        info, done_before = s.info, s.done
+        ph = gait.phase(info.step, self.dt, cfg.gait)
+        stack, si = self.stack.finish(s.stack, pending.act, next_data)
+        r = reward_terms(cfg, si.true_pos[:2], info.target[:2], self._task(info, ph)[:2], si.true_rpy,
+                         si.foot_contact, ph.contact)
+        z, upright = si.true_pos[2], quat_to_rot(stack.data.qpos[3:7])[2, 2]
+        fell = terminated(cfg, z, upright, si.body_clearance)
+        est_finite = jnp.all(jnp.isfinite(stack.est.x)) & jnp.all(jnp.isfinite(stack.est.P))
+        nonfinite = ~si.finite | ~est_finite | ~jnp.isfinite(r["reward"])
+        stack = self.stack.reset_where(nonfinite, stack, self._reset_qpos)
         done = jnp.maximum(done_before, (fell | nonfinite).astype(jnp.float32))
-        reason = jnp.select([nonfinite, z < cfg.min_height, new_R[2, 2] < cfg.min_upright,
-                             sinfo.body_clearance < 0.0], [4, 1, 2, 3], 0)
-        first = (done_before == 0) & (done > 0)
-        info["term_reason"] = jnp.where(first, reason, info["term_reason"])
-        info["term_step"] = jnp.where(first, k, info["term_step"])
         reward = jnp.where(nonfinite | (done_before > 0), 0.0, r["reward"])
-        mismatch, r_pos, r_ori, r_contact = -r["r_contact"], r["r_position"], r["r_orientation"], r["r_contact"]
-
-        flight = jnp.all(~sinfo.foot_contact)
-        live = (done_before == 0) & in_episode_jump
-        info["apex"] = jnp.where(live, info["apex"].at[jump].max(z), info["apex"])
-        info["flight_time"] = jnp.where(live & flight, info["flight_time"].at[jump].add(self.dt), info["flight_time"])
-        info["step"] = k + 1
-        metrics = {"contact_mismatch": mismatch.astype(jnp.float32), "flight": flight.astype(jnp.float32),
-                   "height": z, "landing_error": jnp.where(has_prev, err, jnp.nan),
-                   "yaw_change": jnp.where(has_prev, yaw_chg, jnp.nan), "r_position": r_pos,
-                   "r_orientation": r_ori, "r_contact": r_contact.astype(jnp.float32),
-                   "nonfinite": nonfinite.astype(jnp.float32)}
-        ph_next = gait.phase(k + 1, self.dt, cfg.gait)
-        quat, gyro, q = st.data.qpos[3:7], st.data.qvel[3:6], st.data.qpos[7:]
-        rcfg = cfg.stack.randomization
-        if st.dr is not None and rcfg.sensors:  # the policy sees the same kind of noisy IMU and encoders
-            dr, (kn,) = randomize.next_keys(st.dr, 1)
-            st = st.replace(dr=dr)
-            quat, gyro, _, q, _ = randomize.sensor_noise(rcfg, kn, quat, gyro, jnp.zeros(3), q, jnp.zeros(12))
-        obs = self._observe(st.est.position, st.est.velocity, quat, gyro, q, info["jump_start_est"],
-                            info["target_est"], ph_next)
+        reason = jnp.select([nonfinite, z < cfg.min_height, upright < cfg.min_upright, si.body_clearance < 0.0],
+                            [4, 1, 2, 3], 0)
+        first = (done_before == 0) & (done > 0)
+        flight = jnp.all(~si.foot_contact)
+        live = (done_before == 0) & (ph.cycle < self.n_jumps)
+        jump = self._jump(ph)
+        has_prev, prev = self._scored(ph)
+        info = info.replace(
+            nonfinite_resets=info.nonfinite_resets + nonfinite.astype(jnp.int32),
+            term_reason=jnp.where(first, reason, info.term_reason), term_step=jnp.where(first, ph.step, info.term_step),
+            apex=jnp.where(live, info.apex.at[jump].max(z), info.apex),
+            flight_time=jnp.where(live & flight, info.flight_time.at[jump].add(self.dt), info.flight_time),
+            step=info.step + 1)
+        metrics = {"contact_mismatch": (-r["r_contact"]).astype(jnp.float32), "flight": flight.astype(jnp.float32),
+                   "height": z, "landing_error": jnp.where(has_prev, info.landing_error[prev], jnp.nan),
+                   "yaw_change": jnp.where(has_prev, info.yaw_change[prev], jnp.nan),
+                   "r_position": r["r_position"], "r_orientation": r["r_orientation"],
+                   "r_contact": r["r_contact"].astype(jnp.float32), "nonfinite": nonfinite.astype(jnp.float32)}
+        stack, quat, gyro, q = self.stack.proprioception(stack)  # the policy sees the noisy IMU and encoders
+        obs = self._observe(stack.est.position, stack.est.velocity, quat, gyro, q, info.jump_start_est,
+                            info.target_est, gait.phase(info.step, self.dt, cfg.gait))
         obs = jnp.where(jnp.isfinite(obs), obs, 0.0)
-        return State(stack=st, obs=obs, reward=reward, done=done, metrics=metrics, info=info)
+        return State(stack=stack, controller=s.controller, info=info, obs=obs, reward=reward, done=done,
+                     metrics=metrics)
 
+    # ------------------------------------------------------------------------------------- task bookkeeping
+    def _check_action(self, action):
+        action = jnp.asarray(action)
+        if action.shape != (self.action_size,):
+            raise ValueError(f"action must have shape ({self.action_size},) per env ({self.cfg.control} control), "
+                             f"got shape {action.shape}")
+        return action
 
-@struct.dataclass
-class StepPending:
-    """A step after `JumpEnv.control`, before physics: the stack's pending motor torques and what `finish` needs."""
+    def _jump(self, ph: gait.GaitPhase):
+        """Index of the current jump (the last one after the sequence)."""
+        return jnp.minimum(ph.cycle, self.n_jumps - 1)
 
-    stack: StackPending
-    done: jax.Array  # the state's `done` before this step
-    info: dict  # episode info updated by the sensing half of the step
-    k: jax.Array  # control step index
-    task: jax.Array  # (3,) this cycle's task
-    jump: jax.Array  # index of the current jump
-    in_episode_jump: jax.Array
-    has_prev: jax.Array  # this step starts a cycle after a jump: err / yaw_chg score that jump
-    err: jax.Array
-    yaw_chg: jax.Array
-    ph_contact: jax.Array  # (4,) scheduled contact
+    def _task(self, info: JumpInfo, ph: gait.GaitPhase):
+        """The current jump's (dx, dy, dyaw); after the last jump: stand in place."""
+        return jnp.where(ph.cycle < self.n_jumps, info.tasks[self._jump(ph)], 0.0)
 
-    @property
-    def tau(self) -> jax.Array:
-        """(12,) motor torques to apply for this step."""
-        return self.stack.tau
+    def _scored(self, ph: gait.GaitPhase):
+        """(this step starts the cycle after a jump, that jump's index): the step that scores it."""
+        prev = ph.cycle - 1
+        return ph.cycle_start & (prev >= 0) & (prev < self.n_jumps), jnp.clip(prev, 0, self.n_jumps - 1)
+
+    def _new_cycle(self, info: JumpInfo, ph: gait.GaitPhase, qpos, pos_est, quat_est, done) -> JumpInfo:
+        """At a cycle's start: score the jump that just landed, then record the next target from the current pose
+        (true, and as the estimator sees it)."""
+        true_pos, true_yaw = qpos[0:3], rot_to_rpy(quat_to_rot(qpos[3:7]))[2]
+        has_prev, prev = self._scored(ph)
+        scored = lambda x, v: jnp.where(has_prev, x.at[prev].set(v), x)
+        task = self._task(info, ph)
+        start, target = _jump_target(true_pos, true_yaw, task)
+        start_est, target_est = _jump_target(pos_est, rot_to_rpy(quat_to_rot(quat_est))[2], task)
+        new = lambda v, old: jnp.where(ph.cycle_start, v, old)
+        return info.replace(
+            landing_error=scored(info.landing_error, jnp.linalg.norm(true_pos[:2] - info.target[:2])),
+            yaw_change=scored(info.yaw_change, wrap_angle(true_yaw - info.jump_start[2])),
+            jump_completed=scored(info.jump_completed, 1.0 - done),
+            target=new(target, info.target), target_est=new(target_est, info.target_est),
+            jump_start=new(start, info.jump_start), jump_start_est=new(start_est, info.jump_start_est))
+
+    def _observe(self, pos, vel, quat, gyro, q, jump_start_est, target_est, ph):
+        """The policy's observation (obs_layout), from the estimator's position and velocity and the IMU/encoders."""
+        rpy = rot_to_rpy(quat_to_rot(quat))
+        Rz = rot_z(rpy[2])
+        rel = Rz.T @ (pos - jump_start_est.at[2].set(0.0))
+        to_target = Rz.T @ jnp.concatenate([target_est[:2] - pos[:2], jnp.zeros(1)])
+        parts = {"rel_xy": rel[0:2], "height": pos[2:3], "rpy": rpy, "vel": Rz.T @ vel, "gyro": gyro,
+                 "feet": kinematics.foot_positions(q).reshape(12), "to_target": to_target[0:2],
+                 "yaw_to_target": wrap_angle(target_est[2] - rpy[2])[None],
+                 "cycle_time_left": ph.cycle_time_left[None], "stance": ph.stance.astype(jnp.float32)[None]}
+        for name, names in obs_layout():
+            assert parts[name].shape == (len(names),), (name, parts[name].shape)
+        return jnp.concatenate([parts[name] for name, _ in obs_layout()])
 
 
 def reward_terms(cfg: EnvConfig, pos_xy, target_xy, jump_xy, rpy, foot_contact, desired_contact) -> dict:
@@ -363,6 +285,6 @@ def terminated(cfg: EnvConfig, height, upright_cos, body_clearance):
 
 
 def make_env(preset: str = "residual", **overrides) -> JumpEnv:
-    """A JumpEnv from a named preset (`controller_only`, `residual`, `policy_only`) and field overrides,
-    e.g. make_env("residual", **{"stack.wbc.qp_iterations": 15, "tasks": ((0.3, 0.0, 0.0),)})."""
+    """A JumpEnv from a named preset (`controller_only`, `residual`, `policy_only`, `e2e`, `residual_plus`) and
+    field overrides, e.g. make_env("residual", **{"stack.wbc.qp_iterations": 15, "tasks": ((0.3, 0.0, 0.0),)})."""
     return JumpEnv(env_preset(preset, **overrides))

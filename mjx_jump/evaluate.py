@@ -55,7 +55,7 @@ def make_episode_fn(env: JumpEnv, action_fn: Callable[[State], jax.Array] | None
         s, rewards = jax.lax.scan(body, s0, None, length=env.episode_steps)
         keys = ("apex", "flight_time", "landing_error", "yaw_change", "jump_completed", "used_prep",
                 "term_reason", "term_step", "tasks")
-        out = {k: s.info[k] for k in keys}
+        out = {k: getattr(s.info, k) for k in keys}
         out["return"] = jnp.sum(rewards)
         out["done"] = s.done
         return out
@@ -202,7 +202,7 @@ def _runner(env: JumpEnv, hidden: int):
             return s, s.reward
 
         s, rewards = jax.lax.scan(body, s0, None, length=env.episode_steps)
-        out = {k: s.info[k] for k in ("apex", "flight_time", "landing_error", "yaw_change", "jump_completed",
+        out = {k: getattr(s.info, k) for k in ("apex", "flight_time", "landing_error", "yaw_change", "jump_completed",
                                       "term_reason", "term_step")}
         out["return"] = jnp.sum(rewards)
         out["done"] = s.done

@@ -26,10 +26,6 @@ VERSION = 1
 ARRAYS = ("w1", "b1", "w2", "b2", "obs_mean", "obs_std")
 
 _LEGS = ("FR", "FL", "RR", "RL")
-OBS_NAMES = (("rel_x", "rel_y", "height", "roll", "pitch", "yaw", "vel_x", "vel_y", "vel_z",
-              "gyro_x", "gyro_y", "gyro_z")
-             + tuple(f"foot_{leg}_{c}" for leg in _LEGS for c in "xyz")
-             + ("to_target_x", "to_target_y", "yaw_to_target", "cycle_time_left", "stance"))
 ACTION_NAMES = {"stance": ("acc_x", "acc_y", "acc_z", "yaw_acc", "roll", "pitch"),
                 "e2e": tuple(f"{leg}_{j}" for leg in _LEGS for j in ("hip", "thigh", "calf"))}
 
@@ -136,6 +132,9 @@ def export_policy(path: str, params, normalizer, env_cfg_dict: dict, meta: dict 
     temporary name, then renamed). `meta`: training info stored under header['training'] (JSON-serialisable).
     Returns `path`."""
     from mjx_jump import policy  # the exporter needs the training code; the loader above does not
+    from mjx_jump.env import obs_layout
+
+    obs_names = [name for _, names in obs_layout() for name in names]
 
     params = np.asarray(params, np.float32)
     mean = np.asarray(normalizer.mean, np.float32)
@@ -158,7 +157,7 @@ def export_policy(path: str, params, normalizer, env_cfg_dict: dict, meta: dict 
                               "stance command [ax, ay, az, yaw_acc, roll, pitch]") + " = clip(a, -1, 1) * scale"}
     header = {"format": FORMAT, "version": VERSION, "obs_size": D, "act_size": A, "hidden": H,
               "activation": "tanh",
-              "obs_names": list(OBS_NAMES) if D == len(OBS_NAMES) else [f"obs_{i}" for i in range(D)],
+              "obs_names": obs_names if D == len(obs_names) else [f"obs_{i}" for i in range(D)],
               "action_names": list(ACTION_NAMES.get(control, ())) if len(ACTION_NAMES.get(control, ())) == A
               else [f"action_{i}" for i in range(A)],
               "normalizer": {"count": float(np.asarray(normalizer.count)), "std_min": policy.STD_MIN,

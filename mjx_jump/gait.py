@@ -9,6 +9,7 @@ from mjx_jump.config import GaitConfig
 
 @struct.dataclass
 class GaitPhase:
+    step: jnp.ndarray  # () int32 control step this phase is of
     cycle: jnp.ndarray  # () int32 index of the current jump cycle (0 = first jump)
     stance: jnp.ndarray  # () bool: all legs should be on the ground
     contact: jnp.ndarray  # (4,) float 1.0 = stance, 0.0 = swing (pronking: all legs together)
@@ -32,6 +33,6 @@ def phase(step, dt: float, cfg: GaitConfig) -> GaitPhase:
     phase_steps = jnp.where(stance, k, k - n_stance)
     phase_len = jnp.where(stance, n_stance, n_cycle - n_stance)
     contact = jnp.full(4, stance.astype(jnp.float32))
-    return GaitPhase(cycle=cycle, stance=stance, contact=contact, phase_time=phase_steps * dt,
+    return GaitPhase(step=step, cycle=cycle, stance=stance, contact=contact, phase_time=phase_steps * dt,
                      time_left=(phase_len - phase_steps) * dt, cycle_time_left=(n_cycle - k) * dt,
                      cycle_start=k == 0)

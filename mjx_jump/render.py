@@ -237,7 +237,7 @@ def env_rollout(preset: str, seed: int = 0, steps: int | None = None):
 
         def body(s, _):
             s = env.step(s, jnp.zeros(env.action_size))
-            return s, (s.stack.data.qpos, s.info["target"])
+            return s, (s.stack.data.qpos, s.info.target)
 
         _, (qpos, targets) = jax.lax.scan(body, s0, None, length=steps)
         return jnp.concatenate([s0.stack.data.qpos[None], qpos]), targets

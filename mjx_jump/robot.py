@@ -21,6 +21,7 @@ THIGH_OFFSET_Y = np.array([-0.08, 0.08, -0.08, 0.08])  # right legs negative
 THIGH_LENGTH = 0.213
 CALF_LENGTH = 0.213
 FOOT_RADIUS = 0.023
+CONTACT_DISTANCE = 2e-3  # a foot sphere this close to the floor counts as touching it (the contact sensor)
 TOTAL_MASS = 12.743448  # kg (sum of the bodies of assets/go1/go1.xml; checked in tests)
 GRAVITY = 9.81
 
@@ -121,6 +122,11 @@ def foot_geom_ids(m: mujoco.MjModel) -> np.ndarray:
     return np.array([mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"{leg}_foot") for leg in LEGS])
 
 
+def foot_touching(foot_z):
+    """Foot contact sensor from the foot spheres' centre heights (4,): within CONTACT_DISTANCE of the floor."""
+    return foot_z < FOOT_RADIUS + CONTACT_DISTANCE
+
+
 def stand_qpos(height: float = STAND_HEIGHT, joints=STAND_JOINTS) -> np.ndarray:
     return np.concatenate([[0.0, 0.0, height, 1.0, 0.0, 0.0, 0.0], np.asarray(joints, dtype=float)])
 
@@ -152,6 +158,17 @@ def rpy_to_rot(rpy):
         [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
         [-sp, cp * sr, cp * cr],
     ])
+
+
+def rot_z(yaw):
+    """Rotation about the world z axis by `yaw` (the heading frame)."""
+    c, s = jnp.cos(yaw), jnp.sin(yaw)
+    return jnp.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def wrap_angle(a):
+    """Angle wrapped to (-pi, pi]."""
+    return jnp.arctan2(jnp.sin(a), jnp.cos(a))
 
 
 def skew(v):

@@ -8,7 +8,7 @@ import jax.numpy as jnp
 from flax import struct
 
 from mjx_jump.robot import TORQUE_LIMIT
-from mjx_jump.stack import Stack, StackState, StepInfo
+from mjx_jump.stack import Stack, StackState, StepInfo, full_precision
 from mjx_jump.wbc import BodyCommand
 
 
@@ -97,6 +97,7 @@ def make_rollout(stack: Stack, n_steps: int, *, init_height: float = 0.27,
         return jax.lax.scan(body, state, None, length=n_steps)
 
     @jax.jit
+    @full_precision
     def run(commands, keys, init_noise=0.0):
         final, metrics = jax.vmap(one_env, in_axes=(0, 0, None))(commands, keys, init_noise)
         return final, jax.tree.map(lambda x: jnp.swapaxes(x, 0, 1), metrics)

@@ -173,7 +173,7 @@ def native_fns(env: JumpEnv, hidden: int):
         return _NATIVE_FNS[key]
 
     def plant_data(p, qpos, qvel):
-        return p.stack.sensed.data.replace(qpos=qpos, qvel=qvel)
+        return p.state.stack.data.replace(qpos=qpos, qvel=qvel)
 
     def start(s, sd, flat, norm):
         return env.control(s, policy.apply(flat, norm, s.obs, hidden), sd)
@@ -249,7 +249,7 @@ def run_trials_native(env: JumpEnv, m: mujoco.MjModel, params, normalizer, tasks
         t0 = time.perf_counter()
         s, ret, _ = native_rollout(env, m, rows_keys[idx], rows_tasks[idx], params, normalizer, hidden,
                                    threads=threads, log=log)
-        out = {k: np.asarray(s.info[k]) for k in RAW_KEYS}
+        out = {k: np.asarray(getattr(s.info, k)) for k in RAW_KEYS}
         out["return"] = np.asarray(ret)
         out["done"] = np.asarray(s.done)
         parts.append({k: v[: min(chunk, n - start)] for k, v in out.items()})

@@ -1,4 +1,5 @@
-"""The 500 Hz control stack on one simulated Go1: physics, IMU, Kalman filter, whole-body controller, motors."""
+"""The 500 Hz control stack on one simulated Go1 (physics, IMU, Kalman filter, whole-body controller, motors), as
+`sense` / `control` / `advance` / `finish` on one StackState."""
 from __future__ import annotations
 
 import functools
@@ -19,8 +20,9 @@ from mjx_jump.wbc import N_ROWS, BodyCommand, RobotView, WBCOutput, wbc
 
 def full_precision(fn):
     """Trace `fn` with true float32 matmuls. JAX's default on recent GPUs is TF32 (10-bit mantissa), which
-    measurably degrades the estimator, the WBC and MJX's own dynamics (controller-only episode success on one
-    H100: 53 % with TF32 against 75-88 % on CPU for the same code); CPU results are unchanged."""
+    measurably degrades the estimator, the WBC and MJX's own dynamics (the controller alone lands far fewer jumps);
+    CPU results are unchanged. Set once at the public entry points (the Stack's and JumpEnv's methods, rollout):
+    everything they trace inherits it."""
     @functools.wraps(fn)
     def wrapped(*args, **kwargs):
         with jax.default_matmul_precision("highest"):
@@ -43,18 +45,23 @@ class StackState:
 
 
 @struct.dataclass
-class Sensed:
-    """A sensed state: physics data after the position/velocity stages, updated filter, controller's view."""
+class StackInput:
+    """What the stack takes from a controller each step: the WBC's inputs (body command, swing-foot targets and
+    contact mask), or joint position targets for the motors' PD loop alone (no WBC: the end-to-end baseline)."""
 
-    data: mjx.Data
-    est: estimator.EstimatorState
-    view: RobotView
-    step: jax.Array
-    dr: randomize.DomainSample | None = None
-    cmd_delay: jax.Array | None = None
-    qp_x: jax.Array | None = None  # warm start of this step's QP, then (after `control`) its solution
-    qp_y: jax.Array | None = None
-    qp_rho: jax.Array | None = None
+    command: BodyCommand | None = None
+    foot_pos: jax.Array | None = None  # (4, 3) swing-foot targets, trunk frame
+    foot_vel: jax.Array | None = None  # (4, 3)
+    contact: jax.Array | None = None  # (4,) 1 = stance
+    joint_target: jax.Array | None = None  # (12,)
+
+
+@struct.dataclass
+class Actuation:
+    """A control step's output before physics: the motor torques to apply and the WBC plan behind them."""
+
+    tau: jax.Array  # (12,)
+    wbc: WBCOutput | None  # None for joint targets (no WBC)
 
 
 @struct.dataclass
@@ -72,18 +79,6 @@ class StepInfo:
     foot_contact: jax.Array  # (4,) bool, foot sphere touching the floor
     body_clearance: jax.Array  # () lowest non-foot primitive above the floor, m (< 0: touching)
     finite: jax.Array  # () bool: the physics state stayed finite
-
-
-@struct.dataclass
-class Pending:
-    """A control step up to the motor torques: what physics needs (`tau` on `sensed.data`) and what `finish` needs
-    afterwards. Splits `act` so that another physics engine can be the plant (mjx_jump.sim2sim)."""
-
-    sensed: Sensed  # with the delay line advanced
-    tau: jax.Array  # (12,) motor torques to apply
-    wbc: WBCOutput | None
-    foot_z: jax.Array  # (4,) foot heights of the sensed (pre-step) poses
-    clearance: jax.Array  # () body-ground clearance of the sensed poses
 
 
 def _sensor_slice(m: mujoco.MjModel, name: str) -> slice:
@@ -154,10 +149,38 @@ class Stack:
         return StackState(data=d, est=est, step=jnp.zeros((), jnp.int32), dr=dr, cmd_delay=delay, qp_x=qp_x,
                           qp_y=qp_y, qp_rho=qp_rho)
 
-    # ------------------------------------------------------------------ step
     @full_precision
-    def sense(self, state: StackState, contact, sensordata=None) -> Sensed:
+    def reset_where(self, mask, state: StackState, qpos=None) -> StackState:
+        """Where `mask` (() bool), `state` back to standing still at `qpos` (default: the stand pose): the fields the
+        next step reads (qpos, qvel, the solver's warm start, sensors, controls; the filter; the command delay line;
+        the QP warm start). The episode's randomisation draw and the step count are kept. NaN containment: a state
+        that turned non-finite goes on integrating finite numbers."""
+        q0 = jnp.asarray(self.stand_qpos() if qpos is None else qpos, state.data.qpos.dtype)
+        d = state.data
+        zero = lambda a: jnp.where(mask, jnp.zeros_like(a), a)
+        d = d.replace(qpos=jnp.where(mask, q0, d.qpos), qvel=zero(d.qvel), qacc=zero(d.qacc),
+                      qacc_warmstart=zero(d.qacc_warmstart), sensordata=zero(d.sensordata), ctrl=zero(d.ctrl))
+        est0 = estimator.init(q0[0:3], q0[3:7], q0[7:], self.cfg.estimator)
+        est = jax.tree.map(lambda a, b: jnp.where(mask, a, b), est0, state.est)
+        delay = state.cmd_delay
+        if delay is not None:
+            hold = jnp.concatenate([q0[7:], jnp.zeros(24, q0.dtype)])
+            delay = jnp.where(mask, jnp.broadcast_to(hold, delay.shape), delay)
+        if state.qp_x is not None:  # QP warm start back to a cold start
+            state = state.replace(qp_x=zero(state.qp_x), qp_y=zero(state.qp_y))
+        if state.qp_rho is not None:
+            state = state.replace(qp_rho=zero(state.qp_rho))
+        return state.replace(data=d, est=est, cmd_delay=delay)
+
+    # ------------------------------------------------------------------ step: sense, control, advance, finish
+    def foot_contact(self, state: StackState):
+        """(4,) bool foot contact sensor, from the feet's poses of the last sensed step."""
+        return robot.foot_touching(state.data.geom_xpos[self.foot_geoms, 2])
+
+    @full_precision
+    def sense(self, state: StackState, contact, sensordata=None) -> tuple[StackState, RobotView]:
         """Sense the current state (one forward pass) and update the Kalman filter. contact: (4,) trusted legs.
+        Returns the sensed state and what the controller sees of it.
 
         sensordata: the plant's sensor readings, used instead of the MJX forward pass's own (sim2sim: the C
         engine's, mjx_jump.sim2sim); the forward pass still gives the controller's dynamics and kinematics."""
@@ -186,97 +209,91 @@ class Stack:
             mass_matrix, bias = _support.full_m(m, d), d.qfrc_bias - d.qfrc_passive
         view = RobotView(base_pos=base_pos, base_vel=base_vel, base_quat=quat, gyro=gyro, q=q, qd=qd,
                          mass_matrix=mass_matrix, bias=bias)
-        return Sensed(data=d, est=est, view=view, step=state.step, dr=dr, cmd_delay=state.cmd_delay,
-                      qp_x=state.qp_x, qp_y=state.qp_y, qp_rho=state.qp_rho)
+        return state.replace(data=d, est=est, dr=dr), view
 
     @full_precision
-    def control(self, sensed: Sensed, cmd: BodyCommand, foot_pos_des, foot_vel_des, contact) -> "Pending":
-        """Whole-body control and motors for a sensed state: the torques to apply (Pending.tau), no physics."""
-        cfg = self.cfg
-        view = sensed.view
-        contact = jnp.asarray(contact, view.q.dtype)
+    def control(self, state: StackState, view: RobotView, inp: StackInput) -> tuple[StackState, Actuation]:
+        """Whole-body control (or joint targets alone) and motors for a sensed state: the torques to apply, no
+        physics. The returned state has the delay line advanced and this QP's solution as the next warm start."""
+        if inp.joint_target is not None:
+            z = jnp.zeros(12, view.q.dtype)
+            return self._motors(state, jnp.asarray(inp.joint_target, z.dtype), z, z, None)
+        contact = jnp.asarray(inp.contact, view.q.dtype)
         warm = None
-        if sensed.qp_x is not None:
-            z = jnp.zeros((), sensed.qp_x.dtype)
-            warm = QPSolution(x=sensed.qp_x, y=sensed.qp_y, prim_res=z, dual_res=z,
+        if state.qp_x is not None:
+            z = jnp.zeros((), state.qp_x.dtype)
+            warm = QPSolution(x=state.qp_x, y=state.qp_y, prim_res=z, dual_res=z,
                               status=jnp.zeros((), jnp.int32), iterations=jnp.zeros((), jnp.int32),
-                              rho=sensed.qp_rho)
-        out = wbc(cfg.wbc, view, cmd, foot_pos_des, foot_vel_des, contact, warm_start=warm)
+                              rho=state.qp_rho)
+        out = wbc(self.cfg.wbc, view, inp.command, inp.foot_pos, inp.foot_vel, contact, warm_start=warm)
         if warm is not None:
-            sensed = sensed.replace(qp_x=out.qp.x, qp_y=out.qp.y)
-            if sensed.qp_rho is not None and out.qp.rho is not None:  # (the interior-point QPs have none)
-                sensed = sensed.replace(qp_rho=jnp.asarray(out.qp.rho, sensed.qp_rho.dtype))
-        return self._motors(sensed, cfg.motor, out.q_des, out.qd_des, out.tau_ff, out)
+            state = state.replace(qp_x=out.qp.x, qp_y=out.qp.y)
+            if state.qp_rho is not None and out.qp.rho is not None:  # (the interior-point QPs have none)
+                state = state.replace(qp_rho=jnp.asarray(out.qp.rho, state.qp_rho.dtype))
+        return self._motors(state, out.q_des, out.qd_des, out.tau_ff, out)
 
-    @full_precision
-    def control_joint_targets(self, sensed: Sensed, q_des, motor_cfg=None) -> "Pending":
-        """Motors' PD loop toward joint targets (no feed-forward, no WBC): the end-to-end baseline's torques."""
-        z = jnp.zeros(12, sensed.view.q.dtype)
-        return self._motors(sensed, motor_cfg or self.cfg.motor, jnp.asarray(q_des, z.dtype), z, z, None)
-
-    def _motors(self, sensed: Sensed, motor_cfg, q_des, qd_des, tau_ff, out) -> "Pending":
+    def _motors(self, state: StackState, q_des, qd_des, tau_ff, out) -> tuple[StackState, Actuation]:
         """Motor impedance loop (on the motors' own, noise-free encoders), through the command delay line and the
         episode's motor strength and gains when randomised."""
         with jax.named_scope("motors"):  # stage name for benchmarks/kernel_count.py (metadata only)
-            d, dr = sensed.data, sensed.dr
-            delay = sensed.cmd_delay
+            d, dr = state.data, state.dr
+            delay = state.cmd_delay
             if delay is not None:
                 delay = jnp.concatenate([jnp.concatenate([q_des, qd_des, tau_ff])[None, :], delay[:-1]], axis=0)
                 c = delay[jnp.clip(dr.latency_steps, 0, self.delay_steps)]
                 q_des, qd_des, tau_ff = c[0:12], c[12:24], c[24:36]
             gains = {} if dr is None else {"strength": dr.strength, "kp_scale": dr.kp_scale,
                                            "kd_scale": dr.kd_scale}
-            tau = robot.motor_torque(motor_cfg, d.qpos[7:], d.qvel[6:], q_des, qd_des, tau_ff, **gains)
-            # Poses from this step's sense (before integration), for contact and ground checks.
-            foot_z = d.geom_xpos[self.foot_geoms, 2]
-            clearance = jnp.min(self.ground.clearance(d.geom_xpos, d.geom_xmat))
-            return Pending(sensed=sensed.replace(cmd_delay=delay), tau=tau, wbc=out, foot_z=foot_z,
-                           clearance=clearance)
+            tau = robot.motor_torque(self.cfg.motor, d.qpos[7:], d.qvel[6:], q_des, qd_des, tau_ff, **gains)
+            return state.replace(cmd_delay=delay), Actuation(tau=tau, wbc=out)
 
-    def advance(self, pending: "Pending") -> mjx.Data:
-        """MJX physics: apply the pending torques to the sensed state and integrate one timestep."""
+    @full_precision
+    def advance(self, state: StackState, act: Actuation) -> mjx.Data:
+        """MJX physics: apply the torques to the sensed state and integrate one timestep."""
         with jax.named_scope("physics_advance"):
-            return physics.advance(self.model(pending.sensed.dr), pending.sensed.data, pending.tau)
+            return physics.advance(self.model(state.dr), state.data, act.tau)
 
-    def finish(self, pending: "Pending", next_data: mjx.Data):
-        """The next StackState and the StepInfo from the physics state after the step (`advance(pending)` for
-        MJX; for another engine, `pending.sensed.data` with that engine's qpos/qvel, see mjx_jump.sim2sim).
-        Only qpos and qvel of `next_data` are read here; the next `sense` recomputes the rest from them."""
-        sensed, out, tau = pending.sensed, pending.wbc, pending.tau
-        d, est, dr = next_data, sensed.est, sensed.dr
+    @full_precision
+    def finish(self, state: StackState, act: Actuation, next_data: mjx.Data) -> tuple[StackState, StepInfo]:
+        """The next StackState and the StepInfo from the physics state after the step (`advance(state, act)` for
+        MJX; for another engine, `state.data` with that engine's qpos/qvel, see mjx_jump.sim2sim). Only qpos and
+        qvel of `next_data` are read here; the next `sense` recomputes the rest from them."""
+        d, dr = next_data, state.dr
         if dr is not None and self.cfg.randomization.push_velocity > 0.0:
             dr, (k,) = randomize.next_keys(dr, 1)
-            d = d.replace(qvel=randomize.push(self.cfg.randomization, k, d.qvel, sensed.step, self.dt))
+            d = d.replace(qvel=randomize.push(self.cfg.randomization, k, d.qvel, state.step, self.dt))
 
         finite = jnp.all(jnp.isfinite(d.qpos)) & jnp.all(jnp.isfinite(d.qvel))
         R = robot.quat_to_rot(d.qpos[3:7])
+        sensed = state.data  # poses of this step's sense (before integration): contact and ground checks
         info = StepInfo(
-            wbc=out, tau=tau, true_pos=d.qpos[0:3], true_vel=d.qvel[0:3], true_rpy=robot.rot_to_rpy(R),
-            true_ang_vel=d.qvel[3:6], est_pos=est.position, est_vel=est.velocity,
-            foot_contact=pending.foot_z < robot.FOOT_RADIUS + 2e-3, body_clearance=pending.clearance, finite=finite)
-        return StackState(data=d, est=est, step=sensed.step + 1, dr=dr, cmd_delay=sensed.cmd_delay,
-                          qp_x=sensed.qp_x, qp_y=sensed.qp_y, qp_rho=sensed.qp_rho), info
+            wbc=act.wbc, tau=act.tau, true_pos=d.qpos[0:3], true_vel=d.qvel[0:3], true_rpy=robot.rot_to_rpy(R),
+            true_ang_vel=d.qvel[3:6], est_pos=state.est.position, est_vel=state.est.velocity,
+            foot_contact=robot.foot_touching(sensed.geom_xpos[self.foot_geoms, 2]),
+            body_clearance=jnp.min(self.ground.clearance(sensed.geom_xpos, sensed.geom_xmat)), finite=finite)
+        return state.replace(data=d, step=state.step + 1, dr=dr), info
 
-    @full_precision
-    def act(self, sensed: Sensed, cmd: BodyCommand, foot_pos_des, foot_vel_des, contact):
-        """Whole-body control, motors and physics for a sensed state. Returns (next state, StepInfo)."""
-        p = self.control(sensed, cmd, foot_pos_des, foot_vel_des, contact)
-        return self.finish(p, self.advance(p))
-
-    @full_precision
-    def act_joint_targets(self, sensed: Sensed, q_des, motor_cfg=None):
-        """Motors' PD loop toward joint targets (no feed-forward, no WBC) and physics: the end-to-end baseline."""
-        p = self.control_joint_targets(sensed, q_des, motor_cfg)
-        return self.finish(p, self.advance(p))
+    def proprioception(self, state: StackState):
+        """(state, base quaternion, gyro, joint positions) of the physics state as the IMU and encoders give them:
+        with the noise of the episode's randomisation when configured (its key stream advanced in `state`)."""
+        quat, gyro, q = state.data.qpos[3:7], state.data.qvel[3:6], state.data.qpos[7:]
+        rcfg = self.cfg.randomization
+        if state.dr is not None and rcfg.sensors:
+            dr, (k,) = randomize.next_keys(state.dr, 1)
+            state = state.replace(dr=dr)
+            quat, gyro, _, q, _ = randomize.sensor_noise(rcfg, k, quat, gyro, jnp.zeros(3), q, jnp.zeros(12))
+        return state, quat, gyro, q
 
     @full_precision
     def step(self, state: StackState, cmd: BodyCommand, foot_pos_des, foot_vel_des, contact):
         """One 500 Hz step: sense, estimate, whole-body control, motors, physics. Returns (state, StepInfo)."""
-        return self.act(self.sense(state, contact), cmd, foot_pos_des, foot_vel_des, contact)
+        state, view = self.sense(state, contact)
+        state, act = self.control(state, view, StackInput(cmd, foot_pos_des, foot_vel_des, contact))
+        return self.finish(state, act, self.advance(state, act))
 
     def with_config(self, **overrides) -> "Stack":
         from mjx_jump.config import replace
         return Stack(replace(self.cfg, **overrides))
 
 
-__all__ = ["Stack", "StackState", "Sensed", "Pending", "StepInfo", "BodyCommand"]
+__all__ = ["Stack", "StackState", "StackInput", "Actuation", "StepInfo", "BodyCommand", "RobotView"]

@@ -101,23 +101,18 @@ def _safe_command(cmd: BodyCommand, view: RobotView):
     return cmd, ok
 
 
+def qp_problem(cfg: WBCConfig, view: RobotView, cmd: BodyCommand, foot_pos_des, foot_vel_des, contact):
+    """The WBC's QP (P, q, A, l, u) for these inputs, as `wbc` builds it (for benchmarks and tests)."""
+    p = _plan(cfg, view, cmd, foot_pos_des, foot_vel_des, contact)
+    return p["P"], p["q"], p["A"], p["l"], p["u"]
+
+
 def wbc(cfg: WBCConfig, view: RobotView, cmd: BodyCommand, foot_pos_des, foot_vel_des, contact,
         warm_start: qp.QPSolution | None = None) -> WBCOutput:
     """Motor impedance commands for a body command, swing-foot targets (trunk frame, (4,3)) and contact mask.
 
-    warm_start: a previous QP solution (x (12,), y (N_ROWS,)) to start the QP from (qp.solve warm_start)."""
-    with jax.default_matmul_precision("highest"):
-        return _wbc(cfg, view, cmd, foot_pos_des, foot_vel_des, contact, warm_start)
-
-
-def qp_problem(cfg: WBCConfig, view: RobotView, cmd: BodyCommand, foot_pos_des, foot_vel_des, contact):
-    """The WBC's QP (P, q, A, l, u) for these inputs, as `wbc` builds it (for benchmarks and tests)."""
-    with jax.default_matmul_precision("highest"):
-        p = _plan(cfg, view, cmd, foot_pos_des, foot_vel_des, contact)
-    return p["P"], p["q"], p["A"], p["l"], p["u"]
-
-
-def _wbc(cfg, view, cmd, foot_pos_des, foot_vel_des, contact, warm_start=None):
+    warm_start: a previous QP solution (x (12,), y (N_ROWS,)) to start the QP from (qp.solve warm_start).
+    Matmul precision is the caller's (Stack.control sets full float32)."""
     with jax.named_scope("wbc_plan"):  # stage names for benchmarks/kernel_count.py (metadata only)
         p = _plan(cfg, view, cmd, foot_pos_des, foot_vel_des, contact)
     with jax.named_scope("qp_solve"):

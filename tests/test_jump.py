@@ -96,7 +96,7 @@ def test_stance_command_desired_yaw_rate():
     controller's lift-off yaw rate, in stance only; the rest of the body command is the paper's interface."""
     import dataclasses
     from mjx_jump.config import EnvConfig
-    from mjx_jump.env import stance_command
+    from mjx_jump.controller import stance_command
     act6 = jnp.array([1.0, 2.0, 3.0, 4.0, 0.1, -0.2])
     args = (jnp.array([0.1, 0.2, 0.3]), jnp.array([0.5, 0.0, 1.0]), jnp.array([0.0, 0.0, 0.7]), act6, 1.5, 3.0)
     for mode, wz in (("zero", 0.0), ("current", 1.5), ("liftoff", 3.0)):
@@ -209,11 +209,11 @@ def one_jump():
 def test_one_full_jump_has_a_flight_phase(one_jump):
     env, final, (reward, done, flight, obs) = one_jump
     assert done.max() == 0.0, "the controller alone must land an in-place jump"
-    assert final.info["flight_time"][0] >= 0.3, final.info["flight_time"]
+    assert final.info.flight_time[0] >= 0.3, final.info.flight_time
     assert flight.sum() * env.dt >= 0.3
-    assert final.info["apex"][0] > 0.4  # base rises well above its 0.27 m stance
-    assert final.info["landing_error"][0] < 0.1
-    assert final.info["jump_completed"][0] == 1.0
+    assert final.info.apex[0] > 0.4  # base rises well above its 0.27 m stance
+    assert final.info.landing_error[0] < 0.1
+    assert final.info.jump_completed[0] == 1.0
     assert np.all(np.isfinite(obs)) and obs.shape == (750, 29)
     assert reward.min() > 0.0  # alive bonus dominates while it jumps cleanly
 
@@ -228,7 +228,7 @@ def test_e2e_baseline_holds_joint_targets_at_50hz():
 
         def body(s, a):
             s = env.step(s, a)
-            return s, (s.info["joint_target"], s.done, s.stack.data.qpos[2])
+            return s, (s.controller.joint_target, s.done, s.stack.data.qpos[2])
         return jax.lax.scan(body, s, actions)[1]
 
     targets, done, z = jax.tree.map(np.asarray, jax.jit(run)(jax.random.PRNGKey(0)))

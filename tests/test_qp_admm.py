@@ -91,10 +91,10 @@ def wbc_problems(stack):
 
     @jax.jit
     def build(qpos, qvel, acc, contact):
-        sensed = stack.sense(stack.init(qpos, qvel), contact)
+        _, view = stack.sense(stack.init(qpos, qvel), contact)
         cmd = BodyCommand(pos=jnp.array([0.0, 0.0, 0.28]), rpy=jnp.array([0.0, 0.05, 0.0]), lin_vel=jnp.zeros(3),
                           ang_vel=jnp.zeros(3), lin_acc=acc, ang_acc=jnp.zeros(3))
-        return qp_problem(stack.cfg.wbc, sensed.view, cmd, feet, jnp.zeros((4, 3)), contact)
+        return qp_problem(stack.cfg.wbc, view, cmd, feet, jnp.zeros((4, 3)), contact)
 
     probs = []
     for i in range(8):
@@ -285,9 +285,9 @@ def test_controller_only_jump_with_admm_and_warm_start():
         return jax.lax.scan(body, s, None, length=env.episode_steps)
 
     final, (done, qp_x) = jax.tree.map(np.asarray, jax.jit(run)(jax.random.PRNGKey(0)))
-    print(f"\n[admm closed loop] flight time {final.info['flight_time'][0]:.3f} s, apex {final.info['apex'][0]:.3f} m,"
-          f" landing error {final.info['landing_error'][0]:.3f} m")
+    print(f"\n[admm closed loop] flight time {final.info.flight_time[0]:.3f} s, apex {final.info.apex[0]:.3f} m,"
+          f" landing error {final.info.landing_error[0]:.3f} m")
     assert done.max() == 0.0
-    assert final.info["jump_completed"][0] == 1.0 and final.info["flight_time"][0] >= 0.3
-    assert final.info["landing_error"][0] < 0.1
+    assert final.info.jump_completed[0] == 1.0 and final.info.flight_time[0] >= 0.3
+    assert final.info.landing_error[0] < 0.1
     assert np.all(np.isfinite(qp_x)) and np.abs(qp_x).max() > 10.0   # the warm start is carried (forces in N)

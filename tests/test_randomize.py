@@ -7,7 +7,7 @@ import pytest
 from mjx_jump import randomize, robot
 from mjx_jump.config import ConfigError, MotorConfig, RandomizationConfig, StackConfig
 from mjx_jump.env import make_env
-from mjx_jump.stack import Stack
+from mjx_jump.stack import Stack, StackInput
 
 ALL = RandomizationConfig(friction=(0.4, 1.0), mass_scale=(0.9, 1.1), com_shift=0.02, motor_strength=(0.9, 1.1),
                           kp_scale=(0.8, 1.2), kd_scale=(0.8, 1.2), latency=(0.0, 0.01), gyro_noise=0.05,
@@ -95,9 +95,10 @@ def held_stack():
         s = st.init(q0, key=jax.random.PRNGKey(0))
 
         def body(s, q_des):
-            sensed = st.sense(s, jnp.ones(4))
-            s2, info = st.act_joint_targets(sensed, q_des)
-            return s2, (info.tau, sensed.data.qvel[0:2], s2.data.qvel[0:2])
+            s, view = st.sense(s, jnp.ones(4))
+            s, act = st.control(s, view, StackInput(joint_target=q_des))
+            s2, info = st.finish(s, act, st.advance(s, act))
+            return s2, (info.tau, s.data.qvel[0:2], s2.data.qvel[0:2])
         return jax.lax.scan(body, s, q_des_seq)[1]
     return st, q0, jax.jit(run)
 

@@ -253,9 +253,9 @@ def env_steps():
     def two(s, a):  # one traced step (scan), for a short compile
         def body(t, _):
             t = env.step(t, a)
-            return t, {"done": t.done, "reward": t.reward, "obs": t.obs, "reason": t.info["term_reason"],
-                       "nonfinite": t.metrics["nonfinite"], "term_step": t.info["term_step"],
-                       "resets": t.info["nonfinite_resets"],
+            return t, {"done": t.done, "reward": t.reward, "obs": t.obs, "reason": t.info.term_reason,
+                       "nonfinite": t.metrics["nonfinite"], "term_step": t.info.term_step,
+                       "resets": t.info.nonfinite_resets, "nan_actions": t.info.nan_actions,
                        "state_finite": jnp.all(jnp.isfinite(t.stack.data.qpos)) & jnp.all(jnp.isfinite(t.stack.data.qvel))
                        & jnp.all(jnp.isfinite(t.stack.est.x))}
         return jax.lax.scan(body, s, None, length=2)[1]
@@ -286,8 +286,30 @@ def test_env_nonfinite_actions_are_sanitised(env_steps):
     for bad, ref in (("nan_action", "zero"), ("inf_action", "ones")):
         for t in (0, 1):
             for k, v in res[bad][t].items():
-                np.testing.assert_array_equal(v, res[ref][t][k], err_msg=f"{bad} step {t}: {k}")
+                if k != "nan_actions":
+                    np.testing.assert_array_equal(v, res[ref][t][k], err_msg=f"{bad} step {t}: {k}")
         assert res[bad][0]["done"] == 0 and np.all(np.isfinite(res[bad][1]["obs"]))
+
+
+def test_env_counts_nan_actions(env_steps):
+    """Sanitised (NaN) actions are counted per step in info.nan_actions; +-inf is clipped, not sanitised."""
+    res, _ = env_steps
+    assert [int(res["nan_action"][t]["nan_actions"]) for t in (0, 1)] == [1, 2]
+    for name in ("zero", "inf_action", "ones", "nan_state"):
+        assert [int(res[name][t]["nan_actions"]) for t in (0, 1)] == [0, 0], name
+
+
+@pytest.mark.parametrize("preset,size", [("residual", 6), ("e2e", 12)])
+def test_env_step_checks_the_action_shape(preset, size):
+    """A wrong action shape is refused when the step is traced, naming `action` and the expected shape (a () or
+    (1,) action used to be broadcast to every component)."""
+    from mjx_jump.env import make_env
+    env = make_env(preset, **TINY_ENV)
+    s = jax.eval_shape(env.reset, jax.random.PRNGKey(0))
+    for shape in ((), (1,), (size + 1,), (2, size)):
+        with pytest.raises(ValueError, match=rf"action must have shape \({size},\)") as e:
+            jax.eval_shape(env.step, s, jnp.zeros(shape))
+        assert f"got shape {shape}" in str(e.value)
 
 
 # ------------------------------------------------------------------------------------------- policy export

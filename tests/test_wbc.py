@@ -24,10 +24,10 @@ def plan(stack):
 
     @jax.jit
     def go(contact):
-        sensed = stack.sense(state, contact)
+        _, view = stack.sense(state, contact)
         from mjx_jump.wbc import wbc
-        out = wbc(stack.cfg.wbc, sensed.view, cmd, feet, jnp.zeros((4, 3)), contact)
-        return out, sensed.view
+        out = wbc(stack.cfg.wbc, view, cmd, feet, jnp.zeros((4, 3)), contact)
+        return out, view
 
     masks = [jnp.ones(4), jnp.array([1.0, 0.0, 0.0, 1.0]), jnp.zeros(4)]
     return [jax.tree.map(np.asarray, go(c)) + (np.asarray(c),) for c in masks]

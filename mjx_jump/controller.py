@@ -1,0 +1,118 @@
+"""The hand-designed jumping controller: gait contact, acceleration controller + residual, stance command, swing."""
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from mjx_jump import accel, gait, kinematics, swing
+from mjx_jump.config import EnvConfig
+from mjx_jump.robot import quat_to_rot, rot_to_rpy, rot_z, wrap_angle
+from mjx_jump.stack import StackInput
+from mjx_jump.wbc import BodyCommand, RobotView
+
+# Pure functions of (ControllerState, RobotView, GaitPhase, target, action): the env calls them at 500 Hz inside
+# its jitted step, and a single-robot real-time loop can call the same ones on its own sensed view.
+
+
+@struct.dataclass
+class ControllerState:
+    """What the controller carries from one step to the next."""
+
+    liftoff_feet: jax.Array | None = None  # (4, 3) feet at the last lift-off, swing frame (stance control)
+    joint_target: jax.Array | None = None  # (12,) the held joint target (end-to-end baseline)
+
+
+def stance_command(desired_yaw_rate: str, base_pos, base_vel, rpy, act6, yaw_rate, liftoff_yaw_rate,
+                   in_stance) -> BodyCommand:
+    """The WBC's body command from the 6-D stance action [ax, ay, az, yaw_acc, roll, pitch] (paper, Interface
+    with Stance Controller): 4 accelerations and roll/pitch from the action; pose and linear velocity = current;
+    roll/pitch accelerations 0; angular velocity 0 (the paper), except the yaw rate with desired_yaw_rate
+    "current" (the current yaw rate) or "liftoff" (the acceleration controller's lift-off yaw rate) in stance."""
+    w_z = {"zero": 0.0, "current": yaw_rate, "liftoff": liftoff_yaw_rate}[desired_yaw_rate]
+    w_des = jnp.zeros(3).at[2].set(jnp.where(in_stance, w_z, 0.0))
+    return BodyCommand(pos=base_pos, rpy=jnp.array([act6[4], act6[5], rpy[2]]), lin_vel=base_vel, ang_vel=w_des,
+                       lin_acc=act6[0:3], ang_acc=jnp.array([0.0, 0.0, act6[3]]))
+
+
+class Controller:
+    """Static description (the env's config, timestep, stand pose); its methods are pure functions.
+
+    Stance control (presets `controller_only`, `residual`, `policy_only`): the action (6,) in [-1, 1] (clipped,
+    NaN entries read as 0) times `action_scale` is the residual added to the acceleration controller's
+    [ax, ay, az, yaw_acc, roll, pitch] (without the controller, `use_controller=False`, the stance action itself).
+    End-to-end (`e2e`): the action (12,) gives joint position offsets from the stand pose (times `e2e_scale`),
+    held for 1/`e2e_rate_hz` s, through the motors' PD loop alone.
+    """
+
+    def __init__(self, cfg: EnvConfig, dt: float, stand_q):
+        self.cfg = cfg
+        self.dt = dt
+        self.stand_q = jnp.asarray(stand_q)
+        self.e2e_hold = int(round(1.0 / (cfg.e2e_rate_hz * dt)))
+
+    @property
+    def action_size(self) -> int:
+        return 12 if self.cfg.control == "e2e" else accel.ACTION_SIZE
+
+    def init(self) -> ControllerState:
+        if self.cfg.control == "e2e":
+            return ControllerState(joint_target=self.stand_q)
+        return ControllerState(liftoff_feet=jnp.zeros((4, 3)))
+
+    def contact(self, ph: gait.GaitPhase, touching):
+        """(4,) stance mask: the schedule's, plus early touch-down. A foot that touches the ground (`touching`, the
+        contact sensor) in the second half of the flight is treated as in stance (by the WBC, and by the
+        acceleration controller, which then plans for the next lift-off) rather than held stiffly as a swing leg."""
+        late_swing = (~ph.stance) & (ph.phase_time >= 0.5 * self.cfg.gait.swing)
+        return jnp.maximum(ph.contact, (touching & late_swing).astype(jnp.float32))
+
+    def step(self, state: ControllerState, view: RobotView, ph: gait.GaitPhase, contact, target, action):
+        """One control step: (next ControllerState, the stack's StackInput, () bool preparation-pose fallback).
+
+        contact: `contact(ph, touching)`; target: the landing target (x, y, yaw) in the estimator's frame."""
+        if self.cfg.control == "e2e":
+            return self._joint_targets(state, ph, action)
+        cfg = self.cfg
+        R = quat_to_rot(view.base_quat)
+        rpy = rot_to_rpy(R)
+
+        # Acceleration controller: the lift-off velocity that reaches the target, then the stance action for it.
+        r_feet = kinematics.foot_positions(view.q)
+        feet_center = view.base_pos + R @ jnp.mean(r_feet, axis=0)
+        disp = jnp.concatenate([target[:2] - view.base_pos[:2], wrap_angle(target[2] - rpy[2])[None]])
+        yaw_rate = (R @ view.gyro)[2]
+        early = jnp.any(contact > 0.5) & ~ph.stance
+        t_left = jnp.where(early, ph.time_left + cfg.gait.stance, ph.time_left)  # to the next scheduled lift-off
+        ctrl = accel.accel_controller(cfg.accel, view.base_pos, view.base_vel, yaw_rate, feet_center, disp,
+                                      t_left, cfg.gait.swing, ph.stance | early)
+
+        # Residual: the policy's action added to the controller's.
+        a = jnp.clip(jnp.asarray(action, jnp.float32), -1.0, 1.0) * jnp.asarray(cfg.action_scale)
+        a = jnp.where(jnp.isfinite(a), a, 0.0)
+        act6 = ctrl.action + a if cfg.use_controller else a
+        cmd = stance_command(cfg.desired_yaw_rate, view.base_pos, view.base_vel, rpy, act6, yaw_rate,
+                             ctrl.v_liftoff[3], ph.stance | early)
+
+        # Swing: Raibert landing points, min-jerk flight trajectory (swing frame -> trunk frame; the swing frame
+        # is the yaw frame unless attitude_compensation < 1, see swing.swing_frame).
+        Rz = rot_z(rpy[2])
+        R_s = swing.swing_frame(cfg.swing, rpy[0], rpy[1])  # swing frame relative to the yaw frame
+        R_rp = R_s.T @ Rz.T @ R  # trunk orientation relative to the swing frame
+        feet_yaw = r_feet @ R_rp.T
+        liftoff = (~ph.stance) & (ph.phase_time < 0.5 * self.dt)
+        liftoff_feet = jnp.where(liftoff, feet_yaw, state.liftoff_feet)
+        vel_yaw = R_s.T @ Rz.T @ view.base_vel
+        v_des_yaw = R_s.T @ Rz.T @ jnp.concatenate([ctrl.v_liftoff[0:2], jnp.zeros(1)])
+        landing = swing.raibert_landing(cfg.swing, vel_yaw, v_des_yaw, R_rp)
+        sw_pos, sw_vel = swing.swing_trajectory(cfg.swing, liftoff_feet, landing, ph.phase_time, cfg.gait.swing)
+        inp = StackInput(command=cmd, foot_pos=sw_pos @ R_rp, foot_vel=sw_vel @ R_rp, contact=contact)  # R_rp^T p
+        return state.replace(liftoff_feet=liftoff_feet), inp, ctrl.use_prep
+
+    def _joint_targets(self, state: ControllerState, ph: gait.GaitPhase, action):
+        """End-to-end baseline: joint position targets at e2e_rate_hz (zero-order hold) through the PD loop."""
+        a = jnp.clip(jnp.asarray(action, jnp.float32), -1.0, 1.0)
+        a = jnp.where(jnp.isfinite(a), a, 0.0)
+        new_target = self.stand_q + self.cfg.e2e_scale * a
+        joint_target = jnp.where(ph.step % self.e2e_hold == 0, new_target, state.joint_target)
+        return state.replace(joint_target=joint_target), StackInput(joint_target=joint_target), jnp.array(False)

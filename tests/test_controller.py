@@ -1,0 +1,133 @@
+"""The hand-designed controller (mjx_jump.controller) on hand-made robot views: no physics, no compile of the stack."""
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from mjx_jump import accel, gait, kinematics, swing
+from mjx_jump.config import env_preset
+from mjx_jump.controller import Controller
+from mjx_jump.robot import STAND_JOINTS, quat_to_rot, rot_to_rpy, rot_z
+from mjx_jump.wbc import RobotView
+
+DT = 0.002
+N_STANCE = 250  # default gait: 0.5 s stance, 0.5 s swing
+
+
+def _view(seed=0):
+    """A tilted, moving, slightly crouched robot (yaw 0.4 rad, roll/pitch ~0.1 rad)."""
+    r = np.random.default_rng(seed)
+    rpy = np.array([0.1, -0.08, 0.4])
+    cr, cp, cy = np.cos(rpy / 2)
+    sr, sp, sy = np.sin(rpy / 2)
+    quat = np.array([cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy,
+                     cr * cp * sy - sr * sp * cy])
+    return RobotView(base_pos=jnp.array([0.3, -0.1, 0.26]), base_vel=jnp.array([0.4, 0.1, 0.6]),
+                     base_quat=jnp.asarray(quat, jnp.float32), gyro=jnp.array([0.2, -0.3, 0.5]),
+                     q=jnp.asarray(STAND_JOINTS + r.uniform(-0.1, 0.1, 12), jnp.float32),
+                     qd=jnp.asarray(r.normal(size=12), jnp.float32), mass_matrix=jnp.eye(18), bias=jnp.zeros(18))
+
+
+def _reference(cfg, view, ph, contact, target):
+    """The controller composed by hand from its parts: acceleration controller (zero residual), the paper's stance
+    interface, and the swing trajectory in the swing frame (lift-off feet = the current ones)."""
+    R = quat_to_rot(view.base_quat)
+    yaw = rot_to_rpy(R)[2]
+    r_feet = kinematics.foot_positions(view.q)
+    early = bool(np.any(contact > 0.5)) and not bool(ph.stance)
+    disp = jnp.array([target[0] - view.base_pos[0], target[1] - view.base_pos[1], target[2] - yaw])
+    ctrl = accel.accel_controller(cfg.accel, view.base_pos, view.base_vel, (R @ view.gyro)[2],
+                                  view.base_pos + R @ r_feet.mean(0), disp,
+                                  ph.time_left + (cfg.gait.stance if early else 0.0), cfg.gait.swing,
+                                  bool(ph.stance) or early)
+    roll, pitch, _ = rot_to_rpy(R)
+    frame = rot_z(yaw) @ swing.swing_frame(cfg.swing, roll, pitch)  # swing frame in the world
+    R_rp = frame.T @ R
+    v_des = jnp.concatenate([ctrl.v_liftoff[:2], jnp.zeros(1)])
+    landing = swing.raibert_landing(cfg.swing, frame.T @ view.base_vel, frame.T @ v_des, R_rp)
+    pos, vel = swing.swing_trajectory(cfg.swing, r_feet @ R_rp.T, landing, ph.phase_time, cfg.gait.swing)
+    return ctrl, R_rp.T @ pos.T, R_rp.T @ vel.T
+
+
+@pytest.mark.parametrize("k", [10, 200, N_STANCE, N_STANCE + 1])  # stance, late stance, lift-off step, flight
+def test_zero_residual_is_the_composed_controller(k):
+    cfg = env_preset("residual")
+    c = Controller(cfg, DT, STAND_JOINTS)
+    view, target = _view(), jnp.array([0.8, 0.2, 0.9])
+    ph = gait.phase(k, DT, cfg.gait)
+    contact = c.contact(ph, jnp.zeros(4, bool))
+    state = c.init()
+    if k > N_STANCE:  # in flight: lift-off feet recorded at the lift-off step, from this same view
+        state, _, _ = c.step(state, view, gait.phase(N_STANCE, DT, cfg.gait), contact, target, jnp.zeros(6))
+    state, inp, prep = c.step(state, view, ph, contact, target, jnp.zeros(6))
+    ctrl, foot_pos, foot_vel = _reference(cfg, view, ph, contact, target)
+    yaw = rot_to_rpy(quat_to_rot(view.base_quat))[2]
+    cmd = inp.command
+    np.testing.assert_allclose(cmd.lin_acc, ctrl.action[:3], rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(cmd.ang_acc, [0.0, 0.0, ctrl.action[3]], rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(cmd.rpy, [ctrl.action[4], ctrl.action[5], yaw], atol=1e-6)
+    np.testing.assert_allclose(cmd.pos, view.base_pos)
+    np.testing.assert_allclose(cmd.lin_vel, view.base_vel)
+    np.testing.assert_allclose(cmd.ang_vel, 0.0)  # the paper's interface (desired_yaw_rate "zero")
+    assert bool(prep) == bool(ctrl.use_prep)
+    np.testing.assert_array_equal(inp.contact, contact)
+    assert inp.joint_target is None
+    if k >= N_STANCE:  # flight: the swing legs follow the trajectory; stance legs' targets are unused by the WBC
+        np.testing.assert_allclose(inp.foot_pos, foot_pos.T, atol=2e-6)
+        np.testing.assert_allclose(inp.foot_vel, foot_vel.T, atol=2e-5)
+    if k == N_STANCE:
+        assert np.abs(np.asarray(state.liftoff_feet)).max() > 0.05  # recorded
+    if k < N_STANCE:
+        np.testing.assert_array_equal(state.liftoff_feet, 0.0)  # stance: nothing recorded
+
+
+def test_residual_adds_the_scaled_clipped_action():
+    cfg = env_preset("residual")
+    c = Controller(cfg, DT, STAND_JOINTS)
+    view, target, ph = _view(1), jnp.array([0.5, 0.0, 0.0]), gait.phase(100, DT, cfg.gait)
+    contact = c.contact(ph, jnp.ones(4, bool))
+    _, base, _ = c.step(c.init(), view, ph, contact, target, jnp.zeros(6))
+    a = jnp.array([0.5, -2.0, 0.1, jnp.nan, 0.3, -0.4])  # -2 clips to -1; NaN reads as 0
+    _, res, _ = c.step(c.init(), view, ph, contact, target, a)
+    d = np.array([0.5, -1.0, 0.1, 0.0, 0.3, -0.4]) * np.asarray(cfg.action_scale)
+    np.testing.assert_allclose(res.command.lin_acc - base.command.lin_acc, d[:3], rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(res.command.ang_acc - base.command.ang_acc, [0.0, 0.0, d[3]], atol=1e-5)
+    np.testing.assert_allclose(res.command.rpy[:2] - base.command.rpy[:2], d[4:], rtol=1e-5, atol=1e-6)
+    np.testing.assert_array_equal(res.foot_pos, base.foot_pos)  # the residual acts in stance only
+    # without the acceleration controller the action is the stance command itself
+    po = Controller(env_preset("policy_only"), DT, STAND_JOINTS)
+    _, own, _ = po.step(po.init(), view, ph, contact, target, a)
+    np.testing.assert_allclose(own.command.lin_acc, d[:3], rtol=1e-6)
+    np.testing.assert_allclose(own.command.rpy[:2], d[4:], rtol=1e-6)
+
+
+def test_early_touchdown_contact():
+    c = Controller(env_preset("residual"), DT, STAND_JOINTS)
+    touching = jnp.array([True, False, True, False])
+    cfg = c.cfg
+    np.testing.assert_array_equal(c.contact(gait.phase(10, DT, cfg.gait), touching), 1.0)  # stance: scheduled
+    early_flight = gait.phase(N_STANCE + 50, DT, cfg.gait)  # first half of the flight: the schedule's swing
+    np.testing.assert_array_equal(c.contact(early_flight, touching), 0.0)
+    late_flight = gait.phase(N_STANCE + 200, DT, cfg.gait)  # second half: a touching foot is in stance
+    np.testing.assert_array_equal(c.contact(late_flight, touching), [1.0, 0.0, 1.0, 0.0])
+
+
+def test_e2e_holds_joint_targets_through_the_motors():
+    cfg = env_preset("e2e")
+    stand = STAND_JOINTS
+    c = Controller(cfg, DT, stand)
+    assert c.action_size == 12 and c.e2e_hold == 10
+    view = _view()
+    state = c.init()
+    np.testing.assert_allclose(state.joint_target, stand, rtol=1e-6)
+    acts = jax.random.uniform(jax.random.PRNGKey(0), (25, 12), minval=-1.5, maxval=1.5).at[20, 3].set(jnp.nan)
+    targets = []
+    for k in range(25):
+        ph = gait.phase(k, DT, cfg.gait)
+        state, inp, prep = c.step(state, view, ph, c.contact(ph, jnp.ones(4, bool)), jnp.zeros(3), acts[k])
+        assert inp.command is None and inp.contact is None and not bool(prep)
+        np.testing.assert_array_equal(inp.joint_target, state.joint_target)
+        targets.append(np.asarray(inp.joint_target))
+    for k in range(25):
+        a = np.nan_to_num(np.clip(np.asarray(acts[k - k % 10]), -1.0, 1.0), nan=0.0)  # held from the last 50 Hz tick
+        np.testing.assert_allclose(targets[k], stand + cfg.e2e_scale * a, rtol=1e-6, atol=1e-6)
