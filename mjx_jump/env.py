@@ -155,7 +155,7 @@ class JumpEnv:
         ph = gait.phase(info.step, self.dt, self.cfg.gait)
         touching = self.stack.foot_contact(state.stack)
         contact = self.controller.contact(ph, touching)
-        stack, view = self.stack.sense(state.stack, contact * touching, sensordata)  # trusts legs down in stance
+        stack, view = self.stack.sense(state.stack, contact * touching, sensordata)  # filter: stance legs touching
         info = self._new_cycle(info, ph, stack.data.qpos, view.base_pos, view.base_quat, state.done)
         ctrl, inp, use_prep = self.controller.step(state.controller, view, ph, contact, info.target_est, action)
         info = info.replace(used_prep=info.used_prep.at[self._jump(ph)].max(use_prep.astype(jnp.float32)),
