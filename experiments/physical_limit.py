@@ -53,7 +53,7 @@ from experiments import trajectories as T  # noqa: E402
 from mjx_jump import physics, robot  # noqa: E402
 from mjx_jump.config import ConfigError, EnvConfig, StackConfig, stack_preset  # noqa: E402
 from mjx_jump.evaluate import _git_revision  # noqa: E402
-from mjx_jump.robot import FOOT_RADIUS, GRAVITY, SPEED_LIMIT, TORQUE_LIMIT  # noqa: E402
+from mjx_jump.robot import GRAVITY, SPEED_LIMIT, TORQUE_LIMIT  # noqa: E402
 from mjx_jump.stack import Stack, full_precision  # noqa: E402
 
 SCRIPT = "physical_limit.py"
@@ -275,7 +275,7 @@ class Plant:
         foot_z = d.geom_xpos[self.stack.foot_geoms, 2]
         clearance = jnp.min(self.stack.ground.clearance(d.geom_xpos, d.geom_xmat))
         return {"pos": d.qpos[0:3], "vel": d.qvel[0:3], "yaw": rpy[2], "rpy": rpy, "upright": R[2, 2],
-                "yaw_rate": (R @ d.qvel[3:6])[2], "on": foot_z < FOOT_RADIUS + 2e-3, "clearance": clearance,
+                "yaw_rate": (R @ d.qvel[3:6])[2], "on": robot.foot_touching(foot_z), "clearance": clearance,
                 "finite": jnp.all(jnp.isfinite(d.qpos)) & jnp.all(jnp.isfinite(d.qvel))}
 
     def _step(self, push, d, k):

@@ -37,7 +37,7 @@ def trace(env: JumpEnv) -> dict:
 
     from mjx_jump import kinematics
     from mjx_jump.robot import quat_to_rot, rot_to_rpy
-    from mjx_jump.robot import CALF_LENGTH, FOOT_RADIUS, SPEED_LIMIT, THIGH_LENGTH, TORQUE_LIMIT
+    from mjx_jump.robot import CALF_LENGTH, SPEED_LIMIT, THIGH_LENGTH, TORQUE_LIMIT
     from mjx_jump.stack import full_precision
 
     mu, fmax = env.cfg.stack.wbc.friction_coef, env.cfg.stack.wbc.f_max
@@ -48,8 +48,8 @@ def trace(env: JumpEnv) -> dict:
     @full_precision
     def body(s, _):
         p = env.control(s, jnp.zeros(env.action_size))
-        w = p.stack.wbc
-        d = p.stack.sensed.data
+        w = p.act.wbc
+        d = p.state.stack.data
         s2 = env.finish(p, env.advance(p))
         F = w.forces  # (4, 3) world
         fz = jnp.maximum(F[:, 2], 1e-6)
@@ -73,15 +73,15 @@ def trace(env: JumpEnv) -> dict:
             "leg_ext": jnp.max(jnp.linalg.norm(r - hips, axis=1) / reach),
             "qp_status": w.qp.status, "qp_prim_res": w.qp.prim_res, "qp_dual_res": w.qp.dual_res,
             "rpy": rot_to_rpy(quat_to_rot(d.qpos[3:7])),
-            "contacts": jnp.sum(p.stack.foot_z < FOOT_RADIUS + 2e-3),
+            "contacts": jnp.sum(env.stack.foot_contact(p.state.stack)),
         }
         return s2, rec
 
     s0 = env.reset(jax.random.PRNGKey(0))
     fin, tr = jax.jit(lambda s: jax.lax.scan(body, s, None, length=env.episode_steps))(s0)
     tr = jax.device_get(tr)
-    return {k: np.asarray(v) for k, v in tr.items()}, np.asarray(fin.info["landing_error"]), \
-        np.asarray(fin.info["used_prep"])
+    return {k: np.asarray(v) for k, v in tr.items()}, np.asarray(fin.info.landing_error), \
+        np.asarray(fin.info.used_prep)
 
 
 def main(argv=None) -> dict:

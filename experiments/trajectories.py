@@ -48,7 +48,7 @@ from mjx_jump import gait, policy  # noqa: E402
 from mjx_jump.config import ENV_PRESETS, ConfigError, EnvConfig, parse_overrides, replace  # noqa: E402
 from mjx_jump.env import JumpEnv  # noqa: E402
 from mjx_jump.rollout import episode, policy_actor  # noqa: E402
-from mjx_jump.robot import FOOT_RADIUS, LEGS, quat_to_rot, rot_to_rpy  # noqa: E402
+from mjx_jump.robot import LEGS, quat_to_rot, rot_to_rpy  # noqa: E402
 from mjx_jump.stack import full_precision  # noqa: E402
 
 RESULTS_DIR = os.path.join("experiments", "results")
@@ -70,22 +70,22 @@ def _recorder(env: JumpEnv, hidden: int):
 
     def collect(t):
         p, s2, a = t.pending, t.next, t.action
-        ph = gait.phase(t.state.info["step"], dt, gcfg)
+        ph = gait.phase(t.state.info.step, dt, gcfg)
         d = s2.stack.data
         R = quat_to_rot(d.qpos[3:7])
         w_body = d.qvel[3:6]
         return {
             "pos": d.qpos[0:3], "lin_vel": d.qvel[0:3], "rpy": rot_to_rpy(R), "ang_vel": R @ w_body,
             "ang_vel_body": w_body, "est_pos": s2.stack.est.position,
-            "foot_contact": (p.stack.foot_z < FOOT_RADIUS + 2e-3).astype(jnp.float32),
+            "foot_contact": env.stack.foot_contact(p.state.stack).astype(jnp.float32),
             "desired_contact": ph.contact, "stance": ph.stance, "cycle": ph.cycle,
             "done": s2.done, "reward": s2.reward, "action": jnp.asarray(a, jnp.float32),
-            "target": s2.info["target"], "jump_start": s2.info["jump_start"],
+            "target": s2.info.target, "jump_start": s2.info.jump_start,
         }
 
     def one(key, tasks, flat, norm):
         s, _, traj = episode(env, policy_actor(flat, norm, hidden), key, tasks, collect=full_precision(collect))
-        final = {v: s.info[k] for k, v in FINAL_KEYS.items()}
+        final = {v: getattr(s.info, k) for k, v in FINAL_KEYS.items()}
         return traj, final
 
     fn = jax.jit(jax.vmap(one, in_axes=(0, 0, None, None)))

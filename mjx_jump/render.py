@@ -239,7 +239,7 @@ def env_rollout(preset: str, seed: int = 0, steps: int | None = None):
 
     def run(key):  # the state before every step, then the final one; the target after every step
         s, _, (qpos, targets) = episode(env, zero_actor(env), key, length=steps,
-                                                collect=lambda t: (t.state.stack.data.qpos, t.next.info["target"]))
+                                        collect=lambda t: (t.state.stack.data.qpos, t.next.info.target))
         return jnp.concatenate([qpos, s.stack.data.qpos[None]]), targets
 
     qpos, targets = jax.jit(run)(jax.random.PRNGKey(seed))

@@ -101,6 +101,7 @@ def make_rollout(stack: Stack, n_steps: int, *, init_height: float = 0.27,
         return jax.lax.scan(body, state, None, length=n_steps)
 
     @jax.jit
+    @full_precision
     def run(commands, keys, init_noise=0.0):
         final, metrics = jax.vmap(one_env, in_axes=(0, 0, None))(commands, keys, init_noise)
         return final, jax.tree.map(lambda x: jnp.swapaxes(x, 0, 1), metrics)

@@ -175,7 +175,7 @@ def native_fns(env: JumpEnv, hidden: int):
         return _NATIVE_FNS[key]
 
     def plant_data(p, qpos, qvel):
-        return p.stack.sensed.data.replace(qpos=qpos, qvel=qvel)
+        return p.state.stack.data.replace(qpos=qpos, qvel=qvel)
 
     def start(s, sd, flat, norm):
         return env.control(s, policy.apply(flat, norm, s.obs, hidden), sd)
@@ -237,7 +237,7 @@ def run_trials_native(env: JumpEnv, m: mujoco.MjModel, params, normalizer, tasks
     of `batch`), the same raw arrays with leading axes (T tasks, trials[, J jumps])."""
     def run_chunk(keys, rows_tasks):
         s, ret, _ = native_rollout(env, m, keys, rows_tasks, params, normalizer, hidden, threads=threads, log=log)
-        return {**{k: np.asarray(s.info[k]) for k in protocol.RAW_KEYS}, "return": np.asarray(ret),
+        return {**{k: np.asarray(getattr(s.info, k)) for k in protocol.RAW_KEYS}, "return": np.asarray(ret),
                 "done": np.asarray(s.done)}
 
     return chunked_trials(run_chunk, tasks, env.n_jumps, trials, seed, batch, log)
