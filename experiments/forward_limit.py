@@ -79,7 +79,7 @@ def push_trace(distance: float, every: int = 25) -> list[dict]:
                              init_yaw_range=0.0))
 
     def collect(t):
-        w = t.pending.stack.wbc
+        w = t.pending.act.wbc
         return {"a_cmd": w.base_acc_cmd[:3], "a_plan": w.base_acc[:3], "force_sum": jnp.sum(w.forces, 0),
                 "torque_limited": jnp.sum(jnp.abs(w.tau_ff_raw) > jnp.asarray(TORQUE_LIMIT)),
                 "qp_status": w.qp.status, "vel": t.next.stack.data.qvel[:3]}

@@ -61,7 +61,7 @@ def turn_trace(dyaw: float, overrides: dict, every: int = 25) -> list[dict]:
                              init_yaw_range=0.0, **overrides))
 
     def collect(t):
-        w = t.pending.stack.wbc
+        w = t.pending.act.wbc
         return {"yaw_acc_wbc_cmd": w.base_acc_cmd[5], "yaw_acc_planned": w.base_acc[5],
                 "yaw_rate": t.next.stack.data.qvel[5], "qp_status": w.qp.status}
 

@@ -30,7 +30,7 @@ def make_episode_fn(env: JumpEnv, action_fn: Callable[[State], jax.Array] | None
 
     def one(key):
         s, _, rewards = episode(env, act, key, collect=episode_return)
-        out = {k: s.info[k] for k in RAW_KEYS + ("used_prep", "tasks")}
+        out = {k: getattr(s.info, k) for k in RAW_KEYS + ("used_prep", "tasks")}
         out["return"] = jnp.sum(rewards)
         out["done"] = s.done
         return out
@@ -170,7 +170,7 @@ def _runner(env: JumpEnv, hidden: int):
 
     def one(key, tasks, flat, norm):
         s, _, rewards = episode(env, policy_actor(flat, norm, hidden), key, tasks, collect=episode_return)
-        out = {k: s.info[k] for k in RAW_KEYS}
+        out = {k: getattr(s.info, k) for k in RAW_KEYS}
         out["return"] = jnp.sum(rewards)
         out["done"] = s.done
         return out

@@ -98,7 +98,7 @@ def continuous_space(max_distance: float = 1.0, max_yaw: float = math.pi / 2) ->
 
 def continuous_config(cfg: EnvConfig, space: TaskSpaceConfig, n_jumps: int = CONTINUOUS_JUMPS) -> EnvConfig:
     """`cfg` for the continuous protocol: n_jumps consecutive jumps per episode, each drawn from `space` by
-    `env.reset(key)` (the episode's tasks are in its info['tasks'])."""
+    `env.reset(key)` (the episode's tasks are in its info.tasks)."""
     if isinstance(n_jumps, bool) or not isinstance(n_jumps, int) or not 1 <= n_jumps <= 50:
         raise ConfigError(f"--continuous-jumps {n_jumps!r}: allowed range is [1, 50]")
     if not space.enabled:

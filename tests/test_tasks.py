@@ -146,17 +146,17 @@ def test_env_hook(hooked):
     key = jax.random.PRNGKey(5)
     s = reset(key)
     want = tasks.sample(jax.random.fold_in(key, 11), env.cfg.task_space, 3, env.tasks)
-    np.testing.assert_array_equal(np.asarray(s.info["tasks"]), np.asarray(want))
-    others = [np.asarray(reset(jax.random.PRNGKey(i)).info["tasks"]) for i in range(6, 10)]
-    assert all(not np.array_equal(o, np.asarray(s.info["tasks"])) for o in others)
+    np.testing.assert_array_equal(np.asarray(s.info.tasks), np.asarray(want))
+    others = [np.asarray(reset(jax.random.PRNGKey(i)).info.tasks) for i in range(6, 10)]
+    assert all(not np.array_equal(o, np.asarray(s.info.tasks)) for o in others)
     # the sampled tasks are all that changes: reset with them given explicitly (the path without the task space)
     # is the same state, leaf for leaf
-    s_given = reset(key, s.info["tasks"])
+    s_given = reset(key, s.info.tasks)
     for a, b in zip(jax.tree.leaves(s), jax.tree.leaves(s_given)):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
     # explicit tasks override the sampling
     explicit = jnp.asarray([[0.3, 0.0, 0.0]] * 3)
-    np.testing.assert_array_equal(np.asarray(reset(key, explicit).info["tasks"]), np.asarray(explicit))
+    np.testing.assert_array_equal(np.asarray(reset(key, explicit).info.tasks), np.asarray(explicit))
 
 
 def test_env_without_task_space_never_samples(monkeypatch):
