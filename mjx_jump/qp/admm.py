@@ -160,7 +160,7 @@ def solve(P, q, A, l, u, *, iters: int = 20, warm_start: QPSolution | None = Non
         return (xo, yo, *osqp_residuals(P0, q0, A0, l, u, xo, yo, LIBRARY.mv, LIBRARY.tmv, eps_abs, eps_rel))
 
     xo, yo, prim_res, dual_res, eps_p, eps_d = unscale(x, y)
-    if o.polish_passes:
+    if o.polish_passes or o.polish_swaps:
         xo, yo, prim_res, dual_res, eps_p, eps_d = _polish(o, Ps, qs, As, ls, us, eq, fl, fu, x, y, unscale,
                                                            (xo, yo, prim_res, dual_res, eps_p, eps_d))
     solved = (prim_res <= eps_p) & (dual_res <= eps_d)
@@ -185,15 +185,44 @@ def _polish(o, Ps, qs, As, ls, us, eq, fl, fu, x, y, unscale, sol):
     piv_tol = jnp.finfo(dt).eps ** 2
     lz, uz = jnp.where(fl, ls, 0.0), jnp.where(fu, us, 0.0)
     ratio = lambda s: jnp.maximum(s[2] / s[4], s[3] / s[5])
+    tol = 1e-6
+
+    def solve_on(act_u, act_l, x, y, sol):
+        """The equality QP on the working set (act_u at u, act_l at l, equality rows), its multipliers' signs
+        projected, and the incumbent replaced where the result is closer to OSQP's termination test."""
+        fa = (act_u | act_l | eq).astype(dt)
+        bnd = jnp.where(act_u | eq, uz, jnp.where(act_l, lz, 0.0)) * fa
+        x, y = active_set_qp(fops, Ps, qs, As, x, fa, bnd, reg, piv_tol, y=y, rho=o.polish_rho, steps=o.polish_steps)
+        yp = jnp.where(act_u, jnp.maximum(y, 0.0), jnp.where(act_l, jnp.minimum(y, 0.0), y))
+        new = unscale(x, yp)
+        take = (ratio(new) < ratio(sol)) & jnp.all(jnp.isfinite(new[0]))
+        return x, y, tuple(jnp.where(take, a, b) for a, b in zip(new, sol))
+    act_u = fu & ~eq & (y > 0)
+    act_l = fl & ~eq & (y < 0)
     for _ in range(o.polish_passes):
         Ax = _mv(As, x)
         act_u = fu & ~eq & (y + (Ax - uz) > 0)
         act_l = fl & ~eq & ~act_u & (y + (Ax - lz) < 0)
-        fa = (act_u | act_l | eq).astype(dt)
-        bnd = jnp.where(act_u | eq, uz, jnp.where(act_l, lz, 0.0)) * fa
-        x, y = active_set_qp(fops, Ps, qs, As, x, fa, bnd, reg, piv_tol, y=y, steps=o.polish_steps)
+        x, y, sol = solve_on(act_u, act_l, x, y, sol)
         y = jnp.where(act_u, jnp.maximum(y, 0.0), jnp.where(act_l, jnp.minimum(y, 0.0), y))
-        new = unscale(x, y)
-        take = (ratio(new) < ratio(sol)) & jnp.all(jnp.isfinite(new[0]))
-        sol = tuple(jnp.where(take, a, b) for a, b in zip(new, sol))
+    for _ in range(o.polish_swaps):
+        # One change of the working set: add the most violated inactive row (feasibility first), else drop the
+        # active row whose multiplier has the most wrong sign; no change once both are within tolerance.
+        Ax = _mv(As, x)
+        free_u, free_l = fu & ~eq & ~act_u & ~act_l, fl & ~eq & ~act_u & ~act_l
+        vu = jnp.where(free_u, Ax - uz, -jnp.inf)
+        vl = jnp.where(free_l, lz - Ax, -jnp.inf)
+        v = jnp.maximum(vu, vl)
+        iv = jnp.argmax(v)
+        wrong = jnp.where(act_u, -y, jnp.where(act_l, y, -jnp.inf))
+        iw = jnp.argmax(wrong)
+        add = v[iv] > tol
+        drop = ~add & (wrong[iw] > tol)
+        rows = jnp.arange(As.shape[0])
+        act_u = jnp.where(add & (rows == iv) & (vu >= vl), True, act_u)
+        act_l = jnp.where(add & (rows == iv) & (vl > vu), True, act_l)
+        act_u = jnp.where(drop & (rows == iw), False, act_u)
+        act_l = jnp.where(drop & (rows == iw), False, act_l)
+        y = jnp.where(act_u | act_l | eq, y, 0.0)
+        x, y, sol = solve_on(act_u, act_l, x, y, sol)
     return sol

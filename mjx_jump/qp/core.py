@@ -46,7 +46,13 @@ class QPOptions:
         Python (else a lax.fori_loop); ruiz_iters: Ruiz passes when not preconditioned; polish_passes: after the
         iterations, this many primal-dual active-set passes (each guesses the active rows from x and y, solves
         the equality QP on them in polish_steps refinement steps of one factorisation; the result is kept where
-        it is closer to OSQP's termination test than ADMM's iterate); 0: none.
+        it is closer to OSQP's termination test than ADMM's iterate); 0: none; polish_swaps: then this many
+        single-change active-set iterations from the passes' working set (each adds the most violated inactive
+        row, or when none is violated drops the active row whose multiplier has the most wrong sign, and solves
+        the equality QP again; kept under the same test): they repair a few wrong rows of the guess, which a
+        whole-set pass can flip back and forth; polish_rho: the penalty of the polish's method of multipliers
+        (each refinement step shrinks the multiplier error by ~ 1 / (1 + polish_rho s^2), s a singular value of
+        the working rows in the preconditioned, row-scaled problem: small where P's curvature is weak).
     """
     matvec: str = "reduce"
     linsolve: str = "cinv"
@@ -62,12 +68,14 @@ class QPOptions:
     ruiz_iters: int = 10
     polish_passes: int = 0
     polish_steps: int = 3
+    polish_swaps: int = 0
+    polish_rho: float = 1e2
 
     def __post_init__(self):
         for name, allowed in (("matvec", MATVECS), ("linsolve", LINSOLVES)):
             if getattr(self, name) not in allowed:
                 raise ValueError(f"QPOptions.{name} = {getattr(self, name)!r}: allowed values are {allowed}")
-        for name in ("rho", "sigma", "rho_eq_factor"):
+        for name in ("rho", "sigma", "rho_eq_factor", "polish_rho"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and not isinstance(v, bool) and 0.0 < v < float("inf")):
                 raise ValueError(f"QPOptions.{name} = {v!r}: must be a positive finite number")
@@ -76,7 +84,7 @@ class QPOptions:
         for name in ("adapt_rho", "precondition", "cost_scale", "warm_pick", "unroll"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"QPOptions.{name} = {getattr(self, name)!r}: must be a bool")
-        for name in ("ruiz_iters", "polish_passes", "polish_steps"):
+        for name in ("ruiz_iters", "polish_passes", "polish_steps", "polish_swaps"):
             v = getattr(self, name)
             if not (isinstance(v, int) and not isinstance(v, bool) and v >= 0):
                 raise ValueError(f"QPOptions.{name} = {v!r}: must be an int >= 0")
