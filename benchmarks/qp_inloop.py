@@ -149,8 +149,13 @@ CONFIGS = {
     "admm40": dict(impl="admm", iters=40, warm=True),
     "admm20_cold": dict(impl="admm", iters=20, warm=False),
     "library20": dict(impl="library", iters=20, warm=False),
+    "library15": dict(impl="library", iters=15, warm=False),
+    "library12": dict(impl="library", iters=12, warm=False),
     "fused20": dict(impl="fused", iters=20, warm=False),
+    "fused12": dict(impl="fused", iters=12, warm=False),
 }
+# qpax (Tracy et al., a pure-JAX batched primal-dual interior point; pip install qpax): "qpax" or "qpax<N>" for
+# max_iter N (default 30), its own tolerance 1e-5, cold.
 
 
 def config_kwargs(name):
@@ -168,9 +173,12 @@ def config_kwargs(name):
 
 
 def solve_config(rec, name, chunk: int = 4096):
-    """(x, status) of every recorded QP under one configuration, float32."""
+    """(x, status, seconds per compiled batch: the best of 3 re-solves of the first chunk) of every recorded QP
+    under one configuration, float32."""
     if name == "inloop":
-        return rec["x"].astype(np.float64), rec["status"]
+        return rec["x"].astype(np.float64), rec["status"], float("nan")
+    if name.startswith("qpax"):
+        return _solve_qpax(rec, int(name[4:] or 30), chunk)
     kw = config_kwargs(name)
     warm = kw.pop("warm")
 
@@ -188,7 +196,40 @@ def solve_config(rec, name, chunk: int = 4096):
         sol = f(*(jnp.asarray(rec[k][i:i + chunk], jnp.float32) for k in keys))
         xs.append(np.asarray(sol.x, np.float64))
         st.append(np.asarray(sol.status))
-    return np.concatenate(xs), np.concatenate(st)
+    return np.concatenate(xs), np.concatenate(st), _batch_seconds(f, rec, keys, chunk)
+
+
+def _batch_seconds(f, rec, keys, chunk):
+    args = [jnp.asarray(rec[k][:chunk], jnp.float32) for k in keys]
+    best = float("inf")
+    for _ in range(3):
+        t0 = time.perf_counter()
+        jax.block_until_ready(f(*args))
+        best = min(best, time.perf_counter() - t0)
+    return best
+
+
+def _solve_qpax(rec, max_iter, chunk):
+    """qpax.solve_qp on every recorded QP: l <= A x <= u as G x <= h (both sides; an infinite side becomes the
+    row 0 x <= 1, so the shapes stay fixed; an equality row gives two opposite rows: the WBC's QPs have none).
+    status: SOLVED where qpax reports convergence, else MAX_ITER."""
+    import qpax
+
+    def one(P, q, A, l, u):
+        n = q.shape[0]
+        fl, fu = jnp.isfinite(l) & (l > -1e20), jnp.isfinite(u) & (u < 1e20)
+        G = jnp.concatenate([jnp.where(fu[:, None], A, 0.0), jnp.where(fl[:, None], -A, 0.0)])
+        h = jnp.concatenate([jnp.where(fu, u, 1.0), jnp.where(fl, -l, 1.0)])
+        x, _, _, _, conv, _ = qpax.solve_qp(P, q, jnp.zeros((0, n), P.dtype), jnp.zeros((0,), P.dtype), G, h,
+                                            max_iter=max_iter)
+        return x, jnp.where(conv, qp.SOLVED, qp.MAX_ITER)
+    f = jax.jit(jax.vmap(one))
+    xs, st = [], []
+    for i in range(0, len(rec["q"]), chunk):
+        x, s = f(*(jnp.asarray(rec[k][i:i + chunk], jnp.float32) for k in ("P", "q", "A", "l", "u")))
+        xs.append(np.asarray(x, np.float64))
+        st.append(np.asarray(s))
+    return np.concatenate(xs), np.concatenate(st), _batch_seconds(f, rec, ("P", "q", "A", "l", "u"), chunk)
 
 
 def score(rec, x, status):
@@ -222,7 +263,7 @@ def score(rec, x, status):
 
 def table(results):
     cols = ("n", "force_err_max", "force_err_p99", "viol_pyramid", "viol_normal", "viol_torque", "max_iter_frac",
-            "nonfinite")
+            "nonfinite")  # (batch_s: in the printed line per configuration and the json's 'all')
     lines = [f"{'config':>24} {'phase':>18} " + " ".join(f"{c:>13}" for c in cols)]
     for name, res in results.items():
         for ph, r in res.items():
@@ -244,7 +285,7 @@ def main(argv=None):
     s = sub.add_parser("score")
     s.add_argument("npz")
     s.add_argument("--configs", nargs="+", default=["inloop", "admm20", "library20"],
-                   help=f"inloop or one of {list(CONFIGS)}, optionally name:field=value,... (QPOptions)")
+                   help=f"inloop, qpax[N] or one of {list(CONFIGS)}, optionally name:field=value,... (QPOptions)")
     s.add_argument("--json", default=None)
     a = p.parse_args(argv)
     if a.cmd == "record":
@@ -268,9 +309,11 @@ def main(argv=None):
     results = {}
     for name in a.configs:
         t0 = time.perf_counter()
-        x, status = solve_config(rec, name)
+        x, status, batch_s = solve_config(rec, name)
         results[name] = score(rec, x, status)
-        print(f"{name}: solved and scored in {time.perf_counter() - t0:.0f} s", flush=True)
+        results[name]["all"]["batch_s"] = batch_s
+        print(f"{name}: solved and scored in {time.perf_counter() - t0:.0f} s; one batch of all "
+              f"{len(rec['q'])} QPs, compiled: {batch_s * 1e3:.1f} ms", flush=True)
     print(table(results))
     if a.json:
         with open(a.json, "w") as f:

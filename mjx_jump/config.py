@@ -96,6 +96,9 @@ class EstimatorConfig:
         return self
 
 
+QP_POLISH = ("none", "active_set")  # WBCConfig.qp_polish values (their QPOptions: mjx_jump.wbc.QP_POLISH)
+
+
 @dataclasses.dataclass(frozen=True)
 class WBCConfig:
     """Whole-body controller gains, QP weights and limits."""
@@ -128,6 +131,11 @@ class WBCConfig:
     # With the warm start, also carry ADMM's penalty rho from step to step (StackState.qp_rho; OSQP's rule applied
     # across solves) instead of re-estimating it mid-solve: one factorisation per QP instead of two.
     qp_rho_carry: bool = True
+    # ADMM's polish (qp_impl="admm" only; mjx_jump.wbc.QP_POLISH maps the name to qp.QPOptions): "none" = the
+    # ADMM iterate as it is; "active_set" = after the iterations, primal-dual active-set passes from ADMM's guess
+    # and single-change active-set iterations (add the most violated row, drop the most wrong-signed multiplier),
+    # each an equality-QP solve on its working set (BENCHMARKS.md: the in-loop QPs against float64 OSQP).
+    qp_polish: str = "active_set"
     damping: float = 1e-6  # damped least squares for leg Jacobian inverses, m^2
 
     def validate(self) -> "WBCConfig":
@@ -153,6 +161,8 @@ class WBCConfig:
             raise ConfigError(f"{n}.qp_warm_start = {self.qp_warm_start!r}: must be True or False")
         if not isinstance(self.qp_rho_carry, bool):
             raise ConfigError(f"{n}.qp_rho_carry = {self.qp_rho_carry!r}: must be True or False")
+        if self.qp_polish not in QP_POLISH:
+            raise ConfigError(f"{n}.qp_polish = {self.qp_polish!r}: allowed values are {QP_POLISH}")
         _check(n, "damping", self.damping, 0.0, 1.0)
         return self
 
@@ -271,6 +281,8 @@ STACK_PRESETS: dict[str, StackConfig] = {
     "accurate_physics": StackConfig(sim=SimConfig(solver_iterations=4, ls_iterations=8)),
     # The interior-point QP (the default until 2026-12-14; the committed residual policy was trained with it).
     "interior_point_qp": StackConfig(wbc=WBCConfig(qp_impl="auto", qp_warm_start=False)),
+    # ADMM without the active-set polish (the default before it; approximate on impact QPs).
+    "admm_no_polish": StackConfig(wbc=WBCConfig(qp_polish="none")),
 }
 
 # Fields whose default changed after configs were stored without them (train.py's config.json, checkpoints): a
@@ -279,6 +291,7 @@ STORED_DEFAULTS: dict[str, object] = {
     "stack.wbc.qp_impl": "auto",  # before qp_impl existed the WBC used the interior-point QP
     "stack.wbc.qp_warm_start": False,
     "stack.wbc.qp_rho_carry": False,  # added 2026-12-15: before, rho was re-estimated within each solve
+    "stack.wbc.qp_polish": "none",  # added with the active-set polish: before, ADMM's iterate was used as it was
 }
 
 

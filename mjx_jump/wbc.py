@@ -29,6 +29,14 @@ from mjx_jump.robot import (GRAVITY, JOINT_LOWER, JOINT_UPPER, SPEED_LIMIT, TORQ
 # moment on the calf is < 0.3 N m at the forces seen.
 
 N_ROWS = 32  # 4 feet x (4 pyramid faces + 1 normal force) + 12 torque limits
+# WBCConfig.qp_polish -> the QP's options (read by qp_impl="admm" only). "active_set": two primal-dual active-set
+# passes from ADMM's guess, then six single-change iterations that repair the rows it got wrong at touch-down; a
+# penalty of 1e4 in their equality-QP solves, since in the preconditioned problem the working rows' singular
+# values are small where the force cost is weak and a smaller one leaves the multipliers unconverged.
+QP_POLISH = {
+    "none": qp.QPOptions(),
+    "active_set": qp.QPOptions(polish_passes=2, polish_steps=4, polish_swaps=6, polish_rho=1e4),
+}
 
 
 @struct.dataclass
@@ -122,7 +130,7 @@ def _wbc(cfg, view, cmd, foot_pos_des, foot_vel_des, contact, warm_start=None):
         p = _plan(cfg, view, cmd, foot_pos_des, foot_vel_des, contact)
     with jax.named_scope("qp_solve"):
         sol = qp.solve(p["P"], p["q"], p["A"], p["l"], p["u"], iters=cfg.qp_iterations, impl=cfg.qp_impl,
-                       warm_start=warm_start)
+                       warm_start=warm_start, options=QP_POLISH[cfg.qp_polish])
     F = sol.x
     d_fb = p["G"] @ F - p["g0"]
     tau_raw = p["T"] @ F + p["t0"]

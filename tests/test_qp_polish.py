@@ -1,0 +1,96 @@
+"""The WBC's QP options (config.WBCConfig.qp_polish -> wbc.QP_POLISH) on hard in-loop QPs: tests/data/qp_inloop_hard.npz
+holds 66 QPs the WBC met in the loop (benchmarks/qp_inloop.py record --size tiny: every lift-off, touch-down and
+partial-contact QP, the stance QPs ADMM did worst on, two flight QPs), the warm start the loop gave each (x, y,
+rho) and the float64 OSQP solution (eps 1e-9)."""
+import functools
+import os
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from mjx_jump import qp, wbc
+from mjx_jump.config import QP_POLISH, STORED_DEFAULTS, ConfigError, WBCConfig, stack_preset
+
+DATA = os.path.join(os.path.dirname(os.path.abspath(__file__)), "data", "qp_inloop_hard.npz")
+TOUCHDOWN_PARTIAL = 4  # benchmarks/qp_inloop.PHASES index
+PYRAMID = np.array([5 * k + i for k in range(4) for i in range(4)])
+
+
+@pytest.fixture(scope="module")
+def hard():
+    return dict(np.load(DATA))
+
+
+def _solve(rec, name):
+    """Each recorded QP solved as the WBC solves it in the loop (its impl, iterations and options), from the
+    recorded warm start: (x float64, status, worst bound violation per QP (float64), pyramid violation)."""
+    cfg = WBCConfig(qp_polish=name)
+
+    def one(P, q, A, l, u, wx, wy, wr):
+        z = jnp.zeros((), P.dtype)
+        ws = qp.QPSolution(x=wx, y=wy, prim_res=z, dual_res=z, status=jnp.zeros((), jnp.int32),
+                           iterations=jnp.zeros((), jnp.int32), rho=wr)
+        return qp.solve(P, q, A, l, u, iters=cfg.qp_iterations, impl=cfg.qp_impl, warm_start=ws,
+                        options=wbc.QP_POLISH[cfg.qp_polish])
+    keys = ("P", "q", "A", "l", "u", "warm_x", "warm_y", "warm_rho")
+    sol = jax.jit(jax.vmap(one))(*(jnp.asarray(rec[k]) for k in keys))
+    x = np.asarray(sol.x, np.float64)
+    Ax = np.einsum("bij,bj->bi", rec["A"].astype(np.float64), x)
+    with np.errstate(invalid="ignore"):
+        viol = np.nan_to_num(np.maximum(np.maximum(Ax - rec["u"], rec["l"] - Ax), 0.0))
+    return x, np.asarray(sol.status), viol.max(1), viol[:, PYRAMID].max(1)
+
+
+def test_default_polish_meets_the_in_loop_bar(hard):
+    """The WBC's defaults: worst force error <= 1 N against float64 OSQP, worst bound violation <= 0.01 N (Nm),
+    nothing non-finite, and OSQP's termination test met on every QP."""
+    assert WBCConfig().qp_polish == "active_set" and WBCConfig().qp_impl == "admm"
+    x, status, viol, _ = _solve(hard, WBCConfig().qp_polish)
+    err = np.abs(x - hard["x_ref"]).max(1)
+    print(f"\n[active_set polish] {len(err)} hard in-loop QPs: worst |x - x_osqp| {err.max():.3g} N, worst "
+          f"violation {viol.max():.2g}, status {np.bincount(status, minlength=4)}")
+    assert np.all(np.isfinite(x))
+    assert err.max() <= 1.0
+    assert viol.max() <= 0.01
+    assert np.all(status == qp.SOLVED)
+
+
+def test_plain_admm_misses_the_bar_on_these_qps(hard):
+    """The same QPs without the polish (what the polish repairs): touch-down with some feet down breaks the
+    friction pyramid by more than 1 N and misses the solution by more than 5 N."""
+    x, status, viol, pyr = _solve(hard, "none")
+    sel = hard["phase"] == TOUCHDOWN_PARTIAL
+    err = np.abs(x - hard["x_ref"]).max(1)
+    assert err[sel].max() > 5.0 and pyr[sel].max() > 1.0
+    assert np.mean(status[sel] == qp.MAX_ITER) > 0.5
+
+
+def test_swaps_repair_a_wrong_working_set():
+    """Single-change active-set iterations alone (no pass, cold ADMM of 2 iterations: a poor guess) reach the
+    solution of a small QP whose solution has 3 active rows: min |x - t|^2 s.t. x_i <= 0 (i < 3), x_3 >= 5."""
+    n = 6
+    t = np.array([1.0, 2.0, 3.0, 4.0, -1.0, 0.5])
+    A = np.eye(n)[:4]
+    l = np.array([-np.inf, -np.inf, -np.inf, 5.0])
+    u = np.array([0.0, 0.0, 0.0, np.inf])
+    args = [jnp.asarray(v, jnp.float32) for v in (2.0 * np.eye(n), -2.0 * t, A, l, u)]
+    want = np.array([0.0, 0.0, 0.0, 5.0, -1.0, 0.5])
+    solve = functools.partial(qp.solve, iters=2, impl="admm")
+    plain = solve(*args)
+    fixed = solve(*args, options=qp.QPOptions(polish_swaps=5, polish_rho=1e4, polish_steps=4))
+    assert np.abs(np.asarray(plain.x) - want).max() > 0.1
+    np.testing.assert_allclose(np.asarray(fixed.x), want, atol=1e-4)
+    assert int(fixed.status) == qp.SOLVED
+
+
+def test_qp_polish_is_validated_and_stored_runs_keep_the_old_qp():
+    assert set(wbc.QP_POLISH) == set(QP_POLISH)
+    with pytest.raises(ConfigError, match="qp_polish"):
+        WBCConfig(qp_polish="fancy").validate()
+    assert STORED_DEFAULTS["stack.wbc.qp_polish"] == "none"
+    assert stack_preset("admm_no_polish").wbc.qp_polish == "none"
+    for name, v in (("polish_swaps", -1), ("polish_rho", 0.0)):
+        with pytest.raises(ValueError, match=name):
+            qp.QPOptions(**{name: v})
