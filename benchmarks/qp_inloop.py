@@ -167,9 +167,16 @@ def config_kwargs(name):
         fields = {}
         for item in opts.split(","):
             k, v = item.split("=")
-            fields[k] = (v == "True") if v in ("True", "False") else int(v) if v.lstrip("-").isdigit() else float(v)
+            fields[k] = (v == "True") if v in ("True", "False") else int(v) if v.lstrip("-").isdigit() else _num(v)
         kw["options"] = qp.QPOptions(**fields)
     return kw
+
+
+def _num(v):
+    try:
+        return float(v)
+    except ValueError:
+        return v                   # a string option (matvec, linsolve)
 
 
 def solve_config(rec, name, chunk: int = 4096):

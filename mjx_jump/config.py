@@ -135,7 +135,7 @@ class WBCConfig:
     # ADMM iterate as it is; "active_set" = after the iterations, primal-dual active-set passes from ADMM's guess
     # and single-change active-set iterations (add the most violated row, drop the most wrong-signed multiplier),
     # each an equality-QP solve on its working set (BENCHMARKS.md: the in-loop QPs against float64 OSQP).
-    qp_polish: str = "active_set"
+    qp_polish: str = "none"
     damping: float = 1e-6  # damped least squares for leg Jacobian inverses, m^2
 
     def validate(self) -> "WBCConfig":
@@ -281,8 +281,8 @@ STACK_PRESETS: dict[str, StackConfig] = {
     "accurate_physics": StackConfig(sim=SimConfig(solver_iterations=4, ls_iterations=8)),
     # The interior-point QP (the default until 2026-12-14; the committed residual policy was trained with it).
     "interior_point_qp": StackConfig(wbc=WBCConfig(qp_impl="auto", qp_warm_start=False)),
-    # ADMM without the active-set polish (the default before it; approximate on impact QPs).
-    "admm_no_polish": StackConfig(wbc=WBCConfig(qp_polish="none")),
+    # ADMM with the active-set polish: meets the in-loop accuracy bar (BENCHMARKS.md), costs more launches per QP.
+    "admm_active_set": StackConfig(wbc=WBCConfig(qp_polish="active_set")),
 }
 
 # Fields whose default changed after configs were stored without them (train.py's config.json, checkpoints): a
@@ -291,7 +291,6 @@ STORED_DEFAULTS: dict[str, object] = {
     "stack.wbc.qp_impl": "auto",  # before qp_impl existed the WBC used the interior-point QP
     "stack.wbc.qp_warm_start": False,
     "stack.wbc.qp_rho_carry": False,  # added 2026-12-15: before, rho was re-estimated within each solve
-    "stack.wbc.qp_polish": "none",  # added with the active-set polish: before, ADMM's iterate was used as it was
 }
 
 

@@ -32,10 +32,11 @@ N_ROWS = 32  # 4 feet x (4 pyramid faces + 1 normal force) + 12 torque limits
 # WBCConfig.qp_polish -> the QP's options (read by qp_impl="admm" only). "active_set": two primal-dual active-set
 # passes from ADMM's guess, then six single-change iterations that repair the rows it got wrong at touch-down; a
 # penalty of 1e4 in their equality-QP solves, since in the preconditioned problem the working rows' singular
-# values are small where the force cost is weak and a smaller one leaves the multipliers unconverged.
+# values are small where the force cost is weak and a smaller one leaves the multipliers unconverged; each solve
+# inverts its matrix by sweeps (linsolve "inv": half the sequential steps of Cholesky + triangular inverse).
 QP_POLISH = {
     "none": qp.QPOptions(),
-    "active_set": qp.QPOptions(polish_passes=2, polish_steps=4, polish_swaps=6, polish_rho=1e4),
+    "active_set": qp.QPOptions(polish_passes=2, polish_steps=4, polish_swaps=6, polish_rho=1e4, linsolve="inv"),
 }
 
 

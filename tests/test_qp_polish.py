@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from mjx_jump import qp, wbc
-from mjx_jump.config import QP_POLISH, STORED_DEFAULTS, ConfigError, WBCConfig, stack_preset
+from mjx_jump.config import QP_POLISH, ConfigError, WBCConfig, stack_preset
 
 DATA = os.path.join(os.path.dirname(os.path.abspath(__file__)), "data", "qp_inloop_hard.npz")
 TOUCHDOWN_PARTIAL = 4  # benchmarks/qp_inloop.PHASES index
@@ -43,11 +43,11 @@ def _solve(rec, name):
     return x, np.asarray(sol.status), viol.max(1), viol[:, PYRAMID].max(1)
 
 
-def test_default_polish_meets_the_in_loop_bar(hard):
-    """The WBC's defaults: worst force error <= 1 N against float64 OSQP, worst bound violation <= 0.01 N (Nm),
+def test_active_set_polish_meets_the_in_loop_bar(hard):
+    """The WBC's ADMM with qp_polish="active_set": worst force error <= 1 N against float64 OSQP, worst bound violation <= 0.01 N (Nm),
     nothing non-finite, and OSQP's termination test met on every QP."""
-    assert WBCConfig().qp_polish == "active_set" and WBCConfig().qp_impl == "admm"
-    x, status, viol, _ = _solve(hard, WBCConfig().qp_polish)
+    assert WBCConfig().qp_impl == "admm"
+    x, status, viol, _ = _solve(hard, "active_set")
     err = np.abs(x - hard["x_ref"]).max(1)
     print(f"\n[active_set polish] {len(err)} hard in-loop QPs: worst |x - x_osqp| {err.max():.3g} N, worst "
           f"violation {viol.max():.2g}, status {np.bincount(status, minlength=4)}")
@@ -85,12 +85,12 @@ def test_swaps_repair_a_wrong_working_set():
     assert int(fixed.status) == qp.SOLVED
 
 
-def test_qp_polish_is_validated_and_stored_runs_keep_the_old_qp():
+def test_qp_polish_is_validated():
     assert set(wbc.QP_POLISH) == set(QP_POLISH)
     with pytest.raises(ConfigError, match="qp_polish"):
         WBCConfig(qp_polish="fancy").validate()
-    assert STORED_DEFAULTS["stack.wbc.qp_polish"] == "none"
-    assert stack_preset("admm_no_polish").wbc.qp_polish == "none"
+    assert WBCConfig().qp_polish == "none"   # the default until the polish's GPU cost is measured
+    assert stack_preset("admm_active_set").wbc.qp_polish == "active_set"
     for name, v in (("polish_swaps", -1), ("polish_rho", 0.0)):
         with pytest.raises(ValueError, match=name):
             qp.QPOptions(**{name: v})

@@ -180,7 +180,7 @@ def _polish(o, Ps, qs, As, ls, us, eq, fl, fu, x, y, unscale, sol):
     equality QP on those rows gives the next (x, y).  Each pass's unscaled result replaces the incumbent `sol`
     (x, y, prim_res, dual_res, eps_p, eps_d) where it is closer to OSQP's termination test."""
     dt = x.dtype
-    fops = ops_fused()
+    fops = ops_fused(o.matvec, o.linsolve)  # the equality-QP solves factor with options.linsolve
     reg = 1e-7 * (1.0 + jnp.max(jnp.abs(jnp.diag(Ps))))
     piv_tol = jnp.finfo(dt).eps ** 2
     lz, uz = jnp.where(fl, ls, 0.0), jnp.where(fu, us, 0.0)
