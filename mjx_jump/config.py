@@ -59,6 +59,9 @@ class EstimatorConfig(Checked):
 
 
 
+QP_POLISH = ("none", "active_set")  # WBCConfig.qp_polish values (their QPOptions: mjx_jump.wbc.QP_POLISH)
+
+
 @dataclasses.dataclass(frozen=True)
 class WBCConfig(Checked):
     """Whole-body controller gains, QP weights and limits."""
@@ -91,6 +94,11 @@ class WBCConfig(Checked):
     # With the warm start, also carry ADMM's penalty rho from step to step (StackState.qp_rho; OSQP's rule applied
     # across solves) instead of re-estimating it mid-solve: one factorisation per QP instead of two.
     qp_rho_carry: bool = flag(True)
+    # ADMM's polish (qp_impl="admm" only; mjx_jump.wbc.QP_POLISH maps the name to qp.QPOptions): "none" = the
+    # ADMM iterate as it is; "active_set" = after the iterations, primal-dual active-set passes from ADMM's guess
+    # and single-change active-set iterations (add the most violated row, drop the most wrong-signed multiplier),
+    # each an equality-QP solve on its working set (BENCHMARKS.md: the in-loop QPs against float64 OSQP).
+    qp_polish: str = choice(QP_POLISH, "none")
     damping: float = bounded(1e-6, 0.0, 1.0)  # damped least squares for leg Jacobian inverses, m^2
 
     def validate(self) -> "WBCConfig":
@@ -194,6 +202,8 @@ STACK_PRESETS: dict[str, StackConfig] = {
     "accurate_physics": StackConfig(sim=SimConfig(solver_iterations=4, ls_iterations=8)),
     # The interior-point QP (the default until 2026-12-14; the committed residual policy was trained with it).
     "interior_point_qp": StackConfig(wbc=WBCConfig(qp_impl="auto", qp_warm_start=False)),
+    # ADMM with the active-set polish: meets the in-loop accuracy bar (BENCHMARKS.md), costs more launches per QP.
+    "admm_active_set": StackConfig(wbc=WBCConfig(qp_polish="active_set")),
 }
 
 # Fields whose default changed after configs were stored without them (train.py's config.json, checkpoints): a
