@@ -2,7 +2,9 @@
 # The owed GPU runs, by priority, in one call: any call that gets a machine does the most valuable work first.
 # Each step runs under its own timeout and writes its outputs to OUT as it finishes (at most 8 files come back, so
 # each step archives what it makes). Usage on the device, from the repo root, with the wheels carried in .whl/:
-#   STEPS="limit_forward limit_yaw caps train" bash benchmarks/device_owed.sh "$OUT"
+#   STEPS="limit_forward limit_yaw caps_capability caps_table1 caps_versatility qp_throughput qp_throughput_polish train" \
+#     bash benchmarks/device_owed.sh "$OUT"
+# The order above is the priority (BENCHMARKS.md, "Owed GPU runs"); `train` takes what is left of BUDGET_S.
 # The wheel list (mujoco, mujoco-mjx, glfw, pyopengl, websockets, trimesh, tensorboardX) is in BENCHMARKS.md.
 set -uo pipefail
 OUT=${1:?output folder}
@@ -29,16 +31,27 @@ run_step() {  # name, timeout (s), command...: skipped when less than its timeou
 }
 for s in ${STEPS:-limit_forward limit_yaw}; do
   case $s in
-    limit_forward) run_step $s 210 python3 experiments/physical_limit.py --size gpu --objective forward \
-                     --time-limit 170 --out "$W/$s/physical_limit_forward.json" ;;
-    limit_yaw)     run_step $s 170 python3 experiments/physical_limit.py --size gpu --objective yaw \
-                     --time-limit 135 --out "$W/$s/physical_limit_yaw.json" ;;
+    limit_forward) run_step $s $(( ${LIMIT_S:-170} + 40 )) python3 experiments/physical_limit.py --size gpu \
+                     --objective forward --time-limit ${LIMIT_S:-170} --out "$W/$s/physical_limit_forward.json" ;;
+    limit_yaw)     run_step $s $(( ${LIMIT_S:-135} + 35 )) python3 experiments/physical_limit.py --size gpu \
+                     --objective yaw --time-limit ${LIMIT_S:-135} --out "$W/$s/physical_limit_yaw.json" ;;
     caps_capability) run_step $s 150 python3 experiments/capability.py --trials 100 --jumps-per-trial 3 \
                      --distances 0.2 0.4 0.6 0.8 1.0 1.2 1.5 --turns 0.785 1.571 2.0 --swings \
                      --set "accel.feasibility='reach'" accel.per_axis_fallback=True "desired_yaw_rate='liftoff'" \
                      stack.wbc.friction_coef=0.7 --out "$W/$s/capability_controller_only_versatile" ;;
     caps_table1)   run_step $s 120 python3 -m mjx_jump.evaluate --preset versatile --trials 100 \
                      --out "$W/$s/controller_only_versatile" ;;
+    caps_versatility) run_step $s 240 python3 experiments/versatility.py --preset versatile --trials 100 \
+                     --batch 4096 --out "$W/$s/versatility" ;;
+    qp_throughput) run_step $s 240 python3 benchmarks/throughput.py --envs 4096 16384 --only both --steps 200 \
+                     --repeats 2 --out "$W/$s/throughput_default.json" ;;
+    qp_throughput_polish) run_step $s 200 python3 benchmarks/throughput.py --envs 4096 16384 --only full \
+                     --steps 200 --repeats 2 --preset admm_active_set --out "$W/$s/throughput_active_set.json" ;;
+    train)  # resumable: RESUME_FROM=DIR (an unpacked earlier train.tgz's run) continues it
+      R="$W/$s/versatile"; mkdir -p "$W/$s"; RES=""
+      if [ -n "${RESUME_FROM:-}" ]; then cp -r "$RESUME_FROM" "$R"; RES="--resume"; fi
+      run_step $s $(( $(left) - 20 )) python3 -m mjx_jump.train --size gpu_versatile --preset versatile --seed 0 \
+        --out "$R" --time-limit "$(awk "BEGIN{print ($(left) - 90) / 60}")" --no-progress $RES ;;
     *) echo "[owed] unknown step $s" ;;
   esac
 done
