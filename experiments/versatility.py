@@ -39,6 +39,7 @@ from mjx_jump import policy  # noqa: E402
 from mjx_jump import tasks as TS  # noqa: E402
 from mjx_jump.config import ENV_PRESETS, ConfigError, EnvConfig, TaskSpaceConfig, replace  # noqa: E402
 from mjx_jump.env import TERM_REASONS, JumpEnv  # noqa: E402
+from mjx_jump.rollout import chunked  # noqa: E402
 
 SCRIPT = "versatility.py"
 PROTOCOLS = ("omni", "continuous", "turn")
@@ -149,17 +150,7 @@ def run_episodes(env: JumpEnv, col: Column, keys: np.ndarray, batch: int, log=No
     """evaluate.make_episode_fn over `keys` in chunks of width min(batch, len(keys)) (the last padded with its
     last key), so memory is bounded by `batch`; per-trial arrays with leading axis len(keys)."""
     fn = E.make_episode_fn(env, _action_fn(col.params, col.normalizer, col.hidden))
-    n = keys.shape[0]
-    chunk = min(batch, n)
-    parts = []
-    for start in range(0, n, chunk):
-        idx = np.minimum(np.arange(start, start + chunk), n - 1)
-        t0 = time.perf_counter()
-        out = jax.device_get(fn(jnp.asarray(keys[idx])))
-        parts.append({k: np.asarray(v)[: min(chunk, n - start)] for k, v in out.items()})
-        if log:
-            log(f"  episodes {start + len(parts[-1]['done'])}/{n} ({time.perf_counter() - t0:.1f} s)")
-    return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+    return chunked(lambda k: jax.device_get(fn(jnp.asarray(k))), (np.asarray(keys),), batch, log)
 
 
 def _stat(x) -> dict:

@@ -200,22 +200,28 @@ def chunked_trials(run_chunk: Callable, tasks, n_jumps: int, trials: int, seed: 
     keys = np.asarray(trial_keys(seed, trials))
     rows_keys = np.tile(keys, (n_tasks, 1))
     rows_tasks = np.repeat(np.repeat(tasks[:, None, :], n_jumps, axis=1), trials, axis=0)
-    n = rows_keys.shape[0]
+    out = chunked(run_chunk, (rows_keys, rows_tasks), batch, log)
+    return {k: v.reshape((n_tasks, trials) + v.shape[1:]) for k, v in out.items()}
+
+
+def chunked(run_chunk: Callable, rows: tuple, batch: int, log: Callable[[str], None] | None = None) -> dict:
+    """run_chunk(*rows[idx]) over the N rows of the arrays in `rows` in chunks of W = min(batch, N) rows, the last
+    padded with copies of its last row so every call has width W (one compile); {name: (N, ...) array}."""
+    n = rows[0].shape[0]
     chunk = min(batch, n)
     parts = []
     for start in range(0, n, chunk):
         idx = np.minimum(np.arange(start, start + chunk), n - 1)
         t0 = time.perf_counter()
-        out = run_chunk(rows_keys[idx], rows_tasks[idx])
+        out = run_chunk(*(r[idx] for r in rows))
         parts.append({k: np.asarray(v)[: min(chunk, n - start)] for k, v in out.items()})
         if log:
             log(f"  episodes {start + min(chunk, n - start)}/{n} ({time.perf_counter() - t0:.1f} s)")
-    out = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
-    return {k: v.reshape((n_tasks, trials) + v.shape[1:]) for k, v in out.items()}
+    return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
 
 
 __all__ = ["rollout", "make_rollout", "SineCommand", "step_metrics", "episode", "Transition", "policy_actor",
-           "zero_actor", "episode_return", "trial_keys", "chunked_trials"]
+           "zero_actor", "episode_return", "trial_keys", "chunked_trials", "chunked"]
 
 
 def main(argv=None):
