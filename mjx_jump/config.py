@@ -1,5 +1,6 @@
 """Typed, validated configuration dataclasses and named presets for the whole stack, and their round-trip through
-JSON and --set overrides. Each field's allowed range (or values) sits beside it; `check_fields` validates them."""
+JSON and --set overrides (`to_json`, `from_json`, `parse_overrides`). Each field's allowed range (or values) sits
+beside it; `fields.check_fields` validates them."""
 from __future__ import annotations
 
 import dataclasses
@@ -8,11 +9,12 @@ import os
 from typing import Any
 
 ASSET_DIR = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "assets", "go1")
-PROJECT_DIR = os.path.dirname(os.path.dirname(ASSET_DIR))
 
 
 # ConfigError is imported from here by every module.
+from mjx_jump import fields
 from mjx_jump.fields import Checked, ConfigError, _check, _check_len, bounded, choice, flag, interval  # noqa: F401
+from mjx_jump.fields import PROJECT_DIR, coerce, field_value, parse_overrides, parse_value, to_json  # noqa: F401
 
 
 @dataclasses.dataclass(frozen=True)
@@ -82,7 +84,7 @@ class WBCConfig(Checked):
     f_min: float = bounded(1.0, 0.0, 100.0)  # minimal normal force of a stance foot, N
     f_max: float = bounded(250.0, 1.0, 2000.0)  # maximal normal force of a stance foot, N
     qp_iterations: int = bounded(20, 1, 200, integer=True)
-    # QP implementation (mjx_jump.qp.solve impl). "admm" (default since 2026-12-14) = mjx_jump.qp.admm (OSQP-style
+    # QP implementation (mjx_jump.qp.solve impl). "admm" (the default) = mjx_jump.qp.admm (OSQP-style
     # ADMM, one factorisation, qp_iterations cheap iterations): 2.4x the stack's GPU throughput of the interior
     # point, the same Table 1 (BENCHMARKS.md), but only approximate on impact QPs. The interior point (accurate to
     # OSQP's tolerance on every WBC QP; stack preset "interior_point_qp"): "auto" = the library-call solver on CPU,
@@ -200,7 +202,7 @@ STACK_PRESETS: dict[str, StackConfig] = {
     "default": StackConfig(),
     # More solver iterations (pyramidal cones as the scene; sim2sim.py adds elliptic cones): a reference physics.
     "accurate_physics": StackConfig(sim=SimConfig(solver_iterations=4, ls_iterations=8)),
-    # The interior-point QP (the default until 2026-12-14; the committed residual policy was trained with it).
+    # The interior-point QP (the default before ADMM; the committed residual policy was trained with it).
     "interior_point_qp": StackConfig(wbc=WBCConfig(qp_impl="auto", qp_warm_start=False)),
     # ADMM with the active-set polish: meets the in-loop accuracy bar (BENCHMARKS.md), costs more launches per QP.
     "admm_active_set": StackConfig(wbc=WBCConfig(qp_polish="active_set")),
@@ -211,7 +213,7 @@ STACK_PRESETS: dict[str, StackConfig] = {
 STORED_DEFAULTS: dict[str, object] = {
     "stack.wbc.qp_impl": "auto",  # before qp_impl existed the WBC used the interior-point QP
     "stack.wbc.qp_warm_start": False,
-    "stack.wbc.qp_rho_carry": False,  # added 2026-12-15: before, rho was re-estimated within each solve
+    "stack.wbc.qp_rho_carry": False,  # before the field, rho was re-estimated within each solve
 }
 
 
@@ -442,20 +444,8 @@ def env_preset(name: str = "residual", **overrides) -> EnvConfig:
     return replace(ENV_PRESETS[name], **overrides).validate()
 
 
-# ---------------------------------------------------------------------------------------------------------------
-# The config round-trip: JSON (run directories, checkpoints, reports) and --set overrides (every CLI).
-
-def to_json(x):
-    """A config dataclass as plain JSON data: nested dicts, tuples as lists, asset paths inside the project
-    repo-relative (so a run directory loads on another machine)."""
-    if dataclasses.is_dataclass(x):
-        return {f.name: to_json(getattr(x, f.name)) for f in dataclasses.fields(x)}
-    if isinstance(x, (tuple, list)):
-        return [to_json(v) for v in x]
-    if isinstance(x, str) and os.path.isabs(x) and x.startswith(PROJECT_DIR + os.sep):
-        return os.path.relpath(x, PROJECT_DIR)
-    return x
-
+# The config round-trip (JSON for run directories, checkpoints and reports; --set overrides for every CLI) is generic
+# over declared dataclasses (mjx_jump.fields); from_json binds it to EnvConfig and the stored defaults.
 
 def from_json(data, base=None):
     """The config `to_json` stored (config.json, checkpoints, reports) on `base` (default EnvConfig()): lists ->
@@ -463,86 +453,4 @@ def from_json(data, base=None):
     older version), except the EnvConfig fields in STORED_DEFAULTS, whose default changed since: they get the value
     they had before. Unknown fields raise ConfigError."""
     base = EnvConfig() if base is None else base
-    defaults = STORED_DEFAULTS if isinstance(base, EnvConfig) else {}
-
-    def build(obj, d, path):
-        names = {f.name for f in dataclasses.fields(obj)}
-        unknown = sorted(set(d) - names)
-        if unknown:
-            raise ConfigError(f"--checkpoint: stored env config has unknown fields {path}{unknown} (written by "
-                              f"another version of mjx_jump?)")
-        kw = {}
-        for f in dataclasses.fields(obj):
-            if f.name not in d:
-                if f"{path}{f.name}" in defaults:  # the field's value before it was stored
-                    kw[f.name] = defaults[f"{path}{f.name}"]
-                continue
-            cur, val = getattr(obj, f.name), d[f.name]
-            if dataclasses.is_dataclass(cur):
-                kw[f.name] = build(cur, val, f"{path}{f.name}.")
-            else:
-                val = coerce(val, cur)
-                if f.name == "scene" and isinstance(val, str) and not os.path.isabs(val):
-                    val = os.path.join(PROJECT_DIR, val)
-                kw[f.name] = val
-        return dataclasses.replace(obj, **kw)
-
-    return build(base, dict(data), "")
-
-
-def parse_value(text: str):
-    """A --set value: a Python literal, else true/false (any case), else the text itself."""
-    import ast
-
-    try:
-        return ast.literal_eval(text)
-    except (ValueError, SyntaxError):
-        return {"true": True, "false": False}.get(text.strip().lower(), text)
-
-
-def coerce(value, current):
-    """Match a parsed value to the type of the field's current value (int -> float, list -> tuple; a list for a
-    field that is None, an optional range, becomes a tuple of floats)."""
-    if current is None:
-        return tuple(coerce(v, 0.0) for v in value) if isinstance(value, list) else value
-    if isinstance(current, bool):
-        return value
-    if isinstance(current, float) and isinstance(value, int) and not isinstance(value, bool):
-        return float(value)
-    if isinstance(current, tuple) and isinstance(value, (list, tuple)):
-        inner = current[0] if current else None
-        return tuple(coerce(v, inner) for v in value)
-    return value
-
-
-def field_value(obj, dotted: str, section: str):
-    """The value of the dotted field of the dataclass `obj`; ConfigError naming `section.dotted` and the fields."""
-    for part in dotted.split("."):
-        if not dataclasses.is_dataclass(obj) or part not in {f.name for f in dataclasses.fields(obj)}:
-            names = sorted(f.name for f in dataclasses.fields(obj)) if dataclasses.is_dataclass(obj) else []
-            raise ConfigError(f"--set {section}.{dotted}: unknown field {part!r} of {type(obj).__name__}; "
-                              f"fields are {names}")
-        obj = getattr(obj, part)
-    return obj
-
-
-def parse_overrides(items, bases: dict, *, bare: str | None = None, refuse: dict | None = None,
-                    example: str = "env.stack.wbc.qp_iterations=10") -> dict[str, dict]:
-    """--set items 'SECTION.FIELD=VALUE' -> {section: {dotted field: value}} for the config dataclasses `bases`
-    ({section: instance}), each value a Python literal coerced to its field's type (dotted keys, as `replace`
-    takes). `bare`: the section of items without a known section prefix. `refuse`: {(section, field): why}.
-    ConfigError names the item or the unknown field."""
-    out: dict[str, dict] = {s: {} for s in bases}
-    for item in items:
-        key, eq, text = item.partition("=")
-        key = key.strip()
-        section, dot, name = key.partition(".")
-        if section not in bases or not dot:
-            section, name = (bare, key) if bare is not None else (None, "")
-        if not eq or not name or section is None:
-            want = "FIELD=VALUE" if bare is not None else " or ".join(f"{s}.FIELD=VALUE" for s in bases)
-            raise ConfigError(f"--set {item!r}: expected {want} (dotted for nested fields, e.g. {example})")
-        if refuse and (section, name) in refuse:
-            raise ConfigError(f"--set {item!r}: {refuse[section, name]}")
-        out[section][name] = coerce(parse_value(text), field_value(bases[section], name, section))
-    return out
+    return fields.from_json(data, base, STORED_DEFAULTS if isinstance(base, EnvConfig) else {})
