@@ -40,7 +40,7 @@ class ARSConfig(Checked):
 
 ARS_PRESETS: dict[str, ARSConfig] = {
     # ~9.2k parameters, like ARS's Humanoid (6.4k, N=230): N=256 / b=128; 2N+1 = 513 rollouts per iteration
-    # cost about as much wall time on one H100 as 121 (the stack is latency-bound below ~1k envs).
+    # cost about as much GPU wall time as 121: the stack is latency-bound below ~1k envs (BENCHMARKS.md).
     "gpu": ARSConfig(),
     # The task space (preset versatile): 2N+1 = 4097 rollouts fill one GPU, where 513 leave it latency-bound. A
     # direction's +-pair shares its episode key and so its sampled tasks (r+ - r- compares like with like), but

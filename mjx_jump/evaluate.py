@@ -108,7 +108,7 @@ def build_parser() -> argparse.ArgumentParser:
                         f"{RANDOMIZE_SPEC_HELP}. E.g. friction=0.4:1.0 latency=0:0.01 "
                         "'friction=0.4:1.0,latency=0:0.01' gyro_noise=0.05 push_velocity=0.5; presets: paper = "
                         "friction 0.4:1, mass_scale 0.9:1.1, motor_strength 0.9:1.1, latency 0:0.01, each alone "
-                        "and all together (issue 7's acceptance set); sweep = each factor alone at a few levels")
+                        "and all together (the robustness acceptance set); sweep = each factor alone at a few levels")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     return p
 
@@ -148,7 +148,7 @@ def resolve(args) -> dict:
     cfg = trial_env_config(replace(base, **ov), args.jumps_per_trial)
     env = JumpEnv(cfg)
 
-    columns = []  # (name, env, params, normalizer, hidden); issue 7's --randomize adds conditions per column
+    columns = []  # (name, env, params, normalizer, hidden); --randomize adds conditions per column
     if ckpt is not None and not args.controller_only:
         if (ckpt.config["obs_size"], ckpt.config["act_size"]) != (env.observation_size, env.action_size):
             raise ConfigError(

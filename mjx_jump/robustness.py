@@ -23,7 +23,7 @@ NOMINAL = "nominal"
 ACCEPTANCE_FACTORS = {"friction": (0.4, 1.0), "mass_scale": (0.9, 1.1), "motor_strength": (0.9, 1.1),
                       "latency": (0.0, 0.01)}
 ACCEPTANCE_SUCCESS = 0.9
-ACCEPTANCE_TEXT = ("issue 7: the trained residual policy keeps >= 90 % success under friction 0.4-1.0, mass +-10 %, "
+ACCEPTANCE_TEXT = ("robustness acceptance: the trained residual policy keeps >= 90 % success under friction 0.4-1.0, mass +-10 %, "
                    "motor strength +-10 % and 0-10 ms latency (each alone and all together)")
 
 
@@ -72,7 +72,7 @@ def _preset_sweep() -> list[RandomizationConfig]:
 
 
 RANDOMIZE_PRESETS: dict[str, Callable[[], list[RandomizationConfig]]] = {
-    "paper": _preset_paper,  # issue 7's acceptance set: each factor alone, then all together
+    "paper": _preset_paper,  # the acceptance set: each factor alone, then all together
     "sweep": _preset_sweep,  # each factor alone at a few levels
 }
 RANDOMIZE_SPEC_HELP = (
