@@ -103,12 +103,8 @@ class WBCConfig(Checked):
     qp_polish: str = choice(QP_POLISH, "none")
     damping: float = bounded(1e-6, 0.0, 1.0)  # damped least squares for leg Jacobian inverses, m^2
 
-    def validate(self) -> "WBCConfig":
-        super().validate()
-        if self.f_min >= self.f_max:
-            n = type(self).__name__
-            raise ConfigError(f"{n}.f_min = {self.f_min} must be below {n}.f_max = {self.f_max}")
-        return self
+    def relations(self):
+        return ((self.f_min < self.f_max, f"f_min = {self.f_min} must be below WBCConfig.f_max = {self.f_max}"),)
 
 
 MAX_LATENCY = 0.02  # s, the longest command delay RandomizationConfig.latency may draw
@@ -313,27 +309,22 @@ class TaskSpaceConfig(Checked):
     Per episode: with probability `fixed_sequence_prob` the env's configured `tasks` (default: the paper's
     sequence), else one independent draw per jump: in place with probability `in_place_fraction`, a pure turn
     (in place, yaw uniform in +-max_yaw) with probability `turn_fraction`, otherwise a jump in a uniformly random
-    direction of the heading frame, its distance uniform in [min_distance, max_distance] and its yaw uniform in
+    direction of the heading frame, its distance uniform in the `distance` interval and its yaw uniform in
     +-max_yaw (0 unless `turn_while_moving`). `enabled` False: the env keeps its configured sequence.
     """
 
     enabled: bool = flag(False)
-    max_distance: float = bounded(1.0, 0.0, 2.0)  # m
-    min_distance: float = bounded(0.0, 0.0, 2.0)  # m, for the moving jumps; at most max_distance
+    distance: tuple[float, float] = interval(0.0, 2.0, (0.0, 1.0))  # m, (shortest, longest) moving jump
     max_yaw: float = bounded(math.pi / 2, 0.0, 3.2)  # rad per jump
     turn_while_moving: bool = flag(True)
     fixed_sequence_prob: float = bounded(0.0, 0.0, 1.0)
     in_place_fraction: float = bounded(0.0, 0.0, 1.0)
     turn_fraction: float = bounded(0.0, 0.0, 1.0)
 
-    def validate(self) -> "TaskSpaceConfig":
-        n = type(self).__name__
-        super().validate()
-        _check(n, "min_distance", self.min_distance, 0.0, self.max_distance)
-        if self.in_place_fraction + self.turn_fraction > 1.0:
-            raise ConfigError(f"{n}.in_place_fraction + turn_fraction = "
-                              f"{self.in_place_fraction + self.turn_fraction:g}: must be at most 1")
-        return self
+    def relations(self):
+        share = self.in_place_fraction + self.turn_fraction
+        return ((self.distance is not None, "distance = None: must be a (shortest, longest) pair in metres"),
+                (share <= 1.0, f"in_place_fraction + turn_fraction = {share:g}: must be at most 1"))
 
 
 @dataclasses.dataclass(frozen=True)

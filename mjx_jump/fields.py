@@ -48,9 +48,9 @@ def bounded(default, lo: float, hi: float, *, integer: bool = False, length: int
     return dataclasses.field(default=default, metadata={"range": (lo, hi), "integer": integer, "length": length})
 
 
-def interval(lo: float, hi: float):
+def interval(lo: float, hi: float, default: tuple[float, float] | None = None):
     """None (off) or a (low, high) pair inside [lo, hi]."""
-    return dataclasses.field(default=None, metadata={"range": (lo, hi), "interval": True})
+    return dataclasses.field(default=default, metadata={"range": (lo, hi), "interval": True})
 
 
 def choice(allowed: tuple, default):
@@ -82,12 +82,19 @@ def check_fields(cfg) -> None:
 
 
 class Checked:
-    """Base of the config dataclasses: `validate()` checks every declared field and returns the config; a class
-    with cross-field rules extends it (super().validate(), then its own checks)."""
+    """Base of the config dataclasses: `validate()` checks every declared field, then the class's cross-field
+    `relations()`, and returns the config."""
 
     def validate(self):
         check_fields(self)
+        for holds, why in self.relations():
+            if not holds:
+                raise ConfigError(f"{type(self).__name__}.{why}")
         return self
+
+    def relations(self):
+        """Rules between fields, as (holds, "field = value: what is required") pairs; none by default."""
+        return ()
 
 
 # ---------------------------------------------------------------------------------------------------------------

@@ -48,7 +48,7 @@ def sample(key, space: TaskSpaceConfig, n_jumps: int, fixed=None) -> jax.Array:
     turn = ~in_place & (u < space.in_place_fraction + space.turn_fraction)
     moving = ~(in_place | turn)
     theta = jax.random.uniform(k_dir, (n_jumps,), minval=-math.pi, maxval=math.pi)
-    dist = jax.random.uniform(k_dist, (n_jumps,), minval=space.min_distance, maxval=space.max_distance)
+    dist = jax.random.uniform(k_dist, (n_jumps,), minval=space.distance[0], maxval=space.distance[1])
     yaw = jax.random.uniform(k_yaw, (n_jumps,), minval=-space.max_yaw, maxval=space.max_yaw)
     dist = jnp.where(moving, dist, 0.0)
     yaw = jnp.where(turn | (moving & space.turn_while_moving), yaw, 0.0)
@@ -93,7 +93,7 @@ def omni_tasks(directions: int = OMNI_DIRECTIONS, distances: Sequence[float] = O
 def continuous_space(max_distance: float = 1.0, max_yaw: float = math.pi / 2) -> TaskSpaceConfig:
     """The continuous protocol's task space: every jump drawn afresh (any direction, distance uniform in
     [0, max_distance], yaw uniform in +-max_yaw), never the fixed sequence, no separate in-place/turn share."""
-    return TaskSpaceConfig(enabled=True, max_distance=float(max_distance), max_yaw=float(max_yaw)).validate()
+    return TaskSpaceConfig(enabled=True, distance=(0.0, float(max_distance)), max_yaw=float(max_yaw)).validate()
 
 
 def continuous_config(cfg: EnvConfig, space: TaskSpaceConfig, n_jumps: int = CONTINUOUS_JUMPS) -> EnvConfig:

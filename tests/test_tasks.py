@@ -22,7 +22,7 @@ N = 4000
 @pytest.fixture(scope="module")
 def draws():
     """N episodes of 3 jumps from a space with every option on: (tasks (N, 3, 3), fixed (3, 3), space)."""
-    space = TaskSpaceConfig(enabled=True, max_distance=0.8, min_distance=0.2, max_yaw=1.0, fixed_sequence_prob=0.25,
+    space = TaskSpaceConfig(enabled=True, distance=(0.2, 0.8), max_yaw=1.0, fixed_sequence_prob=0.25,
                             in_place_fraction=0.1, turn_fraction=0.2).validate()
     fixed = np.array([[0.5, 0.0, 0.0], [0.0, 0.3, 0.1], [-0.4, 0.0, 0.0]], np.float32)
     keys = jax.random.split(jax.random.PRNGKey(0), N)
@@ -72,7 +72,8 @@ def test_sampler_is_pure_and_options_work():
         tasks.sample(k, space, 0)
 
 
-@pytest.mark.parametrize("field,value", [("max_distance", 2.5), ("min_distance", 1.5), ("max_yaw", -0.1),
+@pytest.mark.parametrize("field,value", [("distance", (0.0, 2.5)), ("distance", (1.5, 1.0)), ("distance", None),
+                                         ("max_yaw", -0.1),
                                          ("fixed_sequence_prob", 1.2), ("turn_fraction", -0.5), ("enabled", 1)])
 def test_task_space_validation_names_the_field(field, value):
     with pytest.raises(ConfigError, match=f"TaskSpaceConfig.{field}"):
@@ -103,8 +104,8 @@ def test_versatile_preset_and_train_size():
     assert train.SIZES["cpu"]["ars"].num_directions == 4
     # a --set reaches the task space
     args = train.build_parser().parse_args(["--preset", "versatile", "--out", "x", "--set",
-                                            "env.task_space.max_distance=0.8"])
-    assert train.resolve(args)["env_cfg"].task_space.max_distance == 0.8
+                                            "env.task_space.distance=(0.2,0.8)"])
+    assert train.resolve(args)["env_cfg"].task_space.distance == (0.2, 0.8)
 
 
 def test_stored_configs_round_trip():
