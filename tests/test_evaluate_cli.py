@@ -18,6 +18,7 @@ from mjx_jump.env import JumpEnv
 from mjx_jump.config import to_json as _jsonable
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, ROOT)  # experiments/ scripts import as modules
 
 # 3 trials in chunks of 2: the second chunk is padded.
 TINY = ["--tasks", "in_place", "--trials", "3", "--jumps-per-trial", "1", "--batch", "2", "--quiet"]
@@ -297,3 +298,29 @@ def test_revision_of_an_exported_snapshot(monkeypatch):
     monkeypatch.delenv("MJX_JUMP_REVISION")
     rev = evaluate._git_revision()
     assert rev is None or (rev != "abc1234" and len(rev.split("+")[0]) >= 7)
+
+
+def test_versatility_script_tiny(tmp_path):
+    """experiments/versatility.py end to end at 1 trial and one jump per trial. Its omni and turn episodes are the
+    configuration and width (2) of the `ctrl` run, so they reuse that compiled runner; the continuous protocol
+    compiles its own (make_episode_fn)."""
+    from experiments import versatility as v
+    out = tmp_path / "v"
+    rep = v.main(["--trials", "1", "--directions", "2", "--distances", "0.3", "--jumps-per-trial", "1",
+                  "--batch", "2", "--continuous-jumps", "1", "--turn-yaws-deg", "30", "-30", "--rate-trials", "0",
+                  "--out", str(out)])
+    saved = json.loads((out / "versatility.json").read_text())
+    assert saved["command"].startswith("python experiments/versatility.py") and saved["trials"] == 1
+    (col,) = saved["columns"]
+    assert col["name"] == "controller_only (controller_only)"
+    assert set(col["omni"]["cells"]) == {"dir000.0_0.3m", "dir180.0_0.3m"}
+    for cell in col["omni"]["cells"].values():
+        assert cell["trials"] == 1 and 0.0 <= cell["accurate_jump_rate"] <= cell["jump_success_rate"] <= 1.0
+    assert col["omni"]["cells"]["dir180.0_0.3m"]["task"] == [-0.3, 0.0, 0.0]
+    c = col["continuous"]
+    assert c["trials"] == 1 and c["jumps_per_trial"] == 1 and 0.0 <= c["accurate_jump_rate"] <= 1.0
+    assert 0.0 <= c["task_distance_m"]["mean"] <= 1.0
+    assert set(col["turn"]["tasks"]) == {"turn+30deg", "turn-30deg"}
+    md = (out / "versatility.md").read_text()
+    assert "Omni-directional" in md and "Continuous" in md and "| +30 deg |" in md
+    assert rep["columns"][0]["omni"]["min_accurate_jump_rate"] == col["omni"]["min_accurate_jump_rate"]

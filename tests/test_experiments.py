@@ -264,3 +264,15 @@ def test_landscape_survey_merge(tmp_path):
     assert set(summary["roughness"]) == {"residual", "e2e"} and os.path.exists(str(tmp_path / "merged.json"))
     with pytest.raises(SystemExit, match="twice"):
         landscape_survey.main(["--merge", paths[0], paths[0], "--out", out])
+
+
+def test_flight_yaw_rate_follows_the_turn(tiny_env, traj):
+    """experiments/versatility.py's flight-mean yaw rate of a jump-turn (fig_jump_turn's definition), on the tiny
+    env and batch of one (it reuses the recorder compiled for `traj`): it turns the way it is asked."""
+    from experiments import versatility as v
+    from mjx_jump import policy
+
+    col = v.Column("c", tiny_env.cfg, None, None, policy.HIDDEN)
+    (r,) = v.flight_yaw_rates(tiny_env, col, {"t": (0.0, 0.0, 0.5)}, np.asarray(T.trial_keys(0, 1))).values()
+    assert r["trials"] == 1 and r["flight_yaw_rate_rad_s"]["mean"] > 0.3
+    assert r["abs_flight_yaw_rate_vs_paper"] == pytest.approx(r["flight_yaw_rate_rad_s"]["mean"] / 3.5)

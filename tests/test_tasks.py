@@ -1,6 +1,5 @@
 """The task space (mjx_jump.tasks): the sampler, its env hook, the versatile preset and the versatility protocols."""
 import dataclasses
-import importlib.util
 import json
 import math
 import os
@@ -16,6 +15,8 @@ from mjx_jump.config import ENV_PRESETS, ConfigError, EnvConfig, TaskSpaceConfig
 from mjx_jump.env import make_env
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, REPO)
+from experiments import versatility  # noqa: E402
 N = 4000
 
 
@@ -197,18 +198,8 @@ def test_protocol_task_sets():
         tasks.continuous_config(EnvConfig(), tasks.continuous_space(), 60)
 
 
-def _load_script():
-    if "versatility" in sys.modules:
-        return sys.modules["versatility"]
-    spec = importlib.util.spec_from_file_location("versatility", os.path.join(REPO, "experiments", "versatility.py"))
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules["versatility"] = mod  # its dataclass resolves annotations through its module
-    spec.loader.exec_module(mod)
-    return mod
-
-
 def test_continuous_stats_scores_each_jump_against_its_task():
-    v = _load_script()
+    v = versatility
     raw = {"done": np.array([0.0, 1.0]), "jump_completed": np.array([[1.0, 1.0, 1.0], [1.0, 0.0, 0.0]]),
            "tasks": np.array([[[1.0, 0, 0], [0, 0.2, 0], [0, 0, 1.0]], [[0.4, 0, 0], [0.4, 0, 0], [0.4, 0, 0]]]),
            # errors vs tolerance 0.1 + 0.25 d: 0.3 <= 0.35 ok; 0.2 > 0.15 not; yaw 0.9 vs 1.0 ok (<= 0.35)
@@ -221,41 +212,3 @@ def test_continuous_stats_scores_each_jump_against_its_task():
     assert s["per_trial"]["jumps_accurate"] == [2, 1] and s["terminations"]["height"] == 1
 
 
-def test_versatility_script_tiny(tmp_path):
-    """The script end to end at 1 trial and one jump per trial. Its omni and turn episodes are the configuration and
-    width (2) of test_evaluate_cli's controller run, so in one session they reuse that compiled runner; the
-    continuous protocol compiles its own (make_episode_fn)."""
-    v = _load_script()
-    out = tmp_path / "v"
-    rep = v.main(["--trials", "1", "--directions", "2", "--distances", "0.3", "--jumps-per-trial", "1",
-                  "--batch", "2", "--continuous-jumps", "1", "--turn-yaws-deg", "30", "-30", "--rate-trials", "0",
-                  "--out", str(out)])
-    saved = json.loads((out / "versatility.json").read_text())
-    assert saved["command"].startswith("python experiments/versatility.py") and saved["trials"] == 1
-    (col,) = saved["columns"]
-    assert col["name"] == "controller_only (controller_only)"
-    assert set(col["omni"]["cells"]) == {"dir000.0_0.3m", "dir180.0_0.3m"}
-    for cell in col["omni"]["cells"].values():
-        assert cell["trials"] == 1 and 0.0 <= cell["accurate_jump_rate"] <= cell["jump_success_rate"] <= 1.0
-    assert col["omni"]["cells"]["dir180.0_0.3m"]["task"] == [-0.3, 0.0, 0.0]
-    c = col["continuous"]
-    assert c["trials"] == 1 and c["jumps_per_trial"] == 1 and 0.0 <= c["accurate_jump_rate"] <= 1.0
-    assert 0.0 <= c["task_distance_m"]["mean"] <= 1.0
-    assert set(col["turn"]["tasks"]) == {"turn+30deg", "turn-30deg"}
-    md = (out / "versatility.md").read_text()
-    assert "Omni-directional" in md and "Continuous" in md and "| +30 deg |" in md
-    assert rep["columns"][0]["omni"]["min_accurate_jump_rate"] == col["omni"]["min_accurate_jump_rate"]
-
-
-def test_flight_yaw_rate_follows_the_turn():
-    """The flight-mean yaw rate of a jump-turn (fig_jump_turn's definition), on the tiny env and batch of one of
-    test_experiments (its compiled recorder is reused in one session): it turns the way it is asked."""
-    from mjx_jump.evaluate import trial_keys
-
-    v = _load_script()
-    env = make_env("controller_only", tasks=((0.0, 0.0, 0.0),), init_yaw_range=0.0,
-                   **{"gait.stance": 0.1, "gait.swing": 0.1})
-    col = v.Column("c", env.cfg, None, None, policy.HIDDEN)
-    (r,) = v.flight_yaw_rates(env, col, {"t": (0.0, 0.0, 0.5)}, np.asarray(trial_keys(0, 1))).values()
-    assert r["trials"] == 1 and r["flight_yaw_rate_rad_s"]["mean"] > 0.3
-    assert r["abs_flight_yaw_rate_vs_paper"] == pytest.approx(r["flight_yaw_rate_rad_s"]["mean"] / 3.5)
