@@ -45,7 +45,7 @@ for s in ${STEPS:-limit_forward limit_yaw}; do
                      --batch 4096 --out "$W/$s/versatility" ;;
     qp_throughput) run_step $s 240 python3 benchmarks/throughput.py --envs 4096 16384 --only both --steps 200 \
                      --repeats 2 --out "$W/$s/throughput_default.json" ;;
-    qp_throughput_polish) run_step $s 200 python3 benchmarks/throughput.py --envs 4096 16384 --only full \
+    qp_throughput_polish) run_step $s 240 python3 benchmarks/throughput.py --envs 4096 16384 --only both \
                      --steps 200 --repeats 2 --preset admm_active_set --out "$W/$s/throughput_active_set.json" ;;
     train)  # resumable: RESUME_FROM=DIR (an unpacked earlier train.tgz's run) continues it
       R="$W/$s/versatile"; mkdir -p "$W/$s"; RES=""
