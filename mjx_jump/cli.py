@@ -6,6 +6,7 @@ import math
 import os
 import signal
 import tempfile
+import sys
 import threading
 
 from mjx_jump.config import ConfigError
@@ -127,3 +128,16 @@ class SignalStop:
         for s, h in self._old.items():
             signal.signal(s, h)
         self._old = {}
+
+
+def run_main(prog: str, main, argv=None):
+    """Run a CLI's `main` that keeps nothing worth saving in flight (it writes its outputs when it finishes): SIGINT
+    (Ctrl-C) or SIGTERM stops it with one line on stderr and exit status 128 + the signal, instead of a traceback
+    from wherever the signal landed."""
+    with SignalStop():
+        try:
+            return main(argv)
+        except Interrupted as e:
+            print(f"[{prog}] stopped by {e.name}; outputs are written when a run finishes, so this one's are missing "
+                  "or incomplete", file=sys.stderr, flush=True)
+            raise SystemExit(e.exit_code) from None

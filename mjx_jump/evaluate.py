@@ -250,4 +250,4 @@ def _main_robustness(args, argv, plan, log, t0) -> dict:
 
 
 if __name__ == "__main__":
-    main()
+    cli.run_main("evaluate", main)

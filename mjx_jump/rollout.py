@@ -265,4 +265,5 @@ def main(argv=None):
 
 
 if __name__ == "__main__":
-    main()
+    from mjx_jump import cli
+    cli.run_main("rollout", main)

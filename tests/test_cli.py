@@ -232,3 +232,37 @@ def test_export_out_a_folder(tmp_path, capsys):
 def test_rollout_cli_rejects_bad_numbers(capsys, monkeypatch, argv, needles):
     monkeypatch.setattr(rollout_cli, "Stack", _reached)
     _usage_error(rollout_cli.main, argv, capsys, *needles)
+
+
+def _catches(pid: int, sig: int) -> bool:
+    """Whether process `pid` has a handler installed for `sig` (Linux: the SigCgt mask of /proc/PID/status)."""
+    with open(f"/proc/{pid}/status") as f:
+        mask = next(int(line.split()[1], 16) for line in f if line.startswith("SigCgt:"))
+    return bool(mask >> (sig - 1) & 1)
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads the signal mask from /proc")
+@pytest.mark.parametrize("prog,sig", [("evaluate", signal.SIGINT), ("sim2sim", signal.SIGTERM)])
+def test_ctrl_c_and_sigterm_stop_a_cli_with_one_line(prog, sig, tmp_path):
+    """A signal while the CLI works (here: as soon as its handler is in place, while it builds and compiles) ends
+    it with one line and 128 + the signal, not a traceback."""
+    import time
+
+    argv = [sys.executable, "-m", f"mjx_jump.{prog}", "--tasks", "in_place", "--trials", "1", "--jumps-per-trial",
+            "1", "--batch", "1", "--quiet", "--out", str(tmp_path / "out")]
+    p = subprocess.Popen(argv, cwd=ROOT, env={**os.environ, "PYTHONPATH": ROOT, "JAX_PLATFORMS": "cpu"},
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        t0 = time.monotonic()
+        while p.poll() is None and not _catches(p.pid, signal.SIGTERM) and time.monotonic() - t0 < 300:
+            time.sleep(0.05)
+        assert p.poll() is None, p.communicate()
+        p.send_signal(sig)
+        out, err = p.communicate(timeout=300)
+    finally:
+        if p.poll() is None:
+            p.kill()
+    assert p.returncode == 128 + sig, err[-3000:]
+    assert "Traceback" not in err, err[-3000:]
+    last = err.strip().splitlines()[-1]
+    assert last.startswith(f"[{prog}] stopped by {signal.Signals(sig).name}; outputs are written when a run finishes")
