@@ -47,11 +47,16 @@ for s in ${STEPS:-limit_forward limit_yaw}; do
                      --repeats 2 --out "$W/$s/throughput_default.json" ;;
     qp_throughput_polish) run_step $s 240 python3 benchmarks/throughput.py --envs 4096 16384 --only both \
                      --steps 200 --repeats 2 --preset admm_active_set --out "$W/$s/throughput_active_set.json" ;;
-    train)  # resumable: RESUME_FROM=DIR (an unpacked earlier train.tgz's run) continues it
+    train)  # the versatile policy and its learning curve (benchmarks/time_to_table.py: a Table-1 evaluation every
+            # EVAL_EVERY iterations, the run's curve in its directory); resumable: RESUME_FROM=DIR (an unpacked
+            # earlier train.tgz's train/versatile) continues the run, its clock and its curve
       R="$W/$s/versatile"; mkdir -p "$W/$s"; RES=""
       if [ -n "${RESUME_FROM:-}" ]; then cp -r "$RESUME_FROM" "$R"; RES="--resume"; fi
-      run_step $s $(( $(left) - 20 )) python3 -m mjx_jump.train --size gpu_versatile --preset versatile --seed 0 \
-        --out "$R" --time-limit "$(awk "BEGIN{print ($(left) - 90) / 60}")" --no-progress $RES ;;
+      if [ "$(left)" -lt 240 ]; then echo "[owed] skip $s: $(left) s left, needs 240"; continue; fi
+      run_step $s $(( $(left) - 20 )) python3 benchmarks/time_to_table.py --preset versatile --size gpu_versatile \
+        --seed 0 --criterion accuracy --keep-training --eval-every ${EVAL_EVERY:-5} --trials ${EVAL_TRIALS:-100} \
+        --extra-tasks 0,0,1.571 --max-iterations 2000 --run-dir "$R" --out "$W/$s/time_to_table.json" \
+        --max-minutes "$(awk "BEGIN{print ($(left) - 110) / 60}")" $RES ;;
     *) echo "[owed] unknown step $s" ;;
   esac
 done

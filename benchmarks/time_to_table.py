@@ -305,7 +305,10 @@ def main(argv=None) -> dict:
         ok = False
         if it % a.eval_every == 0:
             t0 = time.perf_counter()
-            table = evaluate.success_table(eval_env, state.params, state.normalizer, eval_tasks, a.trials, a.seed)
+            # on the host, as the baseline's zeros: the training state's mesh sharding would compile the
+            # evaluation a second time
+            params, norm = jax.device_get((state.params, state.normalizer))
+            table = evaluate.success_table(eval_env, params, norm, eval_tasks, a.trials, a.seed)
             ev = {"iteration": it, "elapsed_s": None, "call": call, "call_elapsed_s": None,
                   "eval_s": time.perf_counter() - t0, **totals, **rates(table),
                   "pooled_return": pooled_return({t: table[t] for t in a.tasks}), "controller_return": base_ret}
