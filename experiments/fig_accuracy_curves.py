@@ -147,7 +147,10 @@ def main(argv=None) -> dict:
 def plot(plt, out: dict, path: str, command: str, label: str) -> None:
     fig, axes = plt.subplots(2, 2, figsize=(11, 7.5), sharey="row")
     styles = ["-", "--", ":", "-.", (0, (5, 1, 1, 1)), (0, (1, 3))]
-    task_handles = {}
+    task_style, task_handles = {}, {}  # one line style per task name, the same in every run
+    for r in out["runs"].values():
+        for t in r["curve"]["accurate"]:
+            task_style.setdefault(t, styles[len(task_style) % len(styles)])
     for k, (name, r) in enumerate(out["runs"].items()):
         c = f"C{k}"
         s = r["curve"]
@@ -155,9 +158,9 @@ def plot(plt, out: dict, path: str, command: str, label: str) -> None:
         hit = (r["time_to_accurate_s"], r["episodes_to_accurate"])
         for col, x in enumerate(xs):
             ax = axes[0, col]
-            for j, (t, y) in enumerate(s["accurate"].items()):
-                ax.plot(x, y, color=c, ls=styles[j % len(styles)], lw=0.9, alpha=0.55)
-                task_handles.setdefault(t + ("" if t in r["tasks"] else " (extra)"), styles[j % len(styles)])
+            for t, y in s["accurate"].items():
+                ax.plot(x, y, color=c, ls=task_style[t], lw=0.9, alpha=0.55)
+                task_handles.setdefault(t + ("" if t in r["tasks"] else " (extra)"), task_style[t])
             ax.plot(x, s["min_accurate"], color=c, lw=2.2, marker="o", ms=3,
                     label=f"{name}: min over {len(r['tasks'])} tasks ({r['accurate_rate']})")
             if r["controller_accurate"] is not None:
