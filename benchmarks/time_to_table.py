@@ -17,21 +17,25 @@ once, on the same trials: common random numbers). It stops at the first evaluati
     exceeds the controller alone's (the controller alone already meets the success rates in simulation, so the
     return is what training has to earn);
   * accuracy ("accurate on all five Table-1 tasks"): on every --tasks task, the accurate-landing rate is at least
-    ACCURATE_JUMP_RATE and the trial success rate at least ACCURATE_SUCCESS_RATE. The accurate-landing rate is
-    the protocol's per-jump rate (`accurate_jump_rate`: accurate jumps / attempted jumps, ACCURACY_DEFINITION in
-    mjx_jump/protocol.py); the per-trial rate (every jump of the trial accurate) is logged beside it.
+    0.9 and the trial success rate at least 0.99 (ACCURATE_JUMP_RATE, ACCURATE_SUCCESS_RATE). The accurate-landing
+    rate is the protocol's per-jump rate (`accurate_jump_rate`: accurate jumps / attempted jumps,
+    ACCURACY_DEFINITION in mjx_jump/protocol.py); the per-trial rate (every jump of the trial accurate) is logged
+    beside it.
 Both criteria are evaluated and logged at every evaluation; --criterion picks the one that stops the run and
 gives time_to_table_s. --extra-tasks are evaluated and logged with the others but are in neither criterion.
 
 The learning curve lives in the run directory, so a call killed by a time limit keeps it and a --resume call
-appends to it (CURVE_FILE, one JSON line per evaluation: iteration, elapsed_s, training episodes and env-steps
-so far (progress.csv), per-task success / accurate-landing / accurate-trial rates and returns, the pooled
-return, both criteria; CLOCK_FILE, the elapsed time after every iteration; META_FILE, the evaluation settings,
-the controller-alone baseline and one record per call). elapsed_s counts from the start of the run's first call
-(compile, the baseline's and every evaluation included): a --resume call restarts the clock at its value at the
-checkpoint it restores and adds its own time (its compile included); iterations past that checkpoint (lost with a
-killed call) and their evaluations are dropped, as train drops their progress.csv rows. A resumed run that was
-trained without this script has no clock: it starts from the progress.csv training time (flagged in META_FILE).
+appends to it:
+  * accuracy_curve.jsonl, one JSON line per evaluation: iteration, elapsed_s, training episodes and env-steps so
+    far (progress.csv), per-task success / accurate-landing / accurate-trial rates and returns, the pooled
+    return, both criteria;
+  * accuracy_clock.jsonl, the elapsed time after every iteration;
+  * accuracy_curve_meta.json, the evaluation settings, the controller-alone baseline and one record per call.
+elapsed_s counts from the start of the run's first call (compile, the baseline's and every evaluation included):
+a --resume call restarts the clock at its value at the checkpoint it restores and adds its own time (its compile
+included); iterations past that checkpoint (lost with a killed call) and their evaluations are dropped, as train
+drops their progress.csv rows. A resumed run that was trained without this script has no clock: it starts from
+the progress.csv training time (flagged in the meta file).
 """
 from __future__ import annotations
 
@@ -198,8 +202,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="a trainable preset with the controller (the table compares it with the controller alone)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--criterion", choices=sorted(CRITERIA), default="paper",
-                   help="what stops the run and gives time_to_table_s: " + "; ".join(f"{k}: {v}"
-                                                                                     for k, v in CRITERIA.items()))
+                   help=("what stops the run and gives time_to_table_s: "
+                         + "; ".join(f"{k}: {v}" for k, v in CRITERIA.items())).replace("%", "%%"))
     p.add_argument("--eval-every", type=int, default=5)
     p.add_argument("--trials", type=int, default=100)
     p.add_argument("--jumps-per-trial", type=int, default=5)

@@ -152,6 +152,13 @@ def test_refusals_before_compiling(run, tmp_path, capsys, monkeypatch):
     assert not (tmp_path / "x").exists()
 
 
+def test_help():
+    text = ttt.build_parser().format_help()
+    for opt in ("--criterion", "--extra-tasks", "--resume", "--keep-training", "--eval-every", "--run-dir"):
+        assert opt in text
+    assert "accurate_jump_rate >= 0.9" in text and "backward 80 %" in text
+
+
 def _write_lines(path, records, torn=False):
     with open(path, "w") as f:
         for r in records:
