@@ -243,7 +243,8 @@ def main(argv=None) -> dict:
     if set(extra) & set(a.tasks):
         p.error(f"--extra-tasks {sorted(set(extra) & set(a.tasks))}: already in --tasks")
     run_dir = os.path.abspath(a.run_dir)
-    ours = [f for f in (CURVE_FILE, CLOCK_FILE, META_FILE, *train.RUN_FILES) if os.path.exists(os.path.join(run_dir, f))]
+    ours = [f for f in (CURVE_FILE, CLOCK_FILE, META_FILE, *train.RUN_FILES)
+            if os.path.exists(os.path.join(run_dir, f))]
     if ours and not a.resume:
         p.error(f"{run_dir} already holds a run ({', '.join(ours)}); pass --resume to continue it and its curve, or "
                 "choose a new or empty --run-dir (nothing was written)")

@@ -2,7 +2,8 @@
 wall time and training episodes, and the time from start to "accurate on all five Table-1 tasks".
 
     python experiments/fig_accuracy_curves.py --runs versatile=experiments/results/versatile \
-        residual_plus=experiments/results/residual_plus [--label 'one H100'] [--out experiments/results/fig_accuracy_curves]
+        residual_plus=experiments/results/residual_plus [--label 'one H100']
+        [--out experiments/results/fig_accuracy_curves] [--no-plot]
 
 Each run is a `benchmarks/time_to_table.py --run-dir` directory: accuracy_curve.jsonl (one line per evaluation:
 elapsed wall time from the run's first call, compile and evaluations included; training episodes so far; per-task
