@@ -1,4 +1,5 @@
-"""Versioned, self-contained policy file (`.npz`: MLP weights, observation normaliser, JSON header); NumPy loader."""
+"""Versioned, self-contained policy file (`.npz`: MLP weights, observation normaliser, JSON header); NumPy loader;
+and the deployment bundle (policy + controller config + model hash) that mjx_jump.deploy runs."""
 from __future__ import annotations
 
 # The loader half of this module (load_policy, ExportedPolicy) uses only the standard library and NumPy, so a
@@ -200,6 +201,205 @@ def export_checkpoint(run_dir: str, out: str, step: int | None = None) -> str:
     meta = {"preset": cfg.get("preset"), "seed": (cfg.get("ars") or {}).get("seed"), "iteration": it,
             "ars": cfg.get("ars"), "source": os.path.join(os.path.abspath(ck), str(it))}
     return export_policy(out, state.params, state.normalizer, cfg["env"], meta)
+
+
+# ------------------------------------------------------------------------------------------- deployment bundle
+# A directory (format BUNDLE_FORMAT, version BUNDLE_VERSION):
+#   bundle.json        format, version, env_config (the controller's whole config, config.to_json), config_sha256,
+#                      model {sha256 (model_sha256), scene, nq, nv, nu}, policy (null: the controller alone) {file,
+#                      state_file, hidden, obs_size, act_size, sha256 of both files}, source, created, versions
+#   policy.npz         the exported policy (export_policy's format: readable with NumPy alone)
+#   policy_state.npz   params (flat), norm_count, norm_mean, norm_m2: the arrays policy.apply takes, bit for bit
+# Every mismatch is refused by load_bundle with BundleError, one line naming the file and what differs.
+
+BUNDLE_FORMAT = "mjx_jump.deploy_bundle"
+BUNDLE_VERSION = 1
+BUNDLE_FILE = "bundle.json"
+
+# The MjModel fields that define the dynamics and sensors the controller's internal model assumes (not names or
+# file paths: a copy of the MJCF elsewhere hashes the same; a changed mass, joint, geom or option does not).
+_MODEL_FIELDS = ("nq", "nv", "nu", "nbody", "njnt", "ngeom", "nsensor", "nsensordata", "body_parentid", "body_pos",
+                 "body_quat", "body_ipos", "body_iquat", "body_mass", "body_inertia", "jnt_type", "jnt_qposadr",
+                 "jnt_dofadr", "jnt_pos", "jnt_axis", "jnt_range", "dof_damping", "dof_armature",
+                 "dof_frictionloss", "geom_type", "geom_bodyid", "geom_size", "geom_pos", "geom_quat",
+                 "actuator_trnid", "actuator_gear", "actuator_ctrlrange", "sensor_type", "sensor_objid",
+                 "sensor_adr", "sensor_dim", "site_pos", "site_quat", "site_bodyid", "pair_friction")
+
+
+class BundleError(ValueError):
+    """A deployment bundle that cannot be used here (format, version, files, config or model mismatch)."""
+
+
+def model_sha256(m) -> str:
+    """SHA-256 of a mujoco.MjModel's dynamics (_MODEL_FIELDS, and the timestep, gravity and solver options)."""
+    import hashlib
+
+    h = hashlib.sha256()
+    for k in _MODEL_FIELDS:
+        x = np.ascontiguousarray(np.asarray(getattr(m, k)))
+        h.update(f"{k}|{x.dtype.str}|{x.shape}|".encode())
+        h.update(x.tobytes())
+    o = m.opt
+    h.update(repr((float(o.timestep), tuple(float(g) for g in o.gravity), int(o.integrator), int(o.cone),
+                   int(o.solver), int(o.iterations), int(o.ls_iterations))).encode())
+    return h.hexdigest()
+
+
+def _file_sha256(path: str) -> str:
+    import hashlib
+
+    with open(path, "rb") as f:
+        return hashlib.sha256(f.read()).hexdigest()
+
+
+def _config_sha256(env_config: dict) -> str:
+    import hashlib
+
+    return hashlib.sha256(json.dumps(env_config, sort_keys=True).encode("utf-8")).hexdigest()
+
+
+def export_bundle(out: str, env_cfg, params=None, normalizer=None, hidden: int | None = None,
+                  source: dict | None = None) -> str:
+    """Write a deployment bundle directory `out` for the controller of `env_cfg` (config.EnvConfig) with the policy
+    `params` (flat) and `normalizer` (None: the controller alone). Written beside `out` and renamed (a failed
+    write leaves nothing). Returns `out`."""
+    import shutil
+    import tempfile
+    import time
+
+    import jax
+
+    from mjx_jump import policy, robot
+    from mjx_jump.config import to_json
+
+    out = os.path.abspath(os.fspath(out))
+    if os.path.exists(out) and not (os.path.isdir(out) and os.path.isfile(os.path.join(out, BUNDLE_FILE))):
+        raise BundleError(f"{out}: exists and is not a deployment bundle; refusing to overwrite it")
+    env_json = to_json(env_cfg.validate())
+    m = robot.load_mj_model(env_cfg.stack.sim)
+    header = {"format": BUNDLE_FORMAT, "version": BUNDLE_VERSION, "env_config": env_json,
+              "config_sha256": _config_sha256(env_json),
+              "model": {"sha256": model_sha256(m), "scene": env_json["stack"]["sim"]["scene"], "nq": int(m.nq),
+                        "nv": int(m.nv), "nu": int(m.nu)},
+              "policy": None, "source": dict(source or {}), "created": time.strftime("%Y-%m-%d %H:%M:%S"),
+              "versions": {"jax": jax.__version__, "mujoco": __import__("mujoco").__version__}}
+    tmp = tempfile.mkdtemp(prefix=".bundle_tmp_", dir=os.path.dirname(out))
+    try:
+        if params is not None:
+            hidden = policy.HIDDEN if hidden is None else int(hidden)
+            params = np.asarray(params, np.float32)
+            if normalizer is None:
+                from mjx_jump.env import OBS_SIZE
+
+                normalizer = policy.init_normalizer(OBS_SIZE)
+            export_policy(os.path.join(tmp, "policy.npz"), params, normalizer, env_json, source)
+            np.savez(os.path.join(tmp, "policy_state.npz"), params=params,
+                     norm_count=np.asarray(normalizer.count, np.float32),
+                     norm_mean=np.asarray(normalizer.mean, np.float32), norm_m2=np.asarray(normalizer.m2, np.float32))
+            D = int(np.asarray(normalizer.mean).shape[-1])
+            header["policy"] = {"file": "policy.npz", "state_file": "policy_state.npz", "hidden": hidden,
+                                "obs_size": D, "act_size": policy.act_size_of(params.shape[-1], D, hidden),
+                                "sha256": {f: _file_sha256(os.path.join(tmp, f))
+                                           for f in ("policy.npz", "policy_state.npz")}}
+        with open(os.path.join(tmp, BUNDLE_FILE), "w") as f:
+            json.dump(header, f, indent=1, sort_keys=True)
+        if os.path.isdir(out):
+            shutil.rmtree(out)
+        os.replace(tmp, out)
+    finally:
+        if os.path.isdir(tmp):
+            shutil.rmtree(tmp)
+    return out
+
+
+def export_bundle_from_checkpoint(run_dir: str, out: str, step: int | None = None) -> str:
+    """A deployment bundle of checkpoint `step` (default: the latest) of a training run, in the run's env config."""
+    from mjx_jump.checkpoint import load_checkpoint
+    from mjx_jump.config import from_json
+
+    ck = load_checkpoint(run_dir, step)
+    cfg = from_json(ck.config["env"])
+    source = {"checkpoint": ck.directory, "step": ck.step, "preset": ck.config.get("preset")}
+    return export_bundle(out, cfg, ck.params, ck.normalizer, ck.config["hidden"], source)
+
+
+def read_bundle(path: str) -> dict:
+    """The bundle's header after checking its format, version, files and config hash (not yet the model: see
+    load_bundle). Raises BundleError (one line) or FileNotFoundError."""
+    path = os.fspath(path)
+    hp = os.path.join(path, BUNDLE_FILE)
+    if not os.path.isdir(path):
+        raise FileNotFoundError(f"--bundle {path!r}: no such directory (make one with python -m mjx_jump.deploy "
+                                f"bundle --checkpoint RUN --out {path})")
+    if not os.path.isfile(hp):
+        raise BundleError(f"{path}: no {BUNDLE_FILE}: not a deployment bundle")
+    try:
+        with open(hp) as f:
+            h = json.load(f)
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise BundleError(f"{hp}: not readable JSON ({e})") from None
+    if not isinstance(h, dict) or h.get("format") != BUNDLE_FORMAT:
+        raise BundleError(f"{hp}: format {h.get('format') if isinstance(h, dict) else h!r} is not {BUNDLE_FORMAT!r}")
+    v = h.get("version")
+    if not isinstance(v, int) or isinstance(v, bool) or not 1 <= v <= BUNDLE_VERSION:
+        raise BundleError(f"{hp}: bundle version {v!r}; this deploy reads versions 1..{BUNDLE_VERSION}")
+    for k in ("env_config", "config_sha256", "model", "policy"):
+        if k not in h:
+            raise BundleError(f"{hp}: lacks {k!r}")
+    if _config_sha256(h["env_config"]) != h["config_sha256"]:
+        raise BundleError(f"{hp}: env_config does not match its config_sha256 (edited by hand?); re-make the bundle")
+    pol = h["policy"]
+    if pol is not None:
+        for f in (pol["file"], pol["state_file"]):
+            fp = os.path.join(path, f)
+            if not os.path.isfile(fp):
+                raise BundleError(f"{path}: {f} is missing")
+            if _file_sha256(fp) != pol["sha256"][f]:
+                raise BundleError(f"{fp}: contents do not match the bundle's sha256; re-make the bundle")
+    return h
+
+
+def load_bundle(path: str, model_sha: str | None = None):
+    """(EnvConfig, policy params or None, policy.Normalizer or None, hidden, header) of a bundle, after
+    read_bundle's checks and the model check: the model its config names (SimConfig.scene on this machine), and
+    `model_sha` if given (the robot's own, e.g. a plant's model_sha256), must hash to the bundle's model sha256.
+    Raises BundleError (one line) on any mismatch."""
+    import jax.numpy as jnp
+
+    from mjx_jump import policy, robot
+    from mjx_jump.config import ConfigError, from_json
+
+    h = read_bundle(path)
+    try:
+        cfg = from_json(h["env_config"]).validate()
+    except ConfigError as e:
+        raise BundleError(f"{path}: its config does not load here ({e})") from None
+    want = h["model"]["sha256"]
+    got = model_sha256(robot.load_mj_model(cfg.stack.sim))
+    if got != want:
+        raise BundleError(f"{path}: made for model {want[:12]}, but {cfg.stack.sim.scene} here is model {got[:12]}; "
+                          f"re-make the bundle for this model")
+    if model_sha is not None and model_sha != want:
+        raise BundleError(f"{path}: made for model {want[:12]}, but the robot reports model {model_sha[:12]}")
+    pol = h["policy"]
+    if pol is None:
+        return cfg, None, None, policy.HIDDEN, h
+    with np.load(os.path.join(path, pol["state_file"]), allow_pickle=False) as z:
+        arrays = {k: z[k] for k in z.files}
+    from mjx_jump.accel import ACTION_SIZE
+    from mjx_jump.env import OBS_SIZE
+
+    obs_size, act_size = OBS_SIZE, 12 if cfg.control == "e2e" else ACTION_SIZE
+    if (pol["obs_size"], pol["act_size"]) != (obs_size, act_size):
+        raise BundleError(f"{path}: its policy takes {pol['obs_size']} observations and gives {pol['act_size']} "
+                          f"actions; its controller ({cfg.control}) has {obs_size} and {act_size}")
+    params = jnp.asarray(arrays["params"], jnp.float32)
+    if params.shape != (policy.param_count(obs_size, act_size, pol["hidden"]),):
+        raise BundleError(f"{path}: {params.shape} parameters do not form an MLP {obs_size}-{pol['hidden']}-"
+                          f"{act_size}")
+    norm = policy.Normalizer(jnp.asarray(arrays["norm_count"]), jnp.asarray(arrays["norm_mean"]),
+                             jnp.asarray(arrays["norm_m2"]))
+    return cfg, params, norm, int(pol["hidden"]), h
 
 
 def main(argv=None):

@@ -1,0 +1,358 @@
+"""The single-robot 500 Hz controller step: sensors in, motor impedance command out, compiled ahead of time."""
+from __future__ import annotations
+
+import collections
+import dataclasses
+import math
+import time
+from collections.abc import Callable
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+from mujoco import mjx
+
+from mjx_jump import estimator, gait, kinematics, policy, robot
+from mjx_jump.config import EnvConfig, MotorConfig
+from mjx_jump.controller import ControllerState
+from mjx_jump.env import JumpEnv, _jump_target
+from mjx_jump.export import load_bundle
+from mjx_jump.robot import quat_to_rot, rot_to_rpy
+from mjx_jump.stack import Stack, StackState, full_precision
+
+# The step is the batched env's control path (JumpEnv.control + the observation of JumpEnv.finish) on one robot:
+# the same Controller.contact / Controller.step, Stack.sense / Stack.control, env observation and policy, with
+# the robot's sensors where the env reads its simulated state. What differs is only where the numbers come from:
+#   - the controller's internal model (mass matrix, bias forces, kinematics) is an MJX forward pass of the sensed
+#     state: base position and velocity from the filter, orientation and angular velocity from the IMU, joints
+#     from the encoders. The env's pass sees the true base position and velocity instead; the mass matrix does
+#     not depend on the base position and the bias forces not on the base's linear velocity, so the two agree;
+#   - the foot contact sensor is the robot's when it has one, else the internal model's feet (the env's sensor
+#     reads the true feet): both of the previous sensed step, as in the env;
+#   - jump targets come from a command queue (or callback) at each cycle's start instead of the env's task list.
+
+QUAT_TOL = 1e-2  # | |q| - 1 | above this: not an orientation (an IMU reports unit quaternions to ~1e-6)
+
+
+@dataclasses.dataclass
+class Sensors:
+    """One tick's readings, as a Go1 gives them (SI units; trunk frame for the IMU)."""
+
+    quat: np.ndarray  # (4,) IMU orientation (w, x, y, z), trunk to world
+    gyro: np.ndarray  # (3,) rad/s, trunk frame
+    accel: np.ndarray  # (3,) m/s^2 specific force, trunk frame
+    q: np.ndarray  # (12,) joint positions (FR, FL, RR, RL x hip, thigh, calf)
+    qd: np.ndarray  # (12,) joint velocities
+    foot_contact: np.ndarray | None = None  # (4,) bool; None: the controller's own kinematic estimate
+    t: float | None = None  # s, when they were sampled (robot clock); None: time.monotonic() at the step
+
+
+@dataclasses.dataclass
+class MotorCommand:
+    """Per-joint impedance command: tau = kp (q_des - q) + kd (qd_des - qd) + tau_ff (robot.motor_torque)."""
+
+    q_des: np.ndarray
+    qd_des: np.ndarray
+    tau_ff: np.ndarray
+    kp: np.ndarray
+    kd: np.ndarray
+
+    def finite(self) -> bool:
+        return all(bool(np.all(np.isfinite(getattr(self, f)))) for f in ("q_des", "qd_des", "tau_ff", "kp", "kd"))
+
+
+def safe_command(motor: MotorConfig = MotorConfig()) -> MotorCommand:
+    """The fallback command: a damped stand. The motors hold the stand pose with their own gains and no feed-forward
+    torque; it reads no sensor, so it is finite whatever the input (the motors' PD on their encoders does the rest)."""
+    z = np.zeros(robot.N_JOINTS, np.float32)
+    return MotorCommand(q_des=robot.STAND_JOINTS.astype(np.float32), qd_des=z, tau_ff=z.copy(),
+                        kp=np.tile(np.asarray(motor.kp, np.float32), robot.N_LEGS),
+                        kd=np.tile(np.asarray(motor.kd, np.float32), robot.N_LEGS))
+
+
+@struct.dataclass
+class DeployState:
+    """What the controller carries between ticks (small on purpose: every leaf crosses the call boundary)."""
+
+    est: estimator.EstimatorState  # the Kalman filter
+    controller: ControllerState
+    step: jax.Array  # () int32 ticks since reset (the gait phase)
+    foot_z: jax.Array  # (4,) foot heights of the internal model at the last tick (contact fallback)
+    jump_start: jax.Array  # (3,) current jump's start (x, y, yaw), estimator's frame
+    target: jax.Array  # (3,) current jump's landing target
+    qp_x: jax.Array | None = None  # the QP warm start (Stack's)
+    qp_y: jax.Array | None = None
+    qp_rho: jax.Array | None = None
+
+
+@struct.dataclass
+class TickOut:
+    q_des: jax.Array
+    qd_des: jax.Array
+    tau_ff: jax.Array
+    ok: jax.Array  # () bool: the command and the filter stayed finite
+    use_prep: jax.Array  # () bool: the acceleration controller fell back to the preparation pose
+
+
+class StepFn:
+    """The pure single-robot step of an EnvConfig: `init` and `tick` (pure functions of DeployState), and their
+    ahead-of-time compiled forms. `qp_unroll=False` (default) runs the QP's fixed ADMM iterations as a loop, the
+    same iterates as the batched env's unrolled ones."""
+
+    def __init__(self, cfg: EnvConfig, hidden: int = policy.HIDDEN, qp_unroll: bool | None = False):
+        if cfg.stack.estimator.use_ground_truth:
+            raise ValueError("estimator.use_ground_truth: a robot has no ground truth; deploy needs the filter")
+        # Training-time randomisation (sensor noise, delays, gains) is the simulator's model of a robot; the robot
+        # brings its own. The controller runs nominal.
+        cfg = dataclasses.replace(cfg, stack=dataclasses.replace(cfg.stack, randomization=type(
+            cfg.stack.randomization)())).validate()
+        self.cfg, self.hidden = cfg, hidden
+        self.env = JumpEnv(cfg)  # its controller and observation
+        self.stack = Stack(cfg.stack, qp_unroll=qp_unroll)
+        self.controller = self.env.controller
+        self.dt = self.env.dt
+        self.n_cycle = int(round(cfg.gait.stance / self.dt)) + int(round(cfg.gait.swing / self.dt))
+        self._data0 = mjx.make_data(self.stack.mjx_model)
+        self._nsd = int(self.stack.mj_model.nsensordata)
+        self.motor_kp = np.tile(np.asarray(cfg.stack.motor.kp, np.float32), robot.N_LEGS)
+        self.motor_kd = np.tile(np.asarray(cfg.stack.motor.kd, np.float32), robot.N_LEGS)
+
+    # ------------------------------------------------------------------------------------------ pure functions
+    @full_precision
+    def init(self, quat, q, task, base_pos) -> DeployState:
+        """Standing still at reset: the filter at `base_pos` (3,) (NaN entries: x = y = 0 and the height at which
+        the feet of the joint angles `q` touch the floor), the first jump `task` (dx, dy, dyaw) from there."""
+        quat, q = jnp.asarray(quat, jnp.float32), jnp.asarray(q, jnp.float32)
+        R = quat_to_rot(quat)
+        feet_z = (kinematics.foot_positions(q) @ R.T)[:, 2]
+        default = jnp.array([0.0, 0.0, robot.FOOT_RADIUS - jnp.mean(feet_z)])
+        base_pos = jnp.asarray(base_pos, jnp.float32)
+        base_pos = jnp.where(jnp.all(jnp.isfinite(base_pos)), base_pos, default)
+        est = estimator.init(base_pos, quat, q, self.cfg.stack.estimator)
+        start, target = _jump_target(est.position, rot_to_rpy(R)[2], jnp.asarray(task, jnp.float32))
+        feet = est.x[6:18].reshape(4, 3)
+        z = jnp.zeros((), jnp.float32)
+        wc = self.cfg.stack.wbc
+        qp = dict(qp_x=jnp.zeros(12), qp_y=jnp.zeros(32)) if wc.qp_warm_start else {}
+        if wc.qp_warm_start and wc.qp_rho_carry:
+            qp["qp_rho"] = z
+        return DeployState(est=est, controller=self.controller.init(), step=jnp.zeros((), jnp.int32),
+                           foot_z=feet[:, 2], jump_start=start, target=target, **qp)
+
+    @full_precision
+    def tick(self, state: DeployState, quat, gyro, accel, q, qd, contact, contact_valid, task, params, norm):
+        """One control step: (next DeployState, TickOut). `task`: the jump starting at this tick if it starts a
+        cycle (ignored otherwise); contact (4,) read where contact_valid, else the internal model's."""
+        env, stack, ctrl = self.env, self.stack, self.controller
+        ph = gait.phase(state.step, self.dt, self.cfg.gait)
+        # The policy's observation: JumpEnv.finish's (the filter before this tick's update, the current IMU and
+        # encoders, the jump as it stood), then the action.
+        obs = env._observe(state.est.position, state.est.velocity, quat, gyro, q, state.jump_start, state.target, ph)
+        obs = jnp.where(jnp.isfinite(obs), obs, 0.0)
+        action = policy.apply(params, norm, obs, self.hidden)
+        # JumpEnv.control: contact, sensing + filter, the jump's targets at a cycle start, controller, WBC, motors.
+        touching = jnp.where(contact_valid, contact > 0.5, robot.foot_touching(state.foot_z))
+        c = ctrl.contact(ph, touching)
+        data = self._data0.replace(qpos=jnp.concatenate([state.est.position, quat, q]),
+                                   qvel=jnp.concatenate([state.est.velocity, gyro, qd]))
+        sd = jnp.zeros(self._nsd, jnp.float32).at[stack.s_quat].set(quat).at[stack.s_gyro].set(gyro)
+        sd = sd.at[stack.s_acc].set(accel)
+        ss = StackState(data=data, est=state.est, step=state.step, qp_x=state.qp_x, qp_y=state.qp_y,
+                        qp_rho=state.qp_rho)
+        ss, view = stack.sense(ss, c * touching, sd)
+        start, target = _jump_target(view.base_pos, rot_to_rpy(quat_to_rot(view.base_quat))[2], task)
+        start = jnp.where(ph.cycle_start, start, state.jump_start)
+        target = jnp.where(ph.cycle_start, target, state.target)
+        cstate, inp, use_prep = ctrl.step(state.controller, view, ph, c, target, action)
+        ss, act = stack.control(ss, view, inp)
+        if act.wbc is None:  # joint targets through the motors' PD alone (end-to-end baseline)
+            z = jnp.zeros(12, jnp.float32)
+            q_des, qd_des, tau_ff = inp.joint_target, z, z
+        else:
+            q_des, qd_des, tau_ff = act.wbc.q_des, act.wbc.qd_des, act.wbc.tau_ff
+        ok = (jnp.all(jnp.isfinite(q_des)) & jnp.all(jnp.isfinite(qd_des)) & jnp.all(jnp.isfinite(tau_ff))
+              & jnp.all(jnp.isfinite(ss.est.x)) & jnp.all(jnp.isfinite(ss.est.P)))
+        new = DeployState(est=ss.est, controller=cstate, step=state.step + 1,
+                          foot_z=ss.data.geom_xpos[stack.foot_geoms, 2], jump_start=start, target=target,
+                          qp_x=ss.qp_x, qp_y=ss.qp_y, qp_rho=ss.qp_rho)
+        return new, TickOut(q_des=q_des, qd_des=qd_des, tau_ff=tau_ff, ok=ok, use_prep=use_prep)
+
+    # ------------------------------------------------------------------------------------------ compiled
+    def compile(self, params, norm):
+        """(init, tick) compiled ahead of time for these argument shapes: calling them never compiles."""
+        f32 = lambda *s: jax.ShapeDtypeStruct(s, jnp.float32)
+        init = jax.jit(self.init).lower(f32(4), f32(12), f32(3), f32(3)).compile()
+        state = jax.eval_shape(self.init, f32(4), f32(12), f32(3), f32(3))
+        args = (state, f32(4), f32(3), f32(3), f32(12), f32(12), f32(4), jax.ShapeDtypeStruct((), jnp.bool_),
+                f32(3), params, norm)
+        tick = jax.jit(self.tick).lower(*args).compile()
+        return init, tick
+
+
+class CompileCounter:
+    """Counts XLA compilations (jax.monitoring's backend-compile events) while `active`."""
+
+    EVENT = "/jax/core/compile/backend_compile_duration"
+
+    def __init__(self):
+        self.count = 0
+        self.active = False
+        jax.monitoring.register_event_duration_secs_listener(self._on_event)
+
+    def _on_event(self, event: str, duration: float, **kw) -> None:
+        if self.active and event == self.EVENT:
+            self.count += 1
+
+
+_COUNTER: CompileCounter | None = None
+
+
+def compile_counter() -> CompileCounter:
+    """The process's one counter (jax.monitoring listeners cannot be removed, so they are not made per call)."""
+    global _COUNTER
+    if _COUNTER is None:
+        _COUNTER = CompileCounter()
+    return _COUNTER
+
+
+class JumpQueue:
+    """Jump commands (dx, dy, dyaw), each in the heading frame at its jump's start, taken one per gait cycle.
+    Empty: jump in place (0, 0, 0), as the env does after its task list. `callback(step) -> (dx, dy, dyaw) or
+    None` (joystick-like), when given, is asked first at each cycle start."""
+
+    def __init__(self, jumps=(), callback: Callable[[int], object] | None = None):
+        self._q = collections.deque()
+        self.callback = callback
+        for j in jumps:
+            self.push(j)
+
+    def push(self, jump) -> None:
+        j = np.asarray(jump, np.float32).reshape(-1)
+        if j.shape != (3,) or not np.all(np.isfinite(j)):
+            raise ValueError(f"a jump is (dx, dy, dyaw), three finite numbers; got {jump!r}")
+        self._q.append(j)
+
+    def __len__(self) -> int:
+        return len(self._q)
+
+    def next(self, step: int) -> np.ndarray:
+        if self.callback is not None:
+            j = self.callback(step)
+            if j is not None:
+                self.push(j)
+        return self._q.popleft() if self._q else np.zeros(3, np.float32)
+
+
+class Fault(RuntimeError):
+    """Why the controller went to its safe command (a latched state: cleared only by `reset`)."""
+
+
+class DeployController:
+    """Load a bundle, `reset(sensors)` while standing, then `step(sensors) -> MotorCommand` once per 500 Hz tick.
+
+    Safe fallbacks (each latches the controller into the damped stand, `safe_command`, until the next `reset`;
+    `fault` then says why, and `step` never returns a non-finite number):
+      - NaN / inf, missing or mis-shaped sensor values;
+      - a quaternion that is not unit length (| |q| - 1 | > QUAT_TOL);
+      - a stale tick: sensors sampled more than two periods after the previous tick's (the loop was late by more
+        than one period: the filter's and the gait's clocks no longer hold);
+      - a non-finite command or filter state out of the controller itself.
+    A bundle made for another model (or a robot that reports another model) is refused at load (BundleError);
+    `safe_command()` needs no bundle and is what a robot loop sends then.
+    """
+
+    def __init__(self, bundle: str, model_sha: str | None = None, commands: JumpQueue | None = None,
+                 qp_unroll: bool | None = False):
+        cfg, params, norm, hidden, header = load_bundle(bundle, model_sha)
+        self.header = header
+        self.fn = StepFn(cfg, hidden, qp_unroll)
+        if params is None:  # the controller alone: a zero policy outputs exactly 0 (protocol.policy_or_zero)
+            params = jnp.zeros(policy.param_count(self.fn.env.observation_size, self.fn.env.action_size, hidden))
+            norm = policy.init_normalizer(self.fn.env.observation_size)
+        self.params, self.norm = params, norm
+        self.dt = self.fn.dt
+        self.commands = JumpQueue() if commands is None else commands
+        self.counter = compile_counter()
+        self._init, self._tick = self.fn.compile(params, norm)
+        self._safe = safe_command(cfg.stack.motor)
+        self.state: DeployState | None = None
+        self.fault: str | None = "not reset"
+        self.task = np.zeros(3, np.float32)
+        self.steps = 0
+        self._t_last: float | None = None
+        self.used_prep = False
+
+    @property
+    def cfg(self) -> EnvConfig:
+        return self.fn.cfg
+
+    # --------------------------------------------------------------------------------------------- checks
+    @staticmethod
+    def check(s: Sensors) -> str | None:
+        """Why `s` cannot be used (None: it can)."""
+        for name, n in (("quat", 4), ("gyro", 3), ("accel", 3), ("q", 12), ("qd", 12)):
+            v = getattr(s, name, None)
+            if v is None:
+                return f"sensor {name} missing"
+            v = np.asarray(v)
+            if v.shape != (n,):
+                return f"sensor {name} has shape {v.shape}, expected ({n},)"
+            if not np.all(np.isfinite(v)):
+                return f"sensor {name} is not finite: {np.array2string(v, precision=3)}"
+        n = float(np.linalg.norm(np.asarray(s.quat, np.float64)))
+        if abs(n - 1.0) > QUAT_TOL:
+            return f"IMU quaternion has norm {n:.4f}, not 1 (tolerance {QUAT_TOL})"
+        if s.foot_contact is not None and np.asarray(s.foot_contact).shape != (4,):
+            return f"sensor foot_contact has shape {np.asarray(s.foot_contact).shape}, expected (4,)"
+        return None
+
+    def _args(self, s: Sensors):
+        f = lambda v: np.asarray(v, np.float32)
+        has_c = s.foot_contact is not None
+        c = f(s.foot_contact) if has_c else np.zeros(4, np.float32)
+        return f(s.quat), f(s.gyro), f(s.accel), f(s.q), f(s.qd), c, np.asarray(has_c)
+
+    # --------------------------------------------------------------------------------------------- use
+    def reset(self, s: Sensors, base_pos=None) -> None:
+        """Start (again) from standing still with these sensors; the first queued jump starts now."""
+        why = self.check(s)
+        if why is not None:
+            raise Fault(f"reset: {why}")
+        self.task = self.commands.next(0)
+        pos = np.full(3, np.nan, np.float32) if base_pos is None else np.asarray(base_pos, np.float32)
+        quat, _, _, q, *_ = self._args(s)
+        self.state = self._init(quat, q, self.task, pos)
+        self.fault, self.steps, self.used_prep = None, 0, False
+        self._t_last = s.t
+
+    def step(self, s: Sensors) -> MotorCommand:
+        """One tick: the motor command for these sensors (the safe command once faulted)."""
+        if self.fault is not None:
+            return self._safe
+        t = time.monotonic() if s.t is None else float(s.t)
+        why = self.check(s)
+        if why is None and self._t_last is not None and t - self._t_last > 2.0 * self.dt + 1e-9:
+            why = f"stale tick: {1e3 * (t - self._t_last):.2f} ms since the last one (period {1e3 * self.dt:g} ms)"
+        if why is not None:
+            self.fault = why
+            return self._safe
+        self._t_last = t
+        if self.steps > 0 and self.steps % self.fn.n_cycle == 0:
+            self.task = self.commands.next(self.steps)
+        state, out = self._tick(self.state, *self._args(s), self.task, self.params, self.norm)
+        q_des, qd_des, tau_ff, ok = (np.asarray(x) for x in (out.q_des, out.qd_des, out.tau_ff, out.ok))
+        if not ok:
+            self.fault = "the controller's command or filter turned non-finite"
+            return self._safe
+        self.state, self.steps = state, self.steps + 1
+        self.used_prep = self.used_prep or bool(out.use_prep)
+        return MotorCommand(q_des=q_des, qd_des=qd_des, tau_ff=tau_ff, kp=self.fn.motor_kp, kd=self.fn.motor_kd)
+
+
+def percentiles_ms(seconds) -> dict:
+    """p50 / p99 / max of durations in seconds, in ms."""
+    x = np.asarray(seconds, np.float64) * 1e3
+    if x.size == 0:
+        return {"p50_ms": math.nan, "p99_ms": math.nan, "max_ms": math.nan}
+    return {"p50_ms": float(np.percentile(x, 50)), "p99_ms": float(np.percentile(x, 99)), "max_ms": float(x.max())}
