@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import collections
+import copy
 import dataclasses
 import math
 import time
@@ -9,12 +10,13 @@ from collections.abc import Callable
 
 import jax
 import jax.numpy as jnp
+import mujoco
 import numpy as np
 from flax import struct
 from mujoco import mjx
 
 from mjx_jump import estimator, gait, kinematics, policy, robot
-from mjx_jump.config import EnvConfig, MotorConfig
+from mjx_jump.config import ConfigError, EnvConfig, MotorConfig, RandomizationConfig
 from mjx_jump.controller import ControllerState
 from mjx_jump.env import JumpEnv, _jump_target
 from mjx_jump.export import load_bundle
@@ -86,13 +88,31 @@ class DeployState:
     qp_rho: jax.Array | None = None
 
 
-@struct.dataclass
-class TickOut:
-    q_des: jax.Array
-    qd_des: jax.Array
-    tau_ff: jax.Array
-    ok: jax.Array  # () bool: the command and the filter stayed finite
-    use_prep: jax.Array  # () bool: the acceleration controller fell back to the preparation pose
+# One tick's input and output each cross the call boundary as ONE float32 vector (fewer transfers per tick).
+IN_LAYOUT = (("quat", 4), ("gyro", 3), ("accel", 3), ("q", 12), ("qd", 12), ("foot_contact", 4),
+             ("contact_valid", 1), ("task", 3))
+OUT_LAYOUT = (("q_des", 12), ("qd_des", 12), ("tau_ff", 12), ("ok", 1), ("use_prep", 1))
+IN_SIZE, OUT_SIZE = sum(n for _, n in IN_LAYOUT), sum(n for _, n in OUT_LAYOUT)
+
+
+def _slices(layout) -> dict[str, slice]:
+    out, i = {}, 0
+    for name, n in layout:
+        out[name] = slice(i, i + n)
+        i += n
+    return out
+
+
+IN, OUT = _slices(IN_LAYOUT), _slices(OUT_LAYOUT)
+
+
+def nominal(cfg: EnvConfig) -> EnvConfig:
+    """The controller's config on a robot: without training-time randomisation (sensor noise, delays, gains are
+    the simulator's model of a robot; the robot brings its own). Refuses ground-truth estimation."""
+    if cfg.stack.estimator.use_ground_truth:
+        raise ConfigError("estimator.use_ground_truth: a robot has no ground truth; deploy needs the filter")
+    return dataclasses.replace(cfg, stack=dataclasses.replace(cfg.stack, randomization=RandomizationConfig())
+                               ).validate()
 
 
 class StepFn:
@@ -101,15 +121,15 @@ class StepFn:
     same iterates as the batched env's unrolled ones."""
 
     def __init__(self, cfg: EnvConfig, hidden: int = policy.HIDDEN, qp_unroll: bool | None = False):
-        if cfg.stack.estimator.use_ground_truth:
-            raise ValueError("estimator.use_ground_truth: a robot has no ground truth; deploy needs the filter")
-        # Training-time randomisation (sensor noise, delays, gains) is the simulator's model of a robot; the robot
-        # brings its own. The controller runs nominal.
-        cfg = dataclasses.replace(cfg, stack=dataclasses.replace(cfg.stack, randomization=type(
-            cfg.stack.randomization)())).validate()
+        cfg = nominal(cfg)
         self.cfg, self.hidden = cfg, hidden
         self.env = JumpEnv(cfg)  # its controller and observation
         self.stack = Stack(cfg.stack, qp_unroll=qp_unroll)
+        # The internal model is read for kinematics, the mass matrix and bias forces only (Stack.sense): without
+        # collision detection and constraint rows, which it never uses, the same numbers cost less.
+        m = copy.copy(self.stack.mj_model)
+        m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONTACT) | int(mujoco.mjtDisableBit.mjDSBL_CONSTRAINT)
+        self.stack.mjx_model = mjx.put_model(m)
         self.controller = self.env.controller
         self.dt = self.env.dt
         self.n_cycle = int(round(cfg.gait.stance / self.dt)) + int(round(cfg.gait.swing / self.dt))
@@ -141,9 +161,12 @@ class StepFn:
                            foot_z=feet[:, 2], jump_start=start, target=target, **qp)
 
     @full_precision
-    def tick(self, state: DeployState, quat, gyro, accel, q, qd, contact, contact_valid, task, params, norm):
-        """One control step: (next DeployState, TickOut). `task`: the jump starting at this tick if it starts a
-        cycle (ignored otherwise); contact (4,) read where contact_valid, else the internal model's."""
+    def tick(self, state: DeployState, x, params, norm):
+        """One control step: (next DeployState, (OUT_SIZE,) output). x (IN_SIZE,): the sensors, `task` the jump
+        starting at this tick if it starts a cycle (ignored otherwise), foot_contact read where contact_valid > 0.5,
+        else the internal model's."""
+        quat, gyro, accel, q, qd = (x[IN[k]] for k in ("quat", "gyro", "accel", "q", "qd"))
+        contact, contact_valid, task = x[IN["foot_contact"]], x[IN["contact_valid"]][0] > 0.5, x[IN["task"]]
         env, stack, ctrl = self.env, self.stack, self.controller
         ph = gait.phase(state.step, self.dt, self.cfg.gait)
         # The policy's observation: JumpEnv.finish's (the filter before this tick's update, the current IMU and
@@ -176,18 +199,31 @@ class StepFn:
         new = DeployState(est=ss.est, controller=cstate, step=state.step + 1,
                           foot_z=ss.data.geom_xpos[stack.foot_geoms, 2], jump_start=start, target=target,
                           qp_x=ss.qp_x, qp_y=ss.qp_y, qp_rho=ss.qp_rho)
-        return new, TickOut(q_des=q_des, qd_des=qd_des, tau_ff=tau_ff, ok=ok, use_prep=use_prep)
+        out = jnp.concatenate([q_des, qd_des, tau_ff, ok.astype(jnp.float32)[None],
+                               jnp.asarray(use_prep, jnp.float32)[None]])
+        return new, out
 
     # ------------------------------------------------------------------------------------------ compiled
     def compile(self, params, norm):
-        """(init, tick) compiled ahead of time for these argument shapes: calling them never compiles."""
+        """(init, tick) compiled ahead of time, the policy's arrays folded in as constants: `tick(state, x)`
+        (x: (IN_SIZE,) float32) never compiles."""
         f32 = lambda *s: jax.ShapeDtypeStruct(s, jnp.float32)
         init = jax.jit(self.init).lower(f32(4), f32(12), f32(3), f32(3)).compile()
         state = jax.eval_shape(self.init, f32(4), f32(12), f32(3), f32(3))
-        args = (state, f32(4), f32(3), f32(3), f32(12), f32(12), f32(4), jax.ShapeDtypeStruct((), jnp.bool_),
-                f32(3), params, norm)
-        tick = jax.jit(self.tick).lower(*args).compile()
+        tick = jax.jit(lambda st, x: self.tick(st, x, params, norm)).lower(state, f32(IN_SIZE)).compile()
         return init, tick
+
+    @staticmethod
+    def pack(s: "Sensors", task) -> np.ndarray:
+        """The tick's input vector of (checked) sensors and the current jump."""
+        x = np.empty(IN_SIZE, np.float32)
+        for k in ("quat", "gyro", "accel", "q", "qd"):
+            x[IN[k]] = getattr(s, k)
+        has_c = s.foot_contact is not None
+        x[IN["foot_contact"]] = s.foot_contact if has_c else 0.0
+        x[IN["contact_valid"]] = float(has_c)
+        x[IN["task"]] = task
+        return x
 
 
 class CompileCounter:
@@ -307,12 +343,6 @@ class DeployController:
             return f"sensor foot_contact has shape {np.asarray(s.foot_contact).shape}, expected (4,)"
         return None
 
-    def _args(self, s: Sensors):
-        f = lambda v: np.asarray(v, np.float32)
-        has_c = s.foot_contact is not None
-        c = f(s.foot_contact) if has_c else np.zeros(4, np.float32)
-        return f(s.quat), f(s.gyro), f(s.accel), f(s.q), f(s.qd), c, np.asarray(has_c)
-
     # --------------------------------------------------------------------------------------------- use
     def reset(self, s: Sensors, base_pos=None) -> None:
         """Start (again) from standing still with these sensors; the first queued jump starts now."""
@@ -321,8 +351,7 @@ class DeployController:
             raise Fault(f"reset: {why}")
         self.task = self.commands.next(0)
         pos = np.full(3, np.nan, np.float32) if base_pos is None else np.asarray(base_pos, np.float32)
-        quat, _, _, q, *_ = self._args(s)
-        self.state = self._init(quat, q, self.task, pos)
+        self.state = self._init(np.asarray(s.quat, np.float32), np.asarray(s.q, np.float32), self.task, pos)
         self.fault, self.steps, self.used_prep = None, 0, False
         self._t_last = s.t
 
@@ -340,14 +369,15 @@ class DeployController:
         self._t_last = t
         if self.steps > 0 and self.steps % self.fn.n_cycle == 0:
             self.task = self.commands.next(self.steps)
-        state, out = self._tick(self.state, *self._args(s), self.task, self.params, self.norm)
-        q_des, qd_des, tau_ff, ok = (np.asarray(x) for x in (out.q_des, out.qd_des, out.tau_ff, out.ok))
-        if not ok:
+        state, out = self._tick(self.state, self.fn.pack(s, self.task))
+        out = np.asarray(out)
+        if not out[OUT["ok"]][0] > 0.5:
             self.fault = "the controller's command or filter turned non-finite"
             return self._safe
         self.state, self.steps = state, self.steps + 1
-        self.used_prep = self.used_prep or bool(out.use_prep)
-        return MotorCommand(q_des=q_des, qd_des=qd_des, tau_ff=tau_ff, kp=self.fn.motor_kp, kd=self.fn.motor_kd)
+        self.used_prep = self.used_prep or bool(out[OUT["use_prep"]][0] > 0.5)
+        return MotorCommand(q_des=out[OUT["q_des"]], qd_des=out[OUT["qd_des"]], tau_ff=out[OUT["tau_ff"]],
+                            kp=self.fn.motor_kp, kd=self.fn.motor_kd)
 
 
 def percentiles_ms(seconds) -> dict:
