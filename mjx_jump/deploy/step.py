@@ -48,6 +48,10 @@ class Sensors:
     qd: np.ndarray  # (12,) joint velocities
     foot_contact: np.ndarray | None = None  # (4,) bool; None: the controller's own kinematic estimate
     t: float | None = None  # s, when they were sampled (robot clock); None: time.monotonic() at the step
+    # (6,) base position and linear velocity (world) from outside the robot (a simulator, motion capture), for the
+    # controller's internal model only; None: the filter's. The dynamics it reads do not depend on them, but
+    # their rounding does, and the WBC's QP amplifies rounding: a simulator passes its own to reproduce the env.
+    base_state: np.ndarray | None = None
 
 
 @dataclasses.dataclass
@@ -90,7 +94,7 @@ class DeployState:
 
 # One tick's input and output each cross the call boundary as ONE float32 vector (fewer transfers per tick).
 IN_LAYOUT = (("quat", 4), ("gyro", 3), ("accel", 3), ("q", 12), ("qd", 12), ("foot_contact", 4),
-             ("contact_valid", 1), ("task", 3))
+             ("contact_valid", 1), ("task", 3), ("base_state", 6), ("base_state_valid", 1))
 OUT_LAYOUT = (("q_des", 12), ("qd_des", 12), ("tau_ff", 12), ("ok", 1), ("use_prep", 1))
 IN_SIZE, OUT_SIZE = sum(n for _, n in IN_LAYOUT), sum(n for _, n in OUT_LAYOUT)
 
@@ -177,8 +181,10 @@ class StepFn:
         # JumpEnv.control: contact, sensing + filter, the jump's targets at a cycle start, controller, WBC, motors.
         touching = jnp.where(contact_valid, contact > 0.5, robot.foot_touching(state.foot_z))
         c = ctrl.contact(ph, touching)
-        data = self._data0.replace(qpos=jnp.concatenate([state.est.position, quat, q]),
-                                   qvel=jnp.concatenate([state.est.velocity, gyro, qd]))
+        base = jnp.where(x[IN["base_state_valid"]][0] > 0.5, x[IN["base_state"]],
+                         jnp.concatenate([state.est.position, state.est.velocity]))
+        data = self._data0.replace(qpos=jnp.concatenate([base[0:3], quat, q]),
+                                   qvel=jnp.concatenate([base[3:6], gyro, qd]))
         sd = jnp.zeros(self._nsd, jnp.float32).at[stack.s_quat].set(quat).at[stack.s_gyro].set(gyro)
         sd = sd.at[stack.s_acc].set(accel)
         ss = StackState(data=data, est=state.est, step=state.step, qp_x=state.qp_x, qp_y=state.qp_y,
@@ -223,6 +229,9 @@ class StepFn:
         x[IN["foot_contact"]] = s.foot_contact if has_c else 0.0
         x[IN["contact_valid"]] = float(has_c)
         x[IN["task"]] = task
+        has_b = s.base_state is not None
+        x[IN["base_state"]] = s.base_state if has_b else 0.0
+        x[IN["base_state_valid"]] = float(has_b)
         return x
 
 
@@ -339,8 +348,12 @@ class DeployController:
         n = float(np.linalg.norm(np.asarray(s.quat, np.float64)))
         if abs(n - 1.0) > QUAT_TOL:
             return f"IMU quaternion has norm {n:.4f}, not 1 (tolerance {QUAT_TOL})"
-        if s.foot_contact is not None and np.asarray(s.foot_contact).shape != (4,):
-            return f"sensor foot_contact has shape {np.asarray(s.foot_contact).shape}, expected (4,)"
+        for name, n in (("foot_contact", 4), ("base_state", 6)):
+            v = getattr(s, name, None)
+            if v is not None and np.asarray(v).shape != (n,):
+                return f"sensor {name} has shape {np.asarray(v).shape}, expected ({n},)"
+            if v is not None and not np.all(np.isfinite(np.asarray(v, np.float64))):
+                return f"sensor {name} is not finite"
         return None
 
     # --------------------------------------------------------------------------------------------- use

@@ -1,0 +1,238 @@
+"""Deploy: the single-robot step against the batched env, the bundle, the safe fallbacks, the CLI."""
+import json
+import os
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from mjx_jump import export, policy, robot
+from mjx_jump.checkpoint import load_checkpoint
+from mjx_jump.config import from_json
+from mjx_jump.deploy import DeployController, JumpQueue, Sensors, compile_counter, safe_command
+from mjx_jump.deploy.__main__ import main as deploy_main
+from mjx_jump.deploy.step import nominal
+from mjx_jump.env import JumpEnv
+from mjx_jump.export import BundleError
+
+RUN = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "experiments", "results",
+                   "residual_plus")
+STEPS = 300  # the first jump's stance (250 steps) and lift-off into the flight
+
+
+@pytest.fixture(scope="module")
+def bundle(tmp_path_factory):
+    return export.export_bundle_from_checkpoint(RUN, str(tmp_path_factory.mktemp("deploy") / "B"))
+
+
+@pytest.fixture(scope="module")
+def ckpt():
+    return load_checkpoint(RUN)
+
+
+@pytest.fixture(scope="module")
+def ctrl(bundle):
+    return DeployController(bundle)
+
+
+@pytest.fixture(scope="module")
+def trace(ckpt):
+    """The env's control path (JumpEnv.control, as the batched env runs it per env) on MJX with the committed
+    policy: per step what it read (IMU, encoders, foot contact) and the motor command it produced. Unbatched:
+    under vmap XLA's batched kernels round differently, which the WBC's QP amplifies (BENCHMARKS.md, deploy)."""
+    env = JumpEnv(nominal(from_json(ckpt.config["env"])))
+    params, norm, hidden = ckpt.params, ckpt.normalizer, ckpt.config["hidden"]
+    st = env.stack
+
+    def control(s):
+        touching = st.foot_contact(s.stack)
+        p = env.control(s, policy.apply(params, norm, s.obs, hidden))
+        d = p.state.stack.data
+        w = p.act.wbc
+        return p, (d.sensordata, d.qpos, d.qvel, touching, w.q_des, w.qd_des, w.tau_ff, p.act.tau)
+
+    # Control and physics jitted apart, as a robot loop runs them (one jit of both rounds differently: XLA fuses
+    # across the boundary).
+    control, physics = jax.jit(control), jax.jit(lambda p: env.finish(p, env.advance(p)))
+    s = jax.jit(env.reset)(jax.random.PRNGKey(3))
+    qpos0 = np.asarray(s.stack.data.qpos)
+    recs = []
+    for _ in range(STEPS):
+        p, rec = control(s)
+        s = physics(p)
+        recs.append([np.asarray(x) for x in rec])
+    cols = [np.stack(c) for c in zip(*recs)]
+    return env, qpos0, dict(zip(("sd", "qpos", "qvel", "touching", "q_des", "qd_des", "tau_ff", "tau"), cols))
+
+
+def _sensors(env, tr, k, base=True):
+    st = env.stack
+    sd = tr["sd"][k]
+    b = np.concatenate([tr["qpos"][k, 0:3], tr["qvel"][k, 0:3]]) if base else None
+    return Sensors(quat=sd[st.s_quat], gyro=sd[st.s_gyro], accel=sd[st.s_acc], q=tr["qpos"][k, 7:],
+                   qd=tr["qvel"][k, 6:], foot_contact=tr["touching"][k], t=k * env.dt, base_state=b)
+
+
+def _good(ctrl):
+    q = robot.STAND_JOINTS.astype(np.float32)
+    return Sensors(quat=np.array([1.0, 0, 0, 0], np.float32), gyro=np.zeros(3, np.float32),
+                   accel=np.array([0, 0, 9.81], np.float32), q=q, qd=np.zeros(12, np.float32),
+                   foot_contact=np.ones(4, bool), t=0.0)
+
+
+def _replay(ctrl, env, qpos0, tr, base):
+    ctrl.commands = JumpQueue(env.cfg.tasks)
+    ctrl.reset(_sensors(env, tr, 0, base), base_pos=qpos0[0:3])
+    counter = compile_counter()
+    counter.count, counter.active = 0, True
+    try:
+        cmds = [ctrl.step(_sensors(env, tr, k, base)) for k in range(STEPS)]
+    finally:
+        counter.active = False
+    assert counter.count == 0 and ctrl.fault is None
+    return {k: np.stack([getattr(c, k) for c in cmds]) for k in ("q_des", "qd_des", "tau_ff", "kp")}
+
+
+def test_step_equals_batched_env(ctrl, trace):
+    """On the env's recorded sensor trace (stance, lift-off, flight), the single-robot step's motor commands are
+    the env's control outputs (its QP's iterations as a loop, the env's unrolled); no tick compiles.
+
+    With the simulator's base state for the internal model (Sensors.base_state) the joint targets agree to 1e-5
+    and the first tick's feed-forward torques exactly; later feed-forward torques differ by the QP's amplification
+    of rounding: the policy reads the IMU's gyro where the env reads the state's angular velocity (the same number
+    rounded differently, ~1e-9), and the WBC's QP turns such differences into ~0.1 N m (BENCHMARKS.md, deploy).
+    With the filter's base state, as on a robot, the commands stay as close."""
+    env, qpos0, tr = trace
+    assert not np.all(tr["touching"][-1]), "the trace should reach the flight phase"
+    got = _replay(ctrl, env, qpos0, tr, base=True)
+    for name in ("q_des", "qd_des"):
+        np.testing.assert_allclose(got[name], tr[name], atol=1e-5, rtol=0, err_msg=name)
+    np.testing.assert_array_equal(got["tau_ff"][0], tr["tau_ff"][0])
+    np.testing.assert_allclose(got["tau_ff"], tr["tau_ff"], atol=0.25, rtol=0)
+    # Through the motor model on the same encoders: the env's applied torques.
+    tau = np.stack([np.asarray(robot.motor_torque(env.cfg.stack.motor, tr["qpos"][k, 7:], tr["qvel"][k, 6:],
+                                                  got["q_des"][k], got["qd_des"][k], got["tau_ff"][k]))
+                    for k in range(STEPS)])
+    np.testing.assert_allclose(tau, tr["tau"], atol=0.25, rtol=0)
+    np.testing.assert_array_equal(got["kp"][0], np.tile(env.cfg.stack.motor.kp, 4))
+    robot_side = _replay(ctrl, env, qpos0, tr, base=False)
+    diffs = {k: float(np.abs(v - tr[k]).max()) for k, v in robot_side.items() if k != "kp"}
+    print("max |deploy - env|: simulator's base state", {k: float(np.abs(got[k] - tr[k]).max()) for k in diffs},
+          "filter's", diffs)
+    assert diffs["q_des"] < 1e-3 and diffs["qd_des"] < 1e-2 and diffs["tau_ff"] < 0.5, diffs
+
+
+def test_bundle_round_trip(bundle, ckpt):
+    cfg, params, norm, hidden, h = export.load_bundle(bundle)
+    assert cfg == from_json(ckpt.config["env"]) and hidden == ckpt.config["hidden"]
+    np.testing.assert_array_equal(np.asarray(params), np.asarray(ckpt.params))
+    for k in ("count", "mean", "m2"):
+        np.testing.assert_array_equal(np.asarray(getattr(norm, k)), np.asarray(getattr(ckpt.normalizer, k)))
+    pol = export.load_policy(os.path.join(bundle, "policy.npz"))  # the NumPy-only file beside it
+    assert (pol.obs_size, pol.act_size) == (h["policy"]["obs_size"], h["policy"]["act_size"])
+    assert h["model"]["sha256"] == export.model_sha256(robot.load_mj_model(cfg.stack.sim))
+
+
+def _copy(bundle, tmp_path, edit=None):
+    import shutil
+    out = tmp_path / "B2"
+    shutil.copytree(bundle, out)
+    if edit is not None:
+        h = json.loads((out / "bundle.json").read_text())
+        edit(h)
+        (out / "bundle.json").write_text(json.dumps(h))
+    return str(out)
+
+
+def test_bundle_refuses_mismatches(bundle, tmp_path):
+    """Another model (the bundle's record, or the robot's), an edited config, a changed policy file: one line."""
+    def other_model(h):
+        h["model"]["sha256"] = "0" * 64
+    with pytest.raises(BundleError, match="made for model 000000000000, but .* is model") as e:
+        export.load_bundle(_copy(bundle, tmp_path / "a", other_model))
+    assert "\n" not in str(e.value)
+    m = robot.load_mj_model()
+    m.body_mass[1] *= 1.1  # a robot whose trunk is heavier than the bundle's model
+    with pytest.raises(BundleError, match="the robot reports model"):
+        DeployController(bundle, model_sha=export.model_sha256(m))
+
+    def other_config(h):
+        h["env_config"]["gait"]["stance"] = 0.4
+    with pytest.raises(BundleError, match="config_sha256"):
+        export.load_bundle(_copy(bundle, tmp_path / "b", other_config))
+    b = _copy(bundle, tmp_path / "c")
+    with open(os.path.join(b, "policy_state.npz"), "ab") as f:
+        f.write(b"x")
+    with pytest.raises(BundleError, match="do not match the bundle's sha256"):
+        export.load_bundle(b)
+    with pytest.raises(BundleError, match="not a deployment bundle"):
+        export.load_bundle(str(tmp_path))
+
+
+@pytest.mark.parametrize("bad, why", [
+    (lambda s: setattr(s, "gyro", np.array([0.0, np.nan, 0.0])), "sensor gyro is not finite"),
+    (lambda s: setattr(s, "q", None), "sensor q missing"),
+    (lambda s: setattr(s, "qd", np.zeros(11)), "sensor qd has shape"),
+    (lambda s: setattr(s, "quat", np.array([0.9, 0.0, 0.0, 0.0])), "quaternion has norm 0.9000"),
+    (lambda s: setattr(s, "t", 0.008), "stale tick: 6.00 ms"),
+    (lambda s: setattr(s, "qd", np.full(12, 3e38, np.float32)), "turned non-finite"),
+])
+def test_bad_input_gets_the_safe_command(ctrl, bad, why):
+    """Each bad input: a fault naming it and the damped stand, latched until reset; never a non-finite number."""
+    ctrl.commands = JumpQueue()
+    s = _good(ctrl)
+    ctrl.reset(s)
+    ok = ctrl.step(Sensors(**{**s.__dict__, "t": 0.002}))
+    assert ctrl.fault is None and ok.finite()
+    s = Sensors(**{**s.__dict__, "t": 0.004})
+    bad(s)
+    cmd = ctrl.step(s)
+    assert why in ctrl.fault
+    safe = safe_command(ctrl.cfg.stack.motor)
+    for k in ("q_des", "qd_des", "tau_ff", "kp", "kd"):
+        np.testing.assert_array_equal(getattr(cmd, k), getattr(safe, k))
+    assert cmd.finite() and np.all(cmd.kd > 0)
+    again = ctrl.step(Sensors(**{**_good(ctrl).__dict__, "t": 0.006}))  # latched: good sensors do not resume
+    assert ctrl.fault is not None and np.array_equal(again.q_des, safe.q_des)
+    ctrl.reset(_good(ctrl))
+    assert ctrl.fault is None
+
+
+def test_cli_bundle_bench_and_errors(bundle, tmp_path, capsys):
+    out = tmp_path / "ctrl_bundle"
+    h = deploy_main(["bundle", "--preset", "controller_only", "--out", str(out)])
+    assert h["policy"] is None and (out / "bundle.json").exists()
+    with pytest.raises(SystemExit):
+        deploy_main(["bench", "--bundle", bundle, "--ticks", "0"])
+    assert "--ticks 0: must be >= 1" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        deploy_main(["bench", "--bundle", bundle, "--json", str(tmp_path / "r.txt")])
+    assert "unsupported extension" in capsys.readouterr().err
+    with pytest.raises(SystemExit, match="no such directory"):
+        deploy_main(["bench", "--bundle", str(tmp_path / "nope")])
+    js = tmp_path / "bench.json"
+    r = deploy_main(["bench", "--bundle", bundle, "--ticks", "60", "--json", str(js), "--quiet"])
+    saved = json.loads(js.read_text())
+    for k in ("p50_ms", "p99_ms", "max_ms", "ticks", "compiles_during_ticks"):
+        assert k in saved
+    assert saved["ticks"] == 60 and r["compiles_during_ticks"] == 0 and r["fault"] is None
+
+
+def test_cli_run_reports(bundle, tmp_path):
+    js = tmp_path / "run.json"
+    r = deploy_main(["run", "--bundle", bundle, "--seconds", "0.2", "--json", str(js), "--quiet"])
+    saved = json.loads(js.read_text())
+    for k in ("ticks", "deadline_misses", "falls", "landing_error_m", "p99_ms", "compiles_during_ticks"):
+        assert k in saved
+    assert r["ticks"] == 100 and r["falls"] == 0 and r["compiles_during_ticks"] == 0 and r["fault"] is None
+
+
+def test_jump_queue():
+    q = JumpQueue([(1.0, 0.0, 0.0)], callback=lambda step: (0.0, 0.2, 0.0) if step == 500 else None)
+    np.testing.assert_array_equal(q.next(0), [1.0, 0.0, 0.0])
+    np.testing.assert_array_equal(q.next(250), [0.0, 0.0, 0.0])  # empty: jump in place
+    np.testing.assert_allclose(q.next(500), [0.0, 0.2, 0.0])
+    with pytest.raises(ValueError, match="three finite numbers"):
+        q.push((1.0, np.nan, 0.0))
+    assert jnp.all(jnp.isfinite(jnp.asarray(safe_command().q_des)))
