@@ -182,22 +182,23 @@ def bench(ctrl: DeployController, plant: NativeRobot, ticks: int, base_pos=None,
     """Latency of ctrl.step over `ticks` ticks on the plant's sensors (the plant stepped between ticks, untimed,
     not paced), and the compiles during them."""
     ctrl.reset(plant.read(), base_pos)
-    lat = np.zeros(ticks)
+    lat, cpu = np.zeros(ticks), np.zeros(ticks)
     counter = compile_counter()
     counter.count, counter.active = 0, True
     try:
         for k in range(ticks):
             s = plant.read()
-            t = time.perf_counter()
+            t, c = time.perf_counter(), time.process_time()
             cmd = ctrl.step(s)
-            lat[k] = time.perf_counter() - t
+            lat[k], cpu[k] = time.perf_counter() - t, time.process_time() - c
             plant.write(cmd)
             if log and (k + 1) % 2000 == 0:
                 log(f"[bench] {k + 1}/{ticks}: p50 {1e3 * np.median(lat[:k + 1]):.3f} ms")
     finally:
         counter.active = False
     return {"ticks": ticks, **percentiles_ms(lat), "deadline_misses": int(np.sum(lat > 2e-3)),
-            "compiles_during_ticks": counter.count, "fault": ctrl.fault, "falls": int(plant.fell())}
+            "compiles_during_ticks": counter.count, "fault": ctrl.fault, "falls": int(plant.fell()),
+            **{f"cpu_{k}": v for k, v in percentiles_ms(cpu).items()}, "load_average": os.getloadavg()}
 
 
 def sim2sim_reference(ctrl: DeployController, env, key, jumps, log=None) -> list:

@@ -1,6 +1,7 @@
 """The Robot interface (read sensors / write a motor command), native MuJoCo as a stand-in robot, and the loop."""
 from __future__ import annotations
 
+import os
 import time
 from typing import Protocol
 
@@ -130,7 +131,7 @@ def run(ctrl: DeployController, plant: NativeRobot, ticks: int, realtime: bool =
     aim = jax.jit(lambda qpos, task: _jump_target(qpos[0:3], rot_to_rpy(quat_to_rot(qpos[3:7]))[2], task)).lower(
         jax.ShapeDtypeStruct((plant.m.nq,), jnp.float32), jax.ShapeDtypeStruct((3,), jnp.float32)).compile()
     target = np.asarray(aim(f32(plant.d.qpos), ctrl.task)[1])
-    jumps, lat = [], np.zeros(ticks)
+    jumps, lat, cpu = [], np.zeros(ticks), np.zeros(ticks)
     late, fell_at = 0, None
     counter = compile_counter()
     counter.count, counter.active = 0, True
@@ -147,9 +148,9 @@ def run(ctrl: DeployController, plant: NativeRobot, ticks: int, realtime: bool =
             if new_cycle:  # score the jump that just landed (the env's JumpEnv._new_cycle, on the true state)
                 jumps.append({"task": [float(v) for v in ctrl.task], "completed": fell_at is None,
                               "landing_error_m": float(np.linalg.norm(plant.d.qpos[0:2] - target[:2]))})
-            ta = time.perf_counter()
+            ta, ca = time.perf_counter(), time.process_time()
             cmd = ctrl.step(s)
-            lat[k] = time.perf_counter() - ta
+            lat[k], cpu[k] = time.perf_counter() - ta, time.process_time() - ca
             if new_cycle:
                 target = np.asarray(aim(f32(plant.d.qpos), ctrl.task)[1])
             plant.write(cmd)
@@ -165,4 +166,5 @@ def run(ctrl: DeployController, plant: NativeRobot, ticks: int, realtime: bool =
     return {"ticks": ticks, **percentiles_ms(lat), "deadline_misses": int(np.sum(lat > 2e-3)), "late_ticks": late,
             "compiles_during_ticks": counter.count, "falls": int(fell_at is not None), "fell_at_tick": fell_at,
             "fault": ctrl.fault, "used_prep": ctrl.used_prep, "jumps": jumps,
-            "landing_error_m": [j["landing_error_m"] for j in jumps], "wall_s": time.perf_counter() - t0}
+            "landing_error_m": [j["landing_error_m"] for j in jumps], "wall_s": time.perf_counter() - t0,
+            **{f"cpu_{k}": v for k, v in percentiles_ms(cpu).items()}, "load_average": os.getloadavg()}
