@@ -180,7 +180,8 @@ def main(argv=None) -> dict:
 
 def bench(ctrl: DeployController, plant: NativeRobot, ticks: int, base_pos=None, log=None) -> dict:
     """Latency of ctrl.step over `ticks` ticks on the plant's sensors (the plant stepped between ticks, untimed,
-    not paced), and the compiles during them."""
+    not paced): wall time, the process's CPU time (cpu_*, all its threads: not counting waits for a core on a shared
+    machine), and the compiles during them."""
     ctrl.reset(plant.read(), base_pos)
     lat, cpu = np.zeros(ticks), np.zeros(ticks)
     counter = compile_counter()

@@ -119,8 +119,9 @@ def _wait_until(t: float) -> None:
 def run(ctrl: DeployController, plant: NativeRobot, ticks: int, realtime: bool = True, base_pos=None,
         log=None) -> dict:
     """Step `plant` with `ctrl` for `ticks` ticks, paced at wall-clock 1/dt when `realtime`. Returns the report:
-    per-tick compute latency of ctrl.step (p50/p99/max ms), deadline misses (ticks whose compute took more than
-    2 ms), late ticks (started more than one period after they were due), compiles during ticks, falls, and per
+    per-tick compute latency of ctrl.step (p50/p99/max ms wall; cpu_*: the process's CPU time, all its threads),
+    deadline misses (ticks whose compute took more than 2 ms), late ticks (started more than one period after they
+    were due), compiles during ticks, falls, and per
     jump its task, the landing error (m from the target at the next cycle's start, as the env scores it, on the
     plant's true state) and whether it completed (no fall before)."""
     dt = ctrl.dt
