@@ -78,7 +78,16 @@ def test_finite_float():
             cli.finite_float(bad)
 
 
-def test_signal_stop_raises_then_defers_and_restores_handlers():
+@pytest.fixture
+def interactive_sigint():
+    """SIGINT as an interactive shell leaves it: a test worker process (pytest-xdist) may run with it ignored,
+    which SignalStop rightly keeps."""
+    old = signal.signal(signal.SIGINT, signal.default_int_handler)
+    yield
+    signal.signal(signal.SIGINT, old)
+
+
+def test_signal_stop_raises_then_defers_and_restores_handlers(interactive_sigint):
     before = signal.getsignal(signal.SIGTERM)
     with pytest.raises(cli.Interrupted) as e:
         with cli.SignalStop():
@@ -250,8 +259,11 @@ def test_ctrl_c_and_sigterm_stop_a_cli_with_one_line(prog, sig, tmp_path):
 
     argv = [sys.executable, "-m", f"mjx_jump.{prog}", "--tasks", "in_place", "--trials", "1", "--jumps-per-trial",
             "1", "--batch", "1", "--quiet", "--out", str(tmp_path / "out")]
+    # preexec: SIGINT as an interactive shell leaves it (a test worker may run with it ignored, which the child
+    # would inherit and the CLI rightly keeps)
     p = subprocess.Popen(argv, cwd=ROOT, env={**os.environ, "PYTHONPATH": ROOT, "JAX_PLATFORMS": "cpu"},
-                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     try:
         t0 = time.monotonic()
         while p.poll() is None and not _catches(p.pid, signal.SIGTERM) and time.monotonic() - t0 < 300:
