@@ -228,6 +228,34 @@ def test_cli_run_reports(bundle, tmp_path):
     assert r["ticks"] == 100 and r["falls"] == 0 and r["compiles_during_ticks"] == 0 and r["fault"] is None
 
 
+def test_run_interrupted_leaves_the_robot_on_the_safe_command(bundle, monkeypatch):
+    """Ctrl-C (or any error) in the real-time loop: the last command the robot gets is the damped stand."""
+    from mjx_jump.deploy.plant import NativeRobot
+
+    reads, written = [0], []
+    real_read, real_write = NativeRobot.read, NativeRobot.write
+
+    def read(self):
+        reads[0] += 1
+        if reads[0] == 30:
+            raise KeyboardInterrupt
+        return real_read(self)
+
+    def write(self, cmd):
+        written.append(cmd)
+        return real_write(self, cmd)
+
+    monkeypatch.setattr(NativeRobot, "read", read)
+    monkeypatch.setattr(NativeRobot, "write", write)
+    with pytest.raises(KeyboardInterrupt):
+        deploy_main(["run", "--bundle", bundle, "--seconds", "0.2", "--quiet"])
+    assert len(written) > 10
+    last, safe = written[-1], safe_command()
+    for f in ("q_des", "qd_des", "tau_ff", "kp", "kd"):
+        np.testing.assert_array_equal(np.asarray(getattr(last, f)), np.asarray(getattr(safe, f)))
+    assert not np.array_equal(np.asarray(written[-2].tau_ff), np.asarray(safe.tau_ff))  # it was jumping before
+
+
 def test_jump_queue():
     q = JumpQueue([(1.0, 0.0, 0.0)], callback=lambda step: (0.0, 0.2, 0.0) if step == 500 else None)
     np.testing.assert_array_equal(q.next(0), [1.0, 0.0, 0.0])

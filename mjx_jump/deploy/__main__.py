@@ -216,4 +216,4 @@ def sim2sim_reference(ctrl: DeployController, env, key, jumps, log=None) -> list
 
 
 if __name__ == "__main__":
-    main()
+    cli.run_main("deploy", main)

@@ -12,7 +12,8 @@ import numpy as np
 
 from mjx_jump import robot
 from mjx_jump.config import EnvConfig
-from mjx_jump.deploy.step import DeployController, MotorCommand, Sensors, compile_counter, percentiles_ms
+from mjx_jump.deploy.step import (DeployController, MotorCommand, Sensors, compile_counter, percentiles_ms,
+                                  safe_command)
 from mjx_jump.env import _jump_target, terminated
 from mjx_jump.export import model_sha256
 from mjx_jump.robot import quat_to_rot, rot_to_rpy
@@ -162,6 +163,10 @@ def run(ctrl: DeployController, plant: NativeRobot, ticks: int, realtime: bool =
             if log and (k + 1) % 1000 == 0:
                 log(f"[deploy] tick {k + 1}/{ticks}: p50 {1e3 * np.median(lat[:k + 1]):.3f} ms, "
                     f"p99 {1e3 * np.percentile(lat[:k + 1], 99):.3f} ms so far")
+    except BaseException:
+        # Ctrl-C, SIGTERM or an error out of the loop: the robot is not left on its last command
+        plant.write(safe_command(ctrl.fn.cfg.stack.motor))
+        raise
     finally:
         counter.active = False
     return {"ticks": ticks, **percentiles_ms(lat), "deadline_misses": int(np.sum(lat > 2e-3)), "late_ticks": late,
