@@ -75,7 +75,8 @@ def main(argv=None) -> dict:
     def row(name, value):
         r = table[name]
         return {"commanded": value, "success": r["trial_success_rate"], "landing_error_m": r["landing_error_m"]["mean"],
-                "yaw_per_jump_rad": r["yaw_change_rad"]["mean"], "apex_m": r["apex_height_m"]["mean"]}
+                "yaw_per_jump_rad": r["yaw_change_rad"]["mean"], "apex_m": r["apex_height_m"]["mean"],
+                "terminations": r["terminations"], "term_step": r["per_trial"]["term_step"]}
 
     dist = [row(f"fwd_{d:g}", d) for d in a.distances]
     turn = [row(f"turn_{y:g}", y) for y in a.turns]

@@ -66,6 +66,10 @@ def trace(env: JumpEnv) -> dict:
             "fmax_active": jnp.sum(F[:, 2] >= 0.98 * fmax),
             "tau_ff_at_limit": jnp.sum(jnp.abs(w.tau_ff_raw) >= 0.98 * tau_lim),
             "tau_ff_ratio": jnp.max(jnp.abs(w.tau_ff_raw) / tau_lim),
+            # per joint type (abduction, hip, knee), the largest over the legs; and per leg pair the normal force
+            "tau_ff_ratio_joint": jnp.max((jnp.abs(w.tau_ff_raw) / tau_lim).reshape(4, 3), axis=0),
+            "speed_ratio_joint": jnp.max((jnp.abs(qd) / vmax).reshape(4, 3), axis=0),
+            "fz_front_rear": jnp.array([F[0, 2] + F[1, 2], F[2, 2] + F[3, 2]]),
             "tau_applied_ratio": jnp.max(jnp.abs(p.tau) / tau_lim),
             "tau_ff_vs_applied": jnp.max(jnp.abs(w.tau_ff - p.tau)),
             "speed_ratio": jnp.max(jnp.abs(qd) / vmax),
@@ -116,7 +120,8 @@ def main(argv=None) -> dict:
         print(f"{r['t_left']:.3f} a_cmd {np.round(r['a_cmd'], 1)} plan {np.round(r['a_plan'], 1)} real "
               f"{np.round(r['a_real'], 1)} v {np.round(r['vel'], 2)} h {r['height']:.3f} F {np.round(r['force_sum'], 0)}"
               f" fr {r['friction_ratio']:.2f}/{r['friction_active']} fz {r['fz_max']:.0f} tauff {r['tau_ff_ratio']:.2f}"
-              f" tau {r['tau_applied_ratio']:.2f} sp {r['speed_ratio']:.2f} fade {r['faded']} ext {r['leg_ext']:.2f}"
+              f" tau {r['tau_applied_ratio']:.2f} [a,h,k] {np.round(r['tau_ff_ratio_joint'], 2)} sp {r['speed_ratio']:.2f}"
+              f" [a,h,k] {np.round(r['speed_ratio_joint'], 2)} fz f/r {np.round(r['fz_front_rear'], 0)} fade {r['faded']} ext {r['leg_ext']:.2f}"
               f" rpy {np.round(r['rpy'], 2)} qp {r['qp_status']} {r['qp_prim_res']:.1e} c{r['contacts']}", flush=True)
     st = slice(k0, k0 + ns)
     summary = {key: int(np.sum(tr[key][st] > 0)) for key in ("friction_active", "fmax_active", "tau_ff_at_limit",

@@ -75,6 +75,8 @@ def accel_controller(cfg: AccelConfig, pos, vel, yaw_rate, feet_center, displace
     a_yaw = (v_lo[3] - yaw_rate) / t
     lim = jnp.asarray(cfg.max_lin_acc)
     a_lin = jnp.clip(a_lin, -lim, lim)
+    if cfg.push_acc_z > 0.0:  # static config (off: the paper's clip alone)
+        a_lin = a_lin.at[2].min(cfg.push_acc_z)
     if cfg.friction_clip > 0.0:  # static config (off: the paper's clip alone)
         a_lin = friction_limited(a_lin, cfg.friction_clip)
     a_yaw = jnp.clip(a_yaw, -cfg.max_yaw_acc, cfg.max_yaw_acc)

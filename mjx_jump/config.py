@@ -276,6 +276,13 @@ class AccelConfig(Checked):
     # the whole stance costs the jump-turns their success: experiments/RESULTS.md, "push stroke").
     crouch_height: float = bounded(0.0, 0.0, 1.0)
     crouch_time: float = bounded(0.3, 0.0, 2.0)
+    # Vertical acceleration the push is planned and commanded with, m/s^2 (0: max_lin_acc's z alone, the paper).
+    # > 0: the lift-off tracking command's vertical part is clipped to push_acc_z (the preparation-pose fallback,
+    # which brakes the landing, keeps max_lin_acc), and the lift-off prediction of the feasibility test uses the
+    # clipped command. A push planned at an acceleration the legs cannot sustain over the stroke saturates the knee
+    # torques in its second half and ends short of both its velocity and its reach; one planned at what they can
+    # sustain starts as early and keeps its force to lift-off (experiments/RESULTS.md, "the controller's caps").
+    push_acc_z: float = bounded(0.0, 0.0, 200.0)
 
     def validate(self) -> "AccelConfig":
         n = type(self).__name__

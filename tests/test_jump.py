@@ -143,6 +143,41 @@ def test_reach_feasibility_falls_back_only_when_unreachable():
         dataclasses.replace(box, reach=0.95).validate()
 
 
+def test_push_acc_z_plans_the_push_at_a_sustainable_acceleration():
+    """accel.push_acc_z: the lift-off tracking command's vertical part is clipped to push_acc_z (and the lift-off
+    prediction uses it, so a push that is beyond reach at the paper's clip can be within reach at the lower one),
+    while the preparation-pose fallback that brakes a landing keeps max_lin_acc; 0 is the paper's clip alone."""
+    import dataclasses
+    base = dataclasses.replace(AccelConfig(), feasibility="reach").validate()
+    capped = dataclasses.replace(base, push_acc_z=12.0).validate()
+    feet = np.asarray(kinematics.hip_points()).copy()
+    feet[:, 2] = 0.023
+    center = jnp.array([0.0, 0.0, 0.023])
+
+    def ctrl(cfg, pos, vel, t_left):
+        return accel.accel_controller(cfg, jnp.asarray(pos), jnp.asarray(vel), 0.0, center, jnp.zeros(3), t_left,
+                                      0.5, jnp.asarray(True), feet=jnp.asarray(feet), yaw=0.0)
+
+    # crouched at 0.20 m, at rest, 0.16 s left: the paper's clip plans 2.45 / 0.16 = 15.3 m/s^2 and ends 0.196 m
+    # higher, 0.373 m above the feet (beyond reach, 0.362 m); at 12 m/s^2 it ends 0.154 m higher, within reach
+    a, b = ctrl(base, [0.0, 0.0, 0.20], [0.0, 0.0, 0.0], 0.16), ctrl(capped, [0.0, 0.0, 0.20], [0.0, 0.0, 0.0], 0.16)
+    assert bool(a.use_prep) and not bool(b.use_prep)
+    np.testing.assert_allclose(b.action[2], 12.0, rtol=1e-6)
+    np.testing.assert_allclose(b.liftoff_pos[2], 0.20 + 0.5 * 12.0 * 0.16**2, rtol=1e-5)
+    # within reach under both, already rising: the capped push's vertical command is at most 12, the paper's is not
+    a, b = ctrl(base, [0.0, 0.0, 0.25], [0.0, 0.0, 1.5], 0.04), ctrl(capped, [0.0, 0.0, 0.25], [0.0, 0.0, 1.5], 0.04)
+    assert not bool(a.use_prep) and not bool(b.use_prep)
+    assert float(a.action[2]) > 12.0
+    np.testing.assert_allclose(b.action[2], 12.0, rtol=1e-6)
+    # landing, falling fast: both brake with the preparation pose, clipped by max_lin_acc (25), not push_acc_z
+    a, b = ctrl(base, [0.0, 0.0, 0.16], [0.0, 0.0, -2.5], 0.45), ctrl(capped, [0.0, 0.0, 0.16], [0.0, 0.0, -2.5], 0.45)
+    assert bool(a.use_prep) and bool(b.use_prep)
+    np.testing.assert_allclose(b.action, a.action, rtol=1e-6)
+    assert float(b.action[2]) > 12.0
+    with pytest.raises(ConfigError, match="push_acc_z"):
+        dataclasses.replace(base, push_acc_z=-1.0).validate()
+
+
 def test_prep_lean_moves_the_crouch_against_the_jump():
     """accel.prep_lean: in the fallback the preparation pose sits prep_lean x v_liftoff behind the feet's centre
     (horizontally); 0 keeps the paper's pose above the centre."""
