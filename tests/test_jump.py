@@ -394,13 +394,16 @@ def test_versatile_preset_leaves_the_paper_presets_alone():
     assert v.accel.feasibility == "reach" and v.accel.per_axis_fallback and v.desired_yaw_rate == "liftoff"
     assert v.stack.wbc.friction_coef < v.stack.sim.floor_friction  # the plan stays inside the floor's cone
     assert v.accel.crouch_height > 0.0 and v.accel.crouch_height >= v.accel.box_z[0]  # the deeper push crouch
+    assert 0.0 < v.accel.push_acc_z < v.accel.max_lin_acc[2]  # the push planned at a sustainable acceleration
+    assert v.swing == replace(SwingConfig(), raibert_time=v.swing.raibert_time)  # only the landing placement
     expected = replace(EnvConfig(), desired_yaw_rate=v.desired_yaw_rate, accel=v.accel, task_space=v.task_space,
-                       **{"stack.wbc.friction_coef": v.stack.wbc.friction_coef})
+                       swing=v.swing, **{"stack.wbc.friction_coef": v.stack.wbc.friction_coef})
     assert v == expected
     for name in ("controller_only", "residual", "policy_only", "e2e", "residual_plus"):
         cfg = ENV_PRESETS[name]
         assert cfg.accel.feasibility == "box" and cfg.accel == AccelConfig(), name
         assert cfg.stack.wbc.friction_coef == 0.5, name
+        assert cfg.swing == SwingConfig(), name
 
 
 def test_versatile_controller_jumps_forward_finite():
@@ -418,3 +421,4 @@ def test_versatile_controller_jumps_forward_finite():
     assert np.all(np.isfinite(obs)) and final.done == 0.0
     assert final.info.jump_completed[0] == 1.0 and final.info.nonfinite_resets == 0
     assert final.info.landing_error[0] < 0.2, final.info.landing_error
+
