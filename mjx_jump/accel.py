@@ -95,12 +95,14 @@ def accel_controller(cfg: AccelConfig, pos, vel, yaw_rate, feet_center, displace
     inside = in_xy & in_z
     # Otherwise: PD toward a low-standing preparation pose above the feet, no yaw acceleration.
     # (prep_lean > 0: the crouch leans back against the coming push, so the push's horizontal travel starts behind
-    # the feet and the reachable push is longer.)
+    # the feet and the reachable push is longer. prep_lean < 0: it leans into the push, so the feet start behind the
+    # centre of mass, along the push's ground force, and the force's pitch moment no longer loads the rear legs
+    # twice as much as the front ones, the rear knees being what saturates first.)
     prep_h = cfg.prep_height
     if cfg.crouch_height > 0.0:  # static config: sink for the push only, late in stance (the landing comes first)
         prep_h = jnp.where(t_left <= cfg.crouch_time, cfg.crouch_height, cfg.prep_height)
     prep = jnp.array([feet_center[0], feet_center[1], feet_center[2] + prep_h])
-    if cfg.prep_lean > 0.0:  # static config (the paper's pose is left exactly as it was)
+    if cfg.prep_lean != 0.0:  # static config (the paper's pose is left exactly as it was)
         prep = prep.at[0:2].add(-cfg.prep_lean * v_lo[0:2])
     a_prep = jnp.clip(cfg.prep_kp * (prep - pos) - cfg.prep_kd * vel, -lim, lim)
     if cfg.per_axis_fallback:  # static config: horizontal and vertical fall back on their own box test

@@ -180,7 +180,7 @@ def test_push_acc_z_plans_the_push_at_a_sustainable_acceleration():
 
 def test_prep_lean_moves_the_crouch_against_the_jump():
     """accel.prep_lean: in the fallback the preparation pose sits prep_lean x v_liftoff behind the feet's centre
-    (horizontally); 0 keeps the paper's pose above the centre."""
+    (horizontally; ahead of it when negative); 0 keeps the paper's pose above the centre."""
     import dataclasses
     base = AccelConfig()
     lean = dataclasses.replace(base, prep_lean=0.05).validate()
@@ -193,8 +193,12 @@ def test_prep_lean_moves_the_crouch_against_the_jump():
     np.testing.assert_allclose(b.action[0:2], np.clip(base.prep_kp * (-0.05 * v_lo) - base.prep_kd * np.array(
         [0.1, 0.0]), -15.0, 15.0), rtol=1e-5)
     np.testing.assert_allclose(a.action[2], b.action[2], rtol=1e-6)
+    # a negative lean puts the pose ahead of the centre, into the jump
+    into = _ctrl(dataclasses.replace(base, prep_lean=-0.05).validate(), pos, vel, disp, t)
+    np.testing.assert_allclose(into.action[0:2], np.clip(base.prep_kp * (0.05 * v_lo) - base.prep_kd * np.array(
+        [0.1, 0.0]), -15.0, 15.0), rtol=1e-5)
     with pytest.raises(ConfigError, match="prep_lean"):
-        dataclasses.replace(base, prep_lean=-0.1).validate()
+        dataclasses.replace(base, prep_lean=-0.3).validate()
 
 
 def test_friction_clip_limits_the_planar_push():
@@ -421,4 +425,3 @@ def test_versatile_controller_jumps_forward_finite():
     assert np.all(np.isfinite(obs)) and final.done == 0.0
     assert final.info.jump_completed[0] == 1.0 and final.info.nonfinite_resets == 0
     assert final.info.landing_error[0] < 0.2, final.info.landing_error
-
