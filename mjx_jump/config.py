@@ -437,13 +437,12 @@ ENV_PRESETS: dict[str, EnvConfig] = {
     # 1 m, +-90 deg of yaw per jump; a fifth of the episodes the paper's fixed sequence so Table 1 stays covered,
     # some in-place jumps and pure turns on their own). The task space only changes `reset(rng)` without tasks.
     # The push is planned at a vertical acceleration the legs sustain to lift-off (push_acc_z), the crouch is tracked
-    # stiffly enough to reach its depth before the push (prep_kp/kd) and leans a little into the jump (prep_lean < 0:
-    # the push's pitch moment loads the front and rear legs more evenly), and the feet land closer under the hips
+    # stiffly enough to reach its depth before the push (prep_kp/kd), and the feet land closer under the hips
     # (raibert_time), so the faster landings do not fold the rear calves onto the floor ("the controller's caps").
     "versatile": EnvConfig(desired_yaw_rate="liftoff",
                            accel=AccelConfig(feasibility="reach", per_axis_fallback=True, reach=0.88,
                                              box_z=(0.07, 0.32), crouch_height=0.10, crouch_time=0.3,
-                                             push_acc_z=12.0, prep_kp=200.0, prep_kd=28.0, prep_lean=-0.03),
+                                             push_acc_z=12.0, prep_kp=200.0, prep_kd=28.0),
                            swing=SwingConfig(raibert_time=0.05),
                            stack=StackConfig(wbc=WBCConfig(friction_coef=0.7)),
                            task_space=TaskSpaceConfig(enabled=True, fixed_sequence_prob=0.2, in_place_fraction=0.1,

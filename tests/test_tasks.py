@@ -91,7 +91,7 @@ def test_versatile_preset_and_train_size():
     # besides the task space, only the controller options the preset names differ from residual_plus
     plus = ENV_PRESETS["residual_plus"]
     assert dataclasses.replace(cfg, task_space=TaskSpaceConfig()) == dataclasses.replace(
-        plus, accel=cfg.accel, stack=dataclasses.replace(plus.stack, wbc=cfg.stack.wbc))
+        plus, accel=cfg.accel, swing=cfg.swing, stack=dataclasses.replace(plus.stack, wbc=cfg.stack.wbc))
     assert cfg.stack.wbc == dataclasses.replace(plus.stack.wbc, friction_coef=cfg.stack.wbc.friction_coef)
     assert all(not p.task_space.enabled for n, p in ENV_PRESETS.items() if n != "versatile")
     args = train.build_parser().parse_args(["--preset", "versatile", "--size", "gpu_versatile", "--out", "x"])
