@@ -1,8 +1,8 @@
 """What limits the forward push: a per-step trace of one stance of the controller alone (RESULTS.md, "maximum
 forward distance").
 
-    python experiments/push_diagnosis.py [--distance 1.0] [--jumps 2] [--stance 1] [--every 10]
-        [--set FIELD=VALUE ...] [--out experiments/results/push_diagnosis.json]
+    python experiments/push_diagnosis.py [--distance 1.0] [--lateral 0.0] [--jumps 2] [--stance 1] [--every 10]
+        [--attitude-every 0] [--set FIELD=VALUE ...] [--out experiments/results/push_diagnosis.json]
 
 One episode of --jumps identical forward jumps, no initial noise, seed 0. For the stance that launches jump
 --stance (0 = the first), every --every control steps: the acceleration controller's command (= the WBC's linear
@@ -91,6 +91,10 @@ def trace(env: JumpEnv) -> dict:
 def main(argv=None) -> dict:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--distance", type=float, default=1.0)
+    p.add_argument("--lateral", type=float, default=0.0, help="sideways part of each jump (m, left positive)")
+    p.add_argument("--attitude-every", type=int, default=0, metavar="N",
+                   help="also print the trunk's roll/pitch/yaw, velocity, height, feet in contact and total ground "
+                        "force every N steps of the whole episode (0: off)")
     p.add_argument("--jumps", type=int, default=2)
     p.add_argument("--stance", type=int, default=1, help="which stance to print (0 = the first)")
     p.add_argument("--every", type=int, default=10)
@@ -101,12 +105,15 @@ def main(argv=None) -> dict:
     a = p.parse_args(argv)
     t0 = time.perf_counter()
     # The traced jumps are the ones asked for: a preset's training task space (versatile) would draw others.
-    base = env_preset(a.preset, tasks=((a.distance, 0.0, 0.0),) * a.jumps, init_joint_noise=0.0,
+    base = env_preset(a.preset, tasks=((a.distance, a.lateral, 0.0),) * a.jumps, init_joint_noise=0.0,
                       init_yaw_range=0.0, task_space=TaskSpaceConfig())
     if a.set:
         base = replace(base, **T.parse_sets(a.set, base)).validate()
     env = JumpEnv(base)
     tr, err, prep = trace(env)
+    for k in range(0, len(tr["rpy"]), a.attitude_every) if a.attitude_every > 0 else ():
+        print(f"step {k} t {k * env.dt:.3f} rpy {np.round(tr['rpy'][k], 3)} v {np.round(tr['vel'][k], 2)} h "
+              f"{tr['height'][k]:.3f} feet {int(tr['contacts'][k])} F {np.round(tr['force_sum'][k], 0)}", flush=True)
     ns, nc = int(round(base.gait.stance / env.dt)), int(round((base.gait.stance + base.gait.swing) / env.dt))
     k0 = nc * a.stance
     rows = []

@@ -167,6 +167,7 @@ def test_capability_reports_achieved_values(tmp_path):
     assert out["forward"][0]["success"] == 1.0 and out["turn"][0]["success"] == 1.0  # the controller's easy jumps
     assert 0.0 < out["max_turn_achieved_rad"] <= 0.3 and out["max_forward_at_commanded_m"] == 0.2
     assert out["height"] == [] and out["max_apex_m"] is None and os.path.exists(tmp_path / "cap.json")
+    assert out["forward"][0]["terminations"]["body_contact"] == 0 and out["forward"][0]["term_step"] == [-1]
 
 
 def test_landscape_roughness_metrics():
