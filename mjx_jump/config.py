@@ -438,13 +438,15 @@ ENV_PRESETS: dict[str, EnvConfig] = {
     # some in-place jumps and pure turns on their own). The task space only changes `reset(rng)` without tasks.
     # The push is planned at a vertical acceleration the legs sustain to lift-off (push_acc_z), the crouch is tracked
     # stiffly enough to reach its depth before the push (prep_kp/kd), and the feet land closer under the hips
-    # (raibert_time), so the faster landings do not fold the rear calves onto the floor ("the controller's caps").
+    # (raibert_time), so the faster landings do not fold the rear calves onto the floor; the WBC's QP weighs the
+    # base's angular acceleration 10x its linear one (w_base_ang), so where the torque limits bind near lift-off it
+    # gives up push before attitude ("the controller's caps").
     "versatile": EnvConfig(desired_yaw_rate="liftoff",
                            accel=AccelConfig(feasibility="reach", per_axis_fallback=True, reach=0.88,
                                              box_z=(0.07, 0.32), crouch_height=0.10, crouch_time=0.3,
                                              push_acc_z=12.0, prep_kp=200.0, prep_kd=28.0),
                            swing=SwingConfig(raibert_time=0.05),
-                           stack=StackConfig(wbc=WBCConfig(friction_coef=0.7)),
+                           stack=StackConfig(wbc=WBCConfig(friction_coef=0.7, w_base_ang=10.0)),
                            task_space=TaskSpaceConfig(enabled=True, fixed_sequence_prob=0.2, in_place_fraction=0.1,
                                                       turn_fraction=0.2)),
 }
