@@ -1,8 +1,8 @@
 """What limits the forward push: a per-step trace of one stance of the controller alone (RESULTS.md, "maximum
 forward distance").
 
-    python experiments/push_diagnosis.py [--distance 1.0] [--jumps 2] [--stance 1] [--every 10]
-        [--set FIELD=VALUE ...] [--out experiments/results/push_diagnosis.json]
+    python experiments/push_diagnosis.py [--distance 1.0] [--lateral 0.0] [--jumps 2] [--stance 1] [--every 10]
+        [--attitude-every 0] [--set FIELD=VALUE ...] [--out experiments/results/push_diagnosis.json]
 
 One episode of --jumps identical forward jumps, no initial noise, seed 0. For the stance that launches jump
 --stance (0 = the first), every --every control steps: the acceleration controller's command (= the WBC's linear
@@ -66,6 +66,10 @@ def trace(env: JumpEnv) -> dict:
             "fmax_active": jnp.sum(F[:, 2] >= 0.98 * fmax),
             "tau_ff_at_limit": jnp.sum(jnp.abs(w.tau_ff_raw) >= 0.98 * tau_lim),
             "tau_ff_ratio": jnp.max(jnp.abs(w.tau_ff_raw) / tau_lim),
+            # per joint type (abduction, hip, knee), the largest over the legs; and per leg pair the normal force
+            "tau_ff_ratio_joint": jnp.max((jnp.abs(w.tau_ff_raw) / tau_lim).reshape(4, 3), axis=0),
+            "speed_ratio_joint": jnp.max((jnp.abs(qd) / vmax).reshape(4, 3), axis=0),
+            "fz_front_rear": jnp.array([F[0, 2] + F[1, 2], F[2, 2] + F[3, 2]]),
             "tau_applied_ratio": jnp.max(jnp.abs(p.tau) / tau_lim),
             "tau_ff_vs_applied": jnp.max(jnp.abs(w.tau_ff - p.tau)),
             "speed_ratio": jnp.max(jnp.abs(qd) / vmax),
@@ -87,6 +91,10 @@ def trace(env: JumpEnv) -> dict:
 def main(argv=None) -> dict:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--distance", type=float, default=1.0)
+    p.add_argument("--lateral", type=float, default=0.0, help="sideways part of each jump (m, left positive)")
+    p.add_argument("--attitude-every", type=int, default=0, metavar="N",
+                   help="also print the trunk's roll/pitch/yaw, velocity, height, feet in contact and total ground "
+                        "force every N steps of the whole episode (0: off)")
     p.add_argument("--jumps", type=int, default=2)
     p.add_argument("--stance", type=int, default=1, help="which stance to print (0 = the first)")
     p.add_argument("--every", type=int, default=10)
@@ -97,12 +105,15 @@ def main(argv=None) -> dict:
     a = p.parse_args(argv)
     t0 = time.perf_counter()
     # The traced jumps are the ones asked for: a preset's training task space (versatile) would draw others.
-    base = env_preset(a.preset, tasks=((a.distance, 0.0, 0.0),) * a.jumps, init_joint_noise=0.0,
+    base = env_preset(a.preset, tasks=((a.distance, a.lateral, 0.0),) * a.jumps, init_joint_noise=0.0,
                       init_yaw_range=0.0, task_space=TaskSpaceConfig())
     if a.set:
         base = replace(base, **T.parse_sets(a.set, base)).validate()
     env = JumpEnv(base)
     tr, err, prep = trace(env)
+    for k in range(0, len(tr["rpy"]), a.attitude_every) if a.attitude_every > 0 else ():
+        print(f"step {k} t {k * env.dt:.3f} rpy {np.round(tr['rpy'][k], 3)} v {np.round(tr['vel'][k], 2)} h "
+              f"{tr['height'][k]:.3f} feet {int(tr['contacts'][k])} F {np.round(tr['force_sum'][k], 0)}", flush=True)
     ns, nc = int(round(base.gait.stance / env.dt)), int(round((base.gait.stance + base.gait.swing) / env.dt))
     k0 = nc * a.stance
     rows = []
@@ -116,7 +127,8 @@ def main(argv=None) -> dict:
         print(f"{r['t_left']:.3f} a_cmd {np.round(r['a_cmd'], 1)} plan {np.round(r['a_plan'], 1)} real "
               f"{np.round(r['a_real'], 1)} v {np.round(r['vel'], 2)} h {r['height']:.3f} F {np.round(r['force_sum'], 0)}"
               f" fr {r['friction_ratio']:.2f}/{r['friction_active']} fz {r['fz_max']:.0f} tauff {r['tau_ff_ratio']:.2f}"
-              f" tau {r['tau_applied_ratio']:.2f} sp {r['speed_ratio']:.2f} fade {r['faded']} ext {r['leg_ext']:.2f}"
+              f" tau {r['tau_applied_ratio']:.2f} [a,h,k] {np.round(r['tau_ff_ratio_joint'], 2)} sp {r['speed_ratio']:.2f}"
+              f" [a,h,k] {np.round(r['speed_ratio_joint'], 2)} fz f/r {np.round(r['fz_front_rear'], 0)} fade {r['faded']} ext {r['leg_ext']:.2f}"
               f" rpy {np.round(r['rpy'], 2)} qp {r['qp_status']} {r['qp_prim_res']:.1e} c{r['contacts']}", flush=True)
     st = slice(k0, k0 + ns)
     summary = {key: int(np.sum(tr[key][st] > 0)) for key in ("friction_active", "fmax_active", "tau_ff_at_limit",

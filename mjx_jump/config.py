@@ -256,8 +256,8 @@ class AccelConfig(Checked):
     # legs' workspace, so it spans the whole leg stroke instead of the box's.
     feasibility: str = choice(("box", "reach"), "box")
     # s; the preparation pose's horizontal position is the stance feet's centre minus prep_lean x the desired lift-off
-    # velocity (0, the paper: above the centre).
-    prep_lean: float = bounded(0.0, 0.0, 0.2)
+    # velocity (0, the paper: above the centre; > 0 behind it, against the jump; < 0 ahead of it, into the jump).
+    prep_lean: float = bounded(0.0, -0.2, 0.2)
     # Fraction of the full leg length (thigh + calf) the "reach" test allows; the knee's joint limit stops the leg at
     # 0.904 of it.
     reach: float = bounded(0.85, 0.3, 0.9)
@@ -272,6 +272,13 @@ class AccelConfig(Checked):
     # the whole stance costs the jump-turns their success: experiments/RESULTS.md, "push stroke").
     crouch_height: float = bounded(0.0, 0.0, 1.0)
     crouch_time: float = bounded(0.3, 0.0, 2.0)
+    # Vertical acceleration the push is planned and commanded with, m/s^2 (0: max_lin_acc's z alone, the paper).
+    # > 0: the lift-off tracking command's vertical part is clipped to push_acc_z (the preparation-pose fallback,
+    # which brakes the landing, keeps max_lin_acc), and the lift-off prediction of the feasibility test uses the
+    # clipped command. A push planned at an acceleration the legs cannot sustain over the stroke saturates the knee
+    # torques in its second half and ends short of both its velocity and its reach; one planned at what they can
+    # sustain starts as early and keeps its force to lift-off (experiments/RESULTS.md, "the controller's caps").
+    push_acc_z: float = bounded(0.0, 0.0, 200.0)
 
     def validate(self) -> "AccelConfig":
         n = type(self).__name__
@@ -420,10 +427,17 @@ ENV_PRESETS: dict[str, EnvConfig] = {
     # training on the whole task space (any direction up to
     # 1 m, +-90 deg of yaw per jump; a fifth of the episodes the paper's fixed sequence so Table 1 stays covered,
     # some in-place jumps and pure turns on their own). The task space only changes `reset(rng)` without tasks.
+    # The push is planned at a vertical acceleration the legs sustain to lift-off (push_acc_z), the crouch is tracked
+    # stiffly enough to reach its depth before the push (prep_kp/kd), and the feet land closer under the hips
+    # (raibert_time), so the faster landings do not fold the rear calves onto the floor; the WBC's QP weighs the
+    # base's angular acceleration 10x its linear one (w_base_ang), so where the torque limits bind near lift-off it
+    # gives up push before attitude ("the controller's caps").
     "versatile": EnvConfig(desired_yaw_rate="liftoff",
                            accel=AccelConfig(feasibility="reach", per_axis_fallback=True, reach=0.88,
-                                             box_z=(0.07, 0.32), crouch_height=0.10, crouch_time=0.3),
-                           stack=StackConfig(wbc=WBCConfig(friction_coef=0.7)),
+                                             box_z=(0.07, 0.32), crouch_height=0.10, crouch_time=0.3,
+                                             push_acc_z=12.0, prep_kp=200.0, prep_kd=28.0),
+                           swing=SwingConfig(raibert_time=0.05),
+                           stack=StackConfig(wbc=WBCConfig(friction_coef=0.7, w_base_ang=10.0)),
                            task_space=TaskSpaceConfig(enabled=True, fixed_sequence_prob=0.2, in_place_fraction=0.1,
                                                       turn_fraction=0.2)),
 }

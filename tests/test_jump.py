@@ -143,9 +143,44 @@ def test_reach_feasibility_falls_back_only_when_unreachable():
         dataclasses.replace(box, reach=0.95).validate()
 
 
+def test_push_acc_z_plans_the_push_at_a_sustainable_acceleration():
+    """accel.push_acc_z: the lift-off tracking command's vertical part is clipped to push_acc_z (and the lift-off
+    prediction uses it, so a push that is beyond reach at the paper's clip can be within reach at the lower one),
+    while the preparation-pose fallback that brakes a landing keeps max_lin_acc; 0 is the paper's clip alone."""
+    import dataclasses
+    base = dataclasses.replace(AccelConfig(), feasibility="reach").validate()
+    capped = dataclasses.replace(base, push_acc_z=12.0).validate()
+    feet = np.asarray(kinematics.hip_points()).copy()
+    feet[:, 2] = 0.023
+    center = jnp.array([0.0, 0.0, 0.023])
+
+    def ctrl(cfg, pos, vel, t_left):
+        return accel.accel_controller(cfg, jnp.asarray(pos), jnp.asarray(vel), 0.0, center, jnp.zeros(3), t_left,
+                                      0.5, jnp.asarray(True), feet=jnp.asarray(feet), yaw=0.0)
+
+    # crouched at 0.20 m, at rest, 0.16 s left: the paper's clip plans 2.45 / 0.16 = 15.3 m/s^2 and ends 0.196 m
+    # higher, 0.373 m above the feet (beyond reach, 0.362 m); at 12 m/s^2 it ends 0.154 m higher, within reach
+    a, b = ctrl(base, [0.0, 0.0, 0.20], [0.0, 0.0, 0.0], 0.16), ctrl(capped, [0.0, 0.0, 0.20], [0.0, 0.0, 0.0], 0.16)
+    assert bool(a.use_prep) and not bool(b.use_prep)
+    np.testing.assert_allclose(b.action[2], 12.0, rtol=1e-6)
+    np.testing.assert_allclose(b.liftoff_pos[2], 0.20 + 0.5 * 12.0 * 0.16**2, rtol=1e-5)
+    # within reach under both, already rising: the capped push's vertical command is at most 12, the paper's is not
+    a, b = ctrl(base, [0.0, 0.0, 0.25], [0.0, 0.0, 1.5], 0.04), ctrl(capped, [0.0, 0.0, 0.25], [0.0, 0.0, 1.5], 0.04)
+    assert not bool(a.use_prep) and not bool(b.use_prep)
+    assert float(a.action[2]) > 12.0
+    np.testing.assert_allclose(b.action[2], 12.0, rtol=1e-6)
+    # landing, falling fast: both brake with the preparation pose, clipped by max_lin_acc (25), not push_acc_z
+    a, b = ctrl(base, [0.0, 0.0, 0.16], [0.0, 0.0, -2.5], 0.45), ctrl(capped, [0.0, 0.0, 0.16], [0.0, 0.0, -2.5], 0.45)
+    assert bool(a.use_prep) and bool(b.use_prep)
+    np.testing.assert_allclose(b.action, a.action, rtol=1e-6)
+    assert float(b.action[2]) > 12.0
+    with pytest.raises(ConfigError, match="push_acc_z"):
+        dataclasses.replace(base, push_acc_z=-1.0).validate()
+
+
 def test_prep_lean_moves_the_crouch_against_the_jump():
     """accel.prep_lean: in the fallback the preparation pose sits prep_lean x v_liftoff behind the feet's centre
-    (horizontally); 0 keeps the paper's pose above the centre."""
+    (horizontally; ahead of it when negative); 0 keeps the paper's pose above the centre."""
     import dataclasses
     base = AccelConfig()
     lean = dataclasses.replace(base, prep_lean=0.05).validate()
@@ -158,8 +193,12 @@ def test_prep_lean_moves_the_crouch_against_the_jump():
     np.testing.assert_allclose(b.action[0:2], np.clip(base.prep_kp * (-0.05 * v_lo) - base.prep_kd * np.array(
         [0.1, 0.0]), -15.0, 15.0), rtol=1e-5)
     np.testing.assert_allclose(a.action[2], b.action[2], rtol=1e-6)
+    # a negative lean puts the pose ahead of the centre, into the jump
+    into = _ctrl(dataclasses.replace(base, prep_lean=-0.05).validate(), pos, vel, disp, t)
+    np.testing.assert_allclose(into.action[0:2], np.clip(base.prep_kp * (0.05 * v_lo) - base.prep_kd * np.array(
+        [0.1, 0.0]), -15.0, 15.0), rtol=1e-5)
     with pytest.raises(ConfigError, match="prep_lean"):
-        dataclasses.replace(base, prep_lean=-0.1).validate()
+        dataclasses.replace(base, prep_lean=-0.3).validate()
 
 
 def test_friction_clip_limits_the_planar_push():
@@ -359,13 +398,17 @@ def test_versatile_preset_leaves_the_paper_presets_alone():
     assert v.accel.feasibility == "reach" and v.accel.per_axis_fallback and v.desired_yaw_rate == "liftoff"
     assert v.stack.wbc.friction_coef < v.stack.sim.floor_friction  # the plan stays inside the floor's cone
     assert v.accel.crouch_height > 0.0 and v.accel.crouch_height >= v.accel.box_z[0]  # the deeper push crouch
+    assert 0.0 < v.accel.push_acc_z < v.accel.max_lin_acc[2]  # the push planned at a sustainable acceleration
+    assert v.swing == replace(SwingConfig(), raibert_time=v.swing.raibert_time)  # only the landing placement
     expected = replace(EnvConfig(), desired_yaw_rate=v.desired_yaw_rate, accel=v.accel, task_space=v.task_space,
-                       **{"stack.wbc.friction_coef": v.stack.wbc.friction_coef})
+                       swing=v.swing, **{"stack.wbc.friction_coef": v.stack.wbc.friction_coef,
+                                         "stack.wbc.w_base_ang": v.stack.wbc.w_base_ang})
     assert v == expected
     for name in ("controller_only", "residual", "policy_only", "e2e", "residual_plus"):
         cfg = ENV_PRESETS[name]
         assert cfg.accel.feasibility == "box" and cfg.accel == AccelConfig(), name
         assert cfg.stack.wbc.friction_coef == 0.5, name
+        assert cfg.swing == SwingConfig(), name
 
 
 def test_versatile_controller_jumps_forward_finite():
