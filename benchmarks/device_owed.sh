@@ -2,7 +2,7 @@
 # The owed GPU runs, by priority, in one call: any call that gets a machine does the most valuable work first.
 # Each step runs under its own timeout and writes its outputs to OUT as it finishes (at most 8 files come back, so
 # each step archives what it makes). Usage on the device, from the repo root, with the wheels carried in .whl/:
-#   STEPS="limit_forward limit_yaw caps_capability caps_table1 caps_versatility qp_throughput qp_throughput_polish train" \
+#   STEPS="limit_forward limit_yaw caps_capability caps_table1 caps_versatility qp_throughput qp_throughput_polish deploy_bench train" \
 #     bash benchmarks/device_owed.sh "$OUT"
 # The order above is the priority (BENCHMARKS.md, "Owed GPU runs"); `train` takes what is left of BUDGET_S.
 # The wheel list (mujoco, mujoco-mjx, glfw, pyopengl, websockets, trimesh, tensorboardX) is in BENCHMARKS.md.
@@ -36,9 +36,8 @@ for s in ${STEPS:-limit_forward limit_yaw}; do
     limit_yaw)     run_step $s $(( ${LIMIT_S:-135} + 35 )) python3 experiments/physical_limit.py --size gpu \
                      --objective yaw --time-limit ${LIMIT_S:-135} --out "$W/$s/physical_limit_yaw.json" ;;
     caps_capability) run_step $s 150 python3 experiments/capability.py --trials 100 --jumps-per-trial 3 \
-                     --distances 0.2 0.4 0.6 0.8 1.0 1.2 1.5 --turns 0.785 1.571 2.0 --swings \
-                     --set "accel.feasibility='reach'" accel.per_axis_fallback=True "desired_yaw_rate='liftoff'" \
-                     stack.wbc.friction_coef=0.7 --out "$W/$s/capability_controller_only_versatile" ;;
+                     --distances 0.2 0.4 0.6 0.8 1.0 1.2 1.5 --turns 0.785 1.571 2.0 --swings --preset versatile \
+                     --batch 4096 --out "$W/$s/capability_controller_only_versatile" ;;
     caps_table1)   run_step $s 120 python3 -m mjx_jump.evaluate --preset versatile --trials 100 \
                      --out "$W/$s/controller_only_versatile" ;;
     caps_versatility) run_step $s 240 python3 experiments/versatility.py --preset versatile --trials 100 \
@@ -47,6 +46,11 @@ for s in ${STEPS:-limit_forward limit_yaw}; do
                      --repeats 2 --out "$W/$s/throughput_default.json" ;;
     qp_throughput_polish) run_step $s 240 python3 benchmarks/throughput.py --envs 4096 16384 --only both \
                      --steps 200 --repeats 2 --preset admm_active_set --out "$W/$s/throughput_active_set.json" ;;
+    deploy_bench)  # issue 20's latency on a second CPU (the device host's cores; JAX on CPU, one robot)
+      run_step $s 240 bash -c "export JAX_PLATFORMS=cpu; python3 -m mjx_jump.deploy bundle --checkpoint \
+        experiments/results/residual_plus --out $W/$s/B && python3 -m mjx_jump.deploy bench --bundle $W/$s/B \
+        --ticks 10000 --json $W/$s/bench.json && python3 -m mjx_jump.deploy run --bundle $W/$s/B --seconds 10 \
+        --compare-sim2sim --json $W/$s/run.json; lscpu > $W/$s/lscpu.txt" ;;
     train)  # the versatile policy and its learning curve (benchmarks/time_to_table.py: a Table-1 evaluation every
             # EVAL_EVERY iterations, the run's curve in its directory); resumable: RESUME_FROM=DIR (an unpacked
             # earlier train.tgz's train/versatile) continues the run, its clock and its curve

@@ -24,7 +24,7 @@ import time
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 from experiments import trajectories as T  # noqa: E402
 from mjx_jump import evaluate  # noqa: E402
-from mjx_jump.config import env_preset, replace  # noqa: E402
+from mjx_jump.config import ENV_PRESETS, env_preset, replace  # noqa: E402
 from mjx_jump.env import JumpEnv  # noqa: E402
 
 SCRIPT = "capability.py"
@@ -39,6 +39,8 @@ def _max_ok(rows: list[dict], key: str, threshold: float):
 def main(argv=None) -> dict:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--checkpoint", default=None, metavar="RUN_DIR", help="trained run (default: controller alone)")
+    p.add_argument("--preset", default="controller_only", choices=sorted(ENV_PRESETS),
+                   help="without --checkpoint: the env preset whose controller runs alone (e.g. versatile)")
     p.add_argument("--trials", type=int, default=8)
     p.add_argument("--jumps-per-trial", type=int, default=3)
     p.add_argument("--threshold", type=float, default=0.9)
@@ -62,8 +64,8 @@ def main(argv=None) -> dict:
         params, norm, hidden = ck.params, ck.normalizer, int(ck.config["hidden"])
         label = f"controller + policy ({a.checkpoint})"
     else:
-        base, params, norm, hidden = env_preset("controller_only"), None, None, 256
-        label = "controller only"
+        base, params, norm, hidden = env_preset(a.preset), None, None, 256
+        label = "controller only" + ("" if a.preset == "controller_only" else f" ({a.preset})")
     if a.set:
         base = replace(base, **T.parse_sets(a.set, base)).validate()
         label += " [" + ", ".join(a.set) + "]"
