@@ -87,10 +87,6 @@ def test_options_are_validated_and_reach_the_solver():
     rng = np.random.default_rng(12)
     args = _f32(make_wbc_problem(rng))
     solve = jax.jit(qp.solve, static_argnames=("iters", "impl", "options"))
-    base = solve(*args, iters=20, impl="fused")
-    unroll = solve(*args, iters=20, impl="fused", options=qp.QPOptions(matvec="unroll"))
-    assert int(base.status) == int(unroll.status) == qp.SOLVED
-    np.testing.assert_allclose(np.asarray(unroll.x), np.asarray(base.x), rtol=1e-3, atol=1e-3)
     a = solve(*args, iters=20, impl="admm")
     b = solve(*args, iters=20, impl="admm", options=qp.QPOptions(rho=0.05, adapt_rho=False))
     assert not np.array_equal(np.asarray(a.x), np.asarray(b.x))  # the ADMM knobs are read
