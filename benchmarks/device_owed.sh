@@ -46,7 +46,7 @@ for s in ${STEPS:-limit_forward limit_yaw}; do
                      --repeats 2 --out "$W/$s/throughput_default.json" ;;
     qp_throughput_polish) run_step $s 240 python3 benchmarks/throughput.py --envs 4096 16384 --only both \
                      --steps 200 --repeats 2 --preset admm_active_set --out "$W/$s/throughput_active_set.json" ;;
-    deploy_bench)  # issue 20's latency on a second CPU (the device host's cores; JAX on CPU, one robot)
+    deploy_bench)  # the single-robot deploy latency on a second CPU (the device host's cores; JAX on CPU, one robot)
       run_step $s 240 bash -c "export JAX_PLATFORMS=cpu; python3 -m mjx_jump.deploy bundle --checkpoint \
         experiments/results/residual_plus --out $W/$s/B && python3 -m mjx_jump.deploy bench --bundle $W/$s/B \
         --ticks 10000 --json $W/$s/bench.json && python3 -m mjx_jump.deploy run --bundle $W/$s/B --seconds 10 \
