@@ -416,12 +416,12 @@ ENV_PRESETS: dict[str, EnvConfig] = {
     # Baseline: end-to-end policy, 12 joint position targets at 50 Hz (same observation and reward).
     "e2e": EnvConfig(control="e2e", use_controller=False),
     # Ours beyond the paper: controller + residual with the WBC's desired yaw rate = the acceleration controller's
-    # lift-off yaw rate instead of 0 (controller alone: 74 deg per jump at a 90 deg command instead of 34 deg, same
-    # forward jumps; experiments/turn_limit.py, capability_controller_only_plus.json).
+    # lift-off yaw rate instead of 0, so the trunk keeps turning through the flight (larger turns per jump, same
+    # forward jumps: experiments/RESULTS.md, experiments/turn_limit.py).
     "residual_plus": EnvConfig(desired_yaw_rate="liftoff"),
     # Ours beyond the paper, for versatile jumps: residual_plus with the acceleration controller's push over the
     # legs' whole stroke (feasibility "reach" with a little more of the leg's length, per-axis fallback) instead of
-    # the last ~0.1 s of stance that the paper's box leaves it, a deeper crouch for the push late in stance (a longer
+    # the end of stance that the paper's box leaves it, a deeper crouch for the push late in stance (a longer
     # stroke; the landing is still absorbed at the paper's height), the WBC's friction pyramid closer to the floor's
     # (experiments/RESULTS.md, "maximum forward distance" and "push stroke"; experiments/push_diagnosis.py), and
     # training on the whole task space (any direction up to

@@ -19,7 +19,7 @@ FACTOR_UNITS = {"friction": "sliding friction coefficient", "mass_scale": "facto
                 "accel_noise": "m/s^2 std", "orientation_noise": "rad std", "joint_pos_noise": "rad std",
                 "joint_vel_noise": "rad/s std", "push_velocity": "m/s, largest push", "push_interval": "s between pushes"}
 NOMINAL = "nominal"
-# Issue 7's acceptance set: the trained residual policy keeps >= 90 % success under each factor alone and all together.
+# The robustness acceptance set: the trained residual policy keeps >= 90 % success under each factor alone and all together.
 ACCEPTANCE_FACTORS = {"friction": (0.4, 1.0), "mass_scale": (0.9, 1.1), "motor_strength": (0.9, 1.1),
                       "latency": (0.0, 0.01)}
 ACCEPTANCE_SUCCESS = 0.9
