@@ -58,7 +58,7 @@ from mjx_jump.env import JumpEnv, make_env  # noqa: E402
 # trainable presets whose policy is a residual on the controller: the controller alone is their baseline
 RESIDUAL_PRESETS = [p for p in train.trainable_presets() if ENV_PRESETS[p].use_controller]
 PAPER_TABLE = {"forward": 1.0, "backward": 0.8, "left": 1.0, "right": 1.0, "jump_turn": 1.0}
-ACCURATE_JUMP_RATE, ACCURATE_SUCCESS_RATE = 0.9, 0.99
+from mjx_jump.protocol import ACCURATE_JUMP_RATE, ACCURATE_SUCCESS_RATE  # noqa: E402
 CRITERIA = {
     "paper": "every task's trial success >= the paper's Table 1 (forward/left/right/jump-turn 100 %, backward "
              "80 %) and the pooled mean return > the controller alone's on the same trials",

@@ -1,4 +1,4 @@
-"""Capability maxima in simulation (issue 5 item 7): the longest forward jump, the largest turn per jump and the
+"""Capability maxima in simulation: the longest forward jump, the largest turn per jump and the
 highest jump that still succeed in >= --threshold of the trials (paper, real robot: 60 cm forward, 90 degrees,
 50 cm high).
 

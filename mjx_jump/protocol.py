@@ -98,6 +98,9 @@ SUCCESS_DEFINITION = (
 # above). A successful jump is accurate if its landing error (m) <= ABS + REL * commanded distance and its yaw error
 # |yaw change - commanded yaw| (rad) <= ABS + REL * |commanded yaw|; an accurate trial succeeds with every jump accurate.
 ACCURACY_ABS, ACCURACY_REL = 0.10, 0.25
+# The versatility bar: a controller is accurate on a task when this share of its jumps is accurate and this share of
+# its trials succeeds (the bar `time_to_table --criterion accuracy` times).
+ACCURATE_JUMP_RATE, ACCURATE_SUCCESS_RATE = 0.9, 0.99
 ACCURACY_DEFINITION = (
     f"Accurate jump: a successful jump that lands within {ACCURACY_ABS:g} m + {ACCURACY_REL:.0%} of the commanded "
     f"distance of its target and turns within {ACCURACY_ABS:g} rad + {ACCURACY_REL:.0%} of the commanded yaw; an "
