@@ -8,7 +8,6 @@ defaults). Writes per-jump success rates, flight times, apex heights, landing er
 from __future__ import annotations
 
 import argparse
-import ast
 import json
 import os
 import sys
@@ -17,8 +16,10 @@ import time
 import jax
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+from mjx_jump.config import ENV_PRESETS, ConfigError  # noqa: E402
 from mjx_jump.env import make_env  # noqa: E402
 from mjx_jump.evaluate import make_episode_fn, summarize  # noqa: E402
+from experiments.trajectories import parse_sets  # noqa: E402
 
 
 def main(argv=None):
@@ -29,17 +30,16 @@ def main(argv=None):
     p.add_argument("--tasks", default=None,
                    help='jump sequence as JSON, e.g. "[[0,0,0.5],[0,0,0.5]]" (dx, dy, dyaw per jump); default: the paper\'s')
     p.add_argument("--set", dest="overrides", nargs="+", action="extend", default=[], metavar="KEY=VALUE",
-                   help="EnvConfig overrides, dotted, Python literals, e.g. swing.attitude_compensation=1.0")
+                   help="EnvConfig overrides, dotted, Python literals, validated (the env. prefix is optional), e.g. "
+                        "swing.attitude_compensation=1.0")
     a = p.parse_args(argv)
-    overrides = {}
-    for item in a.overrides:
-        key, eq, text = item.partition("=")
-        if not eq:
-            p.error(f"--set {item!r}: expected KEY=VALUE")
-        overrides[key.strip()] = ast.literal_eval(text)
-    if a.tasks is not None:
-        overrides["tasks"] = tuple(tuple(float(v) for v in t) for t in json.loads(a.tasks))
-    env = make_env("controller_only", **overrides)
+    try:
+        overrides = parse_sets(a.overrides, ENV_PRESETS["controller_only"])
+        if a.tasks is not None:
+            overrides["tasks"] = tuple(tuple(float(v) for v in t) for t in json.loads(a.tasks))
+        env = make_env("controller_only", **overrides)
+    except ConfigError as e:
+        p.error(str(e))
     t0 = time.perf_counter()
     out = jax.block_until_ready(make_episode_fn(env)(jax.random.split(jax.random.PRNGKey(a.seed), a.episodes)))
     wall = time.perf_counter() - t0
