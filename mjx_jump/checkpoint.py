@@ -6,6 +6,7 @@ import dataclasses
 import hashlib
 import json
 import os
+from collections.abc import Callable
 
 import jax
 import jax.numpy as jnp
@@ -129,15 +130,20 @@ def saved_config(mngr: ocp.CheckpointManager, step: int | None = None) -> dict:
     return _read_meta(mngr, step)[1]["config"]
 
 
-def restore(mngr: ocp.CheckpointManager, like: ARSState, config: dict, step: int | None = None) -> ARSState:
+def restore(mngr: ocp.CheckpointManager, like: ARSState, config: dict, step: int | None = None,
+            normalize: Callable[[dict], dict] | None = None) -> ARSState:
     """Restore checkpoint `step` (default: the latest) into the structure of `like`, after checking that it was
-    saved with the same `config` and state shapes; raises CheckpointMismatch (naming every differing field)
+    saved with the same `config` and state shapes (the stored config read through `normalize` first, if given:
+    the caller's way to bring a record an older version wrote up to date); raises CheckpointMismatch (naming every
+    differing field)
     otherwise, and CheckpointCorrupt if the checkpoint cannot be read or its arrays fail the SHA-256 stored
     with them (checkpoints written before the checksum existed are read unchecked). Reads only. Incomplete
     saves (orbax's `<step>.orbax-checkpoint-tmp*` directories, left by a kill mid-save) are not checkpoints:
     the latest complete one is used, and orbax replaces the temporary directory when that step is saved again."""
     step, saved = _read_meta(mngr, step)
     digest = saved.pop("state_sha256", None)
+    if normalize is not None:
+        saved["config"] = normalize(saved["config"])
     diffs = _diff(saved, _signature(like, config))
     if diffs:
         raise CheckpointMismatch(f"checkpoint {mngr.directory}/{step} was written with another configuration "

@@ -13,7 +13,7 @@ import jax
 import jax.numpy as jnp
 
 from mjx_jump import ars, checkpoint, cli, policy
-from mjx_jump.config import ENV_PRESETS, ConfigError, env_preset, to_json
+from mjx_jump.config import ENV_PRESETS, ConfigError, env_preset, from_json, to_json
 from mjx_jump.config import parse_overrides as parse_overrides_of
 from mjx_jump.env import make_env
 from mjx_jump.rollout import episode, policy_actor
@@ -184,6 +184,17 @@ def _write_csv_atomic(path: str, rows: list[dict]):
     os.replace(tmp, path)
 
 
+def current_record(saved: dict) -> dict:
+    """A checkpoint's compatibility record as this version writes it: its env and ARS configs read back through the
+    config round-trip, so a field added since (with the default that keeps its old behaviour) compares equal and only
+    real changes refuse a resume. A record that no longer reads (a field removed) is compared as stored."""
+    try:
+        return {**saved, "env": to_json(from_json(saved["env"])),
+                "ars": to_json(from_json(saved["ars"], ars.ARSConfig()))}
+    except (KeyError, TypeError, ConfigError):
+        return saved
+
+
 def _open_run(out: str, run: dict, ars_cfg: ars.ARSConfig, env, resume: bool, fail) -> dict:
     """One seed's run directory: checkpoint manager, the compatibility record, and the initial or restored state."""
     obs_size, act_size = env.observation_size, env.action_size
@@ -204,7 +215,7 @@ def _open_run(out: str, run: dict, ars_cfg: ars.ARSConfig, env, resume: bool, fa
              "choose another --out")
     if last is not None:
         try:
-            state = checkpoint.restore(mngr, state, compat)
+            state = checkpoint.restore(mngr, state, compat, normalize=current_record)
         except checkpoint.CheckpointMismatch as e:
             sys.exit(f"error: {e}\n(pass the same --preset/--size/--seed/--set as the original run; see "
                      f"{os.path.join(out, 'config.json')})")

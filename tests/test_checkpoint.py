@@ -1,4 +1,5 @@
 """Orbax checkpoints of the ARS state: bit-identical round trip, config mismatch refused, last M kept."""
+import dataclasses
 import os
 
 import jax
@@ -163,3 +164,28 @@ def test_incomplete_save_is_ignored(tmp_path):
     assert checkpoint.save(m, make_state(2), CONFIG)
     assert sorted(os.listdir(tmp_path)) == ["1", "2"]
     assert int(checkpoint.restore(m, make_state(0), CONFIG).iteration) == 2
+
+
+def test_resume_reads_an_older_record_through_the_config_round_trip(tmp_path):
+    """A run saved before a config field existed resumes (the field's default keeps the old behaviour), while a
+    field whose stored value differs still refuses; without the round-trip the old record would be refused."""
+    from mjx_jump import train
+    from mjx_jump.config import ENV_PRESETS, to_json
+    now = {**CONFIG, "env": to_json(ENV_PRESETS["versatile"]), "ars": to_json(ars.ARSConfig(seed=7))}
+    old = {**now, "env": {**now["env"], "accel": dict(now["env"]["accel"])}}
+    assert old["env"]["accel"].pop("push_acc_z") == 12.0  # the preset's value ...
+    old["env"]["accel"]["push_acc_z"] = 0.0  # ... stored as another value: refused
+    m = checkpoint.make_manager(str(tmp_path / "a"), every=1, keep=3)
+    checkpoint.save(m, make_state(1), old)
+    with pytest.raises(checkpoint.CheckpointMismatch, match=r"env\.accel\.push_acc_z"):
+        checkpoint.restore(m, make_state(0), now, normalize=train.current_record)
+    del old["env"]["accel"]["push_acc_z"], old["env"]["desired_yaw_rate"]  # fields an older version did not write
+    now = {**now, "env": to_json(dataclasses.replace(ENV_PRESETS["versatile"], desired_yaw_rate="zero",
+                                                     accel=dataclasses.replace(ENV_PRESETS["versatile"].accel,
+                                                                               push_acc_z=0.0)))}
+    m = checkpoint.make_manager(str(tmp_path / "b"), every=1, keep=3)
+    checkpoint.save(m, make_state(1), old)
+    with pytest.raises(checkpoint.CheckpointMismatch, match=r"env\.accel\.push_acc_z: not in the checkpoint"):
+        checkpoint.restore(m, make_state(0), now)
+    r = checkpoint.restore(m, make_state(0), now, normalize=train.current_record)
+    assert int(r.iteration) == 1
