@@ -21,23 +21,6 @@ from test_train_cli import TINY  # noqa: E402
 
 TINY_ENV = {"tasks": ((0.0, 0.0, 0.0),), "gait.stance": 0.1, "gait.swing": 0.1}
 
-# Run by the first (killed) training process: orbax's atomic commit (the rename of <step>.orbax-checkpoint-tmp
-# to <step>) is replaced by a SIGKILL of the process itself when step KILL_STEP is committed: kill -9 mid-save.
-_KILL_MID_SAVE = """
-import os, signal, sys
-import mjx_jump
-assert mjx_jump.__file__.startswith(os.environ["SNAPSHOT"]), mjx_jump.__file__
-from orbax.checkpoint._src.path import atomicity
-orig = atomicity.AtomicRenameTemporaryPath.finalize
-async def finalize(self):
-    if self._final_path.name == os.environ["KILL_STEP"]:
-        os.kill(os.getpid(), signal.SIGKILL)
-    return await orig(self)
-atomicity.AtomicRenameTemporaryPath.finalize = finalize
-from mjx_jump import train
-train.main(sys.argv[1:])
-"""
-
 
 def _np_leaves(state):
     return [np.asarray(x) for x in jax.tree.leaves(state)]
@@ -61,109 +44,98 @@ def _tree(d):
                    os.path.getmtime(os.path.join(r, f))) for r, _, fs in os.walk(d) for f in fs)
 
 
-# ------------------------------------------------------------------------------------------- kill -9, resume
+# Run by every process of the chain. SIGINT as an interactive shell leaves it (a test runner started in the
+# background may have set it to be ignored, which the child would inherit and train.main rightly respects). With
+# KILL_STEP set, orbax's atomic commit (the rename of <step>.orbax-checkpoint-tmp to <step>) is replaced by a SIGKILL
+# of the process itself when step KILL_STEP is committed: kill -9 mid-save.
+_CHILD = """
+import os, signal, sys
+signal.signal(signal.SIGINT, signal.default_int_handler)
+import mjx_jump
+assert mjx_jump.__file__.startswith(os.environ["SNAPSHOT"]), mjx_jump.__file__
+if os.environ.get("KILL_STEP"):
+    from orbax.checkpoint._src.path import atomicity
+    orig = atomicity.AtomicRenameTemporaryPath.finalize
+    async def finalize(self):
+        if self._final_path.name == os.environ["KILL_STEP"]:
+            os.kill(os.getpid(), signal.SIGKILL)
+        return await orig(self)
+    atomicity.AtomicRenameTemporaryPath.finalize = finalize
+from mjx_jump import train
+train.main(sys.argv[1:])
+"""
+ITERATIONS = 7  # room for the chain's four interruptions (each lands after 1 or 2 iterations) and a final resume
+
+
+def _signal_at_first_iteration(args, sig, kw, err_path):
+    """Run args; send sig as the first '[train] iter N:' line is printed. Returns (exit code, N, stderr)."""
+    with open(err_path, "w") as err:
+        p = subprocess.Popen(args, cwd=kw["cwd"], env=kw["env"], text=True, stdout=subprocess.PIPE, stderr=err)
+        logged = None
+        try:
+            for line in p.stdout:
+                if line.startswith("[train] iter "):
+                    p.send_signal(sig)
+                    logged = int(line.split()[2].rstrip(":"))
+                    break
+            p.stdout.read()
+            rc = p.wait(timeout=600)
+        finally:
+            if p.poll() is None:
+                p.kill()
+    with open(err_path) as f:
+        return rc, logged, f.read()
+
+
+# ------------------------------------------------------------------------------------------- kill -9, signals, resume
 @pytest.fixture(scope="module")
 def killed(tmp_path_factory):
-    """Tiny training (TINY, checkpoint every iteration) to 3 iterations: straight, and killed twice with SIGKILL
-    (mid-save of checkpoint 2; then, resumed, right as iteration 2 is logged, racing its save) and resumed to the
-    end. All processes run a snapshot of the package (edits to the tree meanwhile cannot split the runs) and
-    share compilations through the persistent cache of conftest."""
+    """Tiny training (TINY, checkpoint every iteration) to ITERATIONS: straight, and as one chain of processes on
+    one run directory: killed with SIGKILL mid-save of checkpoint 2; resumed and stopped by SIGTERM as an iteration
+    is logged; resumed and stopped by SIGINT (Ctrl-C) likewise; resumed and killed with SIGKILL as an iteration is
+    logged (racing its save); resumed to the end. All processes run a snapshot of the package (edits to the tree
+    meanwhile cannot split the runs) and share compilations through the persistent cache of conftest."""
     d = tmp_path_factory.mktemp("kill")
     snap = d / "snap"
     shutil.copytree(os.path.join(ROOT, "mjx_jump"), snap / "mjx_jump", ignore=shutil.ignore_patterns("__pycache__"))
     os.symlink(os.path.join(ROOT, "assets"), snap / "assets")
-    env = {**os.environ, "PYTHONPATH": str(snap), "SNAPSHOT": str(snap), "KILL_STEP": "2", "JAX_PLATFORMS": "cpu",
+    env = {**os.environ, "PYTHONPATH": str(snap), "SNAPSHOT": str(snap), "JAX_PLATFORMS": "cpu",
            "JAX_COMPILATION_CACHE_DIR": jax.config.jax_compilation_cache_dir,
            "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": "1"}
+    env.pop("KILL_STEP", None)
     straight, run = str(d / "straight"), str(d / "killed")
-    cmd = [sys.executable, "-m", "mjx_jump.train"] + TINY + ["--iterations", "3"]
+    train_args = TINY + ["--iterations", str(ITERATIONS)]
     kw = dict(cwd=str(snap), env=env, timeout=600, capture_output=True, text=True)
+    child = [sys.executable, "-c", _CHILD] + train_args + ["--out", run]
 
-    r = subprocess.run(cmd + ["--out", straight], **kw)
+    r = subprocess.run([sys.executable, "-m", "mjx_jump.train"] + train_args + ["--out", straight], **kw)
     assert r.returncode == 0, r.stderr[-3000:]
-    r1 = subprocess.run([sys.executable, "-c", _KILL_MID_SAVE] + cmd[3:] + ["--out", run], **kw)
+    r1 = subprocess.run(child, **{**kw, "env": {**env, "KILL_STEP": "2"}})
     after_mid_save = {"rc": r1.returncode, "dirs": sorted(os.listdir(os.path.join(run, "checkpoints"))),
                       "csv": [int(x["iteration"]) for x in _csv(run)]}
-
-    p = subprocess.Popen(cmd + ["--out", run, "--resume"], cwd=str(snap), env=env, text=True,
-                         stdout=subprocess.PIPE, stderr=subprocess.DEVNULL)
-    try:
-        for line in p.stdout:
-            if line.startswith("[train] iter 2:"):
-                p.send_signal(signal.SIGKILL)
-                break
-        rc2 = p.wait(timeout=600)
-    finally:
-        if p.poll() is None:
-            p.kill()
-    r3 = subprocess.run(cmd + ["--out", run, "--resume"], **kw)
-    assert r3.returncode == 0, r3.stderr[-3000:]
-    return {"straight": straight, "run": run, "after_mid_save": after_mid_save, "rc2": rc2, "log3": r3.stdout,
-            "cmd": cmd, "kw": kw}
-
-
-# Run by the signalled processes: SIGINT as an interactive shell leaves it (a test runner started in the background
-# may have set it to be ignored, which the child would inherit and train.main rightly respects).
-_DEFAULT_SIGINT = """
-import signal, sys
-signal.signal(signal.SIGINT, signal.default_int_handler)
-from mjx_jump import train
-train.main(sys.argv[1:])
-"""
-
-
-@pytest.fixture(scope="module")
-def signalled(killed, tmp_path_factory):
-    """The 3-iteration run of `killed`: SIGTERM as iteration 1 is logged, resumed, SIGINT (Ctrl-C) as the next
-    iteration is logged, resumed to the end."""
-    run = str(tmp_path_factory.mktemp("signal") / "run")
-    kw = killed["kw"]
-    args = [sys.executable, "-c", _DEFAULT_SIGINT] + killed["cmd"][3:] + ["--out", run]
     stops = []
-    for sig, extra in ((signal.SIGTERM, []), (signal.SIGINT, ["--resume"])):
-        err_path = os.path.join(os.path.dirname(run), f"stderr_{sig.name}")
-        with open(err_path, "w") as err:
-            p = subprocess.Popen(args + extra, cwd=kw["cwd"], env=kw["env"], text=True, stdout=subprocess.PIPE,
-                                 stderr=err)
-            try:
-                for line in p.stdout:
-                    if line.startswith("[train] iter "):
-                        p.send_signal(sig)
-                        break
-                p.stdout.read()
-                rc = p.wait(timeout=600)
-            finally:
-                if p.poll() is None:
-                    p.kill()
-        with open(err_path) as f:
-            stops.append({"signal": sig, "rc": rc, "stderr": f.read(),
-                          "steps": checkpoint.make_manager(os.path.join(run, "checkpoints"), every=1,
-                                                           keep=2).all_steps()})
-    r = subprocess.run(args + ["--resume"], **kw)
-    assert r.returncode == 0, r.stderr[-3000:]
-    return {"run": run, "stops": stops, "straight": killed["straight"], "log": r.stdout}
+    for sig in (signal.SIGTERM, signal.SIGINT):
+        rc, logged, err = _signal_at_first_iteration(child + ["--resume"], sig, kw, str(d / f"stderr_{sig.name}"))
+        stops.append({"signal": sig, "rc": rc, "logged": logged, "stderr": err,
+                      "steps": checkpoint.make_manager(os.path.join(run, "checkpoints"), every=1,
+                                                       keep=2).all_steps()})
+    rc_kill, logged_kill, _ = _signal_at_first_iteration(child + ["--resume"], signal.SIGKILL, kw,
+                                                         str(d / "stderr_SIGKILL"))
+    r_end = subprocess.run(child + ["--resume"], **kw)
+    assert r_end.returncode == 0, r_end.stderr[-3000:]
+    return {"straight": straight, "run": run, "after_mid_save": after_mid_save, "stops": stops, "rc_kill": rc_kill,
+            "logged_kill": logged_kill, "log_end": r_end.stdout}
 
 
-def test_sigterm_and_sigint_save_exit_nonzero_with_one_line(signalled):
-    for s in signalled["stops"]:
+def test_sigterm_and_sigint_save_exit_nonzero_with_one_line(killed):
+    for s in killed["stops"]:
         assert s["rc"] == 128 + s["signal"], s
         assert "Traceback" not in s["stderr"], s["stderr"][-3000:]
         last = s["stderr"].strip().splitlines()[-1]
         it = s["steps"][-1]
         assert last.startswith(f"[train] stopped by {s['signal'].name} after iteration {it}; checkpoint saved"), last
         assert "--resume continues" in last
-    assert signalled["stops"][0]["steps"][-1] in (1, 2)  # the iteration in hand was finished or not begun
-
-
-def test_sigterm_and_resume_is_bit_identical(signalled):
-    got, cfg_got = _restore_run(signalled["run"])
-    want, cfg_want = _restore_run(signalled["straight"])
-    assert cfg_got == cfg_want and int(got.iteration) == int(want.iteration) == 3
-    for x, y in zip(_np_leaves(got), _np_leaves(want)):
-        np.testing.assert_array_equal(x, y)
-    rows, ref = _csv(signalled["run"]), _csv(signalled["straight"])
-    assert [int(r["iteration"]) for r in rows] == [1, 2, 3]
-    assert [r["return_mean"] for r in rows] == [r["return_mean"] for r in ref]
+        assert it in (s["logged"], s["logged"] + 1), s  # the iteration in hand was finished or not begun
 
 
 def test_kill_mid_save_leaves_previous_checkpoint(killed):
@@ -172,21 +144,29 @@ def test_kill_mid_save_leaves_previous_checkpoint(killed):
     # the half-written checkpoint 2 is only orbax's temporary directory; 1 is the latest: one iteration lost
     assert a["dirs"] == ["1", "2.orbax-checkpoint-tmp"], a["dirs"]
     assert a["csv"] == [1, 2]
-    assert killed["rc2"] == -signal.SIGKILL
-    assert "iterations 1 -> 3" in killed["log3"] or "iterations 2 -> 3" in killed["log3"], killed["log3"]
+    # resumed from 1: the first iteration logged after the resume is 2
+    assert killed["stops"][0]["logged"] == 2
+    # each resume continues from the checkpoint the stop before it saved
+    assert killed["stops"][1]["logged"] == killed["stops"][0]["steps"][-1] + 1
+    assert killed["logged_kill"] == killed["stops"][1]["steps"][-1] + 1
+    assert killed["rc_kill"] == -signal.SIGKILL
+    k = killed["logged_kill"]  # killed as iteration k was logged: its checkpoint committed or not
+    assert (f"iterations {k - 1} -> {ITERATIONS}" in killed["log_end"]
+            or f"iterations {k} -> {ITERATIONS}" in killed["log_end"]), killed["log_end"]
 
 
-def test_kill_and_resume_is_bit_identical(killed):
+def test_kill_signals_and_resume_are_bit_identical(killed):
     got, cfg_got = _restore_run(killed["run"])
     want, cfg_want = _restore_run(killed["straight"])
-    assert cfg_got == cfg_want and int(got.iteration) == int(want.iteration) == 3
+    assert cfg_got == cfg_want and int(got.iteration) == int(want.iteration) == ITERATIONS
     for x, y in zip(_np_leaves(got), _np_leaves(want)):
         assert x.dtype == y.dtype
         np.testing.assert_array_equal(x, y)
     ck = os.listdir(os.path.join(killed["run"], "checkpoints"))
-    assert sorted(ck) == ["2", "3"], ck  # no temporary directory left behind
+    assert sorted(ck) == [str(ITERATIONS - 1), str(ITERATIONS)], ck  # no temporary directory left behind
     rows, ref = _csv(killed["run"]), _csv(killed["straight"])
-    assert [int(r["iteration"]) for r in rows] == [1, 2, 3]  # no duplicate or missing iteration
+    # no duplicate or missing iteration
+    assert [int(r["iteration"]) for r in rows] == list(range(1, ITERATIONS + 1))
     for k in ("return_mean", "return_max", "return_min", "return_center", "sigma_r", "update_norm", "param_norm"):
         assert [r[k] for r in rows] == [r[k] for r in ref], k
     assert not os.path.exists(os.path.join(killed["run"], "progress.csv.tmp"))
@@ -197,14 +177,15 @@ def test_export_trained_run_matches_policy_apply(killed, tmp_path):
     export.main(["--checkpoint", killed["run"], "--out", out])
     state, cfg = _restore_run(killed["run"])
     pol = export.load_policy(out)
-    assert pol.header["training"]["iteration"] == 3 and pol.header["training"]["preset"] == "residual"
+    assert pol.header["training"]["iteration"] == ITERATIONS and pol.header["training"]["preset"] == "residual"
     assert pol.env_config == cfg["env"] and pol.header["normalizer"]["count"] > 0
     obs = np.asarray(jax.random.normal(jax.random.PRNGKey(3), (64, 29))) * 2.0 + np.asarray(state.normalizer.mean)
     want = np.asarray(policy.apply(state.params, state.normalizer, jnp.asarray(obs)))
     assert np.max(np.abs(pol(obs) - want)) <= 1e-6
     old = str(tmp_path / "policy2.npz")
-    export.main(["--checkpoint", os.path.join(killed["run"], "checkpoints"), "--out", old, "--step", "2"])
-    assert export.load_policy(old).header["training"]["iteration"] == 2
+    prev = ITERATIONS - 1
+    export.main(["--checkpoint", os.path.join(killed["run"], "checkpoints"), "--out", old, "--step", str(prev)])
+    assert export.load_policy(old).header["training"]["iteration"] == prev
 
 
 @pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")  # orbax's loop, after the error
@@ -212,20 +193,22 @@ def test_train_refuses_corrupt_checkpoint_and_overwrites_nothing(killed, tmp_pat
     run = str(tmp_path / "run")
     shutil.copytree(killed["run"], run)
     ck = os.path.join(run, "checkpoints")
-    for r, _, fs in os.walk(os.path.join(ck, "3", "state", "d")):
+    last, prev = str(ITERATIONS), str(ITERATIONS - 1)
+    for r, _, fs in os.walk(os.path.join(ck, last, "state", "d")):
         for f in fs:  # truncate the newest checkpoint's array data
             p = os.path.join(r, f)
             os.truncate(p, os.path.getsize(p) // 2)
     before = _tree(run)
     with pytest.raises(SystemExit) as e:
         from mjx_jump import train
-        train.main(TINY + ["--out", run, "--iterations", "4", "--resume"])
+        train.main(TINY + ["--out", run, "--iterations", str(ITERATIONS + 1), "--resume"])
     msg = str(e.value.code)
-    assert f"checkpoint {ck}/3 is corrupt" in msg and f"mv {ck}/3 {ck}/3.corrupt" in msg and "[2]" in msg
+    assert (f"checkpoint {ck}/{last} is corrupt" in msg and f"mv {ck}/{last} {ck}/{last}.corrupt" in msg
+            and f"[{prev}]" in msg)
     assert _tree(run) == before
     # as the message says: moved aside, the previous checkpoint is the latest and restores
-    os.rename(os.path.join(ck, "3"), os.path.join(ck, "3.corrupt"))
-    assert int(_restore_run(run)[0].iteration) == 2
+    os.rename(os.path.join(ck, last), os.path.join(ck, last + ".corrupt"))
+    assert int(_restore_run(run)[0].iteration) == ITERATIONS - 1
 
 
 # ------------------------------------------------------------------------------------------- NaN containment
