@@ -26,7 +26,7 @@ def plan(stack):
     def go(contact):
         _, view = stack.sense(state, contact)
         from mjx_jump.wbc import wbc
-        out = wbc(stack.cfg.wbc, view, cmd, feet, jnp.zeros((4, 3)), contact)
+        out = wbc(stack.cfg.wbc, view, cmd, feet, jnp.zeros((4, 3)), contact, qp_unroll=False)
         return out, view
 
     masks = [jnp.ones(4), jnp.array([1.0, 0.0, 0.0, 1.0]), jnp.zeros(4)]
