@@ -54,6 +54,7 @@ def trace(env: JumpEnv) -> dict:
         F = w.forces  # (4, 3) world
         fz = jnp.maximum(F[:, 2], 1e-6)
         qd = d.qvel[6:]
+        tau_grf = -(w.contact_jacobian.T @ F.reshape(12))[6:]
         r = kinematics.foot_positions(d.qpos[7:])
         hips = kinematics.hip_points()
         rec = {
@@ -70,6 +71,10 @@ def trace(env: JumpEnv) -> dict:
             "tau_ff_ratio_joint": jnp.max((jnp.abs(w.tau_ff_raw) / tau_lim).reshape(4, 3), axis=0),
             "speed_ratio_joint": jnp.max((jnp.abs(qd) / vmax).reshape(4, 3), axis=0),
             "fz_front_rear": jnp.array([F[0, 2] + F[1, 2], F[2, 2] + F[3, 2]]),
+            # the feed-forward torque split into the part the planned ground forces need (-J_c^T F) and the rest
+            # (the legs' own inertia, bias and the joints' passive damping and friction), per joint type
+            "tau_grf_ratio_joint": jnp.max((jnp.abs(tau_grf) / tau_lim).reshape(4, 3), axis=0),
+            "tau_rest_ratio_joint": jnp.max((jnp.abs(w.tau_ff_raw - tau_grf) / tau_lim).reshape(4, 3), axis=0),
             "tau_applied_ratio": jnp.max(jnp.abs(p.tau) / tau_lim),
             "tau_ff_vs_applied": jnp.max(jnp.abs(w.tau_ff - p.tau)),
             "speed_ratio": jnp.max(jnp.abs(qd) / vmax),
@@ -128,7 +133,8 @@ def main(argv=None) -> dict:
               f"{np.round(r['a_real'], 1)} v {np.round(r['vel'], 2)} h {r['height']:.3f} F {np.round(r['force_sum'], 0)}"
               f" fr {r['friction_ratio']:.2f}/{r['friction_active']} fz {r['fz_max']:.0f} tauff {r['tau_ff_ratio']:.2f}"
               f" tau {r['tau_applied_ratio']:.2f} [a,h,k] {np.round(r['tau_ff_ratio_joint'], 2)} sp {r['speed_ratio']:.2f}"
-              f" [a,h,k] {np.round(r['speed_ratio_joint'], 2)} fz f/r {np.round(r['fz_front_rear'], 0)} fade {r['faded']} ext {r['leg_ext']:.2f}"
+              f" [a,h,k] {np.round(r['speed_ratio_joint'], 2)} grf/rest [h,k] {np.round(r['tau_grf_ratio_joint'][1:], 2)}/"
+              f"{np.round(r['tau_rest_ratio_joint'][1:], 2)} fz f/r {np.round(r['fz_front_rear'], 0)} fade {r['faded']} ext {r['leg_ext']:.2f}"
               f" rpy {np.round(r['rpy'], 2)} qp {r['qp_status']} {r['qp_prim_res']:.1e} c{r['contacts']}", flush=True)
     st = slice(k0, k0 + ns)
     summary = {key: int(np.sum(tr[key][st] > 0)) for key in ("friction_active", "fmax_active", "tau_ff_at_limit",

@@ -39,6 +39,14 @@ def predict_liftoff(pos, vel, acc, t_left):
     return pos + vel * t_left + 0.5 * acc * t_left**2
 
 
+def predict_tapered_height(z, vz, acc0: float, slope: float, t_left):
+    """Height after t_left seconds of a vertical push whose acceleration falls with the speed, dv/dt = acc0 -
+    slope v (slope > 0): v approaches acc0 / slope exponentially, z(t) = z + v_inf t + (vz - v_inf)(1 - e^(-slope
+    t)) / slope."""
+    v_inf = acc0 / slope
+    return z + v_inf * t_left + (vz - v_inf) * (1.0 - jnp.exp(-slope * t_left)) / slope
+
+
 def friction_limited(acc, mu: float):
     """acc (3,) with its planar part scaled down (direction kept) to at most mu (g + a_z): the largest sideways
     acceleration a point mass standing on feet with friction ratio mu can get from the ground. With g + a_z <= 0
@@ -75,13 +83,22 @@ def accel_controller(cfg: AccelConfig, pos, vel, yaw_rate, feet_center, displace
     a_yaw = (v_lo[3] - yaw_rate) / t
     lim = jnp.asarray(cfg.max_lin_acc)
     a_lin = jnp.clip(a_lin, -lim, lim)
+    z_cap = None
     if cfg.push_acc_z > 0.0:  # static config (off: the paper's clip alone)
-        a_lin = a_lin.at[2].min(cfg.push_acc_z)
+        z_cap = cfg.push_acc_z
+        if cfg.push_acc_z_slope > 0.0:  # static config: the clip falls with the upward speed
+            z_cap = jnp.maximum(cfg.push_acc_z - cfg.push_acc_z_slope * jnp.maximum(vel[2], 0.0), 0.0)
+        a_lin = a_lin.at[2].min(z_cap)
     if cfg.friction_clip > 0.0:  # static config (off: the paper's clip alone)
         a_lin = friction_limited(a_lin, cfg.friction_clip)
     a_yaw = jnp.clip(a_yaw, -cfg.max_yaw_acc, cfg.max_yaw_acc)
 
     p_lo = predict_liftoff(pos, vel, a_lin, t_left)
+    if cfg.push_acc_z > 0.0 and cfg.push_acc_z_slope > 0.0:  # static config
+        # Where the falling clip binds, the vertical push follows dv/dt = A - k v (A = push_acc_z, k = slope) from
+        # this speed: that is the height the feasibility test must judge, not a constant-acceleration one.
+        z_exp = predict_tapered_height(pos[2], vel[2], cfg.push_acc_z, cfg.push_acc_z_slope, t_left)
+        p_lo = p_lo.at[2].set(jnp.where((a_lin[2] >= z_cap) & (vel[2] >= 0.0), z_exp, p_lo[2]))
     rel = p_lo - feet_center
     if cfg.feasibility == "box":  # the paper: a kinematic box around the stance feet's centre
         bxy = jnp.asarray(cfg.box_xy)
@@ -100,7 +117,11 @@ def accel_controller(cfg: AccelConfig, pos, vel, yaw_rate, feet_center, displace
     # twice as much as the front ones, the rear knees being what saturates first.)
     prep_h = cfg.prep_height
     if cfg.crouch_height > 0.0:  # static config: sink for the push only, late in stance (the landing comes first)
-        prep_h = jnp.where(t_left <= cfg.crouch_time, cfg.crouch_height, cfg.prep_height)
+        crouch = cfg.crouch_height
+        if cfg.crouch_speed > 0.0:  # static config: the depth follows the planar speed the jump asks for
+            depth = jnp.minimum(jnp.linalg.norm(v_lo[0:2]) / cfg.crouch_speed, 1.0)
+            crouch = cfg.prep_height - depth * (cfg.prep_height - cfg.crouch_height)
+        prep_h = jnp.where(t_left <= cfg.crouch_time, crouch, cfg.prep_height)
     prep = jnp.array([feet_center[0], feet_center[1], feet_center[2] + prep_h])
     if cfg.prep_lean != 0.0:  # static config (the paper's pose is left exactly as it was)
         prep = prep.at[0:2].add(-cfg.prep_lean * v_lo[0:2])

@@ -272,6 +272,10 @@ class AccelConfig(Checked):
     # the whole stance costs the jump-turns their success: experiments/RESULTS.md, "push stroke").
     crouch_height: float = bounded(0.0, 0.0, 1.0)
     crouch_time: float = bounded(0.3, 0.0, 2.0)
+    # m/s; 0: every jump crouches to crouch_height. > 0: the crouch's depth below prep_height scales with the
+    # desired planar lift-off speed, the full crouch_height from crouch_speed up, none for in-place jumps and pure
+    # turns: a long jump gets the long stroke, a turn keeps its trunk off the floor.
+    crouch_speed: float = bounded(0.0, 0.0, 10.0)
     # Vertical acceleration the push is planned and commanded with, m/s^2 (0: max_lin_acc's z alone, the paper).
     # > 0: the lift-off tracking command's vertical part is clipped to push_acc_z (the preparation-pose fallback,
     # which brakes the landing, keeps max_lin_acc), and the lift-off prediction of the feasibility test uses the
@@ -279,6 +283,13 @@ class AccelConfig(Checked):
     # torques in its second half and ends short of both its velocity and its reach; one planned at what they can
     # sustain starts as early and keeps its force to lift-off (experiments/RESULTS.md, "the controller's caps").
     push_acc_z: float = bounded(0.0, 0.0, 200.0)
+    # (m/s^2) per (m/s); with push_acc_z > 0 the vertical clip falls linearly with the trunk's upward speed,
+    # max(push_acc_z - push_acc_z_slope * max(v_z, 0), 0) (0: a constant clip). The joints' viscous damping (in the
+    # model: 2 N m s/rad at the knee) takes a torque that grows with the joint speed, and the knee's speed per unit of
+    # trunk speed grows as the leg extends, so the force the legs have left falls along the stroke: a clip that
+    # falls with the speed pushes harder early, where torque is left over, and asks less near lift-off, where a
+    # constant clip saturates the knees. The lift-off prediction integrates the same law (exponential approach).
+    push_acc_z_slope: float = bounded(0.0, 0.0, 100.0)
 
     def validate(self) -> "AccelConfig":
         n = type(self).__name__
@@ -288,6 +299,8 @@ class AccelConfig(Checked):
         _check(n, "prep_height", self.prep_height, self.box_z[0], self.box_z[1])
         if self.crouch_height != 0.0:
             _check(n, "crouch_height", self.crouch_height, 0.05, self.prep_height)
+        if self.push_acc_z_slope > 0.0 and self.push_acc_z <= 0.0:
+            raise ConfigError(f"{n}.push_acc_z_slope = {self.push_acc_z_slope}: needs push_acc_z > 0 (the clip at rest)")
         return self
 
 

@@ -242,6 +242,67 @@ def test_crouch_height_lowers_the_late_preparation_pose():
         dataclasses.replace(base, crouch_height=0.2).validate()
 
 
+def test_push_acc_z_slope_tapers_the_push_with_the_upward_speed():
+    """accel.push_acc_z_slope: the vertical clip is push_acc_z - slope x v_z (at least 0), and where it binds the
+    lift-off prediction integrates dv/dt = push_acc_z - slope v instead of holding the current acceleration; 0 keeps
+    the constant clip; a slope needs push_acc_z > 0."""
+    import dataclasses
+    flat = dataclasses.replace(AccelConfig(), feasibility="reach", push_acc_z=18.0).validate()
+    taper = dataclasses.replace(flat, push_acc_z_slope=4.0).validate()
+    feet = np.asarray(kinematics.hip_points()).copy()
+    feet[:, 2] = 0.023
+    center = jnp.array([0.0, 0.0, 0.023])
+
+    def ctrl(cfg, pos, vel, t_left):
+        return accel.accel_controller(cfg, jnp.asarray(pos), jnp.asarray(vel), 0.0, center, jnp.zeros(3), t_left,
+                                      0.5, jnp.asarray(True), feet=jnp.asarray(feet), yaw=0.0)
+
+    # rising at 1.5 m/s, 0.05 s left: the paper's command (2.45 - 1.5) / 0.05 = 19 m/s^2 is clipped to 18 by the
+    # constant clip and to 18 - 4 x 1.5 = 12 by the taper; the prediction follows the exponential law
+    pos, vel, t = [0.0, 0.0, 0.22], [0.0, 0.0, 1.5], 0.05
+    a, b = ctrl(flat, pos, vel, t), ctrl(taper, pos, vel, t)
+    assert not bool(a.use_prep) and not bool(b.use_prep)
+    np.testing.assert_allclose(a.action[2], 18.0, rtol=1e-6)
+    np.testing.assert_allclose(b.action[2], 12.0, rtol=1e-6)
+    v_inf, k = 18.0 / 4.0, 4.0
+    z = 0.22 + v_inf * t + (1.5 - v_inf) * (1.0 - np.exp(-k * t)) / k
+    np.testing.assert_allclose(b.liftoff_pos[2], z, rtol=1e-6)
+    # the clip keeps falling as the trunk speeds up: lower than a constant push at the current clip (12)
+    assert float(b.liftoff_pos[2]) < 0.22 + 1.5 * t + 0.5 * 12.0 * t**2 < float(a.liftoff_pos[2])
+    # at rest the taper's clip is push_acc_z's
+    a, b = ctrl(flat, [0.0, 0.0, 0.20], [0.0, 0.0, 0.0], 0.1), ctrl(taper, [0.0, 0.0, 0.20], [0.0, 0.0, 0.0], 0.1)
+    np.testing.assert_allclose(b.action[2], a.action[2], rtol=1e-6)
+    # faster than push_acc_z / slope (18 / 10 m/s): the clip is 0, not negative
+    steep = dataclasses.replace(flat, push_acc_z_slope=10.0).validate()
+    out = ctrl(steep, [0.0, 0.0, 0.28], [0.0, 0.0, 2.0], 0.02)
+    assert not bool(out.use_prep)
+    np.testing.assert_allclose(out.action[2], 0.0, atol=1e-6)
+    with pytest.raises(ConfigError, match="push_acc_z_slope"):
+        dataclasses.replace(AccelConfig(), push_acc_z_slope=4.0).validate()
+
+
+def test_crouch_speed_scales_the_crouch_with_the_planar_speed():
+    """accel.crouch_speed: the late crouch reaches crouch_height for jumps whose planar lift-off speed is at least
+    crouch_speed, proportionally less for slower ones and none for in-place jumps and pure turns; 0 crouches fully
+    in every jump."""
+    import dataclasses
+    full = dataclasses.replace(AccelConfig(), crouch_height=0.10, crouch_time=0.3).validate()
+    scaled = dataclasses.replace(full, crouch_speed=2.0).validate()
+    pos, vel, feet_z, kp = [0.0, 0.0, 0.25], [0.0, 0.0, 0.0], 0.023, full.prep_kp
+    # in the crouch window (t_left 0.25): 1 m forward asks 2 m/s (full crouch), 0.5 m 1 m/s (half), a pure turn 0
+    for disp, h_full, h_scaled in (([1.0, 0.0, 0.0], 0.10, 0.10), ([0.0, -0.5, 0.0], 0.10, 0.135),
+                                   ([0.0, 0.0, 0.8], 0.10, full.prep_height)):
+        a, b = _ctrl(full, pos, vel, disp, 0.25), _ctrl(scaled, pos, vel, disp, 0.25)
+        assert bool(a.use_prep) and bool(b.use_prep)
+        np.testing.assert_allclose(a.action[2], np.clip(kp * (feet_z + h_full - 0.25), -25.0, 25.0), rtol=1e-5)
+        np.testing.assert_allclose(b.action[2], np.clip(kp * (feet_z + h_scaled - 0.25), -25.0, 25.0), rtol=1e-5)
+    # before the crouch window both hold prep_height
+    np.testing.assert_allclose(_ctrl(scaled, pos, vel, [1.0, 0.0, 0.0], 0.45).action[2],
+                               kp * (feet_z + full.prep_height - 0.25), rtol=1e-5)
+    with pytest.raises(ConfigError, match="crouch_speed"):
+        dataclasses.replace(full, crouch_speed=-1.0).validate()
+
+
 def test_stance_command_desired_yaw_rate():
     """env.desired_yaw_rate: the paper's zero angular velocity, the current yaw rate, or the acceleration
     controller's lift-off yaw rate, in stance only; the rest of the body command is the paper's interface."""
