@@ -82,6 +82,8 @@ def trace(env: JumpEnv) -> dict:
             "leg_ext": jnp.max(jnp.linalg.norm(r - hips, axis=1) / reach),
             "qp_status": w.qp.status, "qp_prim_res": w.qp.prim_res, "qp_dual_res": w.qp.dual_res,
             "rpy": rot_to_rpy(quat_to_rot(d.qpos[3:7])),
+            "ang_vel": d.qvel[3:6],  # trunk frame (roll, pitch, yaw rates)
+            "knee_ratio_legs": jnp.abs(w.tau_ff_raw[2::3]) / tau_lim[2::3],  # FR, FL, RR, RL
             "contacts": jnp.sum(env.stack.foot_contact(p.state.stack)),
         }
         return s2, rec
@@ -117,7 +119,8 @@ def main(argv=None) -> dict:
     env = JumpEnv(base)
     tr, err, prep = trace(env)
     for k in range(0, len(tr["rpy"]), a.attitude_every) if a.attitude_every > 0 else ():
-        print(f"step {k} t {k * env.dt:.3f} rpy {np.round(tr['rpy'][k], 3)} v {np.round(tr['vel'][k], 2)} h "
+        print(f"step {k} t {k * env.dt:.3f} rpy {np.round(tr['rpy'][k], 3)} w {np.round(tr['ang_vel'][k], 2)} "
+              f"v {np.round(tr['vel'][k], 2)} h "
               f"{tr['height'][k]:.3f} feet {int(tr['contacts'][k])} F {np.round(tr['force_sum'][k], 0)}", flush=True)
     ns, nc = int(round(base.gait.stance / env.dt)), int(round((base.gait.stance + base.gait.swing) / env.dt))
     k0 = nc * a.stance
@@ -135,12 +138,14 @@ def main(argv=None) -> dict:
               f" tau {r['tau_applied_ratio']:.2f} [a,h,k] {np.round(r['tau_ff_ratio_joint'], 2)} sp {r['speed_ratio']:.2f}"
               f" [a,h,k] {np.round(r['speed_ratio_joint'], 2)} grf/rest [h,k] {np.round(r['tau_grf_ratio_joint'][1:], 2)}/"
               f"{np.round(r['tau_rest_ratio_joint'][1:], 2)} fz f/r {np.round(r['fz_front_rear'], 0)} fade {r['faded']} ext {r['leg_ext']:.2f}"
-              f" rpy {np.round(r['rpy'], 2)} qp {r['qp_status']} {r['qp_prim_res']:.1e} c{r['contacts']}", flush=True)
+              f" rpy {np.round(r['rpy'], 2)} w {np.round(r['ang_vel'], 2)} knee {np.round(r['knee_ratio_legs'], 2)} qp {r['qp_status']} {r['qp_prim_res']:.1e} c{r['contacts']}", flush=True)
     st = slice(k0, k0 + ns)
     summary = {key: int(np.sum(tr[key][st] > 0)) for key in ("friction_active", "fmax_active", "tau_ff_at_limit",
                                                               "faded")}
     summary["qp_not_solved_steps"] = int(np.sum(tr["qp_status"][st] != 0))  # qp.SOLVED
     summary["liftoff_vel"] = np.round(tr["vel"][k0 + ns - 1], 3).tolist()
+    summary["liftoff_ang_vel"] = np.round(tr["ang_vel"][k0 + ns - 1], 3).tolist()
+    summary["touchdown_rpy"] = np.round(tr["rpy"][k0 + nc - 1], 3).tolist() if k0 + nc <= len(tr["rpy"]) else None
     summary["landing_error_m"] = np.round(err, 3).tolist()
     summary["used_prep"] = prep.tolist()
     print(summary, flush=True)
