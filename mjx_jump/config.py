@@ -367,6 +367,11 @@ class EnvConfig(Checked):
     # damping at all). "liftoff": the acceleration controller's lift-off yaw rate (damping toward the turn it
     # asks for; in non-turning jumps that is ~0, as in the paper). Measured in experiments/turn_limit.py.
     desired_yaw_rate: str = choice(("zero", "current", "liftoff"), "zero")
+    # False (the paper): the stance command's yaw is the current one, so nothing holds the heading. True: while
+    # feet are down before the scheduled stance (an early touch-down, the landing of a flight shorter than the
+    # schedule's), the command's yaw is the landing target's and its yaw rate 0, so the WBC's yaw PD
+    # (kp_base_ang, kd_base_ang) resists the yaw moment of a landing that is not level (one rear foot first).
+    landing_yaw_hold: bool = flag(False)
     # "stance": the action drives the stance controller (residual / policy-only). "e2e": end-to-end baseline,
     # the action is 12 joint position targets (stand pose + e2e_scale * action) at e2e_rate_hz through the
     # motors' PD loop (feed-forward torque 0), no acceleration/swing/whole-body controller.

@@ -35,6 +35,14 @@ def stance_command(desired_yaw_rate: str, base_pos, base_vel, rpy, act6, yaw_rat
                        lin_acc=act6[0:3], ang_acc=jnp.array([0.0, 0.0, act6[3]]))
 
 
+def landing_yaw_hold(cmd: BodyCommand, target_yaw, early) -> BodyCommand:
+    """The body command with, where `early` (feet down before the scheduled stance), the landing target's yaw and
+    zero yaw rate (EnvConfig.landing_yaw_hold); unchanged elsewhere."""
+    rpy = cmd.rpy.at[2].set(jnp.where(early, target_yaw, cmd.rpy[2]))
+    ang_vel = cmd.ang_vel.at[2].set(jnp.where(early, 0.0, cmd.ang_vel[2]))
+    return cmd.replace(rpy=rpy, ang_vel=ang_vel)
+
+
 class Controller:
     """Static description (the env's config, timestep, stand pose); its methods are pure functions.
 
@@ -94,6 +102,8 @@ class Controller:
         act6 = ctrl.action + a if cfg.use_controller else a
         cmd = stance_command(cfg.desired_yaw_rate, view.base_pos, view.base_vel, rpy, act6, yaw_rate,
                              ctrl.v_liftoff[3], ph.stance | early)
+        if cfg.landing_yaw_hold:  # static config: hold the landing target's heading through an early touch-down
+            cmd = landing_yaw_hold(cmd, target[2], early)
 
         # Swing: Raibert landing points, min-jerk flight trajectory (swing frame -> trunk frame; the swing frame
         # is the yaw frame unless attitude_compensation < 1, see swing.swing_frame).

@@ -303,6 +303,22 @@ def test_crouch_speed_scales_the_crouch_with_the_planar_speed():
         dataclasses.replace(full, crouch_speed=-1.0).validate()
 
 
+def test_landing_yaw_hold_holds_the_target_heading_in_an_early_touch_down():
+    """env.landing_yaw_hold: in an early touch-down the stance command's yaw is the landing target's and its yaw
+    rate 0 (the WBC's yaw PD then holds the heading); elsewhere the command is unchanged."""
+    from mjx_jump.controller import landing_yaw_hold, stance_command
+    act6 = jnp.array([1.0, 2.0, 3.0, 4.0, 0.1, -0.2])
+    c = stance_command("liftoff", jnp.array([0.1, 0.2, 0.3]), jnp.array([0.5, 0.0, 1.0]), jnp.array([0.0, 0.0, 0.7]),
+                       act6, 1.5, 3.0, jnp.array(True))
+    held = landing_yaw_hold(c, 0.4, jnp.array(True))
+    np.testing.assert_allclose(held.rpy, [0.1, -0.2, 0.4])
+    np.testing.assert_allclose(held.ang_vel, [0.0, 0.0, 0.0])
+    np.testing.assert_allclose(held.lin_acc, c.lin_acc)
+    np.testing.assert_allclose(held.ang_acc, c.ang_acc)
+    free = landing_yaw_hold(c, 0.4, jnp.array(False))
+    np.testing.assert_allclose(free.to_vector(), c.to_vector())
+
+
 def test_stance_command_desired_yaw_rate():
     """env.desired_yaw_rate: the paper's zero angular velocity, the current yaw rate, or the acceleration
     controller's lift-off yaw rate, in stance only; the rest of the body command is the paper's interface."""
