@@ -145,7 +145,8 @@ def main(argv=None) -> dict:
     summary["qp_not_solved_steps"] = int(np.sum(tr["qp_status"][st] != 0))  # qp.SOLVED
     summary["liftoff_vel"] = np.round(tr["vel"][k0 + ns - 1], 3).tolist()
     summary["liftoff_ang_vel"] = np.round(tr["ang_vel"][k0 + ns - 1], 3).tolist()
-    summary["touchdown_rpy"] = np.round(tr["rpy"][k0 + nc - 1], 3).tolist() if k0 + nc <= len(tr["rpy"]) else None
+    # the attitude where the env scores the jump (the next cycle's start: the scheduled touch-down)
+    summary["scored_rpy"] = np.round(tr["rpy"][k0 + nc - 1], 3).tolist() if k0 + nc <= len(tr["rpy"]) else None
     summary["landing_error_m"] = np.round(err, 3).tolist()
     summary["used_prep"] = prep.tolist()
     print(summary, flush=True)
