@@ -449,11 +449,15 @@ ENV_PRESETS: dict[str, EnvConfig] = {
     # stiffly enough to reach its depth before the push (prep_kp/kd), and the feet land closer under the hips
     # (raibert_time), so the faster landings do not fold the rear calves onto the floor; the WBC's QP weighs the
     # base's angular acceleration 10x its linear one (w_base_ang), so where the torque limits bind near lift-off it
-    # gives up push before attitude ("the controller's caps").
-    "versatile": EnvConfig(desired_yaw_rate="liftoff",
+    # gives up push before attitude ("the controller's caps"). The push crouch goes deeper (more stroke at a bent
+    # knee, where the knees' speed still leaves them torque beyond their own damping) in proportion to the planar
+    # lift-off speed, so in-place jumps and pure turns keep prep_height and their trunk off the floor
+    # (crouch_speed), and an early touch-down holds the landing target's heading (landing_yaw_hold) against the
+    # yaw moment of a nose-up landing ("the controller's caps, session 11").
+    "versatile": EnvConfig(desired_yaw_rate="liftoff", landing_yaw_hold=True,
                            accel=AccelConfig(feasibility="reach", per_axis_fallback=True, reach=0.88,
-                                             box_z=(0.07, 0.32), crouch_height=0.10, crouch_time=0.3,
-                                             push_acc_z=12.0, prep_kp=200.0, prep_kd=28.0),
+                                             box_z=(0.05, 0.32), crouch_height=0.06, crouch_time=0.3,
+                                             crouch_speed=2.0, push_acc_z=12.0, prep_kp=200.0, prep_kd=28.0),
                            swing=SwingConfig(raibert_time=0.05),
                            stack=StackConfig(wbc=WBCConfig(friction_coef=0.7, w_base_ang=10.0)),
                            task_space=TaskSpaceConfig(enabled=True, fixed_sequence_prob=0.2, in_place_fraction=0.1,
