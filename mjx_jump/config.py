@@ -272,6 +272,10 @@ class AccelConfig(Checked):
     # the whole stance costs the jump-turns their success: experiments/RESULTS.md, "push stroke").
     crouch_height: float = bounded(0.0, 0.0, 1.0)
     crouch_time: float = bounded(0.3, 0.0, 2.0)
+    # m/s; 0: every jump crouches to crouch_height. > 0: the crouch's depth below prep_height scales with the
+    # desired planar lift-off speed, the full crouch_height from crouch_speed up, none for in-place jumps and pure
+    # turns: a long jump gets the long stroke, a turn keeps its trunk off the floor.
+    crouch_speed: float = bounded(0.0, 0.0, 10.0)
     # Vertical acceleration the push is planned and commanded with, m/s^2 (0: max_lin_acc's z alone, the paper).
     # > 0: the lift-off tracking command's vertical part is clipped to push_acc_z (the preparation-pose fallback,
     # which brakes the landing, keeps max_lin_acc), and the lift-off prediction of the feasibility test uses the
@@ -279,6 +283,13 @@ class AccelConfig(Checked):
     # torques in its second half and ends short of both its velocity and its reach; one planned at what they can
     # sustain starts as early and keeps its force to lift-off (experiments/RESULTS.md, "the controller's caps").
     push_acc_z: float = bounded(0.0, 0.0, 200.0)
+    # (m/s^2) per (m/s); with push_acc_z > 0 the vertical clip falls linearly with the trunk's upward speed,
+    # max(push_acc_z - push_acc_z_slope * max(v_z, 0), 0) (0: a constant clip). The joints' viscous damping (in the
+    # model: 2 N m s/rad at the knee) takes a torque that grows with the joint speed, and the knee's speed per unit of
+    # trunk speed grows as the leg extends, so the force the legs have left falls along the stroke: a clip that
+    # falls with the speed pushes harder early, where torque is left over, and asks less near lift-off, where a
+    # constant clip saturates the knees. The lift-off prediction integrates the same law (exponential approach).
+    push_acc_z_slope: float = bounded(0.0, 0.0, 100.0)
 
     def validate(self) -> "AccelConfig":
         n = type(self).__name__
@@ -288,6 +299,8 @@ class AccelConfig(Checked):
         _check(n, "prep_height", self.prep_height, self.box_z[0], self.box_z[1])
         if self.crouch_height != 0.0:
             _check(n, "crouch_height", self.crouch_height, 0.05, self.prep_height)
+        if self.push_acc_z_slope > 0.0 and self.push_acc_z <= 0.0:
+            raise ConfigError(f"{n}.push_acc_z_slope = {self.push_acc_z_slope}: needs push_acc_z > 0 (the clip at rest)")
         return self
 
 
@@ -354,6 +367,11 @@ class EnvConfig(Checked):
     # damping at all). "liftoff": the acceleration controller's lift-off yaw rate (damping toward the turn it
     # asks for; in non-turning jumps that is ~0, as in the paper). Measured in experiments/turn_limit.py.
     desired_yaw_rate: str = choice(("zero", "current", "liftoff"), "zero")
+    # False (the paper): the stance command's yaw is the current one, so nothing holds the heading. True: while
+    # feet are down before the scheduled stance (an early touch-down, the landing of a flight shorter than the
+    # schedule's), the command's yaw is the landing target's and its yaw rate 0, so the WBC's yaw PD
+    # (kp_base_ang, kd_base_ang) resists the yaw moment of a landing that is not level (one rear foot first).
+    landing_yaw_hold: bool = flag(False)
     # "stance": the action drives the stance controller (residual / policy-only). "e2e": end-to-end baseline,
     # the action is 12 joint position targets (stand pose + e2e_scale * action) at e2e_rate_hz through the
     # motors' PD loop (feed-forward torque 0), no acceleration/swing/whole-body controller.
@@ -431,11 +449,15 @@ ENV_PRESETS: dict[str, EnvConfig] = {
     # stiffly enough to reach its depth before the push (prep_kp/kd), and the feet land closer under the hips
     # (raibert_time), so the faster landings do not fold the rear calves onto the floor; the WBC's QP weighs the
     # base's angular acceleration 10x its linear one (w_base_ang), so where the torque limits bind near lift-off it
-    # gives up push before attitude ("the controller's caps").
-    "versatile": EnvConfig(desired_yaw_rate="liftoff",
+    # gives up push before attitude ("the controller's caps"). The push crouch goes deeper (more stroke at a bent
+    # knee, where the knees' speed still leaves them torque beyond their own damping) in proportion to the planar
+    # lift-off speed, so in-place jumps and pure turns keep prep_height and their trunk off the floor
+    # (crouch_speed), and an early touch-down holds the landing target's heading (landing_yaw_hold) against the
+    # yaw moment of a nose-up landing ("the controller's caps, session 11").
+    "versatile": EnvConfig(desired_yaw_rate="liftoff", landing_yaw_hold=True,
                            accel=AccelConfig(feasibility="reach", per_axis_fallback=True, reach=0.88,
-                                             box_z=(0.07, 0.32), crouch_height=0.10, crouch_time=0.3,
-                                             push_acc_z=12.0, prep_kp=200.0, prep_kd=28.0),
+                                             box_z=(0.05, 0.32), crouch_height=0.06, crouch_time=0.3,
+                                             crouch_speed=2.0, push_acc_z=12.0, prep_kp=200.0, prep_kd=28.0),
                            swing=SwingConfig(raibert_time=0.05),
                            stack=StackConfig(wbc=WBCConfig(friction_coef=0.7, w_base_ang=10.0)),
                            task_space=TaskSpaceConfig(enabled=True, fixed_sequence_prob=0.2, in_place_fraction=0.1,
