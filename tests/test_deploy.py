@@ -36,11 +36,10 @@ def ctrl(bundle):
     return DeployController(bundle)
 
 
-@pytest.fixture(scope="module")
-def trace(ckpt):
-    """The env's control path (JumpEnv.control, as the batched env runs it per env) on MJX with the committed
-    policy: per step what it read (IMU, encoders, foot contact) and the motor command it produced. Unbatched:
-    under vmap XLA's batched kernels round differently, which the WBC's QP amplifies (BENCHMARKS.md, deploy)."""
+def _env_trace(ckpt, batched=False):
+    """The env's control path (JumpEnv.control) on MJX with the committed policy, STEPS steps from PRNGKey(3): per
+    step what it read (IMU, encoders, foot contact) and the motor command it produced. batched: through jax.vmap
+    over one env, as the batched env runs it."""
     env = JumpEnv(nominal(from_json(ckpt.config["env"])))
     params, norm, hidden = ckpt.params, ckpt.normalizer, ckpt.config["hidden"]
     st = env.stack
@@ -54,7 +53,12 @@ def trace(ckpt):
 
     # Control and physics jitted apart, as a robot loop runs them (one jit of both rounds differently: XLA fuses
     # across the boundary).
-    control, physics = jax.jit(control), jax.jit(lambda p: env.finish(p, env.advance(p)))
+    if batched:
+        vcontrol = jax.jit(jax.vmap(control))
+        control = lambda s: jax.tree.map(lambda x: x[0], vcontrol(jax.tree.map(lambda x: x[None], s)))
+    else:
+        control = jax.jit(control)
+    physics = jax.jit(lambda p: env.finish(p, env.advance(p)))
     s = jax.jit(env.reset)(jax.random.PRNGKey(3))
     qpos0 = np.asarray(s.stack.data.qpos)
     recs = []
@@ -64,6 +68,13 @@ def trace(ckpt):
         recs.append([np.asarray(x) for x in rec])
     cols = [np.stack(c) for c in zip(*recs)]
     return env, qpos0, dict(zip(("sd", "qpos", "qvel", "touching", "q_des", "qd_des", "tau_ff", "tau"), cols))
+
+
+@pytest.fixture(scope="module")
+def trace(ckpt):
+    """The env's control path unbatched, in float32: under vmap XLA's batched kernels round differently, which the
+    WBC's QP amplifies (BENCHMARKS.md, deploy)."""
+    return _env_trace(ckpt)
 
 
 def _sensors(env, tr, k, base=True):
@@ -98,11 +109,13 @@ def test_step_equals_batched_env(ctrl, trace):
     """On the env's recorded sensor trace (stance, lift-off, flight), the single-robot step's motor commands are
     the env's control outputs (its QP's iterations as a loop, the env's unrolled); no tick compiles.
 
-    With the simulator's base state for the internal model (Sensors.base_state) the joint targets agree to 1e-5
-    and the first tick's feed-forward torques exactly; later feed-forward torques differ by the QP's amplification
-    of rounding: the policy reads the IMU's gyro where the env reads the state's angular velocity (the same number
-    rounded differently, ~1e-9), and the WBC's QP turns such differences into ~0.1 N m (BENCHMARKS.md, deploy).
-    With the filter's base state, as on a robot, the commands stay as close."""
+    This is the deployed float32 program. With the simulator's base state for the internal model
+    (Sensors.base_state) the joint targets agree to 1e-5 and the first tick's feed-forward torques exactly; later
+    feed-forward torques differ by the QP's amplification of rounding (the policy reads the IMU's gyro where the
+    env reads the state's angular velocity: the same number, rounded differently; XLA fuses the two programs
+    differently), hence the looser bound on tau_ff, and the env disagrees with itself between vmap and the
+    unbatched call on the same scale (BENCHMARKS.md, deploy). The 1e-5 bar on every command holds in float64:
+    test_step_equals_batched_env_float64. With the filter's base state, as on a robot, the commands stay as close."""
     env, qpos0, tr = trace
     assert not np.all(tr["touching"][-1]), "the trace should reach the flight phase"
     got = _replay(ctrl, env, qpos0, tr, base=True)
@@ -121,6 +134,25 @@ def test_step_equals_batched_env(ctrl, trace):
     print("max |deploy - env|: simulator's base state", {k: float(np.abs(got[k] - tr[k]).max()) for k in diffs},
           "filter's", diffs)
     assert diffs["q_des"] < 1e-3 and diffs["qd_des"] < 1e-2 and diffs["tau_ff"] < 0.5, diffs
+
+
+def test_step_equals_batched_env_float64(bundle, ckpt):
+    """The issue's bar, 1e-5 on every motor command, where it holds: with JAX in float64 (jax_enable_x64), the
+    single-robot step's commands on the batched env's recorded sensor trace (jax.vmap over one env) equal that
+    env's control outputs to 1e-5, with the simulator's base state for the internal model and with the filter's.
+    That is the proof that the step is the env's control code: in float32 the two programs (fused by XLA each in
+    its own way) round differently, and the WBC's ADMM QP (a fixed number of iterations) amplifies round-off in
+    its inputs into feed-forward torques far above 1e-5 (the float32 bounds are test_step_equals_batched_env's).
+    In float64 the same amplification leaves the round-off far below the bar."""
+    with jax.enable_x64(True):
+        env, qpos0, tr = _env_trace(ckpt, batched=True)
+        assert tr["tau_ff"].dtype == np.float64 and not np.all(tr["touching"][-1])
+        ctrl64 = DeployController(bundle)
+        assert ctrl64.fn.dtype == np.float64
+        for base in (True, False):
+            got = _replay(ctrl64, env, qpos0, tr, base)
+            for name in ("q_des", "qd_des", "tau_ff"):
+                np.testing.assert_allclose(got[name], tr[name], atol=1e-5, rtol=0, err_msg=f"{name}, base {base}")
 
 
 def test_bundle_round_trip(bundle, ckpt):

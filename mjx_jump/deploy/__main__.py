@@ -16,8 +16,8 @@ import numpy as np
 from mjx_jump import cli
 from mjx_jump.config import ConfigError, env_preset, from_json
 from mjx_jump.deploy.plant import NativeRobot, run
-from mjx_jump.deploy.step import (DeployController, JumpQueue, compile_counter, nominal, percentiles_ms,
-                                  safe_command)
+from mjx_jump.deploy.step import (DeployController, JumpQueue, compile_counter, no_gc_pauses, nominal,
+                                  percentiles_ms, safe_command)
 from mjx_jump.export import BundleError, export_bundle, export_bundle_from_checkpoint, read_bundle
 
 
@@ -132,7 +132,9 @@ def _header(args, ctrl) -> dict:
     return {"command": "python -m mjx_jump.deploy " + " ".join(sys.argv[1:]), "date": time.strftime("%Y-%m-%d %H:%M"),
             "cpu": cpu_name(), "jax_version": jax.__version__, "bundle": os.path.abspath(args.bundle),
             "bundle_source": ctrl.header.get("source"), "model_sha256": ctrl.header["model"]["sha256"],
-            "trial": args.trial, "seed": args.seed}
+            "trial": args.trial, "seed": args.seed,
+            "jax_cpu_async_dispatch": bool(jax.config.values["jax_cpu_enable_async_dispatch"]),
+            "xla_flags": os.environ.get("XLA_FLAGS", "")}
 
 
 def main(argv=None) -> dict:
@@ -187,14 +189,15 @@ def bench(ctrl: DeployController, plant: NativeRobot, ticks: int, base_pos=None,
     counter = compile_counter()
     counter.count, counter.active = 0, True
     try:
-        for k in range(ticks):
-            s = plant.read()
-            t, c = time.perf_counter(), time.process_time()
-            cmd = ctrl.step(s)
-            lat[k], cpu[k] = time.perf_counter() - t, time.process_time() - c
-            plant.write(cmd)
-            if log and (k + 1) % 2000 == 0:
-                log(f"[bench] {k + 1}/{ticks}: p50 {1e3 * np.median(lat[:k + 1]):.3f} ms")
+        with no_gc_pauses():
+            for k in range(ticks):
+                s = plant.read()
+                t, c = time.perf_counter(), time.process_time()
+                cmd = ctrl.step(s)
+                lat[k], cpu[k] = time.perf_counter() - t, time.process_time() - c
+                plant.write(cmd)
+                if log and (k + 1) % 2000 == 0:
+                    log(f"[bench] {k + 1}/{ticks}: p50 {1e3 * np.median(lat[:k + 1]):.3f} ms")
     finally:
         counter.active = False
     return {"ticks": ticks, **percentiles_ms(lat), "deadline_misses": int(np.sum(lat > 2e-3)),
@@ -216,4 +219,10 @@ def sim2sim_reference(ctrl: DeployController, env, key, jumps, log=None) -> list
 
 
 if __name__ == "__main__":
+    # One robot's tick is a small program called 500 times a second: run it inline on the calling thread instead
+    # of handing it to JAX's dispatch thread and waiting for it (two thread wake-ups per tick, each a wait for a
+    # core on a loaded machine). The compiled code is the same. Set before JAX makes its CPU client (it has not
+    # yet here); JAX_CPU_ENABLE_ASYNC_DISPATCH in the environment overrides it.
+    if "JAX_CPU_ENABLE_ASYNC_DISPATCH" not in os.environ:
+        jax.config.update("jax_cpu_enable_async_dispatch", False)
     cli.run_main("deploy", main)

@@ -12,8 +12,8 @@ import numpy as np
 
 from mjx_jump import robot
 from mjx_jump.config import EnvConfig
-from mjx_jump.deploy.step import (DeployController, MotorCommand, Sensors, compile_counter, percentiles_ms,
-                                  safe_command)
+from mjx_jump.deploy.step import (DeployController, MotorCommand, Sensors, compile_counter, no_gc_pauses,
+                                  percentiles_ms, safe_command)
 from mjx_jump.env import _jump_target, terminated
 from mjx_jump.export import model_sha256
 from mjx_jump.robot import quat_to_rot, rot_to_rpy
@@ -139,30 +139,31 @@ def run(ctrl: DeployController, plant: NativeRobot, ticks: int, realtime: bool =
     counter.count, counter.active = 0, True
     t0 = time.perf_counter()
     try:
-        for k in range(ticks):
-            due = t0 + k * dt
-            if realtime:
-                _wait_until(due)
-            if time.perf_counter() - due > dt:
-                late += 1
-            s = plant.read()
-            new_cycle = k > 0 and k % n_cycle == 0
-            if new_cycle:  # score the jump that just landed (the env's JumpEnv._new_cycle, on the true state)
-                jumps.append({"task": [float(v) for v in ctrl.task], "completed": fell_at is None,
-                              "landing_error_m": float(np.linalg.norm(plant.d.qpos[0:2] - target[:2]))})
-            ta, ca = time.perf_counter(), time.process_time()
-            cmd = ctrl.step(s)
-            lat[k], cpu[k] = time.perf_counter() - ta, time.process_time() - ca
-            if new_cycle:
-                target = np.asarray(aim(f32(plant.d.qpos), ctrl.task)[1])
-            plant.write(cmd)
-            if fell_at is None and plant.fell():
-                fell_at = k
-                if log:
-                    log(f"[deploy] fell at tick {k} (t = {plant.time:.3f} s)")
-            if log and (k + 1) % 1000 == 0:
-                log(f"[deploy] tick {k + 1}/{ticks}: p50 {1e3 * np.median(lat[:k + 1]):.3f} ms, "
-                    f"p99 {1e3 * np.percentile(lat[:k + 1], 99):.3f} ms so far")
+        with no_gc_pauses():
+            for k in range(ticks):
+                due = t0 + k * dt
+                if realtime:
+                    _wait_until(due)
+                if time.perf_counter() - due > dt:
+                    late += 1
+                s = plant.read()
+                new_cycle = k > 0 and k % n_cycle == 0
+                if new_cycle:  # score the jump that just landed (the env's JumpEnv._new_cycle, on the true state)
+                    jumps.append({"task": [float(v) for v in ctrl.task], "completed": fell_at is None,
+                                  "landing_error_m": float(np.linalg.norm(plant.d.qpos[0:2] - target[:2]))})
+                ta, ca = time.perf_counter(), time.process_time()
+                cmd = ctrl.step(s)
+                lat[k], cpu[k] = time.perf_counter() - ta, time.process_time() - ca
+                if new_cycle:
+                    target = np.asarray(aim(f32(plant.d.qpos), ctrl.task)[1])
+                plant.write(cmd)
+                if fell_at is None and plant.fell():
+                    fell_at = k
+                    if log:
+                        log(f"[deploy] fell at tick {k} (t = {plant.time:.3f} s)")
+                if log and (k + 1) % 1000 == 0:
+                    log(f"[deploy] tick {k + 1}/{ticks}: p50 {1e3 * np.median(lat[:k + 1]):.3f} ms, "
+                        f"p99 {1e3 * np.percentile(lat[:k + 1], 99):.3f} ms so far")
     except BaseException:
         # Ctrl-C, SIGTERM or an error out of the loop: the robot is not left on its last command
         plant.write(safe_command(ctrl.fn.cfg.stack.motor))

@@ -2,8 +2,10 @@
 from __future__ import annotations
 
 import collections
+import contextlib
 import copy
 import dataclasses
+import gc
 import math
 import time
 from collections.abc import Callable
@@ -92,7 +94,8 @@ class DeployState:
     qp_rho: jax.Array | None = None
 
 
-# One tick's input and output each cross the call boundary as ONE float32 vector (fewer transfers per tick).
+# One tick's input and output each cross the call boundary as ONE float vector (fewer transfers per tick): float32,
+# or float64 where JAX runs with jax_enable_x64 (the env's own dtype then, as the equivalence test uses).
 IN_LAYOUT = (("quat", 4), ("gyro", 3), ("accel", 3), ("q", 12), ("qd", 12), ("foot_contact", 4),
              ("contact_valid", 1), ("task", 3), ("base_state", 6), ("base_state_valid", 1))
 OUT_LAYOUT = (("q_des", 12), ("qd_des", 12), ("tau_ff", 12), ("ok", 1), ("use_prep", 1))
@@ -141,22 +144,23 @@ class StepFn:
         self._nsd = int(self.stack.mj_model.nsensordata)
         self.motor_kp = np.tile(np.asarray(cfg.stack.motor.kp, np.float32), robot.N_LEGS)
         self.motor_kd = np.tile(np.asarray(cfg.stack.motor.kd, np.float32), robot.N_LEGS)
+        self.dtype = np.dtype(jnp.result_type(float))  # JAX's default float: float32 unless jax_enable_x64
 
     # ------------------------------------------------------------------------------------------ pure functions
     @full_precision
     def init(self, quat, q, task, base_pos) -> DeployState:
         """Standing still at reset: the filter at `base_pos` (3,) (NaN entries: x = y = 0 and the height at which
         the feet of the joint angles `q` touch the floor), the first jump `task` (dx, dy, dyaw) from there."""
-        quat, q = jnp.asarray(quat, jnp.float32), jnp.asarray(q, jnp.float32)
+        quat, q = jnp.asarray(quat, self.dtype), jnp.asarray(q, self.dtype)
         R = quat_to_rot(quat)
         feet_z = (kinematics.foot_positions(q) @ R.T)[:, 2]
         default = jnp.array([0.0, 0.0, robot.FOOT_RADIUS - jnp.mean(feet_z)])
-        base_pos = jnp.asarray(base_pos, jnp.float32)
+        base_pos = jnp.asarray(base_pos, self.dtype)
         base_pos = jnp.where(jnp.all(jnp.isfinite(base_pos)), base_pos, default)
         est = estimator.init(base_pos, quat, q, self.cfg.stack.estimator)
-        start, target = _jump_target(est.position, rot_to_rpy(R)[2], jnp.asarray(task, jnp.float32))
+        start, target = _jump_target(est.position, rot_to_rpy(R)[2], jnp.asarray(task, self.dtype))
         feet = est.x[6:18].reshape(4, 3)
-        z = jnp.zeros((), jnp.float32)
+        z = jnp.zeros((), self.dtype)
         wc = self.cfg.stack.wbc
         qp = dict(qp_x=jnp.zeros(12), qp_y=jnp.zeros(32)) if wc.qp_warm_start else {}
         if wc.qp_warm_start and wc.qp_rho_carry:
@@ -185,7 +189,7 @@ class StepFn:
                          jnp.concatenate([state.est.position, state.est.velocity]))
         data = self._data0.replace(qpos=jnp.concatenate([base[0:3], quat, q]),
                                    qvel=jnp.concatenate([base[3:6], gyro, qd]))
-        sd = jnp.zeros(self._nsd, jnp.float32).at[stack.s_quat].set(quat).at[stack.s_gyro].set(gyro)
+        sd = jnp.zeros(self._nsd, self.dtype).at[stack.s_quat].set(quat).at[stack.s_gyro].set(gyro)
         sd = sd.at[stack.s_acc].set(accel)
         ss = StackState(data=data, est=state.est, step=state.step, qp_x=state.qp_x, qp_y=state.qp_y,
                         qp_rho=state.qp_rho)
@@ -196,7 +200,7 @@ class StepFn:
         cstate, inp, use_prep = ctrl.step(state.controller, view, ph, c, target, action)
         ss, act = stack.control(ss, view, inp)
         if act.wbc is None:  # joint targets through the motors' PD alone (end-to-end baseline)
-            z = jnp.zeros(12, jnp.float32)
+            z = jnp.zeros(12, self.dtype)
             q_des, qd_des, tau_ff = inp.joint_target, z, z
         else:
             q_des, qd_des, tau_ff = act.wbc.q_des, act.wbc.qd_des, act.wbc.tau_ff
@@ -205,24 +209,23 @@ class StepFn:
         new = DeployState(est=ss.est, controller=cstate, step=state.step + 1,
                           foot_z=ss.data.geom_xpos[stack.foot_geoms, 2], jump_start=start, target=target,
                           qp_x=ss.qp_x, qp_y=ss.qp_y, qp_rho=ss.qp_rho)
-        out = jnp.concatenate([q_des, qd_des, tau_ff, ok.astype(jnp.float32)[None],
-                               jnp.asarray(use_prep, jnp.float32)[None]])
+        out = jnp.concatenate([q_des, qd_des, tau_ff, ok.astype(self.dtype)[None],
+                               jnp.asarray(use_prep, self.dtype)[None]])
         return new, out
 
     # ------------------------------------------------------------------------------------------ compiled
     def compile(self, params, norm):
         """(init, tick) compiled ahead of time, the policy's arrays folded in as constants: `tick(state, x)`
-        (x: (IN_SIZE,) float32) never compiles."""
-        f32 = lambda *s: jax.ShapeDtypeStruct(s, jnp.float32)
+        (x: (IN_SIZE,) of self.dtype) never compiles."""
+        f32 = lambda *s: jax.ShapeDtypeStruct(s, self.dtype)
         init = jax.jit(self.init).lower(f32(4), f32(12), f32(3), f32(3)).compile()
         state = jax.eval_shape(self.init, f32(4), f32(12), f32(3), f32(3))
         tick = jax.jit(lambda st, x: self.tick(st, x, params, norm)).lower(state, f32(IN_SIZE)).compile()
         return init, tick
 
-    @staticmethod
-    def pack(s: "Sensors", task) -> np.ndarray:
-        """The tick's input vector of (checked) sensors and the current jump."""
-        x = np.empty(IN_SIZE, np.float32)
+    def pack(self, s: "Sensors", task, out: np.ndarray | None = None) -> np.ndarray:
+        """The tick's input vector of (checked) sensors and the current jump (written into `out` when given)."""
+        x = np.empty(IN_SIZE, self.dtype) if out is None else out
         for k in ("quat", "gyro", "accel", "q", "qd"):
             x[IN[k]] = getattr(s, k)
         has_c = s.foot_contact is not None
@@ -321,6 +324,7 @@ class DeployController:
         self.counter = compile_counter()
         self._init, self._tick = self.fn.compile(params, norm)
         self._safe = safe_command(cfg.stack.motor)
+        self._x = np.empty(IN_SIZE, self.fn.dtype)  # the tick's input vector, filled in place each tick
         self.state: DeployState | None = None
         self.fault: str | None = "not reset"
         self.task = np.zeros(3, np.float32)
@@ -364,7 +368,9 @@ class DeployController:
             raise Fault(f"reset: {why}")
         self.task = self.commands.next(0)
         pos = np.full(3, np.nan, np.float32) if base_pos is None else np.asarray(base_pos, np.float32)
-        self.state = self._init(np.asarray(s.quat, np.float32), np.asarray(s.q, np.float32), self.task, pos)
+        dt = self.fn.dtype
+        self.state = self._init(np.asarray(s.quat, dt), np.asarray(s.q, dt), np.asarray(self.task, dt),
+                                np.asarray(pos, dt))
         self.fault, self.steps, self.used_prep = None, 0, False
         self._t_last = s.t
 
@@ -382,7 +388,7 @@ class DeployController:
         self._t_last = t
         if self.steps > 0 and self.steps % self.fn.n_cycle == 0:
             self.task = self.commands.next(self.steps)
-        state, out = self._tick(self.state, self.fn.pack(s, self.task))
+        state, out = self._tick(self.state, self.fn.pack(s, self.task, self._x))
         out = np.asarray(out)
         if not out[OUT["ok"]][0] > 0.5:
             self.fault = "the controller's command or filter turned non-finite"
@@ -391,6 +397,24 @@ class DeployController:
         self.used_prep = self.used_prep or bool(out[OUT["use_prep"]][0] > 0.5)
         return MotorCommand(q_des=out[OUT["q_des"]], qd_des=out[OUT["qd_des"]], tau_ff=out[OUT["tau_ff"]],
                             kp=self.fn.motor_kp, kd=self.fn.motor_kd)
+
+
+@contextlib.contextmanager
+def no_gc_pauses():
+    """For a real-time loop: the objects alive at its start frozen out of the garbage collector (gc.freeze) and
+    automatic collection off inside it, so that no tick pays for a collection of the whole heap (JAX's, MuJoCo's);
+    the ticks make no reference cycles, so nothing accumulates. Restored (and collected) on exit."""
+    was = gc.isenabled()
+    gc.collect()
+    gc.freeze()
+    gc.disable()
+    try:
+        yield
+    finally:
+        gc.unfreeze()
+        if was:
+            gc.enable()
+        gc.collect()
 
 
 def percentiles_ms(seconds) -> dict:
