@@ -296,3 +296,18 @@ def test_jump_queue():
     with pytest.raises(ValueError, match="three finite numbers"):
         q.push((1.0, np.nan, 0.0))
     assert jnp.all(jnp.isfinite(jnp.asarray(safe_command().q_des)))
+
+
+def test_no_gc_pauses_restores_the_collector():
+    """The real-time loops' garbage-collector guard: off and the heap frozen inside, as it was after."""
+    import gc
+
+    from mjx_jump.deploy.step import no_gc_pauses
+
+    was = gc.isenabled()
+    with no_gc_pauses():
+        assert not gc.isenabled() and gc.get_freeze_count() > 0
+    assert gc.isenabled() == was and gc.get_freeze_count() == 0
+    with pytest.raises(KeyboardInterrupt), no_gc_pauses():
+        raise KeyboardInterrupt
+    assert gc.isenabled() == was and gc.get_freeze_count() == 0

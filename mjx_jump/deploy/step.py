@@ -402,8 +402,9 @@ class DeployController:
 @contextlib.contextmanager
 def no_gc_pauses():
     """For a real-time loop: the objects alive at its start frozen out of the garbage collector (gc.freeze) and
-    automatic collection off inside it, so that no tick pays for a collection of the whole heap (JAX's, MuJoCo's);
-    the ticks make no reference cycles, so nothing accumulates. Restored (and collected) on exit."""
+    automatic collection off inside it, so that no tick pays for a collection of the whole heap (JAX's, MuJoCo's).
+    Objects freed by reference counting go at once as usual; cyclic garbage the loop makes waits for the
+    collection on exit, where the collector is restored."""
     was = gc.isenabled()
     gc.collect()
     gc.freeze()
