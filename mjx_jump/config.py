@@ -61,7 +61,7 @@ class EstimatorConfig(Checked):
 
 
 
-QP_POLISH = ("none", "active_set")  # WBCConfig.qp_polish values (their QPOptions: mjx_jump.wbc.QP_POLISH)
+QP_POLISH = ("none", "active_set", "active_set_fast")  # WBCConfig.qp_polish values (their QPOptions: mjx_jump.wbc.QP_POLISH)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -99,7 +99,9 @@ class WBCConfig(Checked):
     # ADMM's polish (qp_impl="admm" only; mjx_jump.wbc.QP_POLISH maps the name to qp.QPOptions): "none" = the
     # ADMM iterate as it is; "active_set" = after the iterations, primal-dual active-set passes from ADMM's guess
     # and single-change active-set iterations (add the most violated row, drop the most wrong-signed multiplier),
-    # each an equality-QP solve on its working set (BENCHMARKS.md: the in-loop QPs against float64 OSQP).
+    # each an equality-QP solve on its working set (BENCHMARKS.md: the in-loop QPs against float64 OSQP);
+    # "active_set_fast" = the same finish with fewer solves, each single change a rank-one update of the
+    # equality-QP inverse instead of a new factorisation (fewer kernel launches, the same accuracy bar).
     qp_polish: str = choice(QP_POLISH, "none")
     damping: float = bounded(1e-6, 0.0, 1.0)  # damped least squares for leg Jacobian inverses, m^2
 

@@ -36,9 +36,15 @@ N_ROWS = 32  # 4 feet x (4 pyramid faces + 1 normal force) + 12 torque limits
 # penalty of 1e4 in their equality-QP solves, since in the preconditioned problem the working rows' singular
 # values are small where the force cost is weak and a smaller one leaves the multipliers unconverged; each solve
 # inverts its matrix by sweeps (linsolve "inv": half the sequential steps of Cholesky + triangular inverse).
+# "active_set_fast": see below.
 QP_POLISH = {
     "none": qp.QPOptions(),
     "active_set": qp.QPOptions(polish_passes=2, polish_steps=4, polish_swaps=6, polish_rho=1e4, linsolve="inv"),
+    # The same finish with fewer, cheaper solves: two passes, four single changes, each change a Sherman-Morrison
+    # update of the equality-QP inverse instead of a new one, three refinement steps at a penalty of 3e4 (the
+    # larger penalty makes up for the fewer steps; beyond it float32 loses the force cost next to the rows).
+    "active_set_fast": qp.QPOptions(polish_passes=2, polish_steps=3, polish_swaps=4, polish_rho=3e4,
+                                    polish_update="rank1"),
 }
 
 

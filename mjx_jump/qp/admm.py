@@ -8,7 +8,7 @@ import jax.numpy as jnp
 from mjx_jump.linalg import cholesky_and_inverse as _chol_inv, spd_inverse as _spd_inverse
 from mjx_jump.qp.core import (QPOptions, QPSolution, active_set_qp, cost_scale, infeasibility_certificate, osqp_residuals, ruiz,
                               solution, standardize, status_code)
-from mjx_jump.qp.ops import LIBRARY, fused as ops_fused, mm as _mm, mv as _mv, tmv as _tmv
+from mjx_jump.qp.ops import LIBRARY, fused as ops_fused, mm as _mm, mv as _mv, sweep_inverse, tmv as _tmv
 
 _RHO_MIN, _RHO_MAX = 1e-6, 1e6
 _EPS_PINF = 1e-4     # primal-infeasibility certificate threshold (scaled problem, OSQP default)
@@ -161,8 +161,9 @@ def solve(P, q, A, l, u, *, iters: int = 20, warm_start: QPSolution | None = Non
 
     xo, yo, prim_res, dual_res, eps_p, eps_d = unscale(x, y)
     if o.polish_passes or o.polish_swaps:
-        xo, yo, prim_res, dual_res, eps_p, eps_d = _polish(o, Ps, qs, As, ls, us, eq, fl, fu, x, y, unscale,
-                                                           (xo, yo, prim_res, dual_res, eps_p, eps_d))
+        polish = _polish if o.polish_update == "refactor" else _polish_rank1
+        xo, yo, prim_res, dual_res, eps_p, eps_d = polish(o, Ps, qs, As, ls, us, eq, fl, fu, x, y, unscale,
+                                                          (xo, yo, prim_res, dual_res, eps_p, eps_d))
     solved = (prim_res <= eps_p) & (dual_res <= eps_d)
     # ---- primal infeasibility: the last dual step dy (projected onto the sign its bounds allow) is OSQP's
     # certificate.
@@ -226,3 +227,99 @@ def _polish(o, Ps, qs, As, ls, us, eq, fl, fu, x, y, unscale, sol):
         y = jnp.where(act_u | act_l | eq, y, 0.0)
         x, y, sol = solve_on(act_u, act_l, x, y, sol)
     return sol
+
+
+def _polish_rank1(o, Ps, qs, As, ls, us, eq, fl, fu, x, y, unscale, sol):
+    """The same finish as _polish (primal-dual active-set passes, then single-change iterations), cheaper per
+    solve: the equality-QP matrix H = P + rho A_W^T A_W + reg I is inverted (sweeps) once per pass and updated by
+    Sherman-Morrison for each single change of the working set (a rank-one change of H) instead of refactored;
+    each method-of-multipliers step is three matvecs (P x and A x stacked, A^T y, H^-1 g) on exact residuals, so
+    the round-off of the updated inverse only slows the refinement; candidates are compared by a scaled merit
+    (max of bound violation and stationarity residual of the preconditioned, row-scaled problem) and only the
+    best is unscaled, then kept where it beats ADMM's iterate `sol` by OSQP's termination test."""
+    n, m, dt = x.shape[0], As.shape[0], x.dtype
+    rho = o.polish_rho
+    reg = 1e-7 * (1.0 + jnp.max(jnp.abs(jnp.diag(Ps))))
+    piv_tol = jnp.finfo(dt).eps ** 2
+    lz, uz = jnp.where(fl, ls, 0.0), jnp.where(fu, us, 0.0)
+    Ms = jnp.concatenate([Ps, As], 0)                 # one matvec gives P x and A x
+    eye = jnp.eye(n, dtype=dt)
+    rows = jnp.arange(m)
+
+    def refine(Hinv, x, y, fa, bnd):
+        """Method-of-multipliers steps on the equality QP of the rows fa (at bnd), from (x, fa y); the multiplier
+        update of each step is applied at the start of the next (it needs A x of the new x). Returns (x, y, P x,
+        A x) with y updated at the final x."""
+        y = fa * y
+        for k in range(o.polish_steps + 1):
+            t = _mv(Ms, x)
+            Px, Ax = t[:n], t[n:]
+            ry = fa * (Ax - bnd)
+            if k:
+                y = y + rho * ry
+            if k == o.polish_steps:
+                return x, y, Px, Ax
+            x = x - _mv(Hinv, Px + qs + _tmv(As, y + rho * ry))
+
+    def candidate(act_u, act_l, x, y, Px, Ax, best):
+        """Multiplier signs projected onto the working set's; (x, y) replaces the best so far where its scaled
+        merit is lower (and x finite)."""
+        yp = jnp.where(act_u, jnp.maximum(y, 0.0), jnp.where(act_l, jnp.minimum(y, 0.0), y))
+        merit = jnp.maximum(jnp.max(jnp.abs(Ax - jnp.clip(Ax, ls, us))),
+                            jnp.max(jnp.abs(Px + qs + _tmv(As, yp))))
+        take = (merit < best[2]) & jnp.all(jnp.isfinite(x))
+        return tuple(jnp.where(take, a, b) for a, b in zip((x, yp, merit), best))
+
+    def working(act_u, act_l):
+        fa = (act_u | act_l | eq).astype(dt)
+        return fa, jnp.where(act_u | eq, uz, jnp.where(act_l, lz, 0.0)) * fa
+
+    best = (x, y, jnp.asarray(jnp.inf, dt))
+    act_u = fu & ~eq & (y > 0)
+    act_l = fl & ~eq & (y < 0)
+    Hinv = None
+    Ax = _mv(As, x)
+    for _ in range(o.polish_passes):
+        act_u = fu & ~eq & (y + (Ax - uz) > 0)
+        act_l = fl & ~eq & ~act_u & (y + (Ax - lz) < 0)
+        fa, bnd = working(act_u, act_l)
+        Hinv = sweep_inverse(Ps + rho * _mm(As.T * fa[None, :], As) + reg * eye, piv_tol)
+        x, y, Px, Ax = refine(Hinv, x, y, fa, bnd)
+        best = candidate(act_u, act_l, x, y, Px, Ax, best)
+        y = jnp.where(act_u, jnp.maximum(y, 0.0), jnp.where(act_l, jnp.minimum(y, 0.0), y))
+    if Hinv is None:
+        fa, _ = working(act_u, act_l)
+        Hinv = sweep_inverse(Ps + rho * _mm(As.T * fa[None, :], As) + reg * eye, piv_tol)
+    tol = 1e-6
+    for _ in range(o.polish_swaps):
+        # One change of the working set (as in _polish): add the most violated inactive row, else drop the
+        # active row whose multiplier has the most wrong sign; H^-1 follows by Sherman-Morrison.  (Ax: of the
+        # current x, from the last refinement.)
+        free_u, free_l = fu & ~eq & ~act_u & ~act_l, fl & ~eq & ~act_u & ~act_l
+        vu = jnp.where(free_u, Ax - uz, -jnp.inf)
+        vl = jnp.where(free_l, lz - Ax, -jnp.inf)
+        v = jnp.maximum(vu, vl)
+        iv = jnp.argmax(v)
+        wrong = jnp.where(act_u, -y, jnp.where(act_l, y, -jnp.inf))
+        iw = jnp.argmax(wrong)
+        add = v[iv] > tol
+        drop = ~add & (wrong[iw] > tol)
+        i = jnp.where(add, iv, iw)
+        act_u = jnp.where(add & (rows == iv) & (vu >= vl), True, act_u)
+        act_l = jnp.where(add & (rows == iv) & (vl > vu), True, act_l)
+        act_u = jnp.where(drop & (rows == iw), False, act_u)
+        act_l = jnp.where(drop & (rows == iw), False, act_l)
+        a = _tmv(As, (rows == i).astype(dt))
+        h = _mv(Hinv, a)
+        sgn = jnp.where(add, 1.0, jnp.where(drop, -1.0, 0.0)).astype(dt)
+        # (H + s rho a a^T)^-1 = H^-1 - s rho h h^T / (1 + s rho a^T h); a drop's denominator is positive in exact
+        # arithmetic (H without the row is SPD), kept so against round-off.
+        den = jnp.maximum(1.0 + sgn * rho * jnp.sum(a * h), 1e-6)
+        Hinv = Hinv - (sgn * rho / den) * h[:, None] * h[None, :]
+        fa, bnd = working(act_u, act_l)
+        x, y, Px, Ax = refine(Hinv, x, y, fa, bnd)
+        best = candidate(act_u, act_l, x, y, Px, Ax, best)
+    new = unscale(best[0], best[1])
+    ratio = lambda s: jnp.maximum(s[2] / s[4], s[3] / s[5])
+    take = (ratio(new) < ratio(sol)) & jnp.all(jnp.isfinite(new[0]))
+    return tuple(jnp.where(take, a, b) for a, b in zip(new, sol))

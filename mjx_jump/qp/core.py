@@ -26,6 +26,7 @@ class QPSolution:
 
 MATVECS = ("reduce", "unroll")
 LINSOLVES = ("cinv", "chol", "inv")
+POLISH_UPDATES = ("refactor", "rank1")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -52,7 +53,11 @@ class QPOptions:
         the equality QP again; kept under the same test): they repair a few wrong rows of the guess, which a
         whole-set pass can flip back and forth; polish_rho: the penalty of the polish's method of multipliers
         (each refinement step shrinks the multiplier error by ~ 1 / (1 + polish_rho s^2), s a singular value of
-        the working rows in the preconditioned, row-scaled problem: small where P's curvature is weak).
+        the working rows in the preconditioned, row-scaled problem: small where P's curvature is weak);
+        polish_update: "refactor" (each solve forms and factors its equality-QP matrix) or "rank1" (the matrix is
+        inverted by sweeps once per pass, and each single change updates the inverse by Sherman-Morrison; each
+        refinement step is three matvecs on exact residuals; candidates are compared by a scaled merit and only
+        the best is unscaled and tested against ADMM's iterate; linsolve is not used).
     """
     matvec: str = "reduce"
     linsolve: str = "cinv"
@@ -70,9 +75,10 @@ class QPOptions:
     polish_steps: int = 3
     polish_swaps: int = 0
     polish_rho: float = 1e2
+    polish_update: str = "refactor"
 
     def __post_init__(self):
-        for name, allowed in (("matvec", MATVECS), ("linsolve", LINSOLVES)):
+        for name, allowed in (("matvec", MATVECS), ("linsolve", LINSOLVES), ("polish_update", POLISH_UPDATES)):
             if getattr(self, name) not in allowed:
                 raise ValueError(f"QPOptions.{name} = {getattr(self, name)!r}: allowed values are {allowed}")
         for name in ("rho", "sigma", "rho_eq_factor", "polish_rho"):
