@@ -2,6 +2,7 @@
 holds 66 QPs the WBC met in the loop (benchmarks/qp_inloop.py record --size tiny: every lift-off, touch-down and
 partial-contact QP, the stance QPs ADMM did worst on, two flight QPs), the warm start the loop gave each (x, y,
 rho) and the float64 OSQP solution (eps 1e-9)."""
+import dataclasses
 import functools
 import os
 
@@ -43,13 +44,15 @@ def _solve(rec, name):
     return x, np.asarray(sol.status), viol.max(1), viol[:, PYRAMID].max(1)
 
 
-def test_active_set_polish_meets_the_in_loop_bar(hard):
-    """The WBC's ADMM with qp_polish="active_set": worst force error <= 1 N against float64 OSQP, worst bound violation <= 0.01 N (Nm),
-    nothing non-finite, and OSQP's termination test met on every QP."""
+@pytest.mark.parametrize("name", ["active_set", "active_set_fast"])
+def test_active_set_polish_meets_the_in_loop_bar(hard, name):
+    """The WBC's ADMM with qp_polish="active_set" (or its rank-one-update form "active_set_fast"): worst force
+    error <= 1 N against float64 OSQP, worst bound violation <= 0.01 N (Nm), nothing non-finite, and OSQP's
+    termination test met on every QP."""
     assert WBCConfig().qp_impl == "admm"
-    x, status, viol, _ = _solve(hard, "active_set")
+    x, status, viol, _ = _solve(hard, name)
     err = np.abs(x - hard["x_ref"]).max(1)
-    print(f"\n[active_set polish] {len(err)} hard in-loop QPs: worst |x - x_osqp| {err.max():.3g} N, worst "
+    print(f"\n[{name} polish] {len(err)} hard in-loop QPs: worst |x - x_osqp| {err.max():.3g} N, worst "
           f"violation {viol.max():.2g}, status {np.bincount(status, minlength=4)}")
     assert np.all(np.isfinite(x))
     assert err.max() <= 1.0
@@ -67,9 +70,11 @@ def test_plain_admm_misses_the_bar_on_these_qps(hard):
     assert np.mean(status[sel] == qp.MAX_ITER) > 0.5
 
 
-def test_swaps_repair_a_wrong_working_set():
+@pytest.mark.parametrize("update", ["refactor", "rank1"])
+def test_swaps_repair_a_wrong_working_set(update):
     """Single-change active-set iterations alone (no pass, cold ADMM of 2 iterations: a poor guess) reach the
-    solution of a small QP whose solution has 3 active rows: min |x - t|^2 s.t. x_i <= 0 (i < 3), x_3 >= 5."""
+    solution of a small QP whose solution has 3 active rows: min |x - t|^2 s.t. x_i <= 0 (i < 3), x_3 >= 5;
+    each change a new factorisation or a rank-one update of the inverse."""
     n = 6
     t = np.array([1.0, 2.0, 3.0, 4.0, -1.0, 0.5])
     A = np.eye(n)[:4]
@@ -79,10 +84,33 @@ def test_swaps_repair_a_wrong_working_set():
     want = np.array([0.0, 0.0, 0.0, 5.0, -1.0, 0.5])
     solve = functools.partial(qp.solve, iters=2, impl="admm")
     plain = solve(*args)
-    fixed = solve(*args, options=qp.QPOptions(polish_swaps=5, polish_rho=1e4, polish_steps=4))
+    fixed = solve(*args, options=qp.QPOptions(polish_swaps=5, polish_rho=1e4, polish_steps=4, polish_update=update))
     assert np.abs(np.asarray(plain.x) - want).max() > 0.1
     np.testing.assert_allclose(np.asarray(fixed.x), want, atol=1e-4)
     assert int(fixed.status) == qp.SOLVED
+
+
+def test_rank1_swaps_drop_wrong_rows():
+    """The rank-one downdate: a warm start that claims every row active (positive multipliers, x on the bounds)
+    on min |x - t|^2 s.t. x <= 0 with t = (1, -2, 3, -4): only rows 0 and 2 are active at the solution
+    (0, -2, 0, -4). Passes off, ADMM of one iteration, so the single changes must drop the two wrong rows;
+    the result matches the analytic solution as the refactoring form does, all SOLVED."""
+    n = 4
+    t = np.array([1.0, -2.0, 3.0, -4.0])
+    args = [jnp.asarray(v, jnp.float32) for v in (2.0 * np.eye(n), -2.0 * t, np.eye(n), np.full(n, -np.inf),
+                                                   np.zeros(n))]
+    z = jnp.zeros((), jnp.float32)
+    warm = qp.QPSolution(x=jnp.zeros(n), y=jnp.full(n, 3.0), prim_res=z, dual_res=z,
+                         status=jnp.zeros((), jnp.int32), iterations=jnp.zeros((), jnp.int32), rho=None)
+    want = np.array([0.0, -2.0, 0.0, -4.0])
+    for update in ("refactor", "rank1"):
+        o = qp.QPOptions(polish_swaps=4, polish_rho=1e4, polish_steps=4, polish_update=update, warm_pick=False)
+        plain = qp.solve(*args, iters=1, impl="admm", warm_start=warm,
+                         options=dataclasses.replace(o, polish_swaps=0))
+        sol = qp.solve(*args, iters=1, impl="admm", warm_start=warm, options=o)
+        assert np.abs(np.asarray(plain.x) - want).max() > 0.1
+        np.testing.assert_allclose(np.asarray(sol.x), want, atol=1e-4)
+        assert int(sol.status) == qp.SOLVED
 
 
 def test_qp_polish_is_validated():
@@ -91,6 +119,6 @@ def test_qp_polish_is_validated():
         WBCConfig(qp_polish="fancy").validate()
     assert WBCConfig().qp_polish == "none"   # the default until the polish's GPU cost is measured
     assert stack_preset("admm_active_set").wbc.qp_polish == "active_set"
-    for name, v in (("polish_swaps", -1), ("polish_rho", 0.0)):
+    for name, v in (("polish_swaps", -1), ("polish_rho", 0.0), ("polish_update", "rank2")):
         with pytest.raises(ValueError, match=name):
             qp.QPOptions(**{name: v})

@@ -247,19 +247,20 @@ def _polish_rank1(o, Ps, qs, As, ls, us, eq, fl, fu, x, y, unscale, sol):
     rows = jnp.arange(m)
 
     def refine(Hinv, x, y, fa, bnd):
-        """Method-of-multipliers steps on the equality QP of the rows fa (at bnd), from (x, fa y); the multiplier
-        update of each step is applied at the start of the next (it needs A x of the new x). Returns (x, y, P x,
-        A x) with y updated at the final x."""
+        """Method-of-multipliers steps on the equality QP of the rows fa (at bnd), from (x, fa y), as in
+        core.active_set_qp: the multiplier update uses the step's own residual and A dx, so that stationarity
+        holds for the computed quantities. P x and A x are carried (updated by P dx and A dx, one stacked
+        matvec). Returns (x, y, P x, A x)."""
         y = fa * y
-        for k in range(o.polish_steps + 1):
-            t = _mv(Ms, x)
-            Px, Ax = t[:n], t[n:]
+        t = _mv(Ms, x)
+        Px, Ax = t[:n], t[n:]
+        for _ in range(o.polish_steps):
             ry = fa * (Ax - bnd)
-            if k:
-                y = y + rho * ry
-            if k == o.polish_steps:
-                return x, y, Px, Ax
-            x = x - _mv(Hinv, Px + qs + _tmv(As, y + rho * ry))
+            dx = -_mv(Hinv, Px + qs + _tmv(As, y + rho * ry))
+            t = _mv(Ms, dx)
+            x, Px, Ax = x + dx, Px + t[:n], Ax + t[n:]
+            y = y + rho * fa * (t[n:] + ry)
+        return x, y, Px, Ax
 
     def candidate(act_u, act_l, x, y, Px, Ax, best):
         """Multiplier signs projected onto the working set's; (x, y) replaces the best so far where its scaled
