@@ -41,9 +41,9 @@ QP_POLISH = {
     "none": qp.QPOptions(),
     "active_set": qp.QPOptions(polish_passes=2, polish_steps=4, polish_swaps=6, polish_rho=1e4, linsolve="inv"),
     # The same finish with fewer, cheaper solves: two passes, four single changes, each change a Sherman-Morrison
-    # update of the equality-QP inverse instead of a new one, three refinement steps at a penalty of 3e4 (the
-    # larger penalty makes up for the fewer steps; beyond it float32 loses the force cost next to the rows).
-    "active_set_fast": qp.QPOptions(polish_passes=2, polish_steps=3, polish_swaps=4, polish_rho=3e4,
+    # update of the equality-QP inverse instead of a new one; a penalty of 3e4 (fewer swaps leave the
+    # multipliers less settled at 1e4; much larger penalties lose the force cost next to the rows in float32).
+    "active_set_fast": qp.QPOptions(polish_passes=2, polish_steps=4, polish_swaps=4, polish_rho=3e4,
                                     polish_update="rank1"),
 }
 
