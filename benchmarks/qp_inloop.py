@@ -148,6 +148,9 @@ CONFIGS = {
     "admm20": dict(impl="admm", iters=20, warm=True),
     "admm40": dict(impl="admm", iters=40, warm=True),
     "admm20_cold": dict(impl="admm", iters=20, warm=False),
+    # the WBC's qp_polish options (mjx_jump.wbc.QP_POLISH) on ADMM 20, warm
+    "active_set": dict(impl="admm", iters=20, warm=True, polish="active_set"),
+    "active_set_fast": dict(impl="admm", iters=20, warm=True, polish="active_set_fast"),
     "library20": dict(impl="library", iters=20, warm=False),
     "library15": dict(impl="library", iters=15, warm=False),
     "library12": dict(impl="library", iters=12, warm=False),
@@ -163,6 +166,9 @@ def config_kwargs(name):
     as name:field=value,field=value (e.g. admm20:alpha=1.8)."""
     base, _, opts = name.partition(":")
     kw = dict(CONFIGS[base])
+    if "polish" in kw:
+        from mjx_jump import wbc
+        kw["options"] = wbc.QP_POLISH[kw.pop("polish")]
     if opts:
         fields = {}
         for item in opts.split(","):
