@@ -233,8 +233,9 @@ def _polish_rank1(o, Ps, qs, As, ls, us, eq, fl, fu, x, y, unscale, sol):
     """The same finish as _polish (primal-dual active-set passes, then single-change iterations), cheaper per
     solve: the equality-QP matrix H = P + rho A_W^T A_W + reg I is inverted (sweeps) once per pass and updated by
     Sherman-Morrison for each single change of the working set (a rank-one change of H) instead of refactored;
-    each method-of-multipliers step is three matvecs (P x and A x stacked, A^T y, H^-1 g) on exact residuals, so
-    the round-off of the updated inverse only slows the refinement; candidates are compared by a scaled merit
+    each method-of-multipliers step is three matvecs (A^T y, H^-1 g, then P dx and A dx stacked) on residuals
+    of the equality QP itself (P x and A x carried), so the round-off of the updated inverse only slows the
+    refinement; candidates are compared by a scaled merit
     (max of bound violation and stationarity residual of the preconditioned, row-scaled problem) and only the
     best is unscaled, then kept where it beats ADMM's iterate `sol` by OSQP's termination test."""
     n, m, dt = x.shape[0], As.shape[0], x.dtype

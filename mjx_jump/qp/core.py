@@ -56,7 +56,7 @@ class QPOptions:
         the working rows in the preconditioned, row-scaled problem: small where P's curvature is weak);
         polish_update: "refactor" (each solve forms and factors its equality-QP matrix) or "rank1" (the matrix is
         inverted by sweeps once per pass, and each single change updates the inverse by Sherman-Morrison; each
-        refinement step is three matvecs on exact residuals; candidates are compared by a scaled merit and only
+        refinement step is three matvecs on the equality QP's residuals; candidates are compared by a scaled merit and only
         the best is unscaled and tested against ADMM's iterate; linsolve is not used).
     """
     matvec: str = "reduce"
