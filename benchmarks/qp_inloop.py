@@ -25,6 +25,7 @@ rows (N, Nm, float64), the MAX_ITER fraction and the non-finite count.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import sys
@@ -174,7 +175,7 @@ def config_kwargs(name):
         for item in opts.split(","):
             k, v = item.split("=")
             fields[k] = (v == "True") if v in ("True", "False") else int(v) if v.lstrip("-").isdigit() else _num(v)
-        kw["options"] = qp.QPOptions(**fields)
+        kw["options"] = dataclasses.replace(kw.get("options", qp.QPOptions()), **fields)
     return kw
 
 
