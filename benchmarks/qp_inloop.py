@@ -25,6 +25,7 @@ rows (N, Nm, float64), the MAX_ITER fraction and the non-finite count.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import sys
@@ -148,6 +149,9 @@ CONFIGS = {
     "admm20": dict(impl="admm", iters=20, warm=True),
     "admm40": dict(impl="admm", iters=40, warm=True),
     "admm20_cold": dict(impl="admm", iters=20, warm=False),
+    # the WBC's qp_polish options (mjx_jump.wbc.QP_POLISH) on ADMM 20, warm
+    "active_set": dict(impl="admm", iters=20, warm=True, polish="active_set"),
+    "active_set_fast": dict(impl="admm", iters=20, warm=True, polish="active_set_fast"),
     "library20": dict(impl="library", iters=20, warm=False),
     "library15": dict(impl="library", iters=15, warm=False),
     "library12": dict(impl="library", iters=12, warm=False),
@@ -163,12 +167,15 @@ def config_kwargs(name):
     as name:field=value,field=value (e.g. admm20:alpha=1.8)."""
     base, _, opts = name.partition(":")
     kw = dict(CONFIGS[base])
+    if "polish" in kw:
+        from mjx_jump import wbc
+        kw["options"] = wbc.QP_POLISH[kw.pop("polish")]
     if opts:
         fields = {}
         for item in opts.split(","):
             k, v = item.split("=")
             fields[k] = (v == "True") if v in ("True", "False") else int(v) if v.lstrip("-").isdigit() else _num(v)
-        kw["options"] = qp.QPOptions(**fields)
+        kw["options"] = dataclasses.replace(kw.get("options", qp.QPOptions()), **fields)
     return kw
 
 
