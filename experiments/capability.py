@@ -24,7 +24,7 @@ import time
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 from experiments import trajectories as T  # noqa: E402
 from mjx_jump import evaluate  # noqa: E402
-from mjx_jump.config import ENV_PRESETS, env_preset, replace  # noqa: E402
+from mjx_jump.config import DEFAULT_CONTROLLER_PRESET, ENV_PRESETS, env_preset, replace  # noqa: E402
 from mjx_jump.env import JumpEnv  # noqa: E402
 
 SCRIPT = "capability.py"
@@ -39,8 +39,8 @@ def _max_ok(rows: list[dict], key: str, threshold: float):
 def main(argv=None) -> dict:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--checkpoint", default=None, metavar="RUN_DIR", help="trained run (default: controller alone)")
-    p.add_argument("--preset", default="controller_only", choices=sorted(ENV_PRESETS),
-                   help="without --checkpoint: the env preset whose controller runs alone (e.g. versatile)")
+    p.add_argument("--preset", default=DEFAULT_CONTROLLER_PRESET, choices=sorted(ENV_PRESETS),
+                   help="without --checkpoint: the env preset whose controller runs alone (default versatile, ours; controller_only is the paper's)")
     p.add_argument("--trials", type=int, default=8)
     p.add_argument("--jumps-per-trial", type=int, default=3)
     p.add_argument("--threshold", type=float, default=0.9)
@@ -51,7 +51,7 @@ def main(argv=None) -> dict:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--batch", type=int, default=1024)
     p.add_argument("--set", nargs="*", default=[], metavar="FIELD=VALUE",
-                   help="EnvConfig overrides on top of the run's (or controller_only's) env, e.g. "
+                   help="EnvConfig overrides on top of the run's (or --preset's) env, e.g. "
                         "yaw_rate_feedthrough=True accel.per_axis_fallback=True")
     p.add_argument("--out", default=DEFAULT_OUT)
     a = p.parse_args(argv)

@@ -24,7 +24,7 @@ import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 from experiments import trajectories as T  # noqa: E402
-from mjx_jump.config import TaskSpaceConfig, env_preset, replace  # noqa: E402
+from mjx_jump.config import DEFAULT_CONTROLLER_PRESET, TaskSpaceConfig, env_preset, replace  # noqa: E402
 from mjx_jump.env import JumpEnv  # noqa: E402
 from mjx_jump.evaluate import _git_revision  # noqa: E402
 
@@ -106,7 +106,7 @@ def main(argv=None) -> dict:
     p.add_argument("--stance", type=int, default=1, help="which stance to print (0 = the first)")
     p.add_argument("--every", type=int, default=10)
     p.add_argument("--landing", action="store_true", help="also print the touch-down before that stance, every 5 steps")
-    p.add_argument("--preset", default="controller_only")
+    p.add_argument("--preset", default=DEFAULT_CONTROLLER_PRESET)
     p.add_argument("--set", nargs="*", default=[], metavar="FIELD=VALUE")
     p.add_argument("--out", default=None)
     a = p.parse_args(argv)

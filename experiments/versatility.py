@@ -1,7 +1,8 @@
 """Versatility protocols: omni-directional, continuous and jump-turn accuracy of one controller (+ policy).
 
     python experiments/versatility.py --checkpoint runs/versatile --trials 100            # the policy
-    python experiments/versatility.py --preset controller_only --trials 2                 # the controller alone
+    python experiments/versatility.py --trials 2                                          # the controller alone
+    python experiments/versatility.py --preset controller_only --trials 2                 # the paper's controller
     python experiments/versatility.py --preset residual_plus --protocols omni continuous --trials 2
 
 Protocols (task sets from mjx_jump.tasks; episodes through mjx_jump.evaluate's public functions; every trial
@@ -37,7 +38,8 @@ from experiments import trajectories as T  # noqa: E402
 from mjx_jump import evaluate as E  # noqa: E402
 from mjx_jump import policy  # noqa: E402
 from mjx_jump import tasks as TS  # noqa: E402
-from mjx_jump.config import ENV_PRESETS, ConfigError, EnvConfig, TaskSpaceConfig, replace  # noqa: E402
+from mjx_jump.config import (DEFAULT_CONTROLLER_PRESET, ENV_PRESETS, ConfigError, EnvConfig,  # noqa: E402
+                             TaskSpaceConfig, replace)
 from mjx_jump.env import TERM_REASONS, JumpEnv  # noqa: E402
 from mjx_jump.rollout import chunked  # noqa: E402
 
@@ -53,7 +55,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "controller alone on --preset")
     p.add_argument("--step", type=int, default=None, help="checkpoint step (default: the latest)")
     p.add_argument("--preset", default=None,
-                   help="env preset without --checkpoint (default controller_only; one whose zero action is the "
+                   help="env preset without --checkpoint (default versatile, ours; controller_only is the paper's; one whose zero action is the "
                         "controller: controller_only, residual, residual_plus, versatile)")
     p.add_argument("--compare-controller", action="store_true",
                    help="with --checkpoint: also the controller alone on the run's env")
@@ -116,7 +118,7 @@ def resolve(args) -> dict:
                                   None, None, run.hidden))
         out = args.out or os.path.join(os.path.dirname(run.directory), "eval", "versatility")
     else:
-        preset = args.preset or "controller_only"
+        preset = args.preset or DEFAULT_CONTROLLER_PRESET
         if preset not in ENV_PRESETS:
             raise ConfigError(f"--preset {preset!r}: allowed: {', '.join(ENV_PRESETS)}")
         base = ENV_PRESETS[preset]

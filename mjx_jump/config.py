@@ -465,6 +465,11 @@ ENV_PRESETS: dict[str, EnvConfig] = {
 }
 
 
+# The controller a user gets from the evaluation CLIs when naming no preset: ours beyond the paper. The paper's
+# controller, for the reproduction, stays one --preset away.
+DEFAULT_CONTROLLER_PRESET, PAPER_CONTROLLER_PRESET = "versatile", "controller_only"
+
+
 def env_preset(name: str = "residual", **overrides) -> EnvConfig:
     if name not in ENV_PRESETS:
         raise ConfigError(f"env preset {name!r} unknown; allowed: {sorted(ENV_PRESETS)}")

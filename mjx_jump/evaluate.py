@@ -19,7 +19,8 @@ import jax
 
 from mjx_jump import cli, policy
 from mjx_jump.checkpoint import LoadedCheckpoint, checkpoint_dir, load_checkpoint
-from mjx_jump.config import ENV_PRESETS, ConfigError, RandomizationConfig, parse_overrides, replace, to_json
+from mjx_jump.config import (DEFAULT_CONTROLLER_PRESET, ENV_PRESETS, PAPER_CONTROLLER_PRESET, ConfigError,
+                             RandomizationConfig, parse_overrides, replace, to_json)
 from mjx_jump.config import from_json as env_config_from_json
 from mjx_jump.env import JumpEnv
 from mjx_jump.protocol import (
@@ -71,8 +72,10 @@ def build_parser() -> argparse.ArgumentParser:
                         "evaluates its policy in the run's env config. Without it: the controller alone.")
     p.add_argument("--step", type=int, default=None, help="checkpoint iteration to load (default: the latest)")
     p.add_argument("--preset", default=None,
-                   help=f"env preset ({', '.join(ENV_PRESETS)}). Without --checkpoint: default controller_only "
-                        "(zero action; presets without the controller are refused). With --checkpoint: evaluate "
+                   help=f"env preset ({', '.join(ENV_PRESETS)}). Without --checkpoint: the controller alone "
+                        f"(zero action) of this preset, default {DEFAULT_CONTROLLER_PRESET} (ours; "
+                        f"{PAPER_CONTROLLER_PRESET} is the paper's controller; presets without the controller are "
+                        "refused). With --checkpoint: evaluate "
                         "the policy in this preset instead of the run's own env config (observation and action "
                         "sizes must match the checkpoint).")
     p.add_argument("--tasks", nargs="+", default=list(DEFAULT_TASKS), metavar="TASK",
@@ -138,11 +141,11 @@ def resolve(args) -> dict:
         preset = args.preset or ckpt.config["preset"]
         base = ENV_PRESETS[preset] if args.preset else env_config_from_json(ckpt.config["env"])
     else:
-        preset = args.preset or "controller_only"
+        preset = args.preset or DEFAULT_CONTROLLER_PRESET
         base = ENV_PRESETS[preset]
         if not base.use_controller or base.control != "stance":
             raise ConfigError(f"--preset {preset!r} without --checkpoint: the zero action is not the controller in "
-                              f"this preset; use controller_only (or residual), or pass --checkpoint")
+                              f"this preset; use {DEFAULT_CONTROLLER_PRESET} or {PAPER_CONTROLLER_PRESET}, or pass --checkpoint")
     ov = parse_overrides(args.overrides, {"env": base}, refuse={
         ("env", "tasks"): "the jumps are set by --tasks and --jumps-per-trial"})["env"]
     cfg = trial_env_config(replace(base, **ov), args.jumps_per_trial)

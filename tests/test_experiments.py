@@ -162,7 +162,8 @@ def test_learning_curves_and_data_efficiency(tmp_path):
 def test_capability_reports_achieved_values(tmp_path):
     from experiments import capability
 
-    out = capability.main(["--trials", "1", "--jumps-per-trial", "1", "--distances", "0.2", "--turns", "0.25",
+    out = capability.main(["--preset", "controller_only", "--trials", "1", "--jumps-per-trial", "1", "--distances", "0.2",
+                           "--turns", "0.25",
                            "--swings", "--out", str(tmp_path / "cap")])
     assert out["forward"][0]["success"] == 1.0 and out["turn"][0]["success"] == 1.0  # the controller's easy jumps
     assert 0.0 < out["max_turn_achieved_rad"] <= 0.3 and out["max_forward_at_commanded_m"] == 0.2

@@ -103,8 +103,8 @@ def test_native_model_solver_override(short_env):
 
 def test_cli_native_end_to_end(tmp_path, short_env):
     out = tmp_path / "s2s"
-    report = sim2sim.main(["--tasks", "in_place", "--trials", "2", "--jumps-per-trial", "1", "--physics", "native",
-                           "--set", "env.gait.stance=0.1", "env.gait.swing=0.1", "--out", str(out), "--quiet"])
+    report = sim2sim.main(["--preset", "controller_only", "--tasks", "in_place", "--trials", "2", "--jumps-per-trial",
+                           "1", "--physics", "native", "--set", "env.gait.stance=0.1", "env.gait.swing=0.1", "--out", str(out), "--quiet"])
     r = report["results"]["native"]["controller_only"]["in_place"]
     assert r["trials"] == 2 and 0.0 <= r["trial_success_rate"] <= 1.0
     saved = json.loads((out / "sim2sim.json").read_text())

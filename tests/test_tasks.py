@@ -214,3 +214,17 @@ def test_continuous_stats_scores_each_jump_against_its_task():
     assert s["per_trial"]["jumps_accurate"] == [2, 1] and s["terminations"]["height"] == 1
 
 
+
+
+def test_the_controller_a_user_gets_is_ours_and_the_papers_is_one_preset_away(tmp_path):
+    """With no preset and no checkpoint, the evaluation CLIs run `versatile`'s controller alone; --preset
+    controller_only gives the paper's."""
+    from mjx_jump import evaluate
+
+    ours = evaluate.plan(tasks=["in_place"], out=str(tmp_path / "a"))
+    assert ours["preset"] == "versatile" and ours["cfg"].accel == ENV_PRESETS["versatile"].accel
+    assert [c[0] for c in ours["columns"]] == [evaluate.CONTROLLER_COLUMN]
+    paper = evaluate.plan(tasks=["in_place"], preset="controller_only", out=str(tmp_path / "b"))
+    assert paper["preset"] == "controller_only" and paper["cfg"].accel == EnvConfig().accel
+    v = versatility.resolve(versatility.build_parser().parse_args(["--out", str(tmp_path / "v")]))
+    assert [c.name for c in v["columns"]] == [f"{evaluate.CONTROLLER_COLUMN} (versatile)"]
