@@ -22,12 +22,14 @@ sys.path.insert(0, ROOT)  # experiments/ scripts import as modules
 
 # 3 trials in chunks of 2: the second chunk is padded.
 TINY = ["--tasks", "in_place", "--trials", "3", "--jumps-per-trial", "1", "--batch", "2", "--quiet"]
+# The paper's controller alone: the run_dir policy's env (residual) with a zero action.
+PAPER = ["--preset", "controller_only"]
 
 
 @pytest.fixture(scope="module")
 def ctrl(tmp_path_factory):
     out = str(tmp_path_factory.mktemp("eval") / "ctrl")
-    return out, evaluate.main(TINY + ["--out", out])
+    return out, evaluate.main(TINY + PAPER + ["--out", out])
 
 
 @pytest.fixture(scope="module")
@@ -185,7 +187,7 @@ def test_results_do_not_depend_on_chunking(ctrl, tmp_path):
     """At one chunk width (2), a trial's result does not depend on its chunk or position: two copies of the task
     over 3 trials put trial 0 of the copy in the second chunk's second slot, and everything matches the 1-task run."""
     _, rep = ctrl
-    two = evaluate.main(TINY[:2] + ["0,0,0"] + TINY[2:] + ["--out", str(tmp_path / "two")])["results"]
+    two = evaluate.main(TINY[:2] + ["0,0,0"] + TINY[2:] + PAPER + ["--out", str(tmp_path / "two")])["results"]
     ref = rep["results"]["controller_only"]["in_place"]
     assert two["controller_only"]["in_place"] == ref
     assert {**two["controller_only"]["0,0,0"], "task": None} == {**ref, "task": None}
@@ -308,7 +310,7 @@ def test_versatility_script_tiny(tmp_path):
     out = tmp_path / "v"
     rep = v.main(["--trials", "1", "--directions", "2", "--distances", "0.3", "--jumps-per-trial", "1",
                   "--batch", "2", "--continuous-jumps", "1", "--turn-yaws-deg", "30", "-30", "--rate-trials", "0",
-                  "--out", str(out)])
+                  "--out", str(out)] + PAPER)
     saved = json.loads((out / "versatility.json").read_text())
     assert saved["command"].startswith("python experiments/versatility.py") and saved["trials"] == 1
     (col,) = saved["columns"]
