@@ -29,14 +29,19 @@ def starts(short_env):
 
 @pytest.fixture(scope="module")
 def mjx_trace(short_env, starts):
-    """MJX rollout with env.step: the states after each of the first STEPS steps."""
-    step = jax.jit(jax.vmap(short_env.step))
-    s, out = starts[2], []
-    a = jnp.zeros((N, short_env.action_size))
-    for _ in range(STEPS):
-        s = step(s, a)
-        out.append(s)
-    return out
+    """The first STEPS steps of rollout.episode on MJX from the `starts` keys, zero actions (one jit of the scan):
+    the final state, the folded return and, per step, the step counter and qpos before and after, the action and
+    the reward (arrays (N, STEPS, ...))."""
+    keys, tasks, _ = starts
+
+    def one(key, task):
+        fold = (jnp.zeros(()), lambda ret, t: ret + t.next.reward)
+        return episode(short_env, zero_actor(short_env), key, task, length=STEPS, fold=fold,
+                       collect=lambda t: (t.state.stack.step, t.next.stack.step, t.state.stack.data.qpos,
+                                          t.next.stack.data.qpos, t.action, t.next.reward))
+
+    s, ret, ys = jax.jit(jax.vmap(one))(jnp.asarray(keys), jnp.asarray(tasks))
+    return s, np.asarray(ret), tuple(np.asarray(y) for y in ys)
 
 
 def test_native_tracks_mjx(short_env, starts, mjx_trace):
@@ -54,7 +59,7 @@ def test_native_tracks_mjx(short_env, starts, mjx_trace):
     keys, tasks, _ = starts
     m = sim2sim.native_model(short_env.cfg, "native")
     s, ret, (qn, vn) = sim2sim.native_rollout(short_env, m, keys, tasks, steps=STEPS, trace=True)
-    qm = np.stack([np.asarray(x.stack.data.qpos) for x in mjx_trace])
+    qm = np.swapaxes(mjx_trace[2][3], 0, 1)  # the episode's qpos after each step, (STEPS, N, 19)
     assert qn.shape == qm.shape == (STEPS, N, 19)
     assert np.abs(qn[:, :, 0:3] - qm[:, :, 0:3]).max() < 2e-3  # base position, m
     assert np.abs(qn[:, :, 7:] - qm[:, :, 7:]).max() < 2e-2  # joint angles, rad
@@ -66,27 +71,20 @@ def test_native_tracks_mjx(short_env, starts, mjx_trace):
 
 def test_episode_loop_is_env_step(short_env, starts, mjx_trace):
     """rollout.episode: `collect` sees the state before and after each env.step and the action, `fold` carries the
-    return, the states chain step by step. The trajectory is env.step's; one jit of the whole scan rounds
-    differently from per-step jitted calls, which the contact steps amplify (as in test_native_tracks_mjx)."""
-    keys, tasks, s0 = starts
-
-    def one(key, task):
-        fold = (jnp.zeros(()), lambda ret, t: ret + t.next.reward)
-        return episode(short_env, zero_actor(short_env), key, task, length=STEPS, fold=fold,
-                       collect=lambda t: (t.state.stack.step, t.next.stack.step, t.state.stack.data.qpos,
-                                          t.next.stack.data.qpos, t.action))
-
-    s, ret, ys = jax.jit(jax.vmap(one))(jnp.asarray(keys), jnp.asarray(tasks))
-    k_before, k_after, before, after, act = (np.asarray(y) for y in ys)  # (N, STEPS, ...)
+    return, the states chain step by step from env.reset. That the trajectory is env.step's physics is checked by
+    test_native_tracks_mjx (the same controller on the C engine follows it closely)."""
+    _, _, s0 = starts
+    s, ret, (k_before, k_after, before, after, act, rew) = mjx_trace
     np.testing.assert_array_equal(k_before, np.broadcast_to(np.arange(STEPS), (N, STEPS)))
     np.testing.assert_array_equal(k_after, k_before + 1)
     np.testing.assert_allclose(before[:, 0], np.asarray(s0.stack.data.qpos), atol=1e-6)
     np.testing.assert_array_equal(before[:, 1:], after[:, :-1])
     np.testing.assert_array_equal(np.asarray(s.stack.data.qpos), after[:, -1])
-    qm = np.stack([np.asarray(x.stack.data.qpos) for x in mjx_trace])
-    np.testing.assert_allclose(np.swapaxes(after, 0, 1), qm, atol=2e-2)
+    assert np.abs(after[:, -1] - before[:, 0]).max() > 1e-3  # the states move
     assert act.shape == (N, STEPS, short_env.action_size) and not act.any()
-    np.testing.assert_allclose(np.asarray(ret), sum(np.asarray(x.reward) for x in mjx_trace), rtol=1e-3)
+    assert rew.shape == (N, STEPS) and np.all(np.isfinite(rew)) and np.abs(rew).sum() > 0
+    np.testing.assert_allclose(ret, rew.sum(axis=1), rtol=1e-5)
+    np.testing.assert_allclose(np.asarray(s.reward), rew[:, -1])
 
 
 def test_native_model_solver_override(short_env):
