@@ -350,7 +350,7 @@ def one_jump():
 
         def body(s, _):
             s = env.step(s, jnp.zeros(6))
-            return s, (s.reward, s.done, s.metrics["flight"], s.obs)
+            return s, (s.reward, s.done, s.metrics["flight"], s.obs, s.stack.qp_x)
         return jax.lax.scan(body, s, None, length=env.episode_steps)
 
     final, traj = jax.jit(run)(jax.random.PRNGKey(0))
@@ -358,7 +358,10 @@ def one_jump():
 
 
 def test_one_full_jump_has_a_flight_phase(one_jump):
-    env, final, (reward, done, flight, obs) = one_jump
+    """The controller alone lands an in-place jump, with the env's default QP: ADMM warm-started from the previous
+    500 Hz step (the closed loop of the ADMM QP's own tests)."""
+    env, final, (reward, done, flight, obs, qp_x) = one_jump
+    assert env.cfg.stack.wbc.qp_impl == "admm" and env.cfg.stack.wbc.qp_warm_start
     assert done.max() == 0.0, "the controller alone must land an in-place jump"
     assert final.info.flight_time[0] >= 0.3, final.info.flight_time
     assert flight.sum() * env.dt >= 0.3
@@ -367,6 +370,9 @@ def test_one_full_jump_has_a_flight_phase(one_jump):
     assert final.info.jump_completed[0] == 1.0
     assert np.all(np.isfinite(obs)) and obs.shape == (750, 29)
     assert reward.min() > 0.0  # alive bonus dominates while it jumps cleanly
+    # the warm start is carried: the state holds the last solution (forces in N; 4 feet x 3), finite every step
+    assert final.stack.qp_x.shape == (12,) and final.stack.qp_y.shape == (32,)
+    assert qp_x.shape == (750, 12) and np.all(np.isfinite(qp_x)) and np.abs(qp_x).max() > 10.0
 
 
 def test_e2e_baseline_holds_joint_targets_at_50hz():

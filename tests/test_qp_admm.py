@@ -1,5 +1,6 @@
 """The ADMM QP (mjx_jump.qp.admm, qp.solve impl='admm'): KKT conditions and agreement with impl='library' on random
-convex QPs and on the WBC's own QPs, warm start, non-finite input, infeasibility, and a closed-loop jump.
+convex QPs and on the WBC's own QPs, warm start, non-finite input, infeasibility. Its closed-loop jump, warm-started
+from the previous 500 Hz step (the env's default QP), is tests/test_jump.py::test_one_full_jump_has_a_flight_phase.
 
 The tolerances below are the measured worst cases (CPU, float32, `pytest -s` prints them) with ~3-10x margin."""
 import functools
@@ -277,28 +278,3 @@ def test_impl_is_dispatched_and_configurable():
     with jax.default_matmul_precision("highest"):  # as qp.solve sets it
         b = jax.jit(functools.partial(qp_admm.solve, iters=30))(*args)
     np.testing.assert_array_equal(np.asarray(a.x), np.asarray(b.x))
-
-
-def test_controller_only_jump_with_admm_and_warm_start():
-    """The in-place jump of tests/test_jump.py (controller alone, 1.5 s) with the ADMM QP warm-started from the
-    previous 500 Hz step: lands without early termination."""
-    from mjx_jump.env import make_env
-    env = make_env("controller_only", tasks=((0.0, 0.0, 0.0),), init_yaw_range=0.0,
-                   **{"stack.wbc.qp_impl": "admm", "stack.wbc.qp_warm_start": True})
-
-    def run(key):
-        s = env.reset(key)
-        assert s.stack.qp_x.shape == (12,) and s.stack.qp_y.shape == (32,)
-
-        def body(s, _):
-            s = env.step(s, jnp.zeros(6))
-            return s, (s.done, s.stack.qp_x)
-        return jax.lax.scan(body, s, None, length=env.episode_steps)
-
-    final, (done, qp_x) = jax.tree.map(np.asarray, jax.jit(run)(jax.random.PRNGKey(0)))
-    print(f"\n[admm closed loop] flight time {final.info.flight_time[0]:.3f} s, apex {final.info.apex[0]:.3f} m,"
-          f" landing error {final.info.landing_error[0]:.3f} m")
-    assert done.max() == 0.0
-    assert final.info.jump_completed[0] == 1.0 and final.info.flight_time[0] >= 0.3
-    assert final.info.landing_error[0] < 0.1
-    assert np.all(np.isfinite(qp_x)) and np.abs(qp_x).max() > 10.0   # the warm start is carried (forces in N)
