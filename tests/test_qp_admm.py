@@ -201,9 +201,11 @@ def test_rho_carried_across_solves_matches_mid_solve_adaptation():
                     warm_start=jax.tree.map(lambda a: a[0], carry))
     assert float(free.rho) == float(rho[0])
 
-# One compiled solver for every case below (a fresh jax.jit per case would recompile the unrolled iterations).
-_SOLVE = jax.jit(functools.partial(qp.solve, iters=ITERS_RAND, impl="admm"))
-_SOLVE_WARM = jax.jit(lambda P, q, A, l, u, w: qp.solve(P, q, A, l, u, iters=ITERS_RAND, impl="admm", warm_start=w))
+# One compiled solver (cold and warm-started) for every single random QP below: a fresh jax.jit per case would
+# recompile the unrolled iterations. The non-finite guards act on the inputs and the warm start, whatever the count.
+ITERS_ONE = 30
+_SOLVE = jax.jit(functools.partial(qp.solve, iters=ITERS_ONE, impl="admm"))
+_SOLVE_WARM = jax.jit(lambda P, q, A, l, u, w: qp.solve(P, q, A, l, u, iters=ITERS_ONE, impl="admm", warm_start=w))
 
 
 @pytest.mark.parametrize("where", ["q", "P", "A", "l", "inf_in_q", "warm_start"])
@@ -274,7 +276,7 @@ def test_impl_is_dispatched_and_configurable():
         WBCConfig(qp_warm_start=1).validate()
     rng = np.random.default_rng(2)
     args = _f32(make_random_qp(rng))
-    a = jax.jit(functools.partial(qp.solve, iters=30, impl="admm"))(*args)
+    a = _SOLVE(*args)
     with jax.default_matmul_precision("highest"):  # as qp.solve sets it
-        b = jax.jit(functools.partial(qp_admm.solve, iters=30))(*args)
+        b = jax.jit(functools.partial(qp_admm.solve, iters=ITERS_ONE))(*args)
     np.testing.assert_array_equal(np.asarray(a.x), np.asarray(b.x))
