@@ -2,7 +2,7 @@
 # The owed GPU runs, by priority, in one call: any call that gets a machine does the most valuable work first.
 # Each step runs under its own timeout and writes its outputs to OUT as it finishes (at most 8 files come back, so
 # each step archives what it makes). Usage on the device, from the repo root, with the wheels carried in .whl/:
-#   STEPS="limit_forward limit_yaw caps_capability caps_table1 caps_versatility qp_throughput qp_throughput_polish deploy_bench train" \
+#   STEPS="limit_forward limit_yaw caps_capability caps_table1 caps_versatility qp_throughput qp_throughput_polish qp_throughput_fast deploy_bench train" \
 #     bash benchmarks/device_owed.sh "$OUT"
 # The order above is the priority (BENCHMARKS.md, "Owed GPU runs"); `train` takes what is left of BUDGET_S.
 # The wheel list (mujoco, mujoco-mjx, glfw, pyopengl, websockets, trimesh, tensorboardX) is in BENCHMARKS.md.
@@ -46,6 +46,8 @@ for s in ${STEPS:-limit_forward limit_yaw}; do
                      --repeats 2 --out "$W/$s/throughput_default.json" ;;
     qp_throughput_polish) run_step $s 240 python3 benchmarks/throughput.py --envs 4096 16384 --only both \
                      --steps 200 --repeats 2 --preset admm_active_set --out "$W/$s/throughput_active_set.json" ;;
+    qp_throughput_fast) run_step $s 240 python3 benchmarks/throughput.py --envs 4096 16384 --only both \
+                     --steps 200 --repeats 2 --set wbc.qp_polish=active_set_fast --out "$W/$s/throughput_active_set_fast.json" ;;
     deploy_bench)  # the single-robot deploy latency on a second CPU (the device host's cores; JAX on CPU, one robot)
       run_step $s 240 bash -c "export JAX_PLATFORMS=cpu; python3 -m mjx_jump.deploy bundle --checkpoint \
         experiments/results/residual_plus --out $W/$s/B && python3 -m mjx_jump.deploy bench --bundle $W/$s/B \
