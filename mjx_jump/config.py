@@ -455,7 +455,7 @@ ENV_PRESETS: dict[str, EnvConfig] = {
     # knee, where the knees' speed still leaves them torque beyond their own damping) in proportion to the planar
     # lift-off speed, so in-place jumps and pure turns keep prep_height and their trunk off the floor
     # (crouch_speed), and an early touch-down holds the landing target's heading (landing_yaw_hold) against the
-    # yaw moment of a nose-up landing ("the controller's caps, session 11").
+    # yaw moment of a nose-up landing (experiments/RESULTS.md, "the controller's caps").
     "versatile": EnvConfig(desired_yaw_rate="liftoff", landing_yaw_hold=True,
                            accel=AccelConfig(feasibility="reach", per_axis_fallback=True, reach=0.88,
                                              box_z=(0.05, 0.32), crouch_height=0.06, crouch_time=0.3,
