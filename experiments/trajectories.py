@@ -45,7 +45,8 @@ if REPO not in sys.path:
     sys.path.insert(0, REPO)
 
 from mjx_jump import gait, policy  # noqa: E402
-from mjx_jump.config import ENV_PRESETS, ConfigError, EnvConfig, parse_overrides, replace  # noqa: E402
+from mjx_jump.config import (ENV_PRESETS, PAPER_CONTROLLER_PRESET, ConfigError, EnvConfig,  # noqa: E402
+                             parse_overrides, replace)
 from mjx_jump.env import JumpEnv  # noqa: E402
 from mjx_jump.rollout import episode, policy_actor  # noqa: E402
 from mjx_jump.robot import LEGS, quat_to_rot, rot_to_rpy  # noqa: E402
@@ -230,12 +231,18 @@ def run_column(run: Run, n_jumps: int, args=None, name: str | None = None) -> Co
 
 def standard_columns(args, n_jumps: int, run: Run | None = None) -> list[Column]:
     """--checkpoint given (or `run`): [controller + policy, controller only] on the run's env; else [controller
-    only] on the controller_only preset."""
+    only] on --preset (the figures reproduce the paper's: controller_only unless named)."""
     if run is None and getattr(args, "checkpoint", None):
         run = load_run(args.checkpoint, getattr(args, "step", None))
     if run is not None:
+        if getattr(args, "preset", None):
+            raise ConfigError("--preset is for the controller alone: with --checkpoint the run's env is used")
         return [run_column(run, n_jumps, args), controller_column(run.cfg, n_jumps, args, run.hidden)]
-    return [controller_column(ENV_PRESETS["controller_only"], n_jumps, args)]
+    preset = getattr(args, "preset", None) or PAPER_CONTROLLER_PRESET
+    if preset not in ENV_PRESETS or not ENV_PRESETS[preset].use_controller:
+        raise ConfigError(f"--preset {preset!r}: one whose zero action is the controller: "
+                          f"{', '.join(p for p, c in ENV_PRESETS.items() if c.use_controller)}")
+    return [controller_column(ENV_PRESETS[preset], n_jumps, args)]
 
 
 def add_common_args(p, default_out: str, checkpoint: bool = True) -> None:
@@ -244,6 +251,8 @@ def add_common_args(p, default_out: str, checkpoint: bool = True) -> None:
                        help="training run directory (python -m mjx_jump.train --out) or its checkpoints/ directory; "
                             "without it: the controller alone, labelled as such")
         p.add_argument("--step", type=int, default=None, help="checkpoint step (default: the latest)")
+        p.add_argument("--preset", default=None, help="without --checkpoint: the preset whose controller runs alone "
+                       "(default controller_only, the paper's; versatile is ours)")
     p.add_argument("--out", default=default_out, help="output path stem: writes STEM.png and STEM.json "
                    "(default %(default)s)")
     p.add_argument("--seed", type=int, default=0, help="PRNG seed of the initial state (joint noise)")

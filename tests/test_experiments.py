@@ -278,3 +278,20 @@ def test_flight_yaw_rate_follows_the_turn(tiny_env, traj):
     (r,) = v.flight_yaw_rates(tiny_env, col, {"t": (0.0, 0.0, 0.5)}, np.asarray(T.trial_keys(0, 1))).values()
     assert r["trials"] == 1 and r["flight_yaw_rate_rad_s"]["mean"] > 0.3
     assert r["abs_flight_yaw_rate_vs_paper"] == pytest.approx(r["flight_yaw_rate_rad_s"]["mean"] / 3.5)
+
+
+def test_figure_scripts_run_the_named_controller():
+    """Without --checkpoint the figure scripts run the paper's controller unless --preset names another; --preset
+    with --checkpoint, or a preset without the controller, is refused."""
+    from experiments import fig_omni
+    from mjx_jump.config import ENV_PRESETS, ConfigError
+
+    parse = fig_omni.build_parser().parse_args
+    (paper,) = T.standard_columns(parse([]), 1)
+    (ours,) = T.standard_columns(parse(["--preset", "versatile"]), 1)
+    assert paper.env.cfg.accel == ENV_PRESETS["controller_only"].accel
+    assert ours.env.cfg.accel == ENV_PRESETS["versatile"].accel and ours.env.cfg.landing_yaw_hold
+    with pytest.raises(ConfigError, match="--preset 'e2e'"):
+        T.standard_columns(parse(["--preset", "e2e"]), 1)
+    with pytest.raises(ConfigError, match="with --checkpoint"):
+        T.standard_columns(parse(["--preset", "versatile"]), 1, run=object())
