@@ -207,26 +207,31 @@ def _polish(o, Ps, qs, As, ls, us, eq, fl, fu, x, y, unscale, sol):
         x, y, sol = solve_on(act_u, act_l, x, y, sol)
         y = jnp.where(act_u, jnp.maximum(y, 0.0), jnp.where(act_l, jnp.minimum(y, 0.0), y))
     for _ in range(o.polish_swaps):
-        # One change of the working set: add the most violated inactive row (feasibility first), else drop the
-        # active row whose multiplier has the most wrong sign; no change once both are within tolerance.
-        Ax = _mv(As, x)
-        free_u, free_l = fu & ~eq & ~act_u & ~act_l, fl & ~eq & ~act_u & ~act_l
-        vu = jnp.where(free_u, Ax - uz, -jnp.inf)
-        vl = jnp.where(free_l, lz - Ax, -jnp.inf)
-        v = jnp.maximum(vu, vl)
-        iv = jnp.argmax(v)
-        wrong = jnp.where(act_u, -y, jnp.where(act_l, y, -jnp.inf))
-        iw = jnp.argmax(wrong)
-        add = v[iv] > tol
-        drop = ~add & (wrong[iw] > tol)
-        rows = jnp.arange(As.shape[0])
-        act_u = jnp.where(add & (rows == iv) & (vu >= vl), True, act_u)
-        act_l = jnp.where(add & (rows == iv) & (vl > vu), True, act_l)
-        act_u = jnp.where(drop & (rows == iw), False, act_u)
-        act_l = jnp.where(drop & (rows == iw), False, act_l)
+        act_u, act_l, _, _, _ = _one_change(act_u, act_l, _mv(As, x), y, fu, fl, eq, lz, uz, tol)
         y = jnp.where(act_u | act_l | eq, y, 0.0)
         x, y, sol = solve_on(act_u, act_l, x, y, sol)
     return sol
+
+
+def _one_change(act_u, act_l, Ax, y, fu, fl, eq, lz, uz, tol):
+    """One change of the working set: add the most violated inactive row (feasibility first), else drop the active
+    row whose multiplier has the most wrong sign; no change once both are within tolerance. Returns the new
+    (act_u, act_l), whether a row was added and whether one was dropped, and that row."""
+    free_u, free_l = fu & ~eq & ~act_u & ~act_l, fl & ~eq & ~act_u & ~act_l
+    vu = jnp.where(free_u, Ax - uz, -jnp.inf)
+    vl = jnp.where(free_l, lz - Ax, -jnp.inf)
+    v = jnp.maximum(vu, vl)
+    iv = jnp.argmax(v)
+    wrong = jnp.where(act_u, -y, jnp.where(act_l, y, -jnp.inf))
+    iw = jnp.argmax(wrong)
+    add = v[iv] > tol
+    drop = ~add & (wrong[iw] > tol)
+    rows = jnp.arange(Ax.shape[0])
+    act_u = jnp.where(add & (rows == iv) & (vu >= vl), True, act_u)
+    act_l = jnp.where(add & (rows == iv) & (vl > vu), True, act_l)
+    act_u = jnp.where(drop & (rows == iw), False, act_u)
+    act_l = jnp.where(drop & (rows == iw), False, act_l)
+    return act_u, act_l, add, drop, jnp.where(add, iv, iw)
 
 
 def _polish_rank1(o, Ps, qs, As, ls, us, eq, fl, fu, x, y, unscale, sol):
@@ -294,23 +299,9 @@ def _polish_rank1(o, Ps, qs, As, ls, us, eq, fl, fu, x, y, unscale, sol):
         Hinv = sweep_inverse(Ps + rho * _mm(As.T * fa[None, :], As) + reg * eye, piv_tol)
     tol = 1e-6
     for _ in range(o.polish_swaps):
-        # One change of the working set (as in _polish): add the most violated inactive row, else drop the
-        # active row whose multiplier has the most wrong sign; H^-1 follows by Sherman-Morrison.  (Ax: of the
-        # current x, from the last refinement.)
-        free_u, free_l = fu & ~eq & ~act_u & ~act_l, fl & ~eq & ~act_u & ~act_l
-        vu = jnp.where(free_u, Ax - uz, -jnp.inf)
-        vl = jnp.where(free_l, lz - Ax, -jnp.inf)
-        v = jnp.maximum(vu, vl)
-        iv = jnp.argmax(v)
-        wrong = jnp.where(act_u, -y, jnp.where(act_l, y, -jnp.inf))
-        iw = jnp.argmax(wrong)
-        add = v[iv] > tol
-        drop = ~add & (wrong[iw] > tol)
-        i = jnp.where(add, iv, iw)
-        act_u = jnp.where(add & (rows == iv) & (vu >= vl), True, act_u)
-        act_l = jnp.where(add & (rows == iv) & (vl > vu), True, act_l)
-        act_u = jnp.where(drop & (rows == iw), False, act_u)
-        act_l = jnp.where(drop & (rows == iw), False, act_l)
+        # One change of the working set, as in _polish; H^-1 follows by Sherman-Morrison. (Ax: of the current x,
+        # from the last refinement.)
+        act_u, act_l, add, drop, i = _one_change(act_u, act_l, Ax, y, fu, fl, eq, lz, uz, tol)
         a = _tmv(As, (rows == i).astype(dt))
         h = _mv(Hinv, a)
         sgn = jnp.where(add, 1.0, jnp.where(drop, -1.0, 0.0)).astype(dt)
