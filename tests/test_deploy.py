@@ -72,9 +72,10 @@ def _env_trace(ckpt, batched=False):
 
 @pytest.fixture(scope="module")
 def trace(ckpt):
-    """The env's control path unbatched, in float32: under vmap XLA's batched kernels round differently, which the
-    WBC's QP amplifies (BENCHMARKS.md, deploy)."""
-    return _env_trace(ckpt)
+    """The batched env's control path (jax.vmap over one env) in float64: the reference both the float64 step and
+    the deployed float32 step are compared with (one recording, one set of compiles)."""
+    with jax.enable_x64(True):
+        return _env_trace(ckpt, batched=True)
 
 
 def _sensors(env, tr, k, base=True):
@@ -106,22 +107,21 @@ def _replay(ctrl, env, qpos0, tr, base):
 
 
 def test_step_equals_batched_env(ctrl, trace):
-    """On the env's recorded sensor trace (stance, lift-off, flight), the single-robot step's motor commands are
-    the env's control outputs (its QP's iterations as a loop, the env's unrolled); no tick compiles.
+    """On the env's recorded sensor trace (stance, lift-off, flight), the deployed float32 step's motor commands
+    are the env's control outputs (its QP's iterations as a loop, the env's unrolled); no tick compiles.
 
-    This is the deployed float32 program. With the simulator's base state for the internal model
-    (Sensors.base_state) the joint targets agree to 1e-5 and the first tick's feed-forward torques exactly; later
-    feed-forward torques differ by the QP's amplification of rounding (the policy reads the IMU's gyro where the
-    env reads the state's angular velocity: the same number, rounded differently; XLA fuses the two programs
-    differently), hence the looser bound on tau_ff, and the env disagrees with itself between vmap and the
-    unbatched call on the same scale (BENCHMARKS.md, deploy). The 1e-5 bar on every command holds in float64:
-    test_step_equals_batched_env_float64. With the filter's base state, as on a robot, the commands stay as close."""
+    The reference is the float64 env (the `trace` fixture). With the simulator's base state for the internal model
+    (Sensors.base_state) the joint targets agree to 1e-5; the feed-forward torques differ by the QP's amplification
+    of float32 rounding (a fixed number of ADMM iterations), hence the looser bound on tau_ff, on the scale at which
+    the float32 env disagrees with itself between vmap and the unbatched call (BENCHMARKS.md, deploy). The 1e-5 bar
+    on every command holds in float64: test_step_equals_batched_env_float64. With the filter's base state, as on a
+    robot, the commands stay as close."""
     env, qpos0, tr = trace
     assert not np.all(tr["touching"][-1]), "the trace should reach the flight phase"
     got = _replay(ctrl, env, qpos0, tr, base=True)
+    assert got["tau_ff"].dtype == np.float32
     for name in ("q_des", "qd_des"):
         np.testing.assert_allclose(got[name], tr[name], atol=1e-5, rtol=0, err_msg=name)
-    np.testing.assert_array_equal(got["tau_ff"][0], tr["tau_ff"][0])
     np.testing.assert_allclose(got["tau_ff"], tr["tau_ff"], atol=0.25, rtol=0)
     # Through the motor model on the same encoders: the env's applied torques.
     tau = np.stack([np.asarray(robot.motor_torque(env.cfg.stack.motor, tr["qpos"][k, 7:], tr["qvel"][k, 6:],
@@ -136,7 +136,7 @@ def test_step_equals_batched_env(ctrl, trace):
     assert diffs["q_des"] < 1e-3 and diffs["qd_des"] < 1e-2 and diffs["tau_ff"] < 0.5, diffs
 
 
-def test_step_equals_batched_env_float64(bundle, ckpt):
+def test_step_equals_batched_env_float64(bundle, trace):
     """The issue's bar, 1e-5 on every motor command, where it holds: with JAX in float64 (jax_enable_x64), the
     single-robot step's commands on the batched env's recorded sensor trace (jax.vmap over one env) equal that
     env's control outputs to 1e-5, with the simulator's base state for the internal model and with the filter's.
@@ -144,8 +144,8 @@ def test_step_equals_batched_env_float64(bundle, ckpt):
     its own way) round differently, and the WBC's ADMM QP (a fixed number of iterations) amplifies round-off in
     its inputs into feed-forward torques far above 1e-5 (the float32 bounds are test_step_equals_batched_env's).
     In float64 the same amplification leaves the round-off far below the bar."""
+    env, qpos0, tr = trace
     with jax.enable_x64(True):
-        env, qpos0, tr = _env_trace(ckpt, batched=True)
         assert tr["tau_ff"].dtype == np.float64 and not np.all(tr["touching"][-1])
         ctrl64 = DeployController(bundle)
         assert ctrl64.fn.dtype == np.float64
