@@ -47,15 +47,14 @@ def mjx_trace(short_env, starts):
 def test_native_tracks_mjx(short_env, starts, mjx_trace):
     """The C engine with the scene's solver follows the MJX rollout closely over the first 50 steps (0.1 s).
 
-    (env.step is `finish(control(s, a), advance(...))`; the split was checked bit-identical against the pre-split
-    env.step on a 2-env, 150-step controller-only rollout, all 117 leaves. Jitted separately the pieces agree with
-    env.step only to ~1 ulp: XLA fuses across jit boundaries differently.)
+    (env.step is `finish(control(s, a), advance(...))`. Jitted separately the pieces agree with env.step only to
+    about one ulp: XLA fuses across jit boundaries differently.)
 
     They differ at all because the plants differ in detail: float64 C against float32 MJX, and one Newton iteration
-    with 5 line-search steps is not converged, so the two implementations' iterates (C's exact line search and
-    its choice between the warm start and the unconstrained acceleration, MJX's fixed-count search) differ by
-    ~1e-3 rad/s in joint velocities from the first contact step on; the closed loop then keeps them close. Measured
-    (seed 0, 2 envs): base position 4.6e-4 m and joint angles 3.3e-3 rad apart at step 50 (3e-3 m by step 150)."""
+    with a few line-search steps is not converged, so the two implementations' iterates (C's exact line search and
+    its choice between the warm start and the unconstrained acceleration, MJX's fixed-count search) differ in the
+    joint velocities from the first contact step on; the closed loop then keeps them close (BENCHMARKS.md, "MJX
+    against the C engine on one rollout", has the measured gaps)."""
     keys, tasks, _ = starts
     m = sim2sim.native_model(short_env.cfg, "native")
     s, ret, (qn, vn) = sim2sim.native_rollout(short_env, m, keys, tasks, steps=STEPS, trace=True)
