@@ -91,11 +91,22 @@ def test_per_axis_fallback_keeps_the_horizontal_push():
         dataclasses.replace(base, per_axis_fallback=1).validate()
 
 
+# Hand-built stance states for the acceleration controller: the four feet under the hips on the floor.
+FEET = np.asarray(kinematics.hip_points()).copy()
+FEET[:, 2] = 0.023
+FEET_CENTER = jnp.array([0.0, 0.0, 0.023])
+
+
+def _push(cfg, pos, vel, t_left, disp=(0.0, 0.0, 0.0)):
+    """accel.accel_controller in stance (0.5 s stance, contact, yaw 0) from the trunk's position and velocity."""
+    return accel.accel_controller(cfg, jnp.asarray(pos), jnp.asarray(vel), 0.0, FEET_CENTER, jnp.asarray(disp),
+                                  t_left, 0.5, jnp.asarray(True), feet=jnp.asarray(FEET), yaw=0.0)
+
+
 def test_reach_test_on_hand_built_states():
     """accel.reachable: feet under the hips are reachable from a trunk 0.30 m above them, not from one at the knee
     limit's full extension (0.385 m) nor from one 0.3 m ahead; the heading rotates the hips with the trunk."""
-    feet = np.asarray(kinematics.hip_points()).copy()
-    feet[:, 2] = 0.023
+    feet = FEET
     ok = lambda z, x=0.0, yaw=0.0, f=feet: bool(accel.reachable(0.85, jnp.array([x, 0.0, z]), yaw, jnp.asarray(f)))
     assert ok(0.30) and ok(0.023 + 0.85 * 0.426 - 1e-3)
     assert not ok(0.023 + 0.385) and not ok(0.30, x=0.3)
@@ -113,13 +124,7 @@ def test_reach_feasibility_falls_back_only_when_unreachable():
     import dataclasses
     box = AccelConfig()
     reach = dataclasses.replace(box, feasibility="reach").validate()
-    feet = np.asarray(kinematics.hip_points()).copy()
-    feet[:, 2] = 0.023
-    center = jnp.array([0.0, 0.0, 0.023])
-
-    def ctrl(cfg, pos, vel, disp, t_left):
-        return accel.accel_controller(cfg, jnp.asarray(pos), jnp.asarray(vel), 0.0, center, jnp.asarray(disp),
-                                      t_left, 0.5, jnp.asarray(True), feet=jnp.asarray(feet), yaw=0.0)
+    ctrl = lambda cfg, pos, vel, disp, t_left: _push(cfg, pos, vel, t_left, disp)
 
     # crouched at 0.20 m, at rest, 0.2 s left: a constant push to 2.45 m/s ends 0.245 m higher, 0.42 m above the
     # feet: beyond reach (0.36 m) for both rules
@@ -135,7 +140,7 @@ def test_reach_feasibility_falls_back_only_when_unreachable():
     args = ([0.0, 0.0, 0.16], [0.0, 0.0, -2.5], [0.0, 0.0, 0.0], 0.45)
     assert bool(ctrl(box, *args).use_prep) and bool(ctrl(reach, *args).use_prep)
     with pytest.raises(ValueError, match="feet"):
-        accel.accel_controller(reach, *(jnp.asarray(x) for x in args[:2]), 0.0, center, jnp.asarray(args[2]),
+        accel.accel_controller(reach, *(jnp.asarray(x) for x in args[:2]), 0.0, FEET_CENTER, jnp.asarray(args[2]),
                                args[3], 0.5, jnp.asarray(True))
     with pytest.raises(ConfigError, match="feasibility"):
         dataclasses.replace(box, feasibility="ball").validate()
@@ -150,13 +155,7 @@ def test_push_acc_z_plans_the_push_at_a_sustainable_acceleration():
     import dataclasses
     base = dataclasses.replace(AccelConfig(), feasibility="reach").validate()
     capped = dataclasses.replace(base, push_acc_z=12.0).validate()
-    feet = np.asarray(kinematics.hip_points()).copy()
-    feet[:, 2] = 0.023
-    center = jnp.array([0.0, 0.0, 0.023])
-
-    def ctrl(cfg, pos, vel, t_left):
-        return accel.accel_controller(cfg, jnp.asarray(pos), jnp.asarray(vel), 0.0, center, jnp.zeros(3), t_left,
-                                      0.5, jnp.asarray(True), feet=jnp.asarray(feet), yaw=0.0)
+    ctrl = _push
 
     # crouched at 0.20 m, at rest, 0.16 s left: the paper's clip plans 2.45 / 0.16 = 15.3 m/s^2 and ends 0.196 m
     # higher, 0.373 m above the feet (beyond reach, 0.362 m); at 12 m/s^2 it ends 0.154 m higher, within reach
@@ -249,13 +248,7 @@ def test_push_acc_z_slope_tapers_the_push_with_the_upward_speed():
     import dataclasses
     flat = dataclasses.replace(AccelConfig(), feasibility="reach", push_acc_z=18.0).validate()
     taper = dataclasses.replace(flat, push_acc_z_slope=4.0).validate()
-    feet = np.asarray(kinematics.hip_points()).copy()
-    feet[:, 2] = 0.023
-    center = jnp.array([0.0, 0.0, 0.023])
-
-    def ctrl(cfg, pos, vel, t_left):
-        return accel.accel_controller(cfg, jnp.asarray(pos), jnp.asarray(vel), 0.0, center, jnp.zeros(3), t_left,
-                                      0.5, jnp.asarray(True), feet=jnp.asarray(feet), yaw=0.0)
+    ctrl = _push
 
     # rising at 1.5 m/s, 0.05 s left: the paper's command (2.45 - 1.5) / 0.05 = 19 m/s^2 is clipped to 18 by the
     # constant clip and to 18 - 4 x 1.5 = 12 by the taper; the prediction follows the exponential law
