@@ -9,9 +9,7 @@
 set -uo pipefail
 OUT=${1:?output folder}
 MIN=${MINUTES:-3}
-export PYTHONUNBUFFERED=1 XLA_FLAGS=--xla_gpu_triton_gemm_any=true JAX_COMPILATION_CACHE_DIR=/tmp/jax_cache
-filter() { grep -v -i "import.*warp"; }
-nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv | tee "$OUT/gpu.txt"
+source "$(dirname "${BASH_SOURCE[0]}")/device_env.sh"
 C="$OUT/curves"
 mkdir -p "$C"
 for P in ${PRESETS:-residual policy_only e2e}; do

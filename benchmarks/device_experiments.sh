@@ -9,9 +9,7 @@ RUN=${1:?training run directory}
 OUT=${2:?output folder}
 R="$OUT/results"
 mkdir -p "$R"
-export PYTHONUNBUFFERED=1 XLA_FLAGS=--xla_gpu_triton_gemm_any=true JAX_COMPILATION_CACHE_DIR=/tmp/jax_cache
-filter() { grep -v -i "import.*warp"; }
-nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv | tee "$OUT/gpu.txt"
+source "$(dirname "${BASH_SOURCE[0]}")/device_env.sh"
 # Issue 7: robustness under the paper's conditions, 100 trials per task and condition.
 timeout 330 python3 experiments/robustness.py --checkpoint "$RUN" --trials 100 --out "$R" 2>&1 | filter | tail -n 25
 # Issue 5: figures and capability with the policy beside the controller alone.

@@ -11,11 +11,9 @@
 # Usage (device, repo root):  [VARIANTS=1|2] [RUN=DIR] [BEFORE=DIR] bash benchmarks/device_perf.sh OUTDIR
 set -uo pipefail
 OUT=${1:?output folder}
-export PYTHONUNBUFFERED=1 JAX_COMPILATION_CACHE_DIR=/tmp/jax_cache
+source "$(dirname "${BASH_SOURCE[0]}")/device_env.sh"
 BASE=--xla_gpu_triton_gemm_any=true
 export XLA_FLAGS=$BASE
-filter() { grep -v -i "import.*warp"; }
-nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv | tee "$OUT/gpu.txt"
 IPM="wbc.qp_impl=auto wbc.qp_warm_start=False"
 if [ -z "${VARIANTS:-}" ]; then
   timeout 150 python3 benchmarks/throughput.py --envs 4096 --only all --steps 200 --repeats 2 ${SET:+--set $SET} \

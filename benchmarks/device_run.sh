@@ -3,9 +3,7 @@
 # priority, each under its own time limit. Usage (on the device, repo root):  bash benchmarks/device_run.sh OUTDIR
 set -uo pipefail
 OUT=${1:?output folder}
-export PYTHONUNBUFFERED=1 XLA_FLAGS=--xla_gpu_triton_gemm_any=true JAX_COMPILATION_CACHE_DIR=/tmp/jax_cache
-filter() { grep -v -i "import.*warp"; }
-nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv | tee "$OUT/gpu.txt"
+source "$(dirname "${BASH_SOURCE[0]}")/device_env.sh"
 timeout 150 python3 experiments/controller_only.py --episodes 256 --out "$OUT/controller_only.json" 2>&1 | filter | tail -n 12
 timeout 150 python3 benchmarks/breakdown.py --envs 4096 --repeats 10 --out "$OUT/breakdown_4096.json" 2>&1 | filter | tail -n 15
 timeout 200 python3 -m mjx_jump.train --size gpu --preset residual --seed 0 --iterations ${ARS_SMOKE_ITERS:-3} \

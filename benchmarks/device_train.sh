@@ -9,9 +9,7 @@
 set -uo pipefail
 OUT=${1:?output folder}
 MIN=${TRAIN_MINUTES:-6}
-export PYTHONUNBUFFERED=1 XLA_FLAGS=--xla_gpu_triton_gemm_any=true JAX_COMPILATION_CACHE_DIR=/tmp/jax_cache
-filter() { grep -v -i "import.*warp"; }
-nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv | tee "$OUT/gpu.txt"
+source "$(dirname "${BASH_SOURCE[0]}")/device_env.sh"
 SET="ars.num_directions=512 ars.top_directions=256 ${EXTRA_SET:-}"
 # qp.solve(impl="auto") dispatches with lax.platform_dependent (fused QP off CPU); if that fails on this
 # platform, fall back to the library QP rather than lose the call.
