@@ -1,8 +1,8 @@
 """Which body part touches the floor when a jump of the controller alone ends in a body contact (RESULTS.md, "the
-controller's caps"): the capability grid's forward rows with a per-geom clearance trace.
+controller's caps"): the capability grid's forward rows (or other directions, --angles-deg) with a per-geom clearance trace.
 
-    python experiments/body_contact.py [--preset versatile] [--distances 0.8 1.0] [--trials 8] [--jumps 3]
-        [--set FIELD=VALUE ...]
+    python experiments/body_contact.py [--preset versatile] [--distances 0.8 1.0] [--angles-deg 0] [--trials 8]
+        [--jumps 3] [--set FIELD=VALUE ...]
 
 --trials episodes per distance (keys rollout.trial_keys(0), the evaluation's), --jumps identical forward jumps
 each, all rows in one vmapped batch. Per row: the termination reason and step and the landing errors; for a row that
@@ -36,6 +36,8 @@ def main(argv=None) -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--preset", default="versatile")
     p.add_argument("--distances", type=float, nargs="+", default=[0.8, 1.0])
+    p.add_argument("--angles-deg", type=float, nargs="+", default=[0.0],
+                   help="jump directions in degrees (0 forward, 90 left), each at every --distances")
     p.add_argument("--trials", type=int, default=8)
     p.add_argument("--jumps", type=int, default=3)
     p.add_argument("--set", nargs="*", default=[], metavar="FIELD=VALUE")
@@ -44,7 +46,8 @@ def main(argv=None) -> None:
     if a.set:
         base = replace(base, **T.parse_sets(a.set, base)).validate()
     env = JumpEnv(evaluate.trial_env_config(base, a.jumps))
-    tasks = np.asarray([(d, 0.0, 0.0) for d in a.distances], np.float32)
+    tasks = np.asarray([(d * np.cos(np.radians(g)), d * np.sin(np.radians(g)), 0.0)
+                        for g in a.angles_deg for d in a.distances], np.float32)
     keys = np.tile(np.asarray(trial_keys(0, a.trials)), (len(tasks), 1))
     rows = np.repeat(np.repeat(tasks[:, None], a.jumps, axis=1), a.trials, axis=0)
     ground = env.stack.ground
@@ -62,7 +65,7 @@ def main(argv=None) -> None:
     names = [mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, int(g)) for g in ground.geom_ids]
     for r in range(len(rows)):
         ts = int(fin.info.term_step[r])
-        print(f"row {r} distance {rows[r, 0, 0]:g} term_reason {int(fin.info.term_reason[r])} step {ts} landing error "
+        print(f"row {r} task {np.round(rows[r, 0, :2], 3).tolist()} term_reason {int(fin.info.term_reason[r])} step {ts} landing error "
               f"{np.round(fin.info.landing_error[r], 3).tolist()}", flush=True)
         for k in range(max(0, ts - 40), ts + 1, 4) if ts >= 0 else ():
             g = int(np.argmin(cl[r, k]))

@@ -67,6 +67,33 @@ def reachable(reach: float, trunk_pos, yaw, feet):
     return jnp.all(jnp.linalg.norm(hips - feet, axis=1) <= reach * (THIGH_LENGTH + CALF_LENGTH))
 
 
+def heading_parts(v_xy, yaw):
+    """(forward, left) components of a world planar vector in the heading frame of `yaw`."""
+    c, s = jnp.cos(yaw), jnp.sin(yaw)
+    return c * v_xy[0] + s * v_xy[1], -s * v_xy[0] + c * v_xy[1]
+
+
+def lateral_lean(lean: float, v_xy, yaw):
+    """World planar offset (2,) of the preparation pose for AccelConfig.prep_lean_lateral: -lean x the heading-frame
+    lateral part of v_xy, along the heading's left axis."""
+    _, left = heading_parts(v_xy, yaw)
+    return -lean * left * jnp.array([-jnp.sin(yaw), jnp.cos(yaw)])
+
+
+def crouch_speed_of(backward: float, v_xy, yaw):
+    """The planar speed the crouch depth follows (AccelConfig.crouch_backward): the norm of v_xy with its
+    heading-frame backward part scaled by `backward`."""
+    fwd, left = heading_parts(v_xy, yaw)
+    fwd = jnp.where(fwd < 0.0, backward * fwd, fwd)
+    return jnp.sqrt(fwd**2 + left**2)
+
+
+def _heading(yaw, option: str):
+    if yaw is None:
+        raise ValueError(f"AccelConfig.{option} needs the trunk heading (yaw)")
+    return yaw
+
+
 def accel_controller(cfg: AccelConfig, pos, vel, yaw_rate, feet_center, displacement, t_left, t_swing: float,
                      stance, feet=None, yaw=None) -> AccelOutput:
     """6-D stance action from the estimated base state (world frame) and the remaining landing displacement.
@@ -75,7 +102,7 @@ def accel_controller(cfg: AccelConfig, pos, vel, yaw_rate, feet_center, displace
     position (world); displacement: (dx, dy, dyaw) from the current pose to the landing target, world frame;
     t_left: time left in stance; stance: whether the schedule is in stance (in flight the output is zero, since
     the whole-body controller has no contact to act through). feet (4, 3, world) and yaw (trunk heading): needed
-    with cfg.feasibility = "reach" only.
+    with cfg.feasibility = "reach" (both), prep_lean_lateral or crouch_backward != 1 (yaw).
     """
     v_lo = liftoff_velocity(displacement, t_swing)
     t = jnp.maximum(t_left, cfg.min_time_left)
@@ -119,12 +146,17 @@ def accel_controller(cfg: AccelConfig, pos, vel, yaw_rate, feet_center, displace
     if cfg.crouch_height > 0.0:  # static config: sink for the push only, late in stance (the landing comes first)
         crouch = cfg.crouch_height
         if cfg.crouch_speed > 0.0:  # static config: the depth follows the planar speed the jump asks for
-            depth = jnp.minimum(jnp.linalg.norm(v_lo[0:2]) / cfg.crouch_speed, 1.0)
+            speed = jnp.linalg.norm(v_lo[0:2])
+            if cfg.crouch_backward != 1.0:  # static config: a backward jump's own part counts less
+                speed = crouch_speed_of(cfg.crouch_backward, v_lo[0:2], _heading(yaw, "crouch_backward"))
+            depth = jnp.minimum(speed / cfg.crouch_speed, 1.0)
             crouch = cfg.prep_height - depth * (cfg.prep_height - cfg.crouch_height)
         prep_h = jnp.where(t_left <= cfg.crouch_time, crouch, cfg.prep_height)
     prep = jnp.array([feet_center[0], feet_center[1], feet_center[2] + prep_h])
     if cfg.prep_lean != 0.0:  # static config (the paper's pose is left exactly as it was)
         prep = prep.at[0:2].add(-cfg.prep_lean * v_lo[0:2])
+    if cfg.prep_lean_lateral != 0.0:  # static config
+        prep = prep.at[0:2].add(lateral_lean(cfg.prep_lean_lateral, v_lo[0:2], _heading(yaw, "prep_lean_lateral")))
     a_prep = jnp.clip(cfg.prep_kp * (prep - pos) - cfg.prep_kd * vel, -lim, lim)
     if cfg.per_axis_fallback:  # static config: horizontal and vertical fall back on their own box test
         ok = jnp.array([in_xy, in_xy, in_z])

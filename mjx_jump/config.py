@@ -292,6 +292,18 @@ class AccelConfig(Checked):
     # falls with the speed pushes harder early, where torque is left over, and asks less near lift-off, where a
     # constant clip saturates the knees. The lift-off prediction integrates the same law (exponential approach).
     push_acc_z_slope: float = bounded(0.0, 0.0, 100.0)
+    # s; like prep_lean, along the heading frame's lateral axis only, on the lateral part of the desired lift-off
+    # velocity (0: off; > 0: the crouch sits against a sideways jump, so the feet start on the jump's side of the
+    # hips). A sideways push ends with the feet on the far side of the hips, and swinging them under the hips in
+    # flight rolls the trunk the other way (the legs' roll inertia about the abduction joints is comparable to the
+    # trunk's): a push that starts on the jump's side ends with the feet nearer their landing point, so the flight
+    # swing, and the roll it gives, is shorter (experiments/RESULTS.md, "omni-directional jumps").
+    prep_lean_lateral: float = bounded(0.0, -0.2, 0.2)
+    # With crouch_speed > 0: the share of the desired lift-off velocity's backward part (heading frame) that counts
+    # toward the crouch's depth (1: all of it, the planar speed; 0: a backward jump crouches only for its sideways
+    # part). The knees point backward, so a low trunk that moves backward over its feet brings the front calves to
+    # the floor (a body contact) before the push ends.
+    crouch_backward: float = bounded(1.0, 0.0, 1.0)
 
     def validate(self) -> "AccelConfig":
         n = type(self).__name__

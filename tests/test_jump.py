@@ -296,6 +296,62 @@ def test_crouch_speed_scales_the_crouch_with_the_planar_speed():
         dataclasses.replace(full, crouch_speed=-1.0).validate()
 
 
+def _ctrl_yaw(cfg, pos, vel, disp, t_left, yaw):
+    """accel.accel_controller in stance, feet centre at the origin, trunk heading `yaw` (box feasibility)."""
+    return accel.accel_controller(cfg, jnp.asarray(pos), jnp.asarray(vel), 0.0, jnp.array([0.0, 0.0, 0.023]),
+                                  jnp.asarray(disp), t_left, 0.5, jnp.asarray(True), yaw=jnp.asarray(yaw))
+
+
+def test_prep_lean_lateral_moves_the_crouch_against_the_sideways_part():
+    """accel.prep_lean_lateral: in the fallback the preparation pose moves by -lean x the lateral part (heading
+    frame) of the lift-off velocity, along the heading's left axis; the forward part and the height are left
+    alone; 0 keeps the pose; the heading is needed."""
+    import dataclasses
+    base = AccelConfig()
+    lean = dataclasses.replace(base, prep_lean_lateral=0.05).validate()
+    pos, vel, t, kp = [0.0, 0.0, 0.25], [0.0, 0.0, 0.0], 0.45, base.prep_kp
+    # facing +y (yaw pi/2): a world (0.5, 0.5) m jump asks 1 m/s forward and 1 m/s to the right, i.e. along world
+    # +x (the left axis is -x); the pose moves against that sideways part by 0.05 s x 1 m/s, to x = -0.05
+    a = _ctrl_yaw(base, pos, vel, [0.5, 0.5, 0.0], t, np.pi / 2)
+    b = _ctrl_yaw(lean, pos, vel, [0.5, 0.5, 0.0], t, np.pi / 2)
+    assert bool(a.use_prep) and bool(b.use_prep)
+    np.testing.assert_allclose(a.action[0:2], 0.0, atol=1e-6)
+    np.testing.assert_allclose(b.action[0:2], [kp * -0.05, 0.0], rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(b.action[2], a.action[2], rtol=1e-6)
+    # a straight forward jump has no sideways part: the pose stays
+    np.testing.assert_allclose(_ctrl_yaw(lean, pos, vel, [1.0, 0.0, 0.0], t, 0.0).action[0:2], 0.0, atol=1e-6)
+    np.testing.assert_allclose(accel.lateral_lean(0.05, jnp.array([0.0, 2.0]), 0.0), [0.0, -0.1], atol=1e-7)
+    with pytest.raises(ValueError, match="prep_lean_lateral"):
+        _ctrl(lean, pos, vel, [0.5, 0.5, 0.0], t)  # no heading given
+    with pytest.raises(ConfigError, match="prep_lean_lateral"):
+        dataclasses.replace(base, prep_lean_lateral=0.3).validate()
+
+
+def test_crouch_backward_discounts_the_backward_part_of_the_crouch_speed():
+    """accel.crouch_backward: with crouch_speed, the crouch depth follows the lift-off speed with its backward part
+    (heading frame) scaled by crouch_backward: 1 is the planar speed, 0 leaves a straight backward jump at
+    prep_height and a backward-diagonal one with its sideways part; forward jumps are unchanged."""
+    import dataclasses
+    full = dataclasses.replace(AccelConfig(), crouch_height=0.10, crouch_time=0.3, crouch_speed=2.0).validate()
+    none = dataclasses.replace(full, crouch_backward=0.0).validate()
+    half = dataclasses.replace(full, crouch_backward=0.5).validate()
+    pos, vel, feet_z, kp = [0.0, 0.0, 0.25], [0.0, 0.0, 0.0], 0.023, full.prep_kp
+    az = lambda h: np.clip(kp * (feet_z + h - 0.25), -25.0, 25.0)
+    # heading yaw = pi: world +x is backward
+    for cfg, disp, yaw, h in ((full, [-1.0, 0.0, 0.0], 0.0, 0.10), (none, [-1.0, 0.0, 0.0], 0.0, full.prep_height),
+                              (none, [1.0, 0.0, 0.0], np.pi, full.prep_height), (half, [-1.0, 0.0, 0.0], 0.0, 0.135),
+                              (none, [1.0, 0.0, 0.0], 0.0, 0.10), (none, [-1.0, 0.5, 0.0], 0.0, 0.135),
+                              (none, [-1.0, 0.0, 0.0], np.pi, 0.10)):
+        out = _ctrl_yaw(cfg, pos, vel, disp, 0.25, yaw)
+        assert bool(out.use_prep)
+        np.testing.assert_allclose(out.action[2], az(h), rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(accel.crouch_speed_of(0.0, jnp.array([-2.0, 1.0]), 0.0), 1.0, rtol=1e-6)
+    with pytest.raises(ValueError, match="crouch_backward"):
+        _ctrl(none, pos, vel, [-1.0, 0.0, 0.0], 0.25)
+    with pytest.raises(ConfigError, match="crouch_backward"):
+        dataclasses.replace(full, crouch_backward=1.5).validate()
+
+
 def test_landing_yaw_hold_holds_the_target_heading_in_an_early_touch_down():
     """env.landing_yaw_hold: in an early touch-down the stance command's yaw is the landing target's and its yaw
     rate 0 (the WBC's yaw PD then holds the heading); elsewhere the command is unchanged."""
