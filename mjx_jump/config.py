@@ -333,6 +333,11 @@ class SwingConfig(Checked):
     # `--episodes 32 --seed 1` 32/32; with 1 (`--set swing.attitude_compensation=1.0`), `--episodes 16 --seed 0`
     # 12/16 and `--episodes 16 --seed 1` 14/16.
     attitude_compensation: float = bounded(0.0, 0.0, 1.0)
+    # False: the Raibert offset reads the base velocity in the swing frame, vertical part included, so a trunk that
+    # rolls or pitches in flight turns its falling speed into a sideways or fore-aft foot offset; the feet swing
+    # toward it, the legs' reaction rolls the trunk further, and the offset grows with the fall. True: it reads the
+    # velocity's horizontal part only (heading frame, vertical zeroed, then into the swing frame).
+    raibert_horizontal: bool = flag(False)
 
 
 

@@ -113,7 +113,7 @@ class Controller:
         feet_yaw = r_feet @ R_rp.T
         liftoff = (~ph.stance) & (ph.phase_time < 0.5 * self.dt)
         liftoff_feet = jnp.where(liftoff, feet_yaw, state.liftoff_feet)
-        vel_yaw = R_s.T @ Rz.T @ view.base_vel
+        vel_yaw = swing.raibert_velocity(cfg.swing, view.base_vel, Rz, R_s)
         v_des_yaw = R_s.T @ Rz.T @ jnp.concatenate([ctrl.v_liftoff[0:2], jnp.zeros(1)])
         landing = swing.raibert_landing(cfg.swing, vel_yaw, v_des_yaw, R_rp)
         sw_pos, sw_vel = swing.swing_trajectory(cfg.swing, liftoff_feet, landing, ph.phase_time, cfg.gait.swing)

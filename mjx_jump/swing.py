@@ -28,6 +28,14 @@ def raibert_landing(cfg: SwingConfig, vel_yaw, vel_des_yaw, R_rp=None):
     return feet.at[:, 0:2].add(offset[None, :])
 
 
+def raibert_velocity(cfg: SwingConfig, base_vel, Rz, R_s):
+    """The base velocity (3,) the Raibert offset reads, in the swing frame (R_s relative to the yaw frame Rz): the
+    whole velocity, or with cfg.raibert_horizontal its horizontal part (the yaw frame's vertical component zeroed)."""
+    if not cfg.raibert_horizontal:  # static config
+        return R_s.T @ Rz.T @ base_vel
+    return R_s.T @ (Rz.T @ base_vel).at[2].set(0.0)
+
+
 def swing_frame(cfg: SwingConfig, roll, pitch):
     """Orientation of the swing frame relative to the yaw frame (3, 3): the yaw frame tilted by the part of the
     trunk's roll/pitch that the swing legs do NOT compensate, (1 - attitude_compensation) * (roll, pitch).

@@ -417,6 +417,27 @@ def test_swing_trajectory_endpoints_and_smoothness():
     np.testing.assert_allclose((pb - pa) / h, va, atol=2e-2)
 
 
+def test_raibert_horizontal_drops_the_falling_speed_from_the_foot_offset():
+    """swing.raibert_horizontal: in a rolled swing frame the default Raibert velocity carries the trunk's vertical
+    speed into its sideways part (and so into the landing offset); the option reads the horizontal velocity only,
+    rotated into the swing frame; upright, both agree."""
+    from mjx_jump.robot import rot_z, rpy_to_rot
+    base, horiz = SwingConfig(), SwingConfig(raibert_horizontal=True).validate()
+    Rz, R_s = rot_z(0.4), rpy_to_rot(jnp.array([-0.5, 0.0, 0.0]))
+    falling = Rz @ jnp.array([0.0, 0.0, -1.5])  # straight down
+    leak = swing.raibert_velocity(base, falling, Rz, R_s)
+    np.testing.assert_allclose(leak[1], -1.5 * np.sin(-0.5), rtol=1e-5)  # 0.72 m/s sideways in the swing frame
+    np.testing.assert_allclose(swing.raibert_velocity(horiz, falling, Rz, R_s), 0.0, atol=1e-6)
+    v = Rz @ jnp.array([0.3, 1.2, -1.5])
+    np.testing.assert_allclose(swing.raibert_velocity(horiz, v, Rz, R_s), R_s.T @ jnp.array([0.3, 1.2, 0.0]),
+                               rtol=1e-5, atol=1e-6)
+    up = jnp.eye(3)
+    np.testing.assert_allclose(swing.raibert_velocity(horiz, v, Rz, up)[0:2], swing.raibert_velocity(base, v, Rz, up)[0:2],
+                               rtol=1e-5)
+    with pytest.raises(ConfigError, match="raibert_horizontal"):
+        SwingConfig(raibert_horizontal=1).validate()
+
+
 def test_swing_frame_attitude_compensation():
     """compensation 1: the swing frame is the yaw frame; 0: it is the trunk's roll/pitch frame (legs rigid)."""
     from mjx_jump.robot import rpy_to_rot
