@@ -472,11 +472,14 @@ ENV_PRESETS: dict[str, EnvConfig] = {
     # knee, where the knees' speed still leaves them torque beyond their own damping) in proportion to the planar
     # lift-off speed, so in-place jumps and pure turns keep prep_height and their trunk off the floor
     # (crouch_speed), and an early touch-down holds the landing target's heading (landing_yaw_hold) against the
-    # yaw moment of a nose-up landing (experiments/RESULTS.md, "the controller's caps").
+    # yaw moment of a nose-up landing (experiments/RESULTS.md, "the controller's caps"). A backward jump's own part
+    # does not deepen the crouch (crouch_backward 0): the knees point backward, and a low trunk moving backward over
+    # its feet brings the front calves to the floor (experiments/RESULTS.md, "omni-directional jumps").
     "versatile": EnvConfig(desired_yaw_rate="liftoff", landing_yaw_hold=True,
                            accel=AccelConfig(feasibility="reach", per_axis_fallback=True, reach=0.88,
                                              box_z=(0.05, 0.32), crouch_height=0.06, crouch_time=0.3,
-                                             crouch_speed=2.0, push_acc_z=12.0, prep_kp=200.0, prep_kd=28.0),
+                                             crouch_speed=2.0, crouch_backward=0.0, push_acc_z=12.0, prep_kp=200.0,
+                                             prep_kd=28.0),
                            swing=SwingConfig(raibert_time=0.05),
                            stack=StackConfig(wbc=WBCConfig(friction_coef=0.7, w_base_ang=10.0)),
                            task_space=TaskSpaceConfig(enabled=True, fixed_sequence_prob=0.2, in_place_fraction=0.1,
