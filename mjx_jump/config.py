@@ -292,6 +292,18 @@ class AccelConfig(Checked):
     # falls with the speed pushes harder early, where torque is left over, and asks less near lift-off, where a
     # constant clip saturates the knees. The lift-off prediction integrates the same law (exponential approach).
     push_acc_z_slope: float = bounded(0.0, 0.0, 100.0)
+    # s; like prep_lean, along the heading frame's lateral axis only, on the lateral part of the desired lift-off
+    # velocity (0: off; > 0: the crouch sits against a sideways jump, so the feet start on the jump's side of the
+    # hips). A sideways push ends with the feet on the far side of the hips, and swinging them under the hips in
+    # flight rolls the trunk the other way (the legs' roll inertia about the abduction joints is comparable to the
+    # trunk's): a push that starts on the jump's side ends with the feet nearer their landing point, so the flight
+    # swing, and the roll it gives, is shorter (experiments/RESULTS.md, "omni-directional jumps").
+    prep_lean_lateral: float = bounded(0.0, -0.2, 0.2)
+    # With crouch_speed > 0: the share of the desired lift-off velocity's backward part (heading frame) that counts
+    # toward the crouch's depth (1: all of it, the planar speed; 0: a backward jump crouches only for its sideways
+    # part). The knees point backward, so a low trunk that moves backward over its feet brings the front calves to
+    # the floor (a body contact) before the push ends.
+    crouch_backward: float = bounded(1.0, 0.0, 1.0)
 
     def validate(self) -> "AccelConfig":
         n = type(self).__name__
@@ -321,6 +333,11 @@ class SwingConfig(Checked):
     # `--episodes 32 --seed 1` 32/32; with 1 (`--set swing.attitude_compensation=1.0`), `--episodes 16 --seed 0`
     # 12/16 and `--episodes 16 --seed 1` 14/16.
     attitude_compensation: float = bounded(0.0, 0.0, 1.0)
+    # False: the Raibert offset reads the base velocity in the swing frame, vertical part included, so a trunk that
+    # rolls or pitches in flight turns its falling speed into a sideways or fore-aft foot offset; the feet swing
+    # toward it, the legs' reaction rolls the trunk further, and the offset grows with the fall. True: it reads the
+    # velocity's horizontal part only (heading frame, vertical zeroed, then into the swing frame).
+    raibert_horizontal: bool = flag(False)
 
 
 
@@ -455,11 +472,14 @@ ENV_PRESETS: dict[str, EnvConfig] = {
     # knee, where the knees' speed still leaves them torque beyond their own damping) in proportion to the planar
     # lift-off speed, so in-place jumps and pure turns keep prep_height and their trunk off the floor
     # (crouch_speed), and an early touch-down holds the landing target's heading (landing_yaw_hold) against the
-    # yaw moment of a nose-up landing (experiments/RESULTS.md, "the controller's caps").
+    # yaw moment of a nose-up landing (experiments/RESULTS.md, "the controller's caps"). A backward jump's own part
+    # does not deepen the crouch (crouch_backward 0): the knees point backward, and a low trunk moving backward over
+    # its feet brings the front calves to the floor (experiments/RESULTS.md, "omni-directional jumps").
     "versatile": EnvConfig(desired_yaw_rate="liftoff", landing_yaw_hold=True,
                            accel=AccelConfig(feasibility="reach", per_axis_fallback=True, reach=0.88,
                                              box_z=(0.05, 0.32), crouch_height=0.06, crouch_time=0.3,
-                                             crouch_speed=2.0, push_acc_z=12.0, prep_kp=200.0, prep_kd=28.0),
+                                             crouch_speed=2.0, crouch_backward=0.0, push_acc_z=12.0, prep_kp=200.0,
+                                             prep_kd=28.0),
                            swing=SwingConfig(raibert_time=0.05),
                            stack=StackConfig(wbc=WBCConfig(friction_coef=0.7, w_base_ang=10.0)),
                            task_space=TaskSpaceConfig(enabled=True, fixed_sequence_prob=0.2, in_place_fraction=0.1,
