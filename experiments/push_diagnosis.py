@@ -85,6 +85,8 @@ def trace(env: JumpEnv) -> dict:
             "ang_vel": d.qvel[3:6],  # trunk frame (roll, pitch, yaw rates)
             "knee_ratio_legs": jnp.abs(w.tau_ff_raw[2::3]) / tau_lim[2::3],  # FR, FL, RR, RL
             "contacts": jnp.sum(env.stack.foot_contact(p.state.stack)),
+            "qpos": d.qpos, "qvel": d.qvel,  # for the angular momentum split (momentum_split), C model
+            "yaw_acc_cmd": w.base_acc_cmd[5], "yaw_acc_plan": w.base_acc[5],
         }
         return s2, rec
 
@@ -95,10 +97,48 @@ def trace(env: JumpEnv) -> dict:
         np.asarray(fin.info.used_prep)
 
 
+def momentum_split(mj_model, qpos, qvel) -> dict:
+    """The whole robot's angular momentum about its centre of mass (world frame, MuJoCo's subtree_angmom of the
+    trunk, the tree's root) and the trunk's own part of it (its spin I w plus its centre of mass's orbit about the
+    robot's), from one state; the legs' part is the difference. Also the rate a rigid robot with that momentum
+    would turn at (the whole robot's inertia about its centre of mass, at this pose)."""
+    import mujoco
+
+    d = mujoco.MjData(mj_model)
+    d.qpos[:], d.qvel[:] = qpos, qvel
+    mujoco.mj_forward(mj_model, d)
+    mujoco.mj_subtreeVel(mj_model, d)
+    c, vc = d.subtree_com[1].copy(), d.subtree_linvel[1].copy()
+    total = d.subtree_angmom[1].copy()
+    R = d.xmat[1].reshape(3, 3)
+    w = R @ qvel[3:6]  # free joint's angular velocity is in the trunk frame
+    Ri = d.ximat[1].reshape(3, 3)
+    I_w = Ri @ np.diag(mj_model.body_inertia[1]) @ Ri.T
+    r_t = d.xipos[1] - c
+    v_t = qvel[0:3] + np.cross(w, d.xipos[1] - d.xpos[1]) - vc
+    trunk = I_w @ w + mj_model.body_mass[1] * np.cross(r_t, v_t)
+    # composite inertia of the whole robot about its CoM (world frame)
+    I_all = np.zeros((3, 3))
+    for b in range(1, mj_model.nbody):
+        Rb = d.ximat[b].reshape(3, 3)
+        r = d.xipos[b] - c
+        I_all += Rb @ np.diag(mj_model.body_inertia[b]) @ Rb.T + mj_model.body_mass[b] * (np.dot(r, r) * np.eye(3)
+                                                                                          - np.outer(r, r))
+    a = np.arctan2(R[1, 0], R[0, 0])  # heading: report in the heading frame (x forward, y left)
+    yaw_frame = np.array([[np.cos(a), np.sin(a), 0.0], [-np.sin(a), np.cos(a), 0.0], [0.0, 0.0, 1.0]])
+    return {"total": yaw_frame @ total, "trunk": yaw_frame @ trunk, "legs": yaw_frame @ (total - trunk),
+            "rigid_rate": yaw_frame @ np.linalg.solve(I_all, total), "trunk_rate": yaw_frame @ w}
+
+
 def main(argv=None) -> dict:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--distance", type=float, default=1.0)
     p.add_argument("--lateral", type=float, default=0.0, help="sideways part of each jump (m, left positive)")
+    p.add_argument("--yaw", type=float, default=0.0, help="yaw of each jump (rad, left positive)")
+    p.add_argument("--momentum-every", type=int, default=0, metavar="N",
+                   help="also print, every N steps from 0.1 s before the traced stance's lift-off to the next "
+                        "touch-down, the whole robot's angular momentum about its centre of mass and the trunk's and "
+                        "legs' parts of it (heading frame, N m s), and the rigid-body rate it would give (0: off)")
     p.add_argument("--attitude-every", type=int, default=0, metavar="N",
                    help="also print the trunk's roll/pitch/yaw, velocity, height, feet in contact and total ground "
                         "force every N steps of the whole episode (0: off)")
@@ -112,7 +152,7 @@ def main(argv=None) -> dict:
     a = p.parse_args(argv)
     t0 = time.perf_counter()
     # The traced jumps are the ones asked for: a preset's training task space (versatile) would draw others.
-    base = env_preset(a.preset, tasks=((a.distance, a.lateral, 0.0),) * a.jumps, init_joint_noise=0.0,
+    base = env_preset(a.preset, tasks=((a.distance, a.lateral, a.yaw),) * a.jumps, init_joint_noise=0.0,
                       init_yaw_range=0.0, task_space=TaskSpaceConfig())
     if a.set:
         base = replace(base, **T.parse_sets(a.set, base)).validate()
@@ -138,8 +178,16 @@ def main(argv=None) -> dict:
               f" tau {r['tau_applied_ratio']:.2f} [a,h,k] {np.round(r['tau_ff_ratio_joint'], 2)} sp {r['speed_ratio']:.2f}"
               f" [a,h,k] {np.round(r['speed_ratio_joint'], 2)} grf/rest [h,k] {np.round(r['tau_grf_ratio_joint'][1:], 2)}/"
               f"{np.round(r['tau_rest_ratio_joint'][1:], 2)} fz f/r {np.round(r['fz_front_rear'], 0)} fade {r['faded']} ext {r['leg_ext']:.2f}"
-              f" rpy {np.round(r['rpy'], 2)} w {np.round(r['ang_vel'], 2)} knee {np.round(r['knee_ratio_legs'], 2)} qp {r['qp_status']} {r['qp_prim_res']:.1e} c{r['contacts']}", flush=True)
+              f" yaw acc cmd/plan {r['yaw_acc_cmd']:.1f}/{r['yaw_acc_plan']:.1f} rpy {np.round(r['rpy'], 2)} w {np.round(r['ang_vel'], 2)} knee {np.round(r['knee_ratio_legs'], 2)} qp {r['qp_status']} {r['qp_prim_res']:.1e} c{r['contacts']}", flush=True)
     st = slice(k0, k0 + ns)
+    momentum = []
+    for k in range(k0 + ns - 50, min(k0 + nc + 10, len(tr["qpos"])), a.momentum_every) if a.momentum_every > 0 else ():
+        m = momentum_split(env.stack.mj_model, np.asarray(tr["qpos"][k], np.float64), np.asarray(tr["qvel"][k], np.float64))
+        momentum.append({"step": k, "t_from_liftoff": round((k - (k0 + ns - 1)) * env.dt, 3), "contacts": int(tr["contacts"][k]),
+                         "rpy": np.round(tr["rpy"][k], 3).tolist(), **{key: np.round(v, 3).tolist() for key, v in m.items()}})
+        r = momentum[-1]
+        print(f"L t {r['t_from_liftoff']:+.3f} c{r['contacts']} rpy {r['rpy']} total {r['total']} trunk {r['trunk']} "
+              f"legs {r['legs']} rigid rate {r['rigid_rate']} trunk rate {r['trunk_rate']}", flush=True)
     summary = {key: int(np.sum(tr[key][st] > 0)) for key in ("friction_active", "fmax_active", "tau_ff_at_limit",
                                                               "faded")}
     summary["qp_not_solved_steps"] = int(np.sum(tr["qp_status"][st] != 0))  # qp.SOLVED
@@ -152,7 +200,7 @@ def main(argv=None) -> dict:
     print(summary, flush=True)
     out = {"command": T.command_line(SCRIPT, argv), "device": T.device_label(), "date": time.strftime("%Y-%m-%d"),
            "git_revision": _git_revision(), "wall_s_including_compile": round(time.perf_counter() - t0, 1),
-           "summary": summary, "rows": rows}
+           "summary": summary, "rows": rows, "momentum": momentum}
     if a.out:
         T.write_json(a.out, out)
     return out

@@ -226,7 +226,7 @@ def flight_yaw_rates(env: JumpEnv, col: Column, turns: dict, keys: np.ndarray) -
     for k, (name, y) in enumerate(zip(names, yaws)):
         rates = [turn_stats(tr, k * r + i, y)["turning_rate_flight_mean_rad_s"] for i in range(r)]
         rates = [v for v in rates if v is not None]
-        out[name] = {"trials": r, "flight_yaw_rate_rad_s": _stat(rates),
+        out[name] = {"rate_trials": r, "flight_yaw_rate_rad_s": _stat(rates),
                      "abs_flight_yaw_rate_vs_paper": (abs(float(np.mean(rates))) / TS.PAPER_TURN_RATE
                                                       if rates else None)}
     return out

@@ -374,6 +374,17 @@ class EnvConfig(Checked):
     # schedule's), the command's yaw is the landing target's and its yaw rate 0, so the WBC's yaw PD
     # (kp_base_ang, kd_base_ang) resists the yaw moment of a landing that is not level (one rear foot first).
     landing_yaw_hold: bool = flag(False)
+    # rad; 0: the hold commands the landing target's yaw. > 0 (needs landing_yaw_hold): the current yaw plus the
+    # remaining yaw clipped to +-landing_yaw_hold_max, so the WBC's yaw PD turns the trunk on the ground at most
+    # at kp_base_ang z * max / kd_base_ang z: a short flight that leaves much of a jump-turn to the ground does
+    # not twist the trunk over its planted feet at the PD's full stiffness (controller.held_heading).
+    landing_yaw_hold_max: float = bounded(0.0, 0.0, 3.2)
+    # False: the hold sets the body command's yaw, so the stance legs' joint targets (IK of the commanded pose, which
+    # the motors track with their joint stiffness) are those of a trunk at the held heading, and the motors twist
+    # the trunk over its planted feet toward it. True (needs landing_yaw_hold): the command's yaw stays the current
+    # one and the heading error enters the WBC's commanded yaw acceleration (kp_base_ang z x error) instead: the
+    # same task-space PD, without the joint-space twist (controller.landing_yaw_hold_feedforward).
+    landing_yaw_hold_feedforward: bool = flag(False)
     # "stance": the action drives the stance controller (residual / policy-only). "e2e": end-to-end baseline,
     # the action is 12 joint position targets (stand pose + e2e_scale * action) at e2e_rate_hz through the
     # motors' PD loop (feed-forward torque 0), no acceleration/swing/whole-body controller.
@@ -418,6 +429,10 @@ class EnvConfig(Checked):
         if abs(k - round(k)) > 1e-6:
             raise ConfigError(f"{n}.e2e_rate_hz = {self.e2e_rate_hz}: must divide the {1 / self.stack.sim.timestep:g} Hz "
                               f"control rate")
+        if self.landing_yaw_hold_max > 0.0 and not self.landing_yaw_hold:
+            raise ConfigError(f"{n}.landing_yaw_hold_max = {self.landing_yaw_hold_max}: needs landing_yaw_hold = True")
+        if self.landing_yaw_hold_feedforward and not self.landing_yaw_hold:
+            raise ConfigError(f"{n}.landing_yaw_hold_feedforward = True: needs landing_yaw_hold = True")
         for step_ratio, name in ((self.gait.stance, "gait.stance"), (self.gait.swing, "gait.swing")):
             k = step_ratio / self.stack.sim.timestep
             if abs(k - round(k)) > 1e-6:

@@ -35,12 +35,36 @@ def stance_command(desired_yaw_rate: str, base_pos, base_vel, rpy, act6, yaw_rat
                        lin_acc=act6[0:3], ang_acc=jnp.array([0.0, 0.0, act6[3]]))
 
 
-def landing_yaw_hold(cmd: BodyCommand, target_yaw, early) -> BodyCommand:
-    """The body command with, where `early` (feet down before the scheduled stance), the landing target's yaw and
-    zero yaw rate (EnvConfig.landing_yaw_hold); unchanged elsewhere."""
-    rpy = cmd.rpy.at[2].set(jnp.where(early, target_yaw, cmd.rpy[2]))
+def held_heading(target_yaw, yaw, max_error: float = 0.0):
+    """The heading the landing hold commands: the landing target's, or with max_error > 0 (static;
+    EnvConfig.landing_yaw_hold_max) the current heading plus the remaining yaw clipped to +-max_error. The WBC's
+    yaw PD then turns the trunk at most kp * max_error / kd on the ground: a landing that leaves much of a turn to
+    do finishes it at that rate instead of twisting the trunk over the planted feet at the PD's full stiffness."""
+    if max_error <= 0.0:
+        return target_yaw
+    return yaw + jnp.clip(wrap_angle(target_yaw - yaw), -max_error, max_error)
+
+
+def landing_yaw_hold(cmd: BodyCommand, target_yaw, early, max_error: float = 0.0) -> BodyCommand:
+    """The body command with, where `early` (feet down before the scheduled stance), the held heading
+    (`held_heading`: the landing target's yaw, or with max_error > 0 the current one plus at most max_error toward
+    it) and zero yaw rate (EnvConfig.landing_yaw_hold); unchanged elsewhere."""
+    rpy = cmd.rpy.at[2].set(jnp.where(early, held_heading(target_yaw, cmd.rpy[2], max_error), cmd.rpy[2]))
     ang_vel = cmd.ang_vel.at[2].set(jnp.where(early, 0.0, cmd.ang_vel[2]))
     return cmd.replace(rpy=rpy, ang_vel=ang_vel)
+
+
+def landing_yaw_hold_feedforward(cmd: BodyCommand, target_yaw, early, kp: float, max_error: float = 0.0
+                                 ) -> BodyCommand:
+    """`landing_yaw_hold` through the WBC's task space alone (EnvConfig.landing_yaw_hold_feedforward): where
+    `early`, zero yaw rate and kp x (held heading - current heading) added to the commanded yaw acceleration, with
+    the command's yaw left at the current heading. The WBC's yaw PD then acts as in `landing_yaw_hold`, but the
+    stance legs' joint targets (the IK of the commanded pose, tracked by the motors' joint stiffness) stay those of
+    the current heading: the motors do not twist the trunk over its planted feet toward the held heading."""
+    err = wrap_angle(held_heading(target_yaw, cmd.rpy[2], max_error) - cmd.rpy[2])
+    ang_acc = cmd.ang_acc.at[2].add(jnp.where(early, kp * err, 0.0))
+    ang_vel = cmd.ang_vel.at[2].set(jnp.where(early, 0.0, cmd.ang_vel[2]))
+    return cmd.replace(ang_acc=ang_acc, ang_vel=ang_vel)
 
 
 class Controller:
@@ -102,8 +126,11 @@ class Controller:
         act6 = ctrl.action + a if cfg.use_controller else a
         cmd = stance_command(cfg.desired_yaw_rate, view.base_pos, view.base_vel, rpy, act6, yaw_rate,
                              ctrl.v_liftoff[3], ph.stance | early)
-        if cfg.landing_yaw_hold:  # static config: hold the landing target's heading through an early touch-down
-            cmd = landing_yaw_hold(cmd, target[2], early)
+        if cfg.landing_yaw_hold and cfg.landing_yaw_hold_feedforward:  # static config
+            cmd = landing_yaw_hold_feedforward(cmd, target[2], early, cfg.stack.wbc.kp_base_ang[2],
+                                               cfg.landing_yaw_hold_max)
+        elif cfg.landing_yaw_hold:  # static config: hold the landing target's heading through an early touch-down
+            cmd = landing_yaw_hold(cmd, target[2], early, cfg.landing_yaw_hold_max)
 
         # Swing: Raibert landing points, min-jerk flight trajectory (swing frame -> trunk frame; the swing frame
         # is the yaw frame unless attitude_compensation < 1, see swing.swing_frame).

@@ -312,6 +312,61 @@ def test_landing_yaw_hold_holds_the_target_heading_in_an_early_touch_down():
     np.testing.assert_allclose(free.to_vector(), c.to_vector())
 
 
+def test_landing_yaw_hold_max_clips_the_held_heading():
+    """env.landing_yaw_hold_max: the held heading is the current one plus the remaining yaw clipped to +-max (on
+    the short way round); 0 holds the target's heading itself; the option needs landing_yaw_hold."""
+    import dataclasses
+    from mjx_jump.config import EnvConfig
+    from mjx_jump.controller import held_heading, landing_yaw_hold, stance_command
+    np.testing.assert_allclose(held_heading(1.2, 0.2, 0.0), 1.2)
+    np.testing.assert_allclose(held_heading(1.2, 0.2, 0.3), 0.5, rtol=1e-6)
+    np.testing.assert_allclose(held_heading(-1.0, 0.2, 0.3), -0.1, rtol=1e-5)
+    np.testing.assert_allclose(held_heading(0.3, 0.2, 0.3), 0.3, rtol=1e-6)  # within reach: the target itself
+    np.testing.assert_allclose(held_heading(-3.0, 3.0, 0.3), 3.0 + 0.2832, atol=1e-3)  # across +-pi: short way
+    act6 = jnp.array([1.0, 2.0, 3.0, 4.0, 0.1, -0.2])
+    c = stance_command("liftoff", jnp.zeros(3), jnp.zeros(3), jnp.array([0.0, 0.0, 0.7]), act6, 1.5, 3.0,
+                       jnp.array(True))
+    held = landing_yaw_hold(c, 2.0, jnp.array(True), 0.4)
+    np.testing.assert_allclose(held.rpy, [0.1, -0.2, 1.1], rtol=1e-6)
+    np.testing.assert_allclose(held.ang_vel, [0.0, 0.0, 0.0])
+    np.testing.assert_allclose(landing_yaw_hold(c, 2.0, jnp.array(False), 0.4).to_vector(), c.to_vector())
+    assert dataclasses.replace(EnvConfig(), landing_yaw_hold=True, landing_yaw_hold_max=0.4).validate()
+    with pytest.raises(ConfigError, match="landing_yaw_hold_max"):
+        dataclasses.replace(EnvConfig(), landing_yaw_hold_max=0.4).validate()
+    with pytest.raises(ConfigError, match="landing_yaw_hold_max"):
+        dataclasses.replace(EnvConfig(), landing_yaw_hold=True, landing_yaw_hold_max=-0.1).validate()
+
+
+def test_landing_yaw_hold_feedforward_keeps_the_commanded_heading():
+    """env.landing_yaw_hold_feedforward: in an early touch-down the command's yaw stays the current heading (so the
+    stance legs' IK targets do not twist the trunk), its yaw rate is 0 and kp x the held heading's error (clipped by
+    landing_yaw_hold_max) is added to the yaw acceleration: the same yaw acceleration the WBC's PD gives to
+    `landing_yaw_hold`; elsewhere the command is unchanged. The option needs landing_yaw_hold."""
+    import dataclasses
+    from mjx_jump.config import EnvConfig, WBCConfig
+    from mjx_jump.controller import landing_yaw_hold, landing_yaw_hold_feedforward, stance_command
+    from mjx_jump.robot import rot_log, rpy_to_rot
+    act6 = jnp.array([1.0, 2.0, 3.0, 4.0, 0.0, 0.0])
+    c = stance_command("liftoff", jnp.zeros(3), jnp.zeros(3), jnp.array([0.0, 0.0, 0.7]), act6, 1.5, 3.0,
+                       jnp.array(True))
+    kp, kd = WBCConfig().kp_base_ang[2], WBCConfig().kd_base_ang[2]
+    for max_error, err in ((0.0, 0.5), (0.2, 0.2)):
+        ff = landing_yaw_hold_feedforward(c, 1.2, jnp.array(True), kp, max_error)
+        np.testing.assert_allclose(ff.rpy, c.rpy)
+        np.testing.assert_allclose(ff.ang_vel, [0.0, 0.0, 0.0])
+        np.testing.assert_allclose(ff.ang_acc, [0.0, 0.0, 4.0 + kp * err], rtol=1e-6)
+        # the WBC's commanded world yaw acceleration (feed-forward + PD) at a level trunk turning at 1.5 rad/s
+        # equals the pose hold's
+        pose = landing_yaw_hold(c, 1.2, jnp.array(True), max_error)
+        R = rpy_to_rot(c.rpy)
+        wbc_acc = lambda cmd: cmd.ang_acc[2] + kp * rot_log(rpy_to_rot(cmd.rpy) @ R.T)[2] + kd * (cmd.ang_vel[2] - 1.5)
+        np.testing.assert_allclose(wbc_acc(ff), wbc_acc(pose), rtol=1e-5)
+    np.testing.assert_allclose(landing_yaw_hold_feedforward(c, 1.2, jnp.array(False), kp).to_vector(), c.to_vector())
+    assert dataclasses.replace(EnvConfig(), landing_yaw_hold=True, landing_yaw_hold_feedforward=True).validate()
+    with pytest.raises(ConfigError, match="landing_yaw_hold_feedforward"):
+        dataclasses.replace(EnvConfig(), landing_yaw_hold_feedforward=True).validate()
+
+
 def test_stance_command_desired_yaw_rate():
     """env.desired_yaw_rate: the paper's zero angular velocity, the current yaw rate, or the acceleration
     controller's lift-off yaw rate, in stance only; the rest of the body command is the paper's interface."""
