@@ -385,6 +385,9 @@ class EnvConfig(Checked):
     # one and the heading error enters the WBC's commanded yaw acceleration (kp_base_ang z x error) instead: the
     # same task-space PD, without the joint-space twist (controller.landing_yaw_hold_feedforward).
     landing_yaw_hold_feedforward: bool = flag(False)
+    # (rad/s^2) per rad; with landing_yaw_hold_feedforward, the gain on the held heading's error (0: kp_base_ang z,
+    # the WBC's own yaw stiffness).
+    landing_yaw_hold_kp: float = bounded(0.0, 0.0, 1e4)
     # "stance": the action drives the stance controller (residual / policy-only). "e2e": end-to-end baseline,
     # the action is 12 joint position targets (stand pose + e2e_scale * action) at e2e_rate_hz through the
     # motors' PD loop (feed-forward torque 0), no acceleration/swing/whole-body controller.
@@ -433,6 +436,8 @@ class EnvConfig(Checked):
             raise ConfigError(f"{n}.landing_yaw_hold_max = {self.landing_yaw_hold_max}: needs landing_yaw_hold = True")
         if self.landing_yaw_hold_feedforward and not self.landing_yaw_hold:
             raise ConfigError(f"{n}.landing_yaw_hold_feedforward = True: needs landing_yaw_hold = True")
+        if self.landing_yaw_hold_kp > 0.0 and not self.landing_yaw_hold_feedforward:
+            raise ConfigError(f"{n}.landing_yaw_hold_kp = {self.landing_yaw_hold_kp}: needs landing_yaw_hold_feedforward")
         for step_ratio, name in ((self.gait.stance, "gait.stance"), (self.gait.swing, "gait.swing")):
             k = step_ratio / self.stack.sim.timestep
             if abs(k - round(k)) > 1e-6:

@@ -127,8 +127,8 @@ class Controller:
         cmd = stance_command(cfg.desired_yaw_rate, view.base_pos, view.base_vel, rpy, act6, yaw_rate,
                              ctrl.v_liftoff[3], ph.stance | early)
         if cfg.landing_yaw_hold and cfg.landing_yaw_hold_feedforward:  # static config
-            cmd = landing_yaw_hold_feedforward(cmd, target[2], early, cfg.stack.wbc.kp_base_ang[2],
-                                               cfg.landing_yaw_hold_max)
+            kp = cfg.landing_yaw_hold_kp or cfg.stack.wbc.kp_base_ang[2]
+            cmd = landing_yaw_hold_feedforward(cmd, target[2], early, kp, cfg.landing_yaw_hold_max)
         elif cfg.landing_yaw_hold:  # static config: hold the landing target's heading through an early touch-down
             cmd = landing_yaw_hold(cmd, target[2], early, cfg.landing_yaw_hold_max)
 

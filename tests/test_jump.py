@@ -365,6 +365,10 @@ def test_landing_yaw_hold_feedforward_keeps_the_commanded_heading():
     assert dataclasses.replace(EnvConfig(), landing_yaw_hold=True, landing_yaw_hold_feedforward=True).validate()
     with pytest.raises(ConfigError, match="landing_yaw_hold_feedforward"):
         dataclasses.replace(EnvConfig(), landing_yaw_hold_feedforward=True).validate()
+    assert dataclasses.replace(EnvConfig(), landing_yaw_hold=True, landing_yaw_hold_feedforward=True,
+                               landing_yaw_hold_kp=300.0).validate()
+    with pytest.raises(ConfigError, match="landing_yaw_hold_kp"):
+        dataclasses.replace(EnvConfig(), landing_yaw_hold=True, landing_yaw_hold_kp=300.0).validate()
 
 
 def test_stance_command_desired_yaw_rate():
