@@ -388,6 +388,11 @@ class EnvConfig(Checked):
     # (rad/s^2) per rad; with landing_yaw_hold_feedforward, the gain on the held heading's error (0: kp_base_ang z,
     # the WBC's own yaw stiffness).
     landing_yaw_hold_kp: float = bounded(0.0, 0.0, 1e4)
+    # rad; with landing_yaw_hold_feedforward, heading errors up to this go through the command's yaw (the joint
+    # targets, as without the feed-forward), errors beyond twice it through the yaw acceleration alone, blended
+    # linearly between (0: the yaw acceleration alone). A small drift is then corrected as by the plain hold, a
+    # large unfinished turn without the joint-space twist.
+    landing_yaw_hold_pose_below: float = bounded(0.0, 0.0, 1.6)
     # "stance": the action drives the stance controller (residual / policy-only). "e2e": end-to-end baseline,
     # the action is 12 joint position targets (stand pose + e2e_scale * action) at e2e_rate_hz through the
     # motors' PD loop (feed-forward torque 0), no acceleration/swing/whole-body controller.
@@ -436,6 +441,9 @@ class EnvConfig(Checked):
             raise ConfigError(f"{n}.landing_yaw_hold_max = {self.landing_yaw_hold_max}: needs landing_yaw_hold = True")
         if self.landing_yaw_hold_feedforward and not self.landing_yaw_hold:
             raise ConfigError(f"{n}.landing_yaw_hold_feedforward = True: needs landing_yaw_hold = True")
+        if self.landing_yaw_hold_pose_below > 0.0 and not self.landing_yaw_hold_feedforward:
+            raise ConfigError(f"{n}.landing_yaw_hold_pose_below = {self.landing_yaw_hold_pose_below}: needs "
+                              f"landing_yaw_hold_feedforward")
         if self.landing_yaw_hold_kp > 0.0 and not self.landing_yaw_hold_feedforward:
             raise ConfigError(f"{n}.landing_yaw_hold_kp = {self.landing_yaw_hold_kp}: needs landing_yaw_hold_feedforward")
         for step_ratio, name in ((self.gait.stance, "gait.stance"), (self.gait.swing, "gait.swing")):

@@ -54,17 +54,25 @@ def landing_yaw_hold(cmd: BodyCommand, target_yaw, early, max_error: float = 0.0
     return cmd.replace(rpy=rpy, ang_vel=ang_vel)
 
 
-def landing_yaw_hold_feedforward(cmd: BodyCommand, target_yaw, early, kp: float, max_error: float = 0.0
-                                 ) -> BodyCommand:
+def landing_yaw_hold_feedforward(cmd: BodyCommand, target_yaw, early, kp: float, max_error: float = 0.0,
+                                 pose_below: float = 0.0) -> BodyCommand:
     """`landing_yaw_hold` through the WBC's task space alone (EnvConfig.landing_yaw_hold_feedforward): where
     `early`, zero yaw rate and kp x (held heading - current heading) added to the commanded yaw acceleration, with
     the command's yaw left at the current heading. The WBC's yaw PD then acts as in `landing_yaw_hold`, but the
     stance legs' joint targets (the IK of the commanded pose, tracked by the motors' joint stiffness) stay those of
-    the current heading: the motors do not twist the trunk over its planted feet toward the held heading."""
+    the current heading: the motors do not twist the trunk over its planted feet toward the held heading.
+
+    pose_below > 0 (static; EnvConfig.landing_yaw_hold_pose_below): errors up to pose_below go through the
+    command's yaw as in `landing_yaw_hold` (the joint targets then correct a small drift), errors beyond
+    2 x pose_below through the yaw acceleration alone, with a linear blend between (no jump in the joint targets)."""
     err = wrap_angle(held_heading(target_yaw, cmd.rpy[2], max_error) - cmd.rpy[2])
-    ang_acc = cmd.ang_acc.at[2].add(jnp.where(early, kp * err, 0.0))
+    w = 0.0
+    if pose_below > 0.0:
+        w = jnp.clip(2.0 - jnp.abs(err) / pose_below, 0.0, 1.0)
+    rpy = cmd.rpy.at[2].add(jnp.where(early, w * err, 0.0))
+    ang_acc = cmd.ang_acc.at[2].add(jnp.where(early, (1.0 - w) * kp * err, 0.0))
     ang_vel = cmd.ang_vel.at[2].set(jnp.where(early, 0.0, cmd.ang_vel[2]))
-    return cmd.replace(ang_acc=ang_acc, ang_vel=ang_vel)
+    return cmd.replace(rpy=rpy, ang_acc=ang_acc, ang_vel=ang_vel)
 
 
 class Controller:
@@ -128,7 +136,8 @@ class Controller:
                              ctrl.v_liftoff[3], ph.stance | early)
         if cfg.landing_yaw_hold and cfg.landing_yaw_hold_feedforward:  # static config
             kp = cfg.landing_yaw_hold_kp or cfg.stack.wbc.kp_base_ang[2]
-            cmd = landing_yaw_hold_feedforward(cmd, target[2], early, kp, cfg.landing_yaw_hold_max)
+            cmd = landing_yaw_hold_feedforward(cmd, target[2], early, kp, cfg.landing_yaw_hold_max,
+                                               cfg.landing_yaw_hold_pose_below)
         elif cfg.landing_yaw_hold:  # static config: hold the landing target's heading through an early touch-down
             cmd = landing_yaw_hold(cmd, target[2], early, cfg.landing_yaw_hold_max)
 

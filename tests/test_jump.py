@@ -369,6 +369,17 @@ def test_landing_yaw_hold_feedforward_keeps_the_commanded_heading():
                                landing_yaw_hold_kp=300.0).validate()
     with pytest.raises(ConfigError, match="landing_yaw_hold_kp"):
         dataclasses.replace(EnvConfig(), landing_yaw_hold=True, landing_yaw_hold_kp=300.0).validate()
+    # pose_below: small errors through the command's yaw (the plain hold), large ones through the acceleration,
+    # blended between; the WBC's commanded yaw acceleration is the plain hold's throughout
+    for target, w in ((0.8, 1.0), (0.925, 0.5), (1.5, 0.0)):  # errors 0.1, 0.225, 0.8 with pose_below 0.15
+        err = target - 0.7
+        b = landing_yaw_hold_feedforward(c, target, jnp.array(True), kp, 0.0, 0.15)
+        np.testing.assert_allclose(b.rpy[2], 0.7 + w * err, rtol=1e-5)
+        np.testing.assert_allclose(b.ang_acc[2], 4.0 + (1.0 - w) * kp * err, rtol=1e-5)
+        pose = landing_yaw_hold(c, target, jnp.array(True))
+        np.testing.assert_allclose(wbc_acc(b), wbc_acc(pose), rtol=1e-5)
+    with pytest.raises(ConfigError, match="landing_yaw_hold_pose_below"):
+        dataclasses.replace(EnvConfig(), landing_yaw_hold=True, landing_yaw_hold_pose_below=0.15).validate()
 
 
 def test_stance_command_desired_yaw_rate():
