@@ -547,7 +547,9 @@ def test_versatile_preset_leaves_the_paper_presets_alone():
     assert 0.0 < v.accel.push_acc_z < v.accel.max_lin_acc[2]  # the push planned at a sustainable acceleration
     assert v.swing == replace(SwingConfig(), raibert_time=v.swing.raibert_time)  # only the landing placement
     expected = replace(EnvConfig(), desired_yaw_rate=v.desired_yaw_rate, accel=v.accel, task_space=v.task_space,
-                       swing=v.swing, landing_yaw_hold=v.landing_yaw_hold, **{"stack.wbc.friction_coef": v.stack.wbc.friction_coef,
+                       swing=v.swing, landing_yaw_hold=v.landing_yaw_hold,
+                       landing_yaw_hold_feedforward=v.landing_yaw_hold_feedforward,
+                       landing_yaw_hold_pose_below=v.landing_yaw_hold_pose_below, **{"stack.wbc.friction_coef": v.stack.wbc.friction_coef,
                                          "stack.wbc.w_base_ang": v.stack.wbc.w_base_ang})
     assert v == expected
     for name in ("controller_only", "residual", "policy_only", "e2e", "residual_plus"):

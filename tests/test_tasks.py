@@ -94,7 +94,8 @@ def test_versatile_preset_and_train_size():
     plus = ENV_PRESETS["residual_plus"]
     assert dataclasses.replace(cfg, task_space=TaskSpaceConfig()) == dataclasses.replace(
         plus, accel=cfg.accel, swing=cfg.swing, stack=dataclasses.replace(plus.stack, wbc=cfg.stack.wbc),
-        landing_yaw_hold=cfg.landing_yaw_hold)
+        landing_yaw_hold=cfg.landing_yaw_hold, landing_yaw_hold_feedforward=cfg.landing_yaw_hold_feedforward,
+        landing_yaw_hold_pose_below=cfg.landing_yaw_hold_pose_below)
     assert cfg.stack.wbc == dataclasses.replace(plus.stack.wbc, friction_coef=cfg.stack.wbc.friction_coef,
                                                 w_base_ang=cfg.stack.wbc.w_base_ang)
     assert all(not p.task_space.enabled for n, p in ENV_PRESETS.items() if n != "versatile")
