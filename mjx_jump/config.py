@@ -391,6 +391,25 @@ class EnvConfig(Checked):
     # schedule's), the command's yaw is the landing target's and its yaw rate 0, so the WBC's yaw PD
     # (kp_base_ang, kd_base_ang) resists the yaw moment of a landing that is not level (one rear foot first).
     landing_yaw_hold: bool = flag(False)
+    # rad; 0: the hold commands the landing target's yaw. > 0 (needs landing_yaw_hold): the current yaw plus the
+    # remaining yaw clipped to +-landing_yaw_hold_max, so the WBC's yaw PD turns the trunk on the ground at most
+    # at kp_base_ang z * max / kd_base_ang z: a short flight that leaves much of a jump-turn to the ground does
+    # not twist the trunk over its planted feet at the PD's full stiffness (controller.held_heading).
+    landing_yaw_hold_max: float = bounded(0.0, 0.0, 3.2)
+    # False: the hold sets the body command's yaw, so the stance legs' joint targets (IK of the commanded pose, which
+    # the motors track with their joint stiffness) are those of a trunk at the held heading, and the motors twist
+    # the trunk over its planted feet toward it. True (needs landing_yaw_hold): the command's yaw stays the current
+    # one and the heading error enters the WBC's commanded yaw acceleration (kp_base_ang z x error) instead: the
+    # same task-space PD, without the joint-space twist (controller.landing_yaw_hold_feedforward).
+    landing_yaw_hold_feedforward: bool = flag(False)
+    # (rad/s^2) per rad; with landing_yaw_hold_feedforward, the gain on the held heading's error (0: kp_base_ang z,
+    # the WBC's own yaw stiffness).
+    landing_yaw_hold_kp: float = bounded(0.0, 0.0, 1e4)
+    # rad; with landing_yaw_hold_feedforward, heading errors up to this go through the command's yaw (the joint
+    # targets, as without the feed-forward), errors beyond twice it through the yaw acceleration alone, blended
+    # linearly between (0: the yaw acceleration alone). A small drift is then corrected as by the plain hold, a
+    # large unfinished turn without the joint-space twist.
+    landing_yaw_hold_pose_below: float = bounded(0.0, 0.0, 1.6)
     # "stance": the action drives the stance controller (residual / policy-only). "e2e": end-to-end baseline,
     # the action is 12 joint position targets (stand pose + e2e_scale * action) at e2e_rate_hz through the
     # motors' PD loop (feed-forward torque 0), no acceleration/swing/whole-body controller.
@@ -435,6 +454,15 @@ class EnvConfig(Checked):
         if abs(k - round(k)) > 1e-6:
             raise ConfigError(f"{n}.e2e_rate_hz = {self.e2e_rate_hz}: must divide the {1 / self.stack.sim.timestep:g} Hz "
                               f"control rate")
+        if self.landing_yaw_hold_max > 0.0 and not self.landing_yaw_hold:
+            raise ConfigError(f"{n}.landing_yaw_hold_max = {self.landing_yaw_hold_max}: needs landing_yaw_hold = True")
+        if self.landing_yaw_hold_feedforward and not self.landing_yaw_hold:
+            raise ConfigError(f"{n}.landing_yaw_hold_feedforward = True: needs landing_yaw_hold = True")
+        if self.landing_yaw_hold_pose_below > 0.0 and not self.landing_yaw_hold_feedforward:
+            raise ConfigError(f"{n}.landing_yaw_hold_pose_below = {self.landing_yaw_hold_pose_below}: needs "
+                              f"landing_yaw_hold_feedforward")
+        if self.landing_yaw_hold_kp > 0.0 and not self.landing_yaw_hold_feedforward:
+            raise ConfigError(f"{n}.landing_yaw_hold_kp = {self.landing_yaw_hold_kp}: needs landing_yaw_hold_feedforward")
         for step_ratio, name in ((self.gait.stance, "gait.stance"), (self.gait.swing, "gait.swing")):
             k = step_ratio / self.stack.sim.timestep
             if abs(k - round(k)) > 1e-6:
@@ -472,10 +500,14 @@ ENV_PRESETS: dict[str, EnvConfig] = {
     # knee, where the knees' speed still leaves them torque beyond their own damping) in proportion to the planar
     # lift-off speed, so in-place jumps and pure turns keep prep_height and their trunk off the floor
     # (crouch_speed), and an early touch-down holds the landing target's heading (landing_yaw_hold) against the
-    # yaw moment of a nose-up landing (experiments/RESULTS.md, "the controller's caps"). A backward jump's own part
-    # does not deepen the crouch (crouch_backward 0): the knees point backward, and a low trunk moving backward over
-    # its feet brings the front calves to the floor (experiments/RESULTS.md, "omni-directional jumps").
-    "versatile": EnvConfig(desired_yaw_rate="liftoff", landing_yaw_hold=True,
+    # yaw moment of a nose-up landing (experiments/RESULTS.md, "the controller's caps"): a small heading error through
+    # the stance legs' joint targets, which corrects the sideways jumps' drift, a large one (the unfinished part of a
+    # jump-turn) through the WBC's yaw acceleration alone, so the joints do not twist the trunk over its planted feet
+    # (landing_yaw_hold_feedforward, landing_yaw_hold_pose_below; RESULTS, "jump-turns and the flight's pitch"). A
+    # backward jump's own part does not deepen the crouch (crouch_backward 0): the knees point backward, and a low
+    # trunk moving backward over its feet brings the front calves to the floor (RESULTS, "omni-directional jumps").
+    "versatile": EnvConfig(desired_yaw_rate="liftoff", landing_yaw_hold=True, landing_yaw_hold_feedforward=True,
+                           landing_yaw_hold_pose_below=0.15,
                            accel=AccelConfig(feasibility="reach", per_axis_fallback=True, reach=0.88,
                                              box_z=(0.05, 0.32), crouch_height=0.06, crouch_time=0.3,
                                              crouch_speed=2.0, crouch_backward=0.0, push_acc_z=12.0, prep_kp=200.0,
