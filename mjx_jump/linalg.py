@@ -1,10 +1,14 @@
-"""Small dense symmetric-positive-definite factorisations unrolled over their static size (no while loops)."""
+"""Small dense symmetric-positive-definite factorisations, unrolled over their static size or as a fixed loop."""
 # XLA lowers jnp.linalg.solve / cholesky to pivot loops: one while-loop trip per column, and on the GPU every trip
 # copies its predicate to the host before the next one. The controller's matrices are tiny (3x3 leg Jacobian
 # normal matrices, the 6x6 base mass block, the filter's 12x12 innovation covariances, the QPs' 12x12 KKT
 # blocks), so these column-by-column forms are a handful of fused elementwise kernels instead.
+# On the CPU the unrolled forms are the slow ones for a single problem: XLA:CPU runs each step as its own small
+# kernel (dozens per factorisation), so `spd_inverse` and `cholesky_and_inverse` also take unroll=False: the same
+# steps, in the same order, as a lax.fori_loop over the pivot index (one loop body of a few kernels).
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 
 
@@ -51,42 +55,62 @@ def _symmetric_from_lower(K):
     return jnp.tril(K) + jnp.swapaxes(jnp.tril(K, -1), -1, -2)
 
 
-def spd_inverse(K, tol: float = 1e-12):
+def spd_inverse(K, tol: float = 1e-12, unroll: bool = True):
     """K^-1 of a symmetric positive definite K (one matrix; batch with vmap), reading its lower half.
 
     Gauss-Jordan sweeps without pivoting (Goodnight, "A tutorial on the SWEEP operator", 1979): n elementwise
     rank-1 steps over the whole matrix, half the sequential depth of a Cholesky factor plus its triangular
     inverse. The pivots are the same Schur complements a Cholesky meets (positive for SPD K), and a tiny or
-    negative one is replaced by a huge one, which freezes that direction, as in `cholesky`."""
+    negative one is replaced by a huge one, which freezes that direction, as in `cholesky`. unroll=False: the
+    same sweeps as a lax.fori_loop (the pivot index traced)."""
     A = _symmetric_from_lower(K)
     n = A.shape[0]
     idx = jnp.arange(n)
-    for k in range(n):
-        d = _pivot(A[k, k], K[k, k], tol)
+    kdiag = jnp.diagonal(K)
+
+    def sweep(k, A):
+        d = _pivot(A[k, k], kdiag[k], tol)
         c = A[:, k] / d
         on_row, on_col = (idx == k)[:, None], (idx == k)[None, :]
         # SWEEP(k): a_ij - a_ik a_kj / d off row and column k, a_ik / d on them, -1 / d at the pivot
-        A = jnp.where(on_row | on_col, jnp.where(on_row & on_col, -1.0 / d, A / d), A - c[:, None] * A[k][None, :])
+        return jnp.where(on_row | on_col, jnp.where(on_row & on_col, -1.0 / d, A / d), A - c[:, None] * A[k][None, :])
+    if unroll:
+        for k in range(n):
+            A = sweep(k, A)
+    else:
+        A = jax.lax.fori_loop(0, n, sweep, A)
     return -A  # sweeping every pivot gives -K^-1
 
 
-def cholesky_and_inverse(K, tol: float = 1e-12):
+def cholesky_and_inverse(K, tol: float = 1e-12, unroll: bool = True):
     """(L, L^-1) with K = L L^T for a symmetric positive definite K, reading its lower half: Gaussian
     elimination without pivoting on [K | I], n elementwise steps (against 2n for `cholesky` then `tri_inv`).
     After it the left block is D L_1^T and the right one L_1^-1 (L_1 unit lower triangular, D the pivots), so
-    L = L_1 D^1/2 and L^-1 = D^-1/2 L_1^-1. Pivots as in `cholesky` (a tiny or negative one frozen)."""
+    L = L_1 D^1/2 and L^-1 = D^-1/2 L_1^-1. Pivots as in `cholesky` (a tiny or negative one frozen).
+    unroll=False: the same elimination as a lax.fori_loop (the pivot index traced)."""
     A = _symmetric_from_lower(K)
     n = A.shape[0]
     idx = jnp.arange(n)
     eye = jnp.eye(n, dtype=A.dtype)
-    M = jnp.concatenate([A, eye], 1)  # (n, 2n)
-    piv = []
-    for k in range(n):
-        d = _pivot(M[k, k], K[k, k], tol)
-        piv.append(d)
+    kdiag = jnp.diagonal(K)
+
+    def eliminate(k, M):
+        d = _pivot(M[k, k], kdiag[k], tol)
         f = jnp.where(idx > k, M[:, k] / d, 0.0)  # eliminate column k below the pivot
-        M = M - f[:, None] * M[k][None, :]
-    piv = jnp.stack(piv)
+        return M - f[:, None] * M[k][None, :], d
+    M = jnp.concatenate([A, eye], 1)  # (n, 2n)
+    if unroll:
+        piv = []
+        for k in range(n):
+            M, d = eliminate(k, M)
+            piv.append(d)
+        piv = jnp.stack(piv)
+    else:
+        def body(k, carry):
+            M, piv = carry
+            M, d = eliminate(k, M)
+            return M, piv.at[k].set(d)
+        M, piv = jax.lax.fori_loop(0, n, body, (M, jnp.zeros(n, A.dtype)))
     s = 1.0 / jnp.sqrt(piv)  # D^-1/2
     # strict upper part of U = D L_1^T scaled by D^-1/2, and sqrt(D) on the diagonal (a frozen pivot: 1e15)
     L = jnp.swapaxes(jnp.triu(M[:, :n], 1) * s[:, None], 0, 1) + eye * jnp.sqrt(piv)[None, :]

@@ -91,9 +91,10 @@ def _sensor_slice(m: mujoco.MjModel, name: str) -> slice:
 class Stack:
     """Static description of the stack (models, config); its methods are pure functions of StackState."""
 
-    def __init__(self, cfg: StackConfig = StackConfig(), qp_unroll: bool | None = None):
+    def __init__(self, cfg: StackConfig = StackConfig(), qp_unroll: bool | None = None, qp_matmul: str | None = None):
         self.cfg = cfg.validate()
         self.qp_unroll = qp_unroll  # the WBC QP's loop form (wbc.wbc); None: as configured
+        self.qp_matmul = qp_matmul  # the WBC QP's matrix products (wbc.wbc); None: as configured
         self.mj_model, self.mjx_model = robot.load_models(cfg.sim)
         m = self.mj_model
         self.dt = float(m.opt.timestep)
@@ -227,7 +228,7 @@ class Stack:
                               status=jnp.zeros((), jnp.int32), iterations=jnp.zeros((), jnp.int32),
                               rho=state.qp_rho)
         out = wbc(self.cfg.wbc, view, inp.command, inp.foot_pos, inp.foot_vel, contact, warm_start=warm,
-                  qp_unroll=self.qp_unroll)
+                  qp_unroll=self.qp_unroll, qp_matmul=self.qp_matmul)
         if warm is not None:
             state = state.replace(qp_x=out.qp.x, qp_y=out.qp.y)
             if state.qp_rho is not None and out.qp.rho is not None:  # (the interior-point QPs have none)
@@ -295,7 +296,7 @@ class Stack:
 
     def with_config(self, **overrides) -> "Stack":
         from mjx_jump.config import replace
-        return Stack(replace(self.cfg, **overrides), self.qp_unroll)
+        return Stack(replace(self.cfg, **overrides), self.qp_unroll, self.qp_matmul)
 
 
 __all__ = ["Stack", "StackState", "StackInput", "Actuation", "StepInfo", "BodyCommand", "RobotView"]

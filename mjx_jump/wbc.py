@@ -125,18 +125,22 @@ def qp_problem(cfg: WBCConfig, view: RobotView, cmd: BodyCommand, foot_pos_des, 
 
 
 def wbc(cfg: WBCConfig, view: RobotView, cmd: BodyCommand, foot_pos_des, foot_vel_des, contact,
-        warm_start: qp.QPSolution | None = None, qp_unroll: bool | None = None) -> WBCOutput:
+        warm_start: qp.QPSolution | None = None, qp_unroll: bool | None = None,
+        qp_matmul: str | None = None) -> WBCOutput:
     """Motor impedance commands for a body command, swing-foot targets (trunk frame, (4,3)) and contact mask.
 
     warm_start: a previous QP solution (x (12,), y (N_ROWS,)) to start the QP from (qp.solve warm_start).
-    qp_unroll: the ADMM iterations unrolled (True) or as a loop (False) instead of QP_POLISH's choice (None); the
-    same iterates, but XLA's CPU fusion of the unrolled form is several times slower for one robot.
+    qp_unroll: the ADMM iterations and set-up factorisations unrolled (True) or as loops (False) instead of
+    QP_POLISH's choice (None); the same steps, but XLA's CPU fusion of the unrolled form is several times slower for
+    one robot. qp_matmul: QPOptions.matmul instead of QP_POLISH's (None): "dot" for one robot on a CPU.
     Matmul precision is the caller's (Stack.control sets full float32)."""
     with jax.named_scope("wbc_plan"):  # stage names for benchmarks/kernel_count.py (metadata only)
         p = _plan(cfg, view, cmd, foot_pos_des, foot_vel_des, contact)
     options = QP_POLISH[cfg.qp_polish]
     if qp_unroll is not None:
         options = dataclasses.replace(options, unroll=qp_unroll)
+    if qp_matmul is not None:
+        options = dataclasses.replace(options, matmul=qp_matmul)
     with jax.named_scope("qp_solve"):
         sol = qp.solve(p["P"], p["q"], p["A"], p["l"], p["u"], iters=cfg.qp_iterations, impl=cfg.qp_impl,
                        warm_start=warm_start, options=options)

@@ -129,6 +129,23 @@ def test_wbc_qps_match_library(wbc_problems):
     assert dp.max() <= 0.5
 
 
+def test_single_problem_cpu_form_matches_the_unrolled_form(wbc_problems):
+    """QPOptions(unroll=False, matmul="dot"), the deploy step's form for one robot (loops and XLA dots: fewer
+    XLA:CPU kernels), solves the WBC's QPs as the default unrolled, broadcast-multiply form does, one problem at a
+    time: the same steps, rounded otherwise. (Twenty ADMM iterations amplify rounding: the default form alone
+    differs by up to ~0.2 N between its batched and unbatched calls on these problems.)"""
+    args = _f32(wbc_problems)
+    sols = {}
+    for name, o in (("default", qp.QPOptions()), ("cpu", qp.QPOptions(unroll=False, matmul="dot"))):
+        one = jax.jit(functools.partial(qp.solve, iters=20, impl="admm", options=o))
+        sols[name] = [one(*(v[i] for v in args)) for i in range(args[0].shape[0])]
+    x = {k: np.stack([np.asarray(s.x) for s in v]) for k, v in sols.items()}
+    dx = np.abs(x["cpu"] - x["default"]).max()
+    print(f"\n[admm WBC, 20 it] |x_cpu_form - x_default| = {dx:.2e} N")
+    assert dx <= 0.1  # newtons, forces of ~30-80 N per foot
+    assert [int(s.status) for s in sols["cpu"]] == [int(s.status) for s in sols["default"]]
+
+
 def test_warm_start_beats_cold_start():
     from test_qp import make_wbc_problem
     rng = np.random.default_rng(5)

@@ -79,7 +79,7 @@ def test_linear_algebra_helpers(singular):
 
 def test_options_are_validated_and_reach_the_solver():
     from test_qp import _f32, make_wbc_problem
-    for bad in ({"matvec": "dot"}, {"linsolve": "lu"}, {"rho": 0.0}, {"alpha": 2.0}, {"sigma": float("nan")},
+    for bad in ({"matvec": "dot"}, {"matmul": "gemm"}, {"linsolve": "lu"}, {"rho": 0.0}, {"alpha": 2.0}, {"sigma": float("nan")},
                 {"unroll": 1}, {"ruiz_iters": -1}):
         with pytest.raises(ValueError, match=f"QPOptions.{next(iter(bad))}"):
             qp.QPOptions(**bad)

@@ -124,14 +124,17 @@ def nominal(cfg: EnvConfig) -> EnvConfig:
 
 class StepFn:
     """The pure single-robot step of an EnvConfig: `init` and `tick` (pure functions of DeployState), and their
-    ahead-of-time compiled forms. `qp_unroll=False` (default) runs the QP's fixed ADMM iterations as a loop, the
-    same iterates as the batched env's unrolled ones."""
+    ahead-of-time compiled forms. The QP's single-problem CPU form by default: `qp_unroll=False` runs its fixed ADMM
+    iterations and its set-up's factorisations as loops (the same steps as the batched env's unrolled ones), and
+    `qp_matmul="dot"` its set-up's matrix products as XLA dots (the same products, rounded otherwise); None: as
+    the bundle's config has them (the env's form)."""
 
-    def __init__(self, cfg: EnvConfig, hidden: int = policy.HIDDEN, qp_unroll: bool | None = False):
+    def __init__(self, cfg: EnvConfig, hidden: int = policy.HIDDEN, qp_unroll: bool | None = False,
+                 qp_matmul: str | None = "dot"):
         cfg = nominal(cfg)
         self.cfg, self.hidden = cfg, hidden
         self.env = JumpEnv(cfg)  # its controller and observation
-        self.stack = Stack(cfg.stack, qp_unroll=qp_unroll)
+        self.stack = Stack(cfg.stack, qp_unroll=qp_unroll, qp_matmul=qp_matmul)
         # The internal model is read for kinematics, the mass matrix and bias forces only (Stack.sense): without
         # collision detection and constraint rows, which it never uses, the same numbers cost less.
         m = copy.copy(self.stack.mj_model)
@@ -311,10 +314,10 @@ class DeployController:
     """
 
     def __init__(self, bundle: str, model_sha: str | None = None, commands: JumpQueue | None = None,
-                 qp_unroll: bool | None = False):
+                 qp_unroll: bool | None = False, qp_matmul: str | None = "dot"):
         cfg, params, norm, hidden, header = load_bundle(bundle, model_sha)
         self.header = header
-        self.fn = StepFn(cfg, hidden, qp_unroll)
+        self.fn = StepFn(cfg, hidden, qp_unroll, qp_matmul)
         if params is None:  # the controller alone: a zero policy outputs exactly 0 (protocol.policy_or_zero)
             params = jnp.zeros(policy.param_count(self.fn.env.observation_size, self.fn.env.action_size, hidden))
             norm = policy.init_normalizer(self.fn.env.observation_size)

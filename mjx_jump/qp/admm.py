@@ -8,7 +8,7 @@ import jax.numpy as jnp
 from mjx_jump.linalg import cholesky_and_inverse as _chol_inv, spd_inverse as _spd_inverse
 from mjx_jump.qp.core import (QPOptions, QPSolution, active_set_qp, cost_scale, infeasibility_certificate, osqp_residuals, ruiz,
                               solution, standardize, status_code)
-from mjx_jump.qp.ops import LIBRARY, fused as ops_fused, mm as _mm, mv as _mv, sweep_inverse, tmv as _tmv
+from mjx_jump.qp.ops import LIBRARY, fused as ops_fused, mm as _mm_reduce, mv as _mv, sweep_inverse, tmv as _tmv
 
 _RHO_MIN, _RHO_MAX = 1e-6, 1e6
 _EPS_PINF = 1e-4     # primal-infeasibility certificate threshold (scaled problem, OSQP default)
@@ -43,6 +43,7 @@ def solve(P, q, A, l, u, *, iters: int = 20, warm_start: QPSolution | None = Non
     contradiction is certified at 20 iterations, infeasible friction pyramids are not: MAX_ITER).
     """
     o = options
+    _mm = _matmul(o)
     n, m = q.shape[0], l.shape[0]
     P, q, A, l, u, bad, fl, fu, eq = standardize(P, q, A, l, u)
     dt = P.dtype
@@ -53,7 +54,7 @@ def solve(P, q, A, l, u, *, iters: int = 20, warm_start: QPSolution | None = Non
         # Change of variables x = L^-T w with P + delta I = L L^T: the cost becomes ~1/2 |w|^2, so ADMM's rate no
         # longer depends on the spread of P's eigenvalues (WBC QPs: 2e-4 .. 40, mostly inactive bounds, where
         # the plain iteration converges at ~1 - lambda_min(P) / rho per step).  Dual y unchanged (same rows).
-        Lp, Li = _chol_inv(P + 1e-6 * jnp.max(jnp.abs(jnp.diagonal(P))) * jnp.eye(n, dtype=dt))
+        Lp, Li = _chol_inv(P + 1e-6 * jnp.max(jnp.abs(jnp.diagonal(P))) * jnp.eye(n, dtype=dt), unroll=o.unroll)
         P, q, A = _mm(_mm(Li, P), Li.T), _mv(Li, q), _mm(A, Li.T)
         P = 0.5 * (P + P.T)
 
@@ -76,7 +77,7 @@ def solve(P, q, A, l, u, *, iters: int = 20, warm_start: QPSolution | None = Non
     def iteration_matrix(rho):
         """[x~; z~] = W [x; rho z - y] + w0 (the reduced KKT solve of one ADMM step, with z~ = A x~)."""
         rho_v = jnp.where(eq, o.rho_eq_factor * rho, rho)
-        Kinv = _spd_inverse(Ps + o.sigma * eye + _mm(As.T * rho_v[None, :], As))
+        Kinv = _spd_inverse(Ps + o.sigma * eye + _mm(As.T * rho_v[None, :], As), unroll=o.unroll)
         Mx = jnp.concatenate([o.sigma * Kinv, _mm(Kinv, As.T)], 1)        # (n, n + m)
         x0 = -_mv(Kinv, qs)
         W = jnp.concatenate([Mx, _mm(As, Mx)], 0)                       # (n + m, n + m)
@@ -174,6 +175,11 @@ def solve(P, q, A, l, u, *, iters: int = 20, warm_start: QPSolution | None = Non
                     rho=jnp.where(bad, jnp.asarray(o.rho, dt), rho_out))
 
 
+def _matmul(o):
+    """The matrix product of options.matmul: broadcast-multiply + sum, or an XLA dot."""
+    return _mm_reduce if o.matmul == "reduce" else (lambda A, B: A @ B)
+
+
 def _polish(o, Ps, qs, As, ls, us, eq, fl, fu, x, y, unscale, sol):
     """Primal-dual active-set passes from ADMM's (x, y) (scaled problem): a row is taken as active at its upper
     bound where y + (A x - u) > 0, at its lower bound where y + (A x - l) < 0 (Hintermueller, Ito and Kunisch,
@@ -244,6 +250,7 @@ def _polish_rank1(o, Ps, qs, As, ls, us, eq, fl, fu, x, y, unscale, sol):
     (max of bound violation and stationarity residual of the preconditioned, row-scaled problem) and only the
     best is unscaled, then kept where it beats ADMM's iterate `sol` by OSQP's termination test."""
     n, m, dt = x.shape[0], As.shape[0], x.dtype
+    _mm = _matmul(o)
     rho = o.polish_rho
     reg = 1e-7 * (1.0 + jnp.max(jnp.abs(jnp.diag(Ps))))
     piv_tol = jnp.finfo(dt).eps ** 2

@@ -25,6 +25,7 @@ class QPSolution:
 
 
 MATVECS = ("reduce", "unroll")
+MATMULS = ("reduce", "dot")
 LINSOLVES = ("cinv", "chol", "inv")
 POLISH_UPDATES = ("refactor", "rank1")
 
@@ -43,8 +44,12 @@ class QPOptions:
         rho_eq_factor * rho; adapt_rho: re-estimate rho once after iters // 2 iterations (unless a warm start
         carries rho); sigma: proximal weight on x; alpha: over-relaxation; precondition: solve in w = L^T x with
         P + delta I = L L^T (P becomes ~I); cost_scale: with precondition, keep OSQP's cost scaling (off: c = 1);
-        warm_pick: use a warm start only when its residual beats the cold start's; unroll: iterations unrolled in
-        Python (else a lax.fori_loop); ruiz_iters: Ruiz passes when not preconditioned; polish_passes: after the
+        warm_pick: use a warm start only when its residual beats the cold start's; unroll: iterations, and the
+        set-up's factorisations (the preconditioner's Cholesky, the iteration matrix's inverse), unrolled in Python
+        (else each a lax.fori_loop: the same steps, far fewer XLA:CPU kernels for one problem); matmul: the
+        set-up's and the polish's matrix products as broadcast-multiply + sum ("reduce": fuses with the code
+        around it on GPUs) or XLA dots ("dot": several times cheaper on a CPU for one problem; other rounding);
+        ruiz_iters: Ruiz passes when not preconditioned; polish_passes: after the
         iterations, this many primal-dual active-set passes (each guesses the active rows from x and y, solves
         the equality QP on them in polish_steps refinement steps of one factorisation; the result is kept where
         it is closer to OSQP's termination test than ADMM's iterate); 0: none; polish_swaps: then this many
@@ -70,6 +75,7 @@ class QPOptions:
     cost_scale: bool = False
     warm_pick: bool = True
     unroll: bool = True
+    matmul: str = "reduce"
     ruiz_iters: int = 10
     polish_passes: int = 0
     polish_steps: int = 3
@@ -78,7 +84,8 @@ class QPOptions:
     polish_update: str = "refactor"
 
     def __post_init__(self):
-        for name, allowed in (("matvec", MATVECS), ("linsolve", LINSOLVES), ("polish_update", POLISH_UPDATES)):
+        for name, allowed in (("matvec", MATVECS), ("matmul", MATMULS), ("linsolve", LINSOLVES),
+                              ("polish_update", POLISH_UPDATES)):
             if getattr(self, name) not in allowed:
                 raise ValueError(f"QPOptions.{name} = {getattr(self, name)!r}: allowed values are {allowed}")
         for name in ("rho", "sigma", "rho_eq_factor", "polish_rho"):
