@@ -5,10 +5,11 @@
 Stages (the tick's own functions, called on the inputs of a real tick after --ticks ticks on the native plant):
 policy (observation + MLP), sense (the internal model's MJX forward pass + the Kalman filter), filter (the filter
 alone), controller (Controller.step: acceleration controller, swing), wbc_plan (IK, Jacobians, the QP's matrices),
-qp (the QP solve), and the whole tick (compiled as deployed) and DeployController.step (the tick + host work).
+qp (the QP solve in the deploy step's form; qp_unrolled: the env's), and the whole tick (compiled as deployed) and DeployController.step (the tick + host work).
 Wall time and the process's CPU time per call, p50 / p99 in ms.
 """
 import argparse
+import dataclasses
 import json
 import os
 import time
@@ -88,18 +89,18 @@ def main():
     z = jnp.zeros(())
     warm = qp.QPSolution(x=st.qp_x, y=st.qp_y, prim_res=z, dual_res=z, status=jnp.zeros((), jnp.int32),
                          iterations=jnp.zeros((), jnp.int32), rho=st.qp_rho)
-    for name, unroll in (("qp", False), ("qp_unrolled", True)):
-        opts = wbc.QP_POLISH[wc.qp_polish].__class__(**{**wbc.QP_POLISH[wc.qp_polish].__dict__, "unroll": unroll})
+    for name, form in (("qp", dict(unroll=False, matmul="dot")), ("qp_unrolled", dict(unroll=True, matmul="reduce"))):
+        opts = dataclasses.replace(wbc.QP_POLISH[wc.qp_polish], **form)  # the deploy step's form / the env's
         res[name] = timeit(lambda P_, q_, A_, l_, u_, w: qp.solve(P_, q_, A_, l_, u_, iters=wc.qp_iterations,
                                                                    impl=wc.qp_impl, warm_start=w, options=opts).x,
                            (Pm, qv, A, lo, up, warm), a.reps)
-    tick = ctrl._tick
+    tick, packed = ctrl._tick, ctrl._state
     for _ in range(20):
-        jax.block_until_ready(tick(st, x))
+        jax.block_until_ready(tick(*packed, x))
     w, p = np.zeros(a.reps), np.zeros(a.reps)
     for i in range(a.reps):
         t, u = time.perf_counter(), time.process_time()
-        jax.block_until_ready(tick(st, x))
+        jax.block_until_ready(tick(*packed, x))
         w[i], p[i] = time.perf_counter() - t, time.process_time() - u
     res["tick"] = {"p50_ms": float(np.median(w) * 1e3), "p99_ms": float(np.percentile(w, 99) * 1e3),
                    "cpu_p50_ms": float(np.median(p) * 1e3), "cpu_p99_ms": float(np.percentile(p, 99) * 1e3)}

@@ -217,14 +217,48 @@ class StepFn:
         return new, out
 
     # ------------------------------------------------------------------------------------------ compiled
+    def state_codec(self):
+        """(flatten, unflatten) between a DeployState and what crosses the compiled call boundary: its float leaves
+        in one vector of self.dtype and the int32 tick count (every array passed in and out of a compiled call
+        costs a buffer of its own on each tick)."""
+        f = lambda *s: jax.ShapeDtypeStruct(s, self.dtype)
+        leaves, treedef = jax.tree.flatten(jax.eval_shape(self.init, f(4), f(12), f(3), f(3)))
+        is_int = [jnp.issubdtype(a.dtype, jnp.integer) for a in leaves]
+        if sum(is_int) != 1:
+            raise AssertionError("DeployState carries one integer leaf, the tick count")
+        shapes = [a.shape for a in leaves]
+        sizes = [math.prod(sh) for sh in shapes]
+
+        def flatten(state: DeployState):
+            ls = jax.tree.leaves(state)
+            vec = jnp.concatenate([jnp.ravel(a).astype(self.dtype) for a, i in zip(ls, is_int) if not i])
+            return vec, next(a for a, i in zip(ls, is_int) if i)
+
+        def unflatten(vec, step) -> DeployState:
+            out, k = [], 0
+            for sh, n, i in zip(shapes, sizes, is_int):
+                if i:
+                    out.append(step)
+                else:
+                    out.append(vec[k:k + n].reshape(sh))
+                    k += n
+            return jax.tree.unflatten(treedef, out)
+        return flatten, unflatten
+
     def compile(self, params, norm):
-        """(init, tick) compiled ahead of time, the policy's arrays folded in as constants: `tick(state, x)`
-        (x: (IN_SIZE,) of self.dtype) never compiles."""
+        """(init, tick) compiled ahead of time, the policy's arrays folded in as constants: `init(quat, q, task,
+        base_pos) -> (vec, step)`, `tick(vec, step, x) -> (vec, step, out)` (x: (IN_SIZE,) of self.dtype; the state
+        as `state_codec` flattens it) never compiles."""
         f32 = lambda *s: jax.ShapeDtypeStruct(s, self.dtype)
-        init = jax.jit(self.init).lower(f32(4), f32(12), f32(3), f32(3)).compile()
-        state = jax.eval_shape(self.init, f32(4), f32(12), f32(3), f32(3))
-        tick = jax.jit(lambda st, x: self.tick(st, x, params, norm)).lower(state, f32(IN_SIZE)).compile()
-        return init, tick
+        flatten, unflatten = self.state_codec()
+        init = jax.jit(lambda *a: flatten(self.init(*a)))
+        vec, step = jax.eval_shape(init, f32(4), f32(12), f32(3), f32(3))
+        init = init.lower(f32(4), f32(12), f32(3), f32(3)).compile()
+
+        def tick(vec, step, x):
+            state, out = self.tick(unflatten(vec, step), x, params, norm)
+            return (*flatten(state), out)
+        return init, jax.jit(tick).lower(vec, step, f32(IN_SIZE)).compile()
 
     def pack(self, s: "Sensors", task, out: np.ndarray | None = None) -> np.ndarray:
         """The tick's input vector of (checked) sensors and the current jump (written into `out` when given)."""
@@ -326,9 +360,10 @@ class DeployController:
         self.commands = JumpQueue() if commands is None else commands
         self.counter = compile_counter()
         self._init, self._tick = self.fn.compile(params, norm)
+        self._unflatten = self.fn.state_codec()[1]
         self._safe = safe_command(cfg.stack.motor)
         self._x = np.empty(IN_SIZE, self.fn.dtype)  # the tick's input vector, filled in place each tick
-        self.state: DeployState | None = None
+        self._state: tuple | None = None  # the DeployState as it crosses the compiled call (StepFn.state_codec)
         self.fault: str | None = "not reset"
         self.task = np.zeros(3, np.float32)
         self.steps = 0
@@ -338,6 +373,11 @@ class DeployController:
     @property
     def cfg(self) -> EnvConfig:
         return self.fn.cfg
+
+    @property
+    def state(self) -> DeployState | None:
+        """The controller's state (for inspection; not on the tick's path)."""
+        return None if self._state is None else self._unflatten(*self._state)
 
     # --------------------------------------------------------------------------------------------- checks
     @staticmethod
@@ -372,7 +412,7 @@ class DeployController:
         self.task = self.commands.next(0)
         pos = np.full(3, np.nan, np.float32) if base_pos is None else np.asarray(base_pos, np.float32)
         dt = self.fn.dtype
-        self.state = self._init(np.asarray(s.quat, dt), np.asarray(s.q, dt), np.asarray(self.task, dt),
+        self._state = self._init(np.asarray(s.quat, dt), np.asarray(s.q, dt), np.asarray(self.task, dt),
                                 np.asarray(pos, dt))
         self.fault, self.steps, self.used_prep = None, 0, False
         self._t_last = s.t
@@ -391,12 +431,12 @@ class DeployController:
         self._t_last = t
         if self.steps > 0 and self.steps % self.fn.n_cycle == 0:
             self.task = self.commands.next(self.steps)
-        state, out = self._tick(self.state, self.fn.pack(s, self.task, self._x))
+        vec, step, out = self._tick(*self._state, self.fn.pack(s, self.task, self._x))
         out = np.asarray(out)
         if not out[OUT["ok"]][0] > 0.5:
             self.fault = "the controller's command or filter turned non-finite"
             return self._safe
-        self.state, self.steps = state, self.steps + 1
+        self._state, self.steps = (vec, step), self.steps + 1
         self.used_prep = self.used_prep or bool(out[OUT["use_prep"]][0] > 0.5)
         return MotorCommand(q_des=out[OUT["q_des"]], qd_des=out[OUT["qd_des"]], tau_ff=out[OUT["tau_ff"]],
                             kp=self.fn.motor_kp, kd=self.fn.motor_kd)
