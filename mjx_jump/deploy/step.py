@@ -81,7 +81,8 @@ def safe_command(motor: MotorConfig = MotorConfig()) -> MotorCommand:
 
 @struct.dataclass
 class DeployState:
-    """What the controller carries between ticks (small on purpose: every leaf crosses the call boundary)."""
+    """What the controller carries between ticks (small on purpose: it crosses the call boundary each tick, as
+    StepFn.state_codec flattens it)."""
 
     est: estimator.EstimatorState  # the Kalman filter
     controller: ControllerState
