@@ -26,7 +26,9 @@ def test_notebook_runs(path, monkeypatch):
     client = nbclient.NotebookClient(nb, timeout=1200, kernel_name="python3", resources={"metadata": {"path": ROOT}})
     client.execute()  # raises CellExecutionError on any failing cell
     text = "".join(o.get("text", "") for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", []))
-    assert "tiny" in text and "residual" in text and "e2e" in text
+    # tiny surveys the residual preset alone (one compile)
+    assert "tiny" in text and "residual: r(0) = " in text
+    assert "flattest first (inner 1-D Lipschitz / |r(0)|): residual\n" in text
 
 
 def test_landscape_notebook_shows_a_saved_survey(monkeypatch, tmp_path):
