@@ -52,7 +52,7 @@ class FakeTable:
 
 
 @pytest.fixture(scope="module")
-def run(tmp_path_factory):
+def run(tmp_path_factory, shared_train_iteration):
     d = str(tmp_path_factory.mktemp("ttt") / "run")
     fake = FakeTable()
     with pytest.MonkeyPatch.context() as mp:

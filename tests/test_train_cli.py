@@ -21,7 +21,7 @@ def _np(state):
 
 
 @pytest.fixture(scope="module")
-def runs(tmp_path_factory):
+def runs(tmp_path_factory, shared_train_iteration):
     d = tmp_path_factory.mktemp("train")
     a, b = str(d / "a"), str(d / "b")
     first = train.main(TINY + ["--out", a, "--iterations", "2"])
@@ -156,7 +156,7 @@ def _restore(run_dir, step):
 
 
 @pytest.fixture(scope="module")
-def multi(tmp_path_factory):
+def multi(tmp_path_factory, shared_train_iteration):
     out = str(tmp_path_factory.mktemp("train_seeds") / "multi")
     return out, train.main(TINY + ["--out", out, "--iterations", "2", "--seeds", "0", "1"])
 
