@@ -500,14 +500,12 @@ ENV_PRESETS: dict[str, EnvConfig] = {
     # knee, where the knees' speed still leaves them torque beyond their own damping) in proportion to the planar
     # lift-off speed, so in-place jumps and pure turns keep prep_height and their trunk off the floor
     # (crouch_speed), and an early touch-down holds the landing target's heading (landing_yaw_hold) against the
-    # yaw moment of a nose-up landing (experiments/RESULTS.md, "the controller's caps"): a small heading error through
-    # the stance legs' joint targets, which corrects the sideways jumps' drift, a large one (the unfinished part of a
-    # jump-turn) through the WBC's yaw acceleration alone, so the joints do not twist the trunk over its planted feet
-    # (landing_yaw_hold_feedforward, landing_yaw_hold_pose_below; RESULTS, "jump-turns and the flight's pitch"). A
-    # backward jump's own part does not deepen the crouch (crouch_backward 0): the knees point backward, and a low
-    # trunk moving backward over its feet brings the front calves to the floor (RESULTS, "omni-directional jumps").
-    "versatile": EnvConfig(desired_yaw_rate="liftoff", landing_yaw_hold=True, landing_yaw_hold_feedforward=True,
-                           landing_yaw_hold_pose_below=0.15,
+    # yaw moment of a nose-up landing (experiments/RESULTS.md, "the controller's caps"). A backward jump's own part
+    # does not deepen the crouch (crouch_backward 0): the knees point backward, and a low trunk moving backward over
+    # its feet brings the front calves to the floor (experiments/RESULTS.md, "omni-directional jumps"). The
+    # feed-forward landing hold (landing_yaw_hold_feedforward) is left off: it lands more of the largest turns but costs
+    # the medium sideways jumps their yaw accuracy (RESULTS, "the two session-12 proposals together").
+    "versatile": EnvConfig(desired_yaw_rate="liftoff", landing_yaw_hold=True,
                            accel=AccelConfig(feasibility="reach", per_axis_fallback=True, reach=0.88,
                                              box_z=(0.05, 0.32), crouch_height=0.06, crouch_time=0.3,
                                              crouch_speed=2.0, crouch_backward=0.0, push_acc_z=12.0, prep_kp=200.0,
