@@ -132,8 +132,8 @@ def test_wbc_qps_match_library(wbc_problems):
 def test_single_problem_cpu_form_matches_the_unrolled_form(wbc_problems):
     """QPOptions(unroll=False, matmul="dot"), the deploy step's form for one robot (loops and XLA dots: fewer
     XLA:CPU kernels), solves the WBC's QPs as the default unrolled, broadcast-multiply form does, one problem at a
-    time: the same steps, rounded otherwise. (Twenty ADMM iterations amplify rounding: the default form alone
-    differs by up to ~0.2 N between its batched and unbatched calls on these problems.)"""
+    time: the same steps, rounded otherwise. (ADMM's iterations amplify rounding, so the default form alone differs
+    between its batched and unbatched calls by more than this test's bound; BENCHMARKS.md, deploy section.)"""
     args = _f32(wbc_problems)
     sols = {}
     for name, o in (("default", qp.QPOptions()), ("cpu", qp.QPOptions(unroll=False, matmul="dot"))):
