@@ -320,7 +320,8 @@ def main(argv=None) -> dict:
             ev["min_accurate_jump"] = min(ev["accurate_jump"][t] for t in a.tasks)
             ev["min_success"] = min(ev["success"][t] for t in a.tasks)
             ev["meets"] = {c: meets(c, ev, a.tasks, base_ret) for c in CRITERIA}
-            ev["elapsed_s"], ev["call_elapsed_s"] = elapsed(), time.perf_counter() - t_start
+            call_s = time.perf_counter() - t_start  # one clock read: elapsed_s is offset_s + call_elapsed_s
+            ev["elapsed_s"], ev["call_elapsed_s"] = offset + call_s, call_s
             ok = ev["meets"][a.criterion]
             ev["reached"] = ok
             append_jsonl(os.path.join(run_dir, CURVE_FILE), ev)

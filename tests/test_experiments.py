@@ -276,7 +276,7 @@ def test_flight_yaw_rate_follows_the_turn(tiny_env, traj):
 
     col = v.Column("c", tiny_env.cfg, None, None, policy.HIDDEN)
     (r,) = v.flight_yaw_rates(tiny_env, col, {"t": (0.0, 0.0, 0.5)}, np.asarray(T.trial_keys(0, 1))).values()
-    assert r["trials"] == 1 and r["flight_yaw_rate_rad_s"]["mean"] > 0.3
+    assert r["rate_trials"] == 1 and r["flight_yaw_rate_rad_s"]["mean"] > 0.3
     assert r["abs_flight_yaw_rate_vs_paper"] == pytest.approx(r["flight_yaw_rate_rad_s"]["mean"] / 3.5)
 
 
