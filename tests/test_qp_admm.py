@@ -131,12 +131,13 @@ def test_wbc_qps_match_library(wbc_problems):
 
 def test_single_problem_cpu_form_matches_the_unrolled_form(wbc_problems):
     """QPOptions(unroll=False, matmul="dot"), the deploy step's form for one robot (loops and XLA dots: fewer
-    XLA:CPU kernels), solves the WBC's QPs as the default unrolled, broadcast-multiply form does, one problem at a
-    time: the same steps, rounded otherwise. (ADMM's iterations amplify rounding, so the default form alone differs
-    between its batched and unbatched calls by more than this test's bound; BENCHMARKS.md, deploy section.)"""
+    XLA:CPU kernels), solves the WBC's QPs as the unrolled, broadcast-multiply form (an accelerator's default)
+    does, one problem at a time: the same steps, rounded otherwise. (ADMM's iterations amplify rounding, so the
+    unrolled form alone differs between its batched and unbatched calls by more than this test's bound;
+    BENCHMARKS.md, deploy section.)"""
     args = _f32(wbc_problems)
     sols = {}
-    for name, o in (("default", qp.QPOptions()), ("cpu", qp.QPOptions(unroll=False, matmul="dot"))):
+    for name, o in (("default", qp.QPOptions(unroll=True)), ("cpu", qp.QPOptions(unroll=False, matmul="dot"))):
         one = jax.jit(functools.partial(qp.solve, iters=20, impl="admm", options=o))
         sols[name] = [one(*(v[i] for v in args)) for i in range(args[0].shape[0])]
     x = {k: np.stack([np.asarray(s.x) for s in v]) for k, v in sols.items()}

@@ -9,6 +9,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from mjx_jump.qp.core import resolve_unroll
 from mjx_jump import linalg, qp
 from mjx_jump.qp import interior, ops
 
@@ -84,6 +85,9 @@ def test_options_are_validated_and_reach_the_solver():
         with pytest.raises(ValueError, match=f"QPOptions.{next(iter(bad))}"):
             qp.QPOptions(**bad)
     hash(qp.QPOptions())  # static: usable as a jit static argument
+    # unroll=None: unrolled on an accelerator, loops on a CPU; an explicit choice is kept
+    assert resolve_unroll(qp.QPOptions()).unroll is (jax.default_backend() != "cpu")
+    assert resolve_unroll(qp.QPOptions(unroll=True)).unroll is True
     rng = np.random.default_rng(12)
     args = _f32(make_wbc_problem(rng))
     solve = jax.jit(qp.solve, static_argnames=("iters", "impl", "options"))

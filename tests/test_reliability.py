@@ -1,5 +1,7 @@
 """Crash-safe training (kill -9 and resume, corrupt checkpoints), NaN containment (ARS and env), policy export."""
+import contextlib
 import csv
+import io
 import json
 import os
 import shutil
@@ -44,15 +46,13 @@ def _tree(d):
                    os.path.getmtime(os.path.join(r, f))) for r, _, fs in os.walk(d) for f in fs)
 
 
-# Run by every process of the chain. SIGINT as an interactive shell leaves it (a test runner started in the
-# background may have set it to be ignored, which the child would inherit and train.main rightly respects). With
-# KILL_STEP set, orbax's atomic commit (the rename of <step>.orbax-checkpoint-tmp to <step>) is replaced by a SIGKILL
-# of the process itself when step KILL_STEP is committed: kill -9 mid-save.
+# The chain's two processes that must die by SIGKILL. SIGINT as an interactive shell leaves it (a test runner
+# started in the background may have set it to be ignored, which the child would inherit and train.main rightly
+# respects). With KILL_STEP set, orbax's atomic commit (the rename of <step>.orbax-checkpoint-tmp to <step>) is
+# replaced by a SIGKILL of the process itself when step KILL_STEP is committed: kill -9 mid-save.
 _CHILD = """
 import os, signal, sys
 signal.signal(signal.SIGINT, signal.default_int_handler)
-import mjx_jump
-assert mjx_jump.__file__.startswith(os.environ["SNAPSHOT"]), mjx_jump.__file__
 if os.environ.get("KILL_STEP"):
     from orbax.checkpoint._src.path import atomicity
     orig = atomicity.AtomicRenameTemporaryPath.finalize
@@ -67,64 +67,84 @@ train.main(sys.argv[1:])
 ITERATIONS = 7  # room for the chain's four interruptions (each lands after 1 or 2 iterations) and a final resume
 
 
-def _signal_at_first_iteration(args, sig, kw, err_path):
-    """Run args; send sig as the first '[train] iter N:' line is printed. Returns (exit code, N, stderr)."""
-    with open(err_path, "w") as err:
-        p = subprocess.Popen(args, cwd=kw["cwd"], env=kw["env"], text=True, stdout=subprocess.PIPE, stderr=err)
-        logged = None
-        try:
-            for line in p.stdout:
-                if line.startswith("[train] iter "):
-                    p.send_signal(sig)
-                    logged = int(line.split()[2].rstrip(":"))
-                    break
-            p.stdout.read()
-            rc = p.wait(timeout=600)
-        finally:
-            if p.poll() is None:
-                p.kill()
-    with open(err_path) as f:
-        return rc, logged, f.read()
+def _kill_at_first_iteration(args, kw):
+    """Run args; SIGKILL it as the first '[train] iter N:' line is printed. Returns (exit code, N)."""
+    p = subprocess.Popen(args, cwd=kw["cwd"], env=kw["env"], text=True, stdout=subprocess.PIPE,
+                         stderr=subprocess.DEVNULL)
+    logged = None
+    try:
+        for line in p.stdout:
+            if line.startswith("[train] iter "):
+                p.send_signal(signal.SIGKILL)
+                logged = int(line.split()[2].rstrip(":"))
+                break
+        p.stdout.read()
+        rc = p.wait(timeout=600)
+    finally:
+        if p.poll() is None:
+            p.kill()
+    return rc, logged
+
+
+def _signal_at_first_iteration(argv, sig):
+    """train.main(argv) in this process, sending it `sig` as its first iteration is logged (from the iteration
+    hook, in the main thread where Python takes signals, as a terminal or a scheduler would deliver it). Returns
+    (exit code, that iteration, stderr)."""
+    from mjx_jump import train
+    logged = []
+
+    def hook(state, row):
+        if not logged:
+            logged.append(int(state.iteration))
+            os.kill(os.getpid(), sig)
+        return False
+
+    err = io.StringIO()
+    old_int = signal.signal(signal.SIGINT, signal.default_int_handler)  # as in a terminal, not an ignored job's
+    try:
+        with contextlib.redirect_stderr(err), pytest.raises(SystemExit) as e:
+            train.main(argv, on_iteration=hook)
+    finally:
+        signal.signal(signal.SIGINT, old_int)
+    return e.value.code, logged[0], err.getvalue()
 
 
 # ------------------------------------------------------------------------------------------- kill -9, signals, resume
 @pytest.fixture(scope="module")
-def killed(tmp_path_factory):
-    """Tiny training (TINY, checkpoint every iteration) to ITERATIONS: straight, and as one chain of processes on
-    one run directory: killed with SIGKILL mid-save of checkpoint 2; resumed and stopped by SIGTERM as an iteration
-    is logged; resumed and stopped by SIGINT (Ctrl-C) likewise; resumed and killed with SIGKILL as an iteration is
-    logged (racing its save); resumed to the end. All processes run a snapshot of the package (edits to the tree
-    meanwhile cannot split the runs) and share compilations through the persistent cache of conftest."""
+def killed(tmp_path_factory, shared_train_iteration):
+    """Tiny training (TINY, checkpoint every iteration) to ITERATIONS: straight, and as one chain of runs on one run
+    directory: a process killed with SIGKILL mid-save of checkpoint 2; resumed and stopped by SIGTERM as an
+    iteration is logged; resumed and stopped by SIGINT (Ctrl-C) likewise; a process resumed and killed with SIGKILL
+    as an iteration is logged (racing its save); resumed to the end. The runs that must survive their signal run
+    in this process (sharing one traced ARS iteration); the two killed ones are processes of their own, sharing the
+    compilation through the persistent cache of conftest."""
+    from mjx_jump import train
     d = tmp_path_factory.mktemp("kill")
-    snap = d / "snap"
-    shutil.copytree(os.path.join(ROOT, "mjx_jump"), snap / "mjx_jump", ignore=shutil.ignore_patterns("__pycache__"))
-    os.symlink(os.path.join(ROOT, "assets"), snap / "assets")
-    env = {**os.environ, "PYTHONPATH": str(snap), "SNAPSHOT": str(snap), "JAX_PLATFORMS": "cpu",
+    env = {**os.environ, "PYTHONPATH": ROOT, "JAX_PLATFORMS": "cpu",
            "JAX_COMPILATION_CACHE_DIR": jax.config.jax_compilation_cache_dir,
            "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": "1"}
     env.pop("KILL_STEP", None)
     straight, run = str(d / "straight"), str(d / "killed")
     train_args = TINY + ["--iterations", str(ITERATIONS)]
-    kw = dict(cwd=str(snap), env=env, timeout=600, capture_output=True, text=True)
+    kw = dict(cwd=ROOT, env=env, timeout=600, capture_output=True, text=True)
     child = [sys.executable, "-c", _CHILD] + train_args + ["--out", run]
 
-    r = subprocess.run([sys.executable, "-m", "mjx_jump.train"] + train_args + ["--out", straight], **kw)
-    assert r.returncode == 0, r.stderr[-3000:]
+    train.main(train_args + ["--out", straight])
     r1 = subprocess.run(child, **{**kw, "env": {**env, "KILL_STEP": "2"}})
     after_mid_save = {"rc": r1.returncode, "dirs": sorted(os.listdir(os.path.join(run, "checkpoints"))),
                       "csv": [int(x["iteration"]) for x in _csv(run)]}
     stops = []
     for sig in (signal.SIGTERM, signal.SIGINT):
-        rc, logged, err = _signal_at_first_iteration(child + ["--resume"], sig, kw, str(d / f"stderr_{sig.name}"))
+        rc, logged, err = _signal_at_first_iteration(train_args + ["--out", run, "--resume"], sig)
         stops.append({"signal": sig, "rc": rc, "logged": logged, "stderr": err,
                       "steps": checkpoint.make_manager(os.path.join(run, "checkpoints"), every=1,
                                                        keep=2).all_steps()})
-    rc_kill, logged_kill, _ = _signal_at_first_iteration(child + ["--resume"], signal.SIGKILL, kw,
-                                                         str(d / "stderr_SIGKILL"))
-    r_end = subprocess.run(child + ["--resume"], **kw)
-    assert r_end.returncode == 0, r_end.stderr[-3000:]
+    rc_kill, logged_kill = _kill_at_first_iteration(child + ["--resume"], kw)
+    log_end = io.StringIO()
+    with contextlib.redirect_stdout(log_end):
+        train.main(train_args + ["--out", run, "--resume"])
     return {"straight": straight, "run": run, "after_mid_save": after_mid_save, "stops": stops, "rc_kill": rc_kill,
-            "logged_kill": logged_kill, "log_end": r_end.stdout}
+            "logged_kill": logged_kill, "log_end": log_end.getvalue()}
 
 
 def test_sigterm_and_sigint_save_exit_nonzero_with_one_line(killed):

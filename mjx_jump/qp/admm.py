@@ -6,7 +6,7 @@ import jax
 import jax.numpy as jnp
 
 from mjx_jump.linalg import cholesky_and_inverse as _chol_inv, spd_inverse as _spd_inverse
-from mjx_jump.qp.core import (QPOptions, QPSolution, active_set_qp, cost_scale, infeasibility_certificate, osqp_residuals, ruiz,
+from mjx_jump.qp.core import (QPOptions, QPSolution, active_set_qp, resolve_unroll, cost_scale, infeasibility_certificate, osqp_residuals, ruiz,
                               solution, standardize, status_code)
 from mjx_jump.qp.ops import LIBRARY, fused as ops_fused, mm as _mm_reduce, mv as _mv, sweep_inverse, tmv as _tmv
 
@@ -42,7 +42,7 @@ def solve(P, q, A, l, u, *, iters: int = 20, warm_start: QPSolution | None = Non
     when the last dual step is OSQP's infeasibility certificate, else MAX_ITER (measured: a two-row
     contradiction is certified at 20 iterations, infeasible friction pyramids are not: MAX_ITER).
     """
-    o = options
+    o = resolve_unroll(options)
     _mm = _matmul(o)
     n, m = q.shape[0], l.shape[0]
     P, q, A, l, u, bad, fl, fu, eq = standardize(P, q, A, l, u)

@@ -46,7 +46,9 @@ class QPOptions:
         P + delta I = L L^T (P becomes ~I); cost_scale: with precondition, keep OSQP's cost scaling (off: c = 1);
         warm_pick: use a warm start only when its residual beats the cold start's; unroll: iterations, and the
         set-up's factorisations (the preconditioner's Cholesky, the iteration matrix's inverse), unrolled in Python
-        (else each a lax.fori_loop: the same steps, far fewer XLA:CPU kernels for one problem); matmul: the
+        (True) or each a lax.fori_loop (False: the same steps; XLA:CPU builds the loops faster and runs them faster
+        at any batch); None: unrolled where the default backend is an accelerator (fused kernels, no launch per
+        iteration), loops on a CPU; matmul: the
         set-up's and the polish's matrix products as broadcast-multiply + sum ("reduce": fuses with the code
         around it on GPUs) or XLA dots ("dot": several times cheaper on a CPU for one problem; other rounding);
         ruiz_iters: Ruiz passes when not preconditioned; polish_passes: after the
@@ -74,7 +76,7 @@ class QPOptions:
     precondition: bool = True
     cost_scale: bool = False
     warm_pick: bool = True
-    unroll: bool = True
+    unroll: bool | None = None
     matmul: str = "reduce"
     ruiz_iters: int = 10
     polish_passes: int = 0
@@ -95,12 +97,20 @@ class QPOptions:
         if not (isinstance(self.alpha, (int, float)) and 0.0 < self.alpha < 2.0):
             raise ValueError(f"QPOptions.alpha = {self.alpha!r}: must lie in (0, 2) (ADMM over-relaxation)")
         for name in ("adapt_rho", "precondition", "cost_scale", "warm_pick", "unroll"):
-            if not isinstance(getattr(self, name), bool):
-                raise ValueError(f"QPOptions.{name} = {getattr(self, name)!r}: must be a bool")
+            v = getattr(self, name)
+            if not (isinstance(v, bool) or (name == "unroll" and v is None)):
+                raise ValueError(f"QPOptions.{name} = {v!r}: must be a bool" + (" or None" * (name == "unroll")))
         for name in ("ruiz_iters", "polish_passes", "polish_steps", "polish_swaps"):
             v = getattr(self, name)
             if not (isinstance(v, int) and not isinstance(v, bool) and v >= 0):
                 raise ValueError(f"QPOptions.{name} = {v!r}: must be an int >= 0")
+
+
+def resolve_unroll(options: QPOptions) -> QPOptions:
+    """options with unroll=None replaced by the default backend's form (read at trace time)."""
+    if options.unroll is not None:
+        return options
+    return dataclasses.replace(options, unroll=jax.default_backend() != "cpu")
 
 
 def standardize(P, q, A, l, u):
