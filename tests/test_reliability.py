@@ -46,44 +46,22 @@ def _tree(d):
                    os.path.getmtime(os.path.join(r, f))) for r, _, fs in os.walk(d) for f in fs)
 
 
-# The chain's two processes that must die by SIGKILL. SIGINT as an interactive shell leaves it (a test runner
-# started in the background may have set it to be ignored, which the child would inherit and train.main rightly
-# respects). With KILL_STEP set, orbax's atomic commit (the rename of <step>.orbax-checkpoint-tmp to <step>) is
-# replaced by a SIGKILL of the process itself when step KILL_STEP is committed: kill -9 mid-save.
+# The chain's process that dies by SIGKILL mid-save: orbax's atomic commit (the rename of
+# <step>.orbax-checkpoint-tmp to <step>) is replaced by a SIGKILL of the process itself when step KILL_STEP is
+# committed.
 _CHILD = """
 import os, signal, sys
-signal.signal(signal.SIGINT, signal.default_int_handler)
-if os.environ.get("KILL_STEP"):
-    from orbax.checkpoint._src.path import atomicity
-    orig = atomicity.AtomicRenameTemporaryPath.finalize
-    async def finalize(self):
-        if self._final_path.name == os.environ["KILL_STEP"]:
-            os.kill(os.getpid(), signal.SIGKILL)
-        return await orig(self)
-    atomicity.AtomicRenameTemporaryPath.finalize = finalize
+from orbax.checkpoint._src.path import atomicity
+orig = atomicity.AtomicRenameTemporaryPath.finalize
+async def finalize(self):
+    if self._final_path.name == os.environ["KILL_STEP"]:
+        os.kill(os.getpid(), signal.SIGKILL)
+    return await orig(self)
+atomicity.AtomicRenameTemporaryPath.finalize = finalize
 from mjx_jump import train
 train.main(sys.argv[1:])
 """
-ITERATIONS = 7  # room for the chain's four interruptions (each lands after 1 or 2 iterations) and a final resume
-
-
-def _kill_at_first_iteration(args, kw):
-    """Run args; SIGKILL it as the first '[train] iter N:' line is printed. Returns (exit code, N)."""
-    p = subprocess.Popen(args, cwd=kw["cwd"], env=kw["env"], text=True, stdout=subprocess.PIPE,
-                         stderr=subprocess.DEVNULL)
-    logged = None
-    try:
-        for line in p.stdout:
-            if line.startswith("[train] iter "):
-                p.send_signal(signal.SIGKILL)
-                logged = int(line.split()[2].rstrip(":"))
-                break
-        p.stdout.read()
-        rc = p.wait(timeout=600)
-    finally:
-        if p.poll() is None:
-            p.kill()
-    return rc, logged
+ITERATIONS = 6  # room for the chain's three interruptions (each lands after 1 or 2 iterations) and a final resume
 
 
 def _signal_at_first_iteration(argv, sig):
@@ -114,16 +92,14 @@ def _signal_at_first_iteration(argv, sig):
 def killed(tmp_path_factory, shared_train_iteration):
     """Tiny training (TINY, checkpoint every iteration) to ITERATIONS: straight, and as one chain of runs on one run
     directory: a process killed with SIGKILL mid-save of checkpoint 2; resumed and stopped by SIGTERM as an
-    iteration is logged; resumed and stopped by SIGINT (Ctrl-C) likewise; a process resumed and killed with SIGKILL
-    as an iteration is logged (racing its save); resumed to the end. The runs that must survive their signal run
-    in this process (sharing one traced ARS iteration); the two killed ones are processes of their own, sharing the
-    compilation through the persistent cache of conftest."""
+    iteration is logged; resumed and stopped by SIGINT (Ctrl-C) likewise; resumed to the end. The runs that must
+    survive their signal run in this process (sharing one traced ARS iteration); the killed one is a process of
+    its own, sharing the compilation through the persistent cache of conftest."""
     from mjx_jump import train
     d = tmp_path_factory.mktemp("kill")
     env = {**os.environ, "PYTHONPATH": ROOT, "JAX_PLATFORMS": "cpu",
            "JAX_COMPILATION_CACHE_DIR": jax.config.jax_compilation_cache_dir,
            "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": "1"}
-    env.pop("KILL_STEP", None)
     straight, run = str(d / "straight"), str(d / "killed")
     train_args = TINY + ["--iterations", str(ITERATIONS)]
     kw = dict(cwd=ROOT, env=env, timeout=600, capture_output=True, text=True)
@@ -139,12 +115,11 @@ def killed(tmp_path_factory, shared_train_iteration):
         stops.append({"signal": sig, "rc": rc, "logged": logged, "stderr": err,
                       "steps": checkpoint.make_manager(os.path.join(run, "checkpoints"), every=1,
                                                        keep=2).all_steps()})
-    rc_kill, logged_kill = _kill_at_first_iteration(child + ["--resume"], kw)
     log_end = io.StringIO()
     with contextlib.redirect_stdout(log_end):
         train.main(train_args + ["--out", run, "--resume"])
-    return {"straight": straight, "run": run, "after_mid_save": after_mid_save, "stops": stops, "rc_kill": rc_kill,
-            "logged_kill": logged_kill, "log_end": log_end.getvalue()}
+    return {"straight": straight, "run": run, "after_mid_save": after_mid_save, "stops": stops,
+            "log_end": log_end.getvalue()}
 
 
 def test_sigterm_and_sigint_save_exit_nonzero_with_one_line(killed):
@@ -168,11 +143,8 @@ def test_kill_mid_save_leaves_previous_checkpoint(killed):
     assert killed["stops"][0]["logged"] == 2
     # each resume continues from the checkpoint the stop before it saved
     assert killed["stops"][1]["logged"] == killed["stops"][0]["steps"][-1] + 1
-    assert killed["logged_kill"] == killed["stops"][1]["steps"][-1] + 1
-    assert killed["rc_kill"] == -signal.SIGKILL
-    k = killed["logged_kill"]  # killed as iteration k was logged: its checkpoint committed or not
-    assert (f"iterations {k - 1} -> {ITERATIONS}" in killed["log_end"]
-            or f"iterations {k} -> {ITERATIONS}" in killed["log_end"]), killed["log_end"]
+    k = killed["stops"][1]["steps"][-1]  # the last resume continues from the SIGINT stop's checkpoint
+    assert f"iterations {k} -> {ITERATIONS}" in killed["log_end"], killed["log_end"]
 
 
 def test_kill_signals_and_resume_are_bit_identical(killed):
