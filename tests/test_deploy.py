@@ -108,7 +108,8 @@ def _replay(ctrl, env, qpos0, tr, base):
 
 def test_step_equals_batched_env(ctrl, trace):
     """On the env's recorded sensor trace (stance, lift-off, flight), the deployed float32 step's motor commands
-    are the env's control outputs (its QP's iterations as a loop, the env's unrolled); no tick compiles.
+    are the env's control outputs (its QP's set-up products as XLA dots, the env's as multiply-sums); no tick
+    compiles.
 
     The reference is the float64 env (the `trace` fixture). With the simulator's base state for the internal model
     (Sensors.base_state) the joint targets agree to 1e-5; the feed-forward torques differ by the QP's amplification

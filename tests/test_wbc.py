@@ -16,15 +16,14 @@ def plan(stack):
     qpos = stack.stand_qpos(0.27)
     qpos[7:] += rng.uniform(-0.05, 0.05, 12)
     qvel = rng.normal(size=18) * 0.1
-    state = stack.init(qpos, qvel)
     cmd = BodyCommand(pos=jnp.array([0.0, 0.0, 0.28]), rpy=jnp.array([0.0, 0.05, 0.0]),
                       lin_vel=jnp.zeros(3), ang_vel=jnp.zeros(3), lin_acc=jnp.array([0.5, 0.0, 1.0]),
                       ang_acc=jnp.zeros(3))
     feet = jnp.tile(jnp.array([0.0, 0.0, -0.25]), (4, 1))
 
-    @jax.jit
+    @jax.jit  # init inside the jit too: run eagerly, mjx's make_data/forward take minutes of op-by-op dispatch
     def go(contact):
-        _, view = stack.sense(state, contact)
+        _, view = stack.sense(stack.init(qpos, qvel), contact)
         from mjx_jump.wbc import wbc
         out = wbc(stack.cfg.wbc, view, cmd, feet, jnp.zeros((4, 3)), contact, qp_unroll=False)
         return out, view

@@ -46,8 +46,9 @@ class QPOptions:
         P + delta I = L L^T (P becomes ~I); cost_scale: with precondition, keep OSQP's cost scaling (off: c = 1);
         warm_pick: use a warm start only when its residual beats the cold start's; unroll: iterations, and the
         set-up's factorisations (the preconditioner's Cholesky, the iteration matrix's inverse), unrolled in Python
-        (True) or each a lax.fori_loop (False: the same steps; XLA:CPU builds the loops faster and runs them faster
-        at any batch); None: unrolled where the default backend is an accelerator (fused kernels, no launch per
+        (True) or each a lax.fori_loop (False: the same steps; XLA:CPU builds the loops faster, and runs them faster
+        for the few problems at a time of a robot or a test; at a few dozen envs per CPU the unrolled form runs
+        faster); None: unrolled where the default backend is an accelerator (fused kernels, no launch per
         iteration), loops on a CPU; matmul: the
         set-up's and the polish's matrix products as broadcast-multiply + sum ("reduce": fuses with the code
         around it on GPUs) or XLA dots ("dot": several times cheaper on a CPU for one problem; other rounding);
