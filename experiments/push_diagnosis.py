@@ -195,6 +195,17 @@ def main(argv=None) -> dict:
     summary["liftoff_ang_vel"] = np.round(tr["ang_vel"][k0 + ns - 1], 3).tolist()
     # the attitude where the env scores the jump (the next cycle's start: the scheduled touch-down)
     summary["scored_rpy"] = np.round(tr["rpy"][k0 + nc - 1], 3).tolist() if k0 + nc <= len(tr["rpy"]) else None
+    # the traced jump's flight: the trunk's largest rates (trunk frame) from lift-off to the first touch-down, and its
+    # attitude and rates there; and the whole robot's angular momentum split at the first flight step
+    lo = k0 + ns
+    down = [k for k in range(lo + 10, min(k0 + nc + ns, len(tr["contacts"]))) if tr["contacts"][k] > 0]
+    td = down[0] if down else min(k0 + nc, len(tr["contacts"]) - 1)
+    summary["flight_max_abs_rate"] = np.round(np.max(np.abs(tr["ang_vel"][lo:td]), axis=0), 3).tolist()
+    summary["touchdown_step"] = int(td)
+    summary["touchdown_rpy"] = np.round(tr["rpy"][td], 3).tolist()
+    summary["touchdown_ang_vel"] = np.round(tr["ang_vel"][td], 3).tolist()
+    m = momentum_split(env.stack.mj_model, np.asarray(tr["qpos"][lo], np.float64), np.asarray(tr["qvel"][lo], np.float64))
+    summary["liftoff_momentum"] = {key: np.round(v, 3).tolist() for key, v in m.items()}
     summary["landing_error_m"] = np.round(err, 3).tolist()
     summary["used_prep"] = prep.tolist()
     print(summary, flush=True)

@@ -304,6 +304,19 @@ class AccelConfig(Checked):
     # part). The knees point backward, so a low trunk that moves backward over its feet brings the front calves to
     # the floor (a body contact) before the push ends.
     crouch_backward: float = bounded(1.0, 0.0, 1.0)
+    # Centroidal angular momentum feedback (1/s; 0: off, the paper, whose stance command regulates the trunk's
+    # attitude and rate alone). > 0: in the last angmom_time seconds of the scheduled stance the body command's
+    # angular acceleration gets angmom_gain x (target - the whole robot's locked rate about its centre of mass,
+    # I_G^-1 L_G; mjx_jump.centroidal) on the world's horizontal axes (roll, pitch), the target 0. The trunk leaves
+    # the ground level and nearly still while the legs, swinging about the planted feet, carry angular momentum; in
+    # flight the total is conserved and the trunk takes it once the swing stops the legs (experiments/RESULTS.md,
+    # "whole-robot angular momentum at lift-off"). Driving the total, not the trunk's rate, to zero by lift-off
+    # leaves the flight nothing to hand to the trunk.
+    angmom_gain: float = bounded(0.0, 0.0, 1e3)
+    # 1/s; the same on the vertical axis, the target the stance command's yaw rate (desired_yaw_rate), so a
+    # jump-turn keeps the yaw momentum its turn needs (0: off).
+    angmom_gain_yaw: float = bounded(0.0, 0.0, 1e3)
+    angmom_time: float = bounded(0.2, 0.002, 2.0)  # s before the scheduled lift-off the feedback starts
 
     def validate(self) -> "AccelConfig":
         n = type(self).__name__

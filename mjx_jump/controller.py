@@ -5,8 +5,8 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from mjx_jump import accel, gait, kinematics, swing
-from mjx_jump.config import EnvConfig
+from mjx_jump import accel, centroidal, gait, kinematics, swing
+from mjx_jump.config import AccelConfig, EnvConfig
 from mjx_jump.robot import quat_to_rot, rot_to_rpy, rot_z, wrap_angle
 from mjx_jump.stack import StackInput
 from mjx_jump.wbc import BodyCommand, RobotView
@@ -75,6 +75,19 @@ def landing_yaw_hold_feedforward(cmd: BodyCommand, target_yaw, early, kp: float,
     return cmd.replace(rpy=rpy, ang_acc=ang_acc, ang_vel=ang_vel)
 
 
+def momentum_command(cfg: AccelConfig, cmd: BodyCommand, view: RobotView, active) -> BodyCommand:
+    """The body command with, where `active`, the centroidal angular momentum feedback added to its angular
+    acceleration (AccelConfig.angmom_gain, angmom_gain_yaw): gain x (target - the whole robot's locked rate,
+    centroidal.locked_rate), the target 0 on roll and pitch and the command's own yaw rate on yaw. The locked rate
+    is computed from the controller's view alone: the WBC's mass matrix and the estimated base and joint velocity."""
+    qvel = jnp.concatenate([view.base_vel, view.gyro, view.qd])
+    rate = centroidal.locked_rate(view.mass_matrix, view.base_quat, qvel)
+    gain = jnp.array([cfg.angmom_gain, cfg.angmom_gain, cfg.angmom_gain_yaw])
+    target = jnp.zeros(3).at[2].set(cmd.ang_vel[2])
+    acc = centroidal.momentum_feedback(gain, rate, target)
+    return cmd.replace(ang_acc=cmd.ang_acc + jnp.where(active, acc, 0.0))
+
+
 class Controller:
     """Static description (the env's config, timestep, stand pose); its methods are pure functions.
 
@@ -140,6 +153,10 @@ class Controller:
                                                cfg.landing_yaw_hold_pose_below)
         elif cfg.landing_yaw_hold:  # static config: hold the landing target's heading through an early touch-down
             cmd = landing_yaw_hold(cmd, target[2], early, cfg.landing_yaw_hold_max)
+        if cfg.accel.angmom_gain > 0.0 or cfg.accel.angmom_gain_yaw > 0.0:  # static config
+            # the push's end: the scheduled stance's last angmom_time seconds (not an early touch-down's landing)
+            push_end = ph.stance & (ph.time_left <= cfg.accel.angmom_time)
+            cmd = momentum_command(cfg.accel, cmd, view, push_end)
 
         # Swing: Raibert landing points, min-jerk flight trajectory (swing frame -> trunk frame; the swing frame
         # is the yaw frame unless attitude_compensation < 1, see swing.swing_frame).

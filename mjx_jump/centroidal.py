@@ -1,0 +1,58 @@
+"""The whole robot's centroidal angular momentum (about its centre of mass) and its feedback into the stance command."""
+from __future__ import annotations
+
+import jax.numpy as jnp
+
+from mjx_jump.robot import quat_to_rot
+
+# All from the floating-base mass matrix the whole-body controller already reads (RobotView.mass_matrix, MuJoCo's
+# qvel coordinates: the trunk origin's world-frame linear velocity, the trunk-frame angular velocity, the 12 joint
+# rates). Its first six rows times the velocity are the momentum conjugate to the base's six DoFs: the robot's
+# linear momentum (world frame) and its angular momentum about the trunk origin, expressed in the trunk frame. Its
+# coupling block M[0:3, 3:6] = -m R [c_b]x gives the centre of mass relative to the trunk origin, and its base block
+# the inertia of the robot locked at this pose. No other model data is needed, so the controller's model (the one the
+# WBC uses) is the only source, and the velocity is the estimator's.
+
+
+def com_offset(mass_matrix, R):
+    """World-frame offset (3,) of the whole robot's centre of mass from the trunk origin: from the mass matrix's
+    linear-angular coupling block, M[0:3, 3:6] = -m R [c_b]x (c_b: the offset in the trunk frame)."""
+    m = mass_matrix[0, 0]
+    S = -(R.T @ mass_matrix[0:3, 3:6]) / m
+    # [c]x is antisymmetric; average its two halves so rounding in either does not bias the vector
+    c_b = 0.5 * jnp.array([S[2, 1] - S[1, 2], S[0, 2] - S[2, 0], S[1, 0] - S[0, 1]])
+    return R @ c_b
+
+
+def angular_momentum(mass_matrix, base_quat, qvel):
+    """The whole robot's angular momentum about its centre of mass, world frame (3,), N m s (MuJoCo's subtree_angmom
+    of the trunk, the tree's root). qvel (18,): [trunk origin velocity (world), trunk angular velocity (trunk
+    frame), joint rates]."""
+    R = quat_to_rot(base_quat)
+    h = mass_matrix[0:6] @ qvel
+    c = com_offset(mass_matrix, R)
+    return R @ h[3:6] - jnp.cross(c, h[0:3])  # about the origin, moved to the centre of mass
+
+
+def composite_inertia(mass_matrix, base_quat):
+    """World-frame inertia (3, 3) about the centre of mass of the robot locked at its current pose (composite rigid
+    body): the mass matrix's angular base block (about the trunk origin, trunk frame) moved to the centre of mass."""
+    R = quat_to_rot(base_quat)
+    m = mass_matrix[0, 0]
+    c_b = R.T @ com_offset(mass_matrix, R)
+    I_b = mass_matrix[3:6, 3:6] - m * (jnp.dot(c_b, c_b) * jnp.eye(3) - jnp.outer(c_b, c_b))
+    return R @ I_b @ R.T
+
+
+def locked_rate(mass_matrix, base_quat, qvel):
+    """World-frame angular velocity (3,) a rigid robot with this pose's composite inertia and this angular momentum
+    would have: I_G^-1 L_G, the rate the trunk takes in flight once the legs stop moving relative to it."""
+    return jnp.linalg.solve(composite_inertia(mass_matrix, base_quat), angular_momentum(mass_matrix, base_quat, qvel))
+
+
+def momentum_feedback(gain, rate, target_rate):
+    """World angular acceleration (3,) gain * (target_rate - rate), gain (3,) per world axis, 1/s: the trunk's
+    commanded angular acceleration that drives the whole robot's locked rate (`locked_rate`) toward target_rate,
+    since with the feet planted the ground's moment about the centre of mass, which alone changes the robot's
+    angular momentum, is what turns the trunk."""
+    return jnp.asarray(gain) * (target_rate - rate)
