@@ -317,6 +317,11 @@ class AccelConfig(Checked):
     # jump-turn keeps the yaw momentum its turn needs (0: off).
     angmom_gain_yaw: float = bounded(0.0, 0.0, 1e3)
     angmom_time: float = bounded(0.2, 0.002, 2.0)  # s before the scheduled lift-off the feedback starts
+    # With angmom_gain (or angmom_gain_yaw) > 0, in the same window: False, the WBC's angular damping (kd_base_ang)
+    # still acts on the trunk's own rate, and resists the very trunk rotation that cancels the legs' momentum. True:
+    # the body command's angular velocity on those axes is the trunk's rate minus the locked rate's error, so the
+    # damping (and the stance legs' joint velocity targets) act on the whole robot's locked rate instead.
+    angmom_damping: bool = flag(False)
 
     def validate(self) -> "AccelConfig":
         n = type(self).__name__
@@ -326,6 +331,8 @@ class AccelConfig(Checked):
         _check(n, "prep_height", self.prep_height, self.box_z[0], self.box_z[1])
         if self.crouch_height != 0.0:
             _check(n, "crouch_height", self.crouch_height, 0.05, self.prep_height)
+        if self.angmom_damping and self.angmom_gain <= 0.0 and self.angmom_gain_yaw <= 0.0:
+            raise ConfigError(f"{n}.angmom_damping = True: needs angmom_gain > 0 or angmom_gain_yaw > 0")
         if self.push_acc_z_slope > 0.0 and self.push_acc_z <= 0.0:
             raise ConfigError(f"{n}.push_acc_z_slope = {self.push_acc_z_slope}: needs push_acc_z > 0 (the clip at rest)")
         return self

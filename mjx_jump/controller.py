@@ -78,14 +78,21 @@ def landing_yaw_hold_feedforward(cmd: BodyCommand, target_yaw, early, kp: float,
 def momentum_command(cfg: AccelConfig, cmd: BodyCommand, view: RobotView, active) -> BodyCommand:
     """The body command with, where `active`, the centroidal angular momentum feedback added to its angular
     acceleration (AccelConfig.angmom_gain, angmom_gain_yaw): gain x (target - the whole robot's locked rate,
-    centroidal.locked_rate), the target 0 on roll and pitch and the command's own yaw rate on yaw. The locked rate
-    is computed from the controller's view alone: the WBC's mass matrix and the estimated base and joint velocity."""
+    centroidal.locked_rate), the target 0 on roll and pitch and the command's own yaw rate on yaw; with
+    cfg.angmom_damping, on the axes with a gain, the command's angular velocity is the trunk's rate minus that error
+    (the WBC's rate damping then acts on the locked rate). The locked rate is computed from the controller's view
+    alone: the WBC's mass matrix and the estimated base and joint velocity."""
     qvel = jnp.concatenate([view.base_vel, view.gyro, view.qd])
     rate = centroidal.locked_rate(view.mass_matrix, view.base_quat, qvel)
     gain = jnp.array([cfg.angmom_gain, cfg.angmom_gain, cfg.angmom_gain_yaw])
     target = jnp.zeros(3).at[2].set(cmd.ang_vel[2])
     acc = centroidal.momentum_feedback(gain, rate, target)
-    return cmd.replace(ang_acc=cmd.ang_acc + jnp.where(active, acc, 0.0))
+    cmd = cmd.replace(ang_acc=cmd.ang_acc + jnp.where(active, acc, 0.0))
+    if cfg.angmom_damping:  # static config
+        trunk_rate = quat_to_rot(view.base_quat) @ view.gyro
+        ang_vel = jnp.where(active & (gain > 0.0), trunk_rate - (rate - target), cmd.ang_vel)
+        cmd = cmd.replace(ang_vel=ang_vel)
+    return cmd
 
 
 class Controller:

@@ -9,7 +9,7 @@ import pytest
 from mjx_jump import centroidal, gait
 from mjx_jump.config import ConfigError, env_preset
 from mjx_jump.controller import Controller
-from mjx_jump.robot import STAND_JOINTS, load_mj_model, stand_qpos
+from mjx_jump.robot import STAND_JOINTS, load_mj_model, quat_to_rot, stand_qpos
 from mjx_jump.wbc import RobotView
 
 DT = 0.002
@@ -97,6 +97,25 @@ def test_angmom_gain_changes_the_stance_command_at_the_push_end(mj_model):
         else:
             np.testing.assert_array_equal(d, 0.0)
         np.testing.assert_array_equal(b.command.lin_acc, a.command.lin_acc)
+
+
+def test_angmom_damping_moves_the_rate_reference_to_the_locked_rate(mj_model):
+    base = env_preset("versatile")
+    cfg = dataclasses.replace(base, accel=dataclasses.replace(base.accel, angmom_gain=20.0,
+                                                              angmom_damping=True)).validate()
+    off, on = Controller(base, DT, STAND_JOINTS), Controller(cfg, DT, STAND_JOINTS)
+    view, target = _view(mj_model), jnp.array([0.8, 0.2, 0.5])
+    qvel = jnp.concatenate([view.base_vel, view.gyro, view.qd])
+    rate = np.asarray(centroidal.locked_rate(view.mass_matrix, view.base_quat, qvel))
+    trunk_rate = np.asarray(quat_to_rot(view.base_quat) @ view.gyro)
+    ph = gait.phase(230, DT, cfg.gait)
+    contact = off.contact(ph, jnp.zeros(4, bool))
+    _, a, _ = off.step(off.init(), view, ph, contact, target, jnp.zeros(6))
+    _, b, _ = on.step(on.init(), view, ph, contact, target, jnp.zeros(6))
+    np.testing.assert_allclose(b.command.ang_vel[:2], trunk_rate[:2] - rate[:2], rtol=1e-4, atol=1e-5)
+    np.testing.assert_array_equal(b.command.ang_vel[2], a.command.ang_vel[2])  # no yaw gain: yaw untouched
+    with pytest.raises(ConfigError, match="angmom_damping"):
+        dataclasses.replace(base.accel, angmom_damping=True).validate()
 
 
 def test_angmom_config_is_validated():
