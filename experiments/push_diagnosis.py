@@ -11,7 +11,9 @@ is in its preparation-pose fallback, the whole-body plan's base acceleration, th
 (finite difference of the true base velocity), the QP's status and residuals, which QP rows are active (friction
 pyramid faces, normal-force bounds, torque rows), the motors' torque against the limit and the torque-speed fade,
 joint speeds, and each leg's hip-foot distance against full extension. A summary over the stance says how many
-steps each constraint was active, and the lift-off velocity.
+steps each constraint was active, the lift-off velocity, the whole robot's angular momentum split (trunk, legs) at
+the first step after the scheduled lift-off, the trunk's largest rates in the flight and its attitude and rates at
+the first touch-down.
 """
 from __future__ import annotations
 
