@@ -310,8 +310,9 @@ class AccelConfig(Checked):
     # I_G^-1 L_G; mjx_jump.centroidal) on the world's horizontal axes (roll, pitch), the target 0. The trunk leaves
     # the ground level and nearly still while the legs, swinging about the planted feet, carry angular momentum; in
     # flight the total is conserved and the trunk takes it once the swing stops the legs (experiments/RESULTS.md,
-    # "whole-robot angular momentum at lift-off"). Driving the total, not the trunk's rate, to zero by lift-off
-    # leaves the flight nothing to hand to the trunk.
+    # "whole-robot angular momentum at lift-off"). The feedback aims the total, not the trunk's rate, at zero by
+    # lift-off, so that the flight has less to hand to the trunk; the WBC realises only part of it, at a cost to the
+    # push (same section), so it stays off in every preset.
     angmom_gain: float = bounded(0.0, 0.0, 1e3)
     # 1/s; the same on the vertical axis, the target the stance command's yaw rate (desired_yaw_rate), so a
     # jump-turn keeps the yaw momentum its turn needs (0: off).
