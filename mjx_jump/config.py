@@ -304,6 +304,25 @@ class AccelConfig(Checked):
     # part). The knees point backward, so a low trunk that moves backward over its feet brings the front calves to
     # the floor (a body contact) before the push ends.
     crouch_backward: float = bounded(1.0, 0.0, 1.0)
+    # Centroidal angular momentum feedback (1/s; 0: off, the paper, whose stance command regulates the trunk's
+    # attitude and rate alone). > 0: in the last angmom_time seconds of the scheduled stance the body command's
+    # angular acceleration gets angmom_gain x (target - the whole robot's locked rate about its centre of mass,
+    # I_G^-1 L_G; mjx_jump.centroidal) on the world's horizontal axes (roll, pitch), the target 0. The trunk leaves
+    # the ground level and nearly still while the legs, swinging about the planted feet, carry angular momentum; in
+    # flight the total is conserved and the trunk takes it once the swing stops the legs (experiments/RESULTS.md,
+    # "whole-robot angular momentum at lift-off"). The feedback aims the total, not the trunk's rate, at zero by
+    # lift-off, so that the flight has less to hand to the trunk; the WBC realises only part of it, at a cost to the
+    # push (same section), so it stays off in every preset.
+    angmom_gain: float = bounded(0.0, 0.0, 1e3)
+    # 1/s; the same on the vertical axis, the target the stance command's yaw rate (desired_yaw_rate), so a
+    # jump-turn keeps the yaw momentum its turn needs (0: off).
+    angmom_gain_yaw: float = bounded(0.0, 0.0, 1e3)
+    angmom_time: float = bounded(0.2, 0.002, 2.0)  # s before the scheduled lift-off the feedback starts
+    # With angmom_gain (or angmom_gain_yaw) > 0, in the same window: False, the WBC's angular damping (kd_base_ang)
+    # still acts on the trunk's own rate, and resists the very trunk rotation that cancels the legs' momentum. True:
+    # the body command's angular velocity on those axes is the trunk's rate minus the locked rate's error, so the
+    # damping (and the stance legs' joint velocity targets) act on the whole robot's locked rate instead.
+    angmom_damping: bool = flag(False)
 
     def validate(self) -> "AccelConfig":
         n = type(self).__name__
@@ -313,6 +332,8 @@ class AccelConfig(Checked):
         _check(n, "prep_height", self.prep_height, self.box_z[0], self.box_z[1])
         if self.crouch_height != 0.0:
             _check(n, "crouch_height", self.crouch_height, 0.05, self.prep_height)
+        if self.angmom_damping and self.angmom_gain <= 0.0 and self.angmom_gain_yaw <= 0.0:
+            raise ConfigError(f"{n}.angmom_damping = True: needs angmom_gain > 0 or angmom_gain_yaw > 0")
         if self.push_acc_z_slope > 0.0 and self.push_acc_z <= 0.0:
             raise ConfigError(f"{n}.push_acc_z_slope = {self.push_acc_z_slope}: needs push_acc_z > 0 (the clip at rest)")
         return self
