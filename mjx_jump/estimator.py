@@ -29,8 +29,10 @@ from mjx_jump.robot import FOOT_RADIUS, GRAVITY, quat_to_rot
 NX = 18
 NA = 6  # states per axis: p, v, 4 feet
 AXIS_INDEX = np.array([[a, 3 + a, 6 + a, 9 + a, 12 + a, 15 + a] for a in range(3)])  # (3, 6) into x
-_COV_AXES = np.array([0, 2])  # covariance blocks propagated: x (shared with y) and z
-_XYZ = np.array([0, 0, 1])  # those two blocks -> the three axes
+# Index tuples, made arrays where they are used (jnp.asarray, under the caller's x64 setting): a module-level NumPy
+# index array is converted once per process and cached, so indexing with it in float64 after float32 fails.
+_COV_AXES = (0, 2)  # covariance blocks propagated: x (shared with y) and z
+_XYZ = (0, 0, 1)  # those two blocks -> the three axes
 
 
 @struct.dataclass
@@ -103,8 +105,8 @@ def _correct_row(P, x, terms, y, r):
     pc = linalg.pairwise_sum([c[:, None] * P[:, :, i] for i, c in terms])  # (2, 6) = P c
     s = linalg.pairwise_sum([c * pc[:, i] for i, c in terms]) + r  # (2,)
     P = P - pc[:, :, None] * pc[:, None, :] / s[:, None, None]
-    gain = (pc / s[:, None])[_XYZ]  # (3, 6)
-    e = y - linalg.pairwise_sum([c[_XYZ] * x[:, i] for i, c in terms])  # (3,) innovations
+    gain = (pc / s[:, None])[jnp.asarray(_XYZ)]  # (3, 6)
+    e = y - linalg.pairwise_sum([c[jnp.asarray(_XYZ)] * x[:, i] for i, c in terms])  # (3,) innovations
     return P, x + gain * e[:, None]
 
 
@@ -128,7 +130,7 @@ def update(state: EstimatorState, cfg: EstimatorConfig, dt: float, base_quat, gy
     # The covariance and gain depend on the contact weights alone, and the x and y filters share their model,
     # noise and initial covariance (`init`), so their covariances stay equal: they are propagated once, for x
     # (reused for y), and once for z. state.P[1] (y) is read as equal to state.P[0].
-    P = state.P[_COV_AXES]  # (2, 6, 6)
+    P = state.P[jnp.asarray(_COV_AXES)]  # (2, 6, 6)
     P = P.at[:, 0, :].add(dt * P[:, 1, :])
     P = P.at[:, :, 0].add(dt * P[:, :, 1])
     swing = 1.0 - contact
@@ -152,7 +154,7 @@ def update(state: EstimatorState, cfg: EstimatorConfig, dt: float, base_quat, gy
         P, x = _correct_row(P, x, [(2 + i, used[i] * z_only)], jnp.full(3, FOOT_RADIUS, dtype),
                             trust[i] * cfg.foot_height_noise**2)
 
-    P = P[_XYZ]  # (3, 6, 6)
+    P = P[jnp.asarray(_XYZ)]  # (3, 6, 6)
     x = x.T.reshape(NX)
     ok = jnp.all(jnp.isfinite(x)) & jnp.all(jnp.isfinite(P))
     # Non-finite sensor input: keep the prediction-free previous estimate (documented safe output).

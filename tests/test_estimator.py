@@ -85,3 +85,19 @@ def test_per_axis_filter_equals_the_joint_18_state_filter():
     full = estimator.full_covariance(s_axes.P)
     np.testing.assert_array_equal(np.asarray(estimator.axis_covariance(full)), np.asarray(s_axes.P))
     assert np.all(np.linalg.eigvalsh(np.asarray(full)) > 0)
+
+
+def test_update_in_float64_after_float32_in_one_process():
+    """The filter's index constants are made under the caller's x64 setting: a float32 update, then a float64 one
+    (as the deploy equivalence tests run after float32 envs in one test process), both trace and keep their dtype."""
+    cfg = EstimatorConfig()
+
+    def run(st):
+        return estimator.update(st, cfg, 0.002, jnp.array([1.0, 0, 0, 0]), jnp.zeros(3), jnp.array([0, 0, 9.81]),
+                                jnp.asarray(STAND_JOINTS), jnp.zeros(12), jnp.ones(4))
+
+    st = estimator.init(jnp.zeros(3), jnp.array([1.0, 0, 0, 0]), jnp.asarray(STAND_JOINTS), cfg)
+    assert jax.jit(run)(st).x.dtype == jnp.float32
+    with jax.enable_x64(True):
+        st64 = jax.tree.map(lambda a: jnp.asarray(a, jnp.float64), st)
+        assert jax.jit(run)(st64).x.dtype == jnp.float64
