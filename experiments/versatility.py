@@ -11,7 +11,7 @@ starts from evaluate.trial_keys(--seed, --trials), as Table 1):
               jumps (evaluate.success_table): success and accurate-landing rate per cell (evaluate.ACCURACY_DEFINITION)
   continuous  --continuous-jumps (20) consecutive jumps per trial, each to a target drawn afresh from the task space
               (any direction, distance up to --max-distance, yaw up to +---max-yaw-deg; mjx_jump.tasks.sample
-              through env.reset, evaluate.make_episode_fn): fraction of trials without a fall, fraction of jumps
+              by env.draw_tasks, the draws env.reset makes, then run as evaluate.run_episodes): fraction of trials without a fall, fraction of jumps
               accurate (of the attempted jumps, and of all scheduled jumps)
   turn        in-place jump-turns of --turn-yaws-deg per jump (evaluate.success_table): success, accuracy, yaw per
               jump; flight-mean yaw rate (mean world-z angular velocity with all feet off the ground, as
@@ -41,7 +41,6 @@ from mjx_jump import tasks as TS  # noqa: E402
 from mjx_jump.config import (DEFAULT_CONTROLLER_PRESET, ENV_PRESETS, ConfigError, EnvConfig,  # noqa: E402
                              TaskSpaceConfig, replace)
 from mjx_jump.env import TERM_REASONS, JumpEnv  # noqa: E402
-from mjx_jump.rollout import chunked  # noqa: E402
 
 SCRIPT = "versatility.py"
 PROTOCOLS = ("omni", "continuous", "turn")
@@ -93,7 +92,8 @@ class Column:
     normalizer: policy.Normalizer | None
     hidden: int
     env: JumpEnv | None = None  # omni / turn: jumps_per_trial jumps, tasks passed to reset
-    continuous_env: JumpEnv | None = None  # continuous: tasks drawn by reset
+    continuous_env: JumpEnv | None = None  # continuous: --continuous-jumps jumps, tasks passed to reset
+    continuous_space: JumpEnv | None = None  # the same with the task space on: the tasks its reset would draw
 
 
 def resolve(args) -> dict:
@@ -132,7 +132,10 @@ def resolve(args) -> dict:
         cfg = replace(c.cfg, **T.parse_sets(args.set, c.cfg))
         c.cfg = dataclasses.replace(cfg, task_space=TaskSpaceConfig()).validate()  # the protocols set the tasks
         c.env = JumpEnv(E.trial_env_config(c.cfg, args.jumps_per_trial))
-        c.continuous_env = JumpEnv(TS.continuous_config(c.cfg, space, args.continuous_jumps))
+        # The continuous tasks are drawn outside the episode and passed to reset (the same episodes, env.draw_tasks),
+        # so the protocol runs on the omni runner's config and shares its compile when the jump counts are equal.
+        c.continuous_space = JumpEnv(TS.continuous_config(c.cfg, space, args.continuous_jumps))
+        c.continuous_env = JumpEnv(E.trial_env_config(c.cfg, args.continuous_jumps))
         if c.params is not None:
             acts = policy.act_size_of(int(c.params.shape[-1]), c.env.observation_size, c.hidden)
             if acts != c.env.action_size:
@@ -141,18 +144,13 @@ def resolve(args) -> dict:
     return {"columns": columns, "omni": omni, "turns": turns, "space": space, "out": out}
 
 
-def _action_fn(params, normalizer, hidden):
-    if params is None:
-        return None
-    flat, norm = jnp.asarray(params, jnp.float32), normalizer
-    return lambda s: policy.apply(flat, norm, s.obs, hidden)
-
-
-def run_episodes(env: JumpEnv, col: Column, keys: np.ndarray, batch: int, log=None) -> dict[str, np.ndarray]:
-    """evaluate.make_episode_fn over `keys` in chunks of width min(batch, len(keys)) (the last padded with its
-    last key), so memory is bounded by `batch`; per-trial arrays with leading axis len(keys)."""
-    fn = E.make_episode_fn(env, _action_fn(col.params, col.normalizer, col.hidden))
-    return chunked(lambda k: jax.device_get(fn(jnp.asarray(k))), (np.asarray(keys),), batch, log)
+def run_continuous(col: Column, keys: np.ndarray, batch: int, log=None) -> dict[str, np.ndarray]:
+    """The continuous trials of `keys`: each trial's tasks as its reset would draw them from the task space
+    (env.draw_tasks), run through evaluate.run_episodes in chunks of width min(batch, len(keys)); per-trial arrays
+    with leading axis len(keys), the drawn tasks included."""
+    tasks = np.asarray(jax.jit(jax.vmap(col.continuous_space.draw_tasks))(jnp.asarray(keys)))
+    raw = E.run_episodes(col.continuous_env, col.params, col.normalizer, keys, tasks, batch, col.hidden, log)
+    return {**raw, "tasks": tasks}
 
 
 def _stat(x) -> dict:
@@ -245,9 +243,8 @@ def evaluate_column(col: Column, plan: dict, args, log) -> dict:
                        "min_accurate_jump_rate": float(min(rates)), "mean_accurate_jump_rate": float(np.mean(rates)),
                        "min_trial_success_rate": float(min(s["trial_success_rate"] for s in table.values()))}
     if "continuous" in args.protocols:
-        cenv = col.continuous_env
         log(f"[{col.name}] continuous: {args.trials} trials x {args.continuous_jumps} jumps")
-        raw = run_episodes(cenv, col, keys, args.batch, log)
+        raw = run_continuous(col, keys, args.batch, log)
         res["continuous"] = continuous_stats(raw)
     if "turn" in args.protocols:
         log(f"[{col.name}] turn: {len(plan['turns'])} yaws x {args.trials} trials x {args.jumps_per_trial} jumps")

@@ -119,8 +119,8 @@ class JumpEnv:
         """New episode. `tasks` (n_jumps, 3) of (dx, dy, dyaw) overrides the configured sequence, which is drawn
         from `rng` when cfg.task_space is enabled (mjx_jump.tasks.sample)."""
         cfg, nj = self.cfg, self.n_jumps
-        if tasks is None and cfg.task_space.enabled:  # its own stream: the other draws stay those of `rng`
-            tasks = sample_tasks(jax.random.fold_in(rng, 11), cfg.task_space, nj, self.tasks)
+        if tasks is None and cfg.task_space.enabled:
+            tasks = self.draw_tasks(rng)
         tasks = jnp.asarray(self.tasks if tasks is None else tasks, jnp.float32)
         if tasks.shape != (nj, 3):
             raise ValueError(f"tasks must have shape ({nj}, 3) = (n_jumps, [dx, dy, dyaw]), got {tasks.shape}")
@@ -143,6 +143,12 @@ class JumpEnv:
                             start_est, target_est, gait.phase(0, self.dt, cfg.gait))
         return State(stack=st, controller=self.controller.init(), info=info, obs=obs, reward=jnp.zeros(()),
                      done=jnp.zeros(()), metrics={k: jnp.zeros(()) for k in METRICS})
+
+    def draw_tasks(self, rng) -> jax.Array:
+        """(n_jumps, 3): the tasks `reset(rng)` draws from cfg.task_space (mjx_jump.tasks.sample), from a stream of
+        their own so that reset's other draws stay those of `rng`. Passed to reset explicitly they give the same
+        episode, so a caller can draw them outside the compiled episode and share one program across task sets."""
+        return sample_tasks(jax.random.fold_in(rng, 11), self.cfg.task_space, self.n_jumps, self.tasks)
 
     @full_precision
     def step(self, state: State, action) -> State:

@@ -26,7 +26,7 @@ from mjx_jump.env import JumpEnv
 from mjx_jump.protocol import (
     ACCURACY_ABS, ACCURACY_DEFINITION, ACCURACY_REL, DEFAULT_BATCH, DEFAULT_JUMPS, DEFAULT_TASKS, DEFAULT_TRIALS,
     JUMP_TURN_YAW, MAX_JUMPS, REAL_FLIGHT_S, SUCCESS_DEFINITION, TASKS, accurate_jumps, make_episode_fn, parse_task,
-    policy_or_zero, resolve_tasks, run_trials, success_table, summarize, task_stats, trial_env_config, trial_keys)
+    policy_or_zero, resolve_tasks, run_episodes, run_trials, success_table, summarize, task_stats, trial_env_config, trial_keys)
 from mjx_jump.reports import COLUMN_TITLES, caveats, fmt_stat, robustness_markdown, success_markdown, write_report
 from mjx_jump.reports import git_revision as _git_revision
 from mjx_jump.robustness import (
@@ -40,7 +40,8 @@ __all__ = [  # the library names callers use as evaluate.NAME
     "MAX_JUMPS", "NOMINAL", "RANDOMIZE_PRESETS", "REAL_FLIGHT_S", "RandomizationConfig", "SUCCESS_DEFINITION", "TASKS",
     "acceptance", "accurate_jumps", "build_parser", "checkpoint_dir", "condition_label", "env_config_from_json",
     "expand_conditions", "fmt_stat", "load_checkpoint", "main", "make_episode_fn", "parse_condition", "parse_task",
-    "plan", "policy_or_zero", "resolve", "resolve_tasks", "robustness_markdown", "robustness_table", "run_trials",
+    "plan", "policy_or_zero", "resolve", "resolve_tasks", "robustness_markdown", "robustness_table", "run_episodes",
+    "run_trials",
     "success_table", "summarize", "task_stats", "to_markdown", "trial_env_config", "trial_keys", "with_randomization",
     "write_report"]
 POLICY_COLUMN = {"residual": "controller+policy", "residual_plus": "controller+policy",

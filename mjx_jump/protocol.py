@@ -13,7 +13,7 @@ import numpy as np
 from mjx_jump import policy
 from mjx_jump.config import ConfigError, EnvConfig
 from mjx_jump.env import TERM_REASONS, JumpEnv, State
-from mjx_jump.rollout import chunked_trials, episode, episode_return, policy_actor, zero_actor
+from mjx_jump.rollout import chunked, chunked_trials, episode, episode_return, policy_actor, zero_actor
 # trial_keys (common random numbers) is part of the protocol's public names.
 from mjx_jump.rollout import trial_keys  # noqa: F401
 
@@ -220,6 +220,25 @@ def run_trials(env: JumpEnv, params, normalizer, tasks: np.ndarray, trials: int,
         return jax.device_get(fn(jnp.asarray(keys), jnp.asarray(rows_tasks), flat, norm))
 
     return chunked_trials(run_chunk, tasks, env.n_jumps, trials, seed, batch, log)
+
+
+def run_episodes(env: JumpEnv, params, normalizer, keys, tasks, batch: int = DEFAULT_BATCH,
+                 hidden: int = policy.HIDDEN, log: Callable[[str], None] | None = None) -> dict[str, np.ndarray]:
+    """Raw results of one episode per row: keys (N, 2), tasks (N, n_jumps, 3) of each row's own jumps; arrays with
+    leading axis N. The compiled function is run_trials' (one per env config and width), so protocols with other
+    task sets on an equal config share its compile."""
+    if batch < 1:
+        raise ConfigError(f"batch = {batch}: must be >= 1")
+    flat, norm = policy_or_zero(env, params, normalizer, hidden)
+    fn = _runner(env, hidden)
+    keys, tasks = np.asarray(keys), np.asarray(tasks, np.float32)
+    if tasks.shape != (keys.shape[0], env.n_jumps, 3):
+        raise ValueError(f"tasks must have shape ({keys.shape[0]}, {env.n_jumps}, 3), got {tasks.shape}")
+
+    def run_chunk(k, t):
+        return jax.device_get(fn(jnp.asarray(k), jnp.asarray(t), flat, norm))
+
+    return chunked(run_chunk, (keys, tasks), batch, log)
 
 
 def _stat(x: np.ndarray) -> dict:

@@ -8,12 +8,63 @@ _CACHE = os.environ.get("MJX_JUMP_JAX_CACHE", os.path.join(os.path.dirname(os.pa
 jax.config.update("jax_compilation_cache_dir", _CACHE)
 jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
 
+# MJX_JUMP_COMPILE_LOG=DIR: each worker appends one JSON line per trace, lowering and XLA compile (event, function,
+# seconds, the test running) to DIR/<worker>.jsonl, to find what the suite's time goes to (CPU compiles dominate).
+_COMPILE_LOG = os.environ.get("MJX_JUMP_COMPILE_LOG")
+_CURRENT = {"test": None}
+if _COMPILE_LOG:
+    import json
+
+    import jax.monitoring
+
+    os.makedirs(_COMPILE_LOG, exist_ok=True)
+    _log_path = os.path.join(_COMPILE_LOG, os.environ.get("PYTEST_XDIST_WORKER", "main") + ".jsonl")
+
+    def _record(event, seconds, fun_name=None, **_):
+        if event.startswith("/jax/core/compile/"):
+            with open(_log_path, "a") as f:
+                f.write(json.dumps({"event": event.rsplit("/", 1)[-1], "fun": fun_name, "s": round(seconds, 3),
+                                    "test": _CURRENT["test"]}) + "\n")
+
+    jax.monitoring.register_event_duration_secs_listener(_record)
+
+
+@pytest.hookimpl(wrapper=True)
+def pytest_runtest_protocol(item, nextitem):
+    _CURRENT["test"] = item.nodeid
+    try:
+        return (yield)
+    finally:
+        _CURRENT["test"] = None
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _fast_compile(request):
+    """A module with `FAST_COMPILE = True` compiles without XLA's LLVM optimisations (jax_disable_most_optimizations),
+    for itself and for the processes it starts. Most test programs are compiled once and then run for a few hundred
+    steps on a few envs, where those passes cost more compile time than they save in run time; modules whose runs
+    are long keep them."""
+    if not getattr(request.module, "FAST_COMPILE", False):
+        yield
+        return
+    before = jax.config.values["jax_disable_most_optimizations"]
+    env_before = os.environ.get("JAX_DISABLE_MOST_OPTIMIZATIONS")
+    jax.config.update("jax_disable_most_optimizations", True)
+    os.environ["JAX_DISABLE_MOST_OPTIMIZATIONS"] = "1"
+    try:
+        yield
+    finally:
+        jax.config.update("jax_disable_most_optimizations", before)
+        if env_before is None:
+            os.environ.pop("JAX_DISABLE_MOST_OPTIMIZATIONS", None)
+        else:
+            os.environ["JAX_DISABLE_MOST_OPTIMIZATIONS"] = env_before
+
 
 @pytest.fixture(scope="session")
 def stack():
     from mjx_jump.stack import Stack
     return Stack()
-
 
 
 @pytest.fixture(scope="module")

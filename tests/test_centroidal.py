@@ -12,6 +12,8 @@ from mjx_jump.controller import Controller
 from mjx_jump.robot import STAND_JOINTS, load_mj_model, quat_to_rot, stand_qpos
 from mjx_jump.wbc import RobotView
 
+FAST_COMPILE = True  # short runs: compile time dominates (conftest._fast_compile)
+
 DT = 0.002
 
 

@@ -7,6 +7,8 @@ from mjx_jump import estimator, kinematics
 from mjx_jump.config import EstimatorConfig
 from mjx_jump.robot import STAND_JOINTS
 
+FAST_COMPILE = True  # short runs: compile time dominates (conftest._fast_compile)
+
 CFG = EstimatorConfig()
 DT = 0.002
 QUAT = jnp.array([1.0, 0.0, 0.0, 0.0])

@@ -1,8 +1,9 @@
 """Success-rate evaluation (python -m mjx_jump.evaluate): validation, a tiny real run, chunking invariance, and a
 checkpoint whose policy outputs exactly 0 (zero-initialised output layer) reproducing the controller alone.
 
-One compiled episode function (one in-place jump, 750 steps, batch 2) is shared by the CLI runs; the chunking test
-adds a second (batch 1)."""
+One compiled episode function (one in-place jump, 750 steps, batch 2) is shared by the CLI runs and the versatility
+script; the randomised run adds a second. (That a trial's result depends on the batch width only to float rounding,
+run_trials' docstring, is not tested here: a second width is a second compile of the whole episode.)"""
 import json
 import os
 import subprocess
@@ -14,7 +15,6 @@ import pytest
 
 from mjx_jump import ars, checkpoint, evaluate, policy
 from mjx_jump.config import ConfigError, EnvConfig, env_preset
-from mjx_jump.env import JumpEnv
 from mjx_jump.config import to_json as _jsonable
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -193,21 +193,6 @@ def test_results_do_not_depend_on_chunking(ctrl, tmp_path):
     assert {**two["controller_only"]["0,0,0"], "task": None} == {**ref, "task": None}
 
 
-def test_batch_1_matches_batch_2(ctrl):
-    """Width 1 vs width 2: the same outcomes per trial; continuous metrics agree to float rounding amplified by
-    the contact dynamics (see evaluate.run_trials)."""
-    _, rep = ctrl
-    env = JumpEnv(evaluate.trial_env_config(env_preset("controller_only"), 1))
-    one = evaluate.success_table(env, None, None, ["in_place"], trials=3, seed=0, batch=1)["in_place"]
-    two = rep["results"]["controller_only"]["in_place"]
-    assert one["per_trial"] == two["per_trial"]
-    for k in ("trial_success_rate", "jump_success_rate", "jumps_attempted", "jumps_succeeded", "terminations"):
-        assert one[k] == two[k]
-    for k, tol in (("landing_error_m", 5e-3), ("apex_height_m", 1e-3), ("flight_time_s", 5e-3),
-                   ("yaw_change_rad", 0.05)):
-        assert one[k]["mean"] == pytest.approx(two[k]["mean"], abs=tol)
-
-
 def test_zero_output_checkpoint_equals_controller(ctrl, run_dir):
     _, rep = ctrl
     ck = evaluate.main(TINY + ["--checkpoint", run_dir])  # default --out: <run>/eval/step_<K>
@@ -303,14 +288,17 @@ def test_revision_of_an_exported_snapshot(monkeypatch):
 
 
 def test_versatility_script_tiny(tmp_path):
-    """experiments/versatility.py end to end at 1 trial and one jump per trial. Its omni and turn episodes are the
-    configuration and width (2) of the `ctrl` run, so they reuse that compiled runner; the continuous protocol
-    compiles its own (make_episode_fn)."""
+    """experiments/versatility.py end to end at 1 trial and one jump per trial. Its omni, continuous (one jump, its
+    task drawn outside the episode) and turn episodes are the configuration and width (2) of the `ctrl` run, so they
+    reuse that compiled runner."""
     from experiments import versatility as v
+    from mjx_jump import protocol
     out = tmp_path / "v"
+    runners = len(protocol._RUNNERS)
     rep = v.main(["--trials", "1", "--directions", "2", "--distances", "0.3", "--jumps-per-trial", "1",
                   "--batch", "2", "--continuous-jumps", "1", "--turn-yaws-deg", "30", "-30", "--rate-trials", "0",
                   "--out", str(out)] + PAPER)
+    assert len(protocol._RUNNERS) - runners <= 1  # the three protocols share one compiled runner
     saved = json.loads((out / "versatility.json").read_text())
     assert saved["command"].startswith("python experiments/versatility.py") and saved["trials"] == 1
     (col,) = saved["columns"]

@@ -6,6 +6,8 @@ import pytest
 
 from mjx_jump import linalg
 
+FAST_COMPILE = True  # short runs: compile time dominates (conftest._fast_compile)
+
 
 def _spd(rng, n, cond):
     q, _ = np.linalg.qr(rng.standard_normal((n, n)))

@@ -9,6 +9,8 @@ from mujoco import mjx
 from mjx_jump import physics, robot
 from mjx_jump.config import MotorConfig, SimConfig
 
+FAST_COMPILE = True  # short runs: compile time dominates (conftest._fast_compile)
+
 
 @pytest.fixture(scope="module")
 def models():

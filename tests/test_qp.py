@@ -28,6 +28,8 @@ import os
 
 import numpy as np
 
+FAST_COMPILE = True  # short runs: compile time dominates (conftest._fast_compile)
+
 G = 9.81
 
 

@@ -13,6 +13,8 @@ from mjx_jump.qp.core import resolve_unroll
 from mjx_jump import linalg, qp
 from mjx_jump.qp import interior, ops
 
+FAST_COMPILE = True  # short runs: compile time dominates (conftest._fast_compile)
+
 
 def test_fused_matches_default_on_wbc_problems():
     from test_qp import _f32, make_wbc_problem

@@ -9,6 +9,8 @@ from mjx_jump.config import ConfigError, MotorConfig, RandomizationConfig, Stack
 from mjx_jump.env import make_env
 from mjx_jump.stack import Stack, StackInput
 
+FAST_COMPILE = True  # short runs: compile time dominates (conftest._fast_compile)
+
 ALL = RandomizationConfig(friction=(0.4, 1.0), mass_scale=(0.9, 1.1), com_shift=0.02, motor_strength=(0.9, 1.1),
                           kp_scale=(0.8, 1.2), kd_scale=(0.8, 1.2), latency=(0.0, 0.01), gyro_noise=0.05,
                           accel_noise=0.2, orientation_noise=0.01, joint_pos_noise=0.005, joint_vel_noise=0.1,

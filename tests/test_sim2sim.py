@@ -11,6 +11,8 @@ from mjx_jump import evaluate, sim2sim
 from mjx_jump.rollout import episode, zero_actor
 from mjx_jump.env import make_env
 
+FAST_COMPILE = True  # short runs: compile time dominates (conftest._fast_compile)
+
 SHORT = {"gait.stance": 0.1, "gait.swing": 0.1, "tasks": ((0.0, 0.0, 0.0),)}  # 150 steps, one in-place jump
 N, STEPS = 2, 50
 

@@ -14,6 +14,8 @@ from mjx_jump import ars, policy, tasks
 from mjx_jump.config import ENV_PRESETS, ConfigError, EnvConfig, TaskSpaceConfig, env_preset
 from mjx_jump.env import make_env
 
+FAST_COMPILE = True  # short runs: compile time dominates (conftest._fast_compile)
+
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, REPO)
 from experiments import versatility  # noqa: E402
@@ -152,6 +154,7 @@ def test_env_hook(hooked):
     s = reset(key)
     want = tasks.sample(jax.random.fold_in(key, 11), env.cfg.task_space, 3, env.tasks)
     np.testing.assert_array_equal(np.asarray(s.info.tasks), np.asarray(want))
+    np.testing.assert_array_equal(np.asarray(env.draw_tasks(key)), np.asarray(want))  # what protocols draw outside
     others = [np.asarray(reset(jax.random.PRNGKey(i)).info.tasks) for i in range(6, 10)]
     assert all(not np.array_equal(o, np.asarray(s.info.tasks)) for o in others)
     # the sampled tasks are all that changes: reset with them given explicitly (the path without the task space)
@@ -174,9 +177,9 @@ def test_env_without_task_space_never_samples(monkeypatch):
 
     monkeypatch.setattr(env_mod, "sample_tasks", boom)
     key = jax.random.PRNGKey(0)
-    for name in ENV_PRESETS:
-        if name != "versatile":
-            jax.eval_shape(make_env(name, tasks=((0.0, 0.0, 0.0),)).reset, key)
+    # reset samples exactly when cfg.task_space.enabled, so one traced preset stands for the others
+    assert [n for n, c in ENV_PRESETS.items() if c.task_space.enabled] == ["versatile"]
+    jax.eval_shape(make_env("controller_only", tasks=((0.0, 0.0, 0.0),)).reset, key)
     with pytest.raises(AssertionError, match="sampled"):
         jax.eval_shape(make_env("versatile", tasks=((0.0, 0.0, 0.0),)).reset, key)
 

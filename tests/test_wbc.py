@@ -8,6 +8,8 @@ from mjx_jump import qp
 from mjx_jump.robot import TORQUE_LIMIT, TOTAL_MASS
 from mjx_jump.wbc import BodyCommand
 
+FAST_COMPILE = True  # short runs: compile time dominates (conftest._fast_compile)
+
 
 @pytest.fixture(scope="module")
 def plan(stack):
