@@ -12,6 +12,7 @@ import pytest
 
 from mjx_jump import qp
 from mjx_jump.qp import admm as qp_admm
+
 N_RAND, ITERS_RAND = 64, 100
 
 
