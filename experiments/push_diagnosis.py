@@ -13,7 +13,7 @@ pyramid faces, normal-force bounds, torque rows), the motors' torque against the
 joint speeds, and each leg's hip-foot distance against full extension. A summary over the stance says how many
 steps each constraint was active, the lift-off velocity, the whole robot's angular momentum split (trunk, legs) at
 the first step after the scheduled lift-off, the trunk's largest rates in the flight and its attitude and rates at
-the first touch-down.
+the first touch-down, and where the feet are then relative to their hips.
 """
 from __future__ import annotations
 
@@ -206,6 +206,11 @@ def main(argv=None) -> dict:
     summary["touchdown_step"] = int(td)
     summary["touchdown_rpy"] = np.round(tr["rpy"][td], 3).tolist()
     summary["touchdown_ang_vel"] = np.round(tr["ang_vel"][td], 3).tolist()
+    # where the feet are at that touch-down: their mean offset from their hips (trunk frame x, y; Raibert places
+    # them ahead of the hips in the direction of travel)
+    from mjx_jump import kinematics
+    off = np.asarray(kinematics.foot_positions(tr["qpos"][td][7:]) - kinematics.hip_points())
+    summary["touchdown_feet_from_hips_xy"] = np.round(off[:, :2].mean(axis=0), 3).tolist()
     m = momentum_split(env.stack.mj_model, np.asarray(tr["qpos"][lo], np.float64), np.asarray(tr["qvel"][lo], np.float64))
     summary["liftoff_momentum"] = {key: np.round(v, 3).tolist() for key, v in m.items()}
     summary["landing_error_m"] = np.round(err, 3).tolist()

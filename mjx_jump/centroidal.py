@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
-from mjx_jump.robot import quat_to_rot
+from mjx_jump.robot import quat_to_rot, skew
 
 # All from the floating-base mass matrix the whole-body controller already reads (RobotView.mass_matrix, MuJoCo's
 # qvel coordinates: the trunk origin's world-frame linear velocity, the trunk-frame angular velocity, the 12 joint
@@ -32,6 +32,16 @@ def angular_momentum(mass_matrix, base_quat, qvel):
     h = mass_matrix[0:6] @ qvel
     c = com_offset(mass_matrix, R)
     return R @ h[3:6] - jnp.cross(c, h[0:3])  # about the origin, moved to the centre of mass
+
+
+def momentum_matrix(mass_matrix, base_quat):
+    """The (3, 18) map from qvel to the whole robot's angular momentum about its centre of mass, world frame (the
+    rows of `angular_momentum`): its first three columns are zero but for rounding (the momentum about the centre
+    of mass does not depend on the robot's translation), the next three take the trunk-frame angular velocity, the
+    last twelve the joint rates."""
+    R = quat_to_rot(base_quat)
+    c = com_offset(mass_matrix, R)
+    return R @ mass_matrix[3:6] - skew(c) @ mass_matrix[0:3]
 
 
 def composite_inertia(mass_matrix, base_quat):

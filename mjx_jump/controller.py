@@ -20,6 +20,8 @@ class ControllerState:
     """What the controller carries from one step to the next."""
 
     liftoff_feet: jax.Array | None = None  # (4, 3) feet at the last lift-off, swing frame (stance control)
+    # (3,) the swing legs' counter-rotation of this flight (swing.flight_attitude; None unless swing.flight_attitude)
+    flight_rotation: jax.Array | None = None
     joint_target: jax.Array | None = None  # (12,) the held joint target (end-to-end baseline)
 
 
@@ -118,7 +120,8 @@ class Controller:
     def init(self) -> ControllerState:
         if self.cfg.control == "e2e":
             return ControllerState(joint_target=self.stand_q)
-        return ControllerState(liftoff_feet=jnp.zeros((4, 3)))
+        rotation = jnp.zeros(3) if self.cfg.swing.flight_attitude else None
+        return ControllerState(liftoff_feet=jnp.zeros((4, 3)), flight_rotation=rotation)
 
     def contact(self, ph: gait.GaitPhase, touching):
         """(4,) stance mask: the schedule's, plus early touch-down. A foot that touches the ground (`touching`, the
@@ -177,8 +180,20 @@ class Controller:
         v_des_yaw = R_s.T @ Rz.T @ jnp.concatenate([ctrl.v_liftoff[0:2], jnp.zeros(1)])
         landing = swing.raibert_landing(cfg.swing, vel_yaw, v_des_yaw, R_rp)
         sw_pos, sw_vel = swing.swing_trajectory(cfg.swing, liftoff_feet, landing, ph.phase_time, cfg.gait.swing)
-        inp = StackInput(command=cmd, foot_pos=sw_pos @ R_rp, foot_vel=sw_vel @ R_rp, contact=contact)  # R_rp^T p
-        return state.replace(liftoff_feet=liftoff_feet), inp, ctrl.use_prep
+        foot_pos, foot_vel = sw_pos @ R_rp, sw_vel @ R_rp  # R_rp^T p: trunk frame
+        state = state.replace(liftoff_feet=liftoff_feet)
+        if cfg.swing.flight_attitude:  # static config
+            # each flight's counter-rotation starts at lift-off; it acts only while no foot is in contact (the
+            # momentum it balances is then the whole robot's, conserved) and is held through an early touch-down
+            rotation = jnp.where(ph.stance | liftoff, 0.0, state.flight_rotation)
+            flying = (~ph.stance) & jnp.all(contact < 0.5)
+            rpy_des = cmd.rpy.at[2].set(target[2]) if cfg.swing.flight_attitude_yaw else cmd.rpy  # static config
+            fa = swing.flight_attitude(cfg.swing, view.mass_matrix, view.base_quat, view.gyro, view.q, view.qd,
+                                       rpy_des, foot_pos, foot_vel, rotation, self.dt, flying, cfg.stack.wbc.damping)
+            foot_pos, foot_vel = fa.foot_pos, fa.foot_vel
+            state = state.replace(flight_rotation=fa.rotation)
+        inp = StackInput(command=cmd, foot_pos=foot_pos, foot_vel=foot_vel, contact=contact)
+        return state, inp, ctrl.use_prep
 
     def _joint_targets(self, state: ControllerState, ph: gait.GaitPhase, action):
         """End-to-end baseline: joint position targets at e2e_rate_hz (zero-order hold) through the PD loop."""

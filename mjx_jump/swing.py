@@ -1,11 +1,14 @@
-"""Swing controller: Raibert-heuristic landing points and a smooth flight trajectory for each foot."""
+"""Swing controller: Raibert-heuristic landing points, a smooth flight trajectory for each foot, and the trunk's
+flight attitude through the legs."""
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
+from flax import struct
 
-from mjx_jump import kinematics
+from mjx_jump import centroidal, kinematics
 from mjx_jump.config import SwingConfig
-from mjx_jump.robot import FOOT_RADIUS, rpy_to_rot
+from mjx_jump.robot import FOOT_RADIUS, quat_to_rot, rot_log, rpy_to_rot, skew
 
 
 def raibert_landing(cfg: SwingConfig, vel_yaw, vel_des_yaw, R_rp=None):
@@ -73,3 +76,81 @@ def swing_trajectory(cfg: SwingConfig, liftoff_feet, landing_feet, phase_time, t
     pos = pos.at[:, 2].add(lift)
     vel = vel.at[:, 2].add(dlift)
     return pos, vel
+
+
+@struct.dataclass
+class FlightAttitude:
+    """The swing feet's targets under the flight attitude task (`flight_attitude`), trunk frame."""
+
+    foot_pos: jax.Array  # (4, 3)
+    foot_vel: jax.Array  # (4, 3)
+    rotation: jax.Array  # (3,) the legs' counter-rotation after this step (rotation vector, trunk frame)
+    # (3,) the trunk-frame angular velocity the targets' joint rates leave the trunk with the whole robot's angular
+    # momentum unchanged (what a flight without contacts gives it, joints tracking their rates)
+    trunk_rate: jax.Array
+
+
+def _rotation(v):
+    """Rotation matrix of a rotation vector (3,) (Rodrigues; series near zero)."""
+    a2 = jnp.dot(v, v)
+    small = a2 < 1e-8
+    a = jnp.sqrt(jnp.where(small, 1.0, a2))
+    s = jnp.where(small, 1.0 - a2 / 6.0, jnp.sin(a) / a)
+    c = jnp.where(small, 0.5 - a2 / 24.0, (1.0 - jnp.cos(a)) / (a * a))
+    K = skew(v)
+    return jnp.eye(3) + s * K + c * (K @ K)
+
+
+def _solve3(cols, r):
+    """x with cols[0] x0 + cols[1] x1 + cols[2] x2 = r (3 columns of 3): closed form (Cramer), no pivot loop."""
+    a, b, c = cols
+    det = jnp.dot(a, jnp.cross(b, c))
+    return jnp.stack([jnp.dot(r, jnp.cross(b, c)), jnp.dot(r, jnp.cross(c, a)), jnp.dot(r, jnp.cross(a, b))]) / det
+
+
+def flight_attitude(cfg: SwingConfig, mass_matrix, base_quat, gyro, q, qd, rpy_des, foot_pos, foot_vel, rotation,
+                    dt: float, active, damping: float = 1e-6) -> FlightAttitude:
+    """The swing feet's targets (trunk frame, (4, 3) each) turned about the robot's centre of mass by the legs'
+    counter-rotation, so that the trunk rolls and pitches at cfg.flight_attitude_kp x its attitude error toward
+    rpy_des (its yaw left to the momentum, unless cfg.flight_attitude_yaw) while the feet keep their trajectory's
+    shape.
+
+    In flight nothing but gravity acts, so the whole robot's angular momentum about its centre of mass, L = C_w w +
+    C_j qd (`centroidal.momentum_matrix`), is conserved: whatever the legs' joint rates do not carry, the trunk's
+    rate does. Each step, with the feet at foot_pos / foot_vel turned by the current counter-rotation, three
+    unknowns make the joint rates of the turned targets (their leg-Jacobian solve) and the commanded trunk rate
+    carry today's L: the counter-rotation's roll and pitch rates and the trunk's yaw rate, or with
+    cfg.flight_attitude_yaw the counter-rotation's three rates (the trunk's yaw commanded too). The counter-rotation
+    (rotation, a rotation vector, trunk frame; its yaw part stays 0 without flight_attitude_yaw) is integrated over
+    dt where `active` and held elsewhere, each axis within +-cfg.flight_attitude_max. The joint position targets
+    (the WBC's IK of foot_pos) then carry the counter-rotation, so the motors' joint stiffness does not resist it.
+
+    mass_matrix, base_quat, gyro, q, qd: the controller's view (RobotView); damping: the leg solves' (WBCConfig).
+    """
+    R = quat_to_rot(base_quat)
+    C = centroidal.momentum_matrix(mass_matrix, base_quat)
+    C_w, C_j = C[:, 3:6], C[:, 6:]
+    pivot = R.T @ centroidal.com_offset(mass_matrix, R)  # trunk frame
+    R_c = _rotation(rotation)
+    pos = foot_pos + (foot_pos - pivot) @ (R_c - jnp.eye(3)).T  # (no counter-rotation: foot_pos to the bit)
+    arm = pos - pivot
+    J = kinematics.leg_jacobians(q)
+    rates = lambda v: kinematics.solve_legs(J, v, damping).reshape(12)
+    vel0 = foot_vel @ R_c.T
+    # the joint rates of a unit counter-rotation rate about each trunk axis carry C_j @ per_axis of momentum
+    per_axis = jnp.stack([rates(jnp.cross(e[None, :], arm)) for e in jnp.eye(3)], axis=1)  # (12, 3)
+    B = C_j @ per_axis
+    w_des = cfg.flight_attitude_kp * (R.T @ rot_log(rpy_to_rot(rpy_des) @ R.T))
+    L = C_w @ gyro + C_j @ qd
+    rhs = L - C_j @ rates(vel0)
+    if cfg.flight_attitude_yaw:  # static config: the trunk's whole rate commanded, the legs turn on all three axes
+        u = _solve3((B[:, 0], B[:, 1], B[:, 2]), rhs - C_w @ w_des)
+    else:  # roll and pitch commanded; the trunk's yaw rate is the third unknown
+        u = _solve3((B[:, 0], B[:, 1], C_w[:, 2]), rhs - C_w[:, 0:2] @ w_des[0:2])
+        u = u.at[2].set(0.0)
+    lim = cfg.flight_attitude_max
+    new = jnp.clip(rotation + dt * u, -lim, lim)
+    new = jnp.where(active, new, rotation)
+    vel = vel0 + jnp.cross(((new - rotation) / dt)[None, :], arm)
+    trunk_rate = _solve3((C_w[:, 0], C_w[:, 1], C_w[:, 2]), L - C_j @ rates(vel))
+    return FlightAttitude(foot_pos=pos, foot_vel=vel, rotation=new, trunk_rate=trunk_rate)
