@@ -362,21 +362,18 @@ class SwingConfig(Checked):
     # False (the paper's swing): in flight the trunk takes whatever angular momentum the legs' swing leaves it; the
     # legs are heavier than the trunk about the roll axis, so a swing that stops the legs relative to the trunk spins
     # the trunk several times faster than the whole robot's rate. True: while no foot is in contact in the flight,
-    # the swing feet's targets are turned about the robot's centre of mass by a counter-rotation (roll, pitch) chosen
-    # each step so that, the whole robot's angular momentum being conserved, the joint rates of the targets leave
-    # the trunk rolling and pitching at flight_attitude_kp x its attitude error against the body command's (level
-    # in flight): the legs carry the momentum instead of the trunk (swing.flight_attitude). The feet land off their
-    # Raibert points by the counter-rotation.
+    # the swing feet's targets are turned about the robot's centre of mass by a counter-rotation chosen each step so
+    # that, the whole robot's angular momentum being conserved, the joint rates of the targets leave the trunk
+    # turning toward the body command's attitude (level in flight; the landing target's heading on yaw): the legs
+    # carry the momentum instead of the trunk (swing.flight_attitude). The feet land off their Raibert points by the
+    # counter-rotation.
     flight_attitude: bool = flag(False)
-    flight_attitude_kp: float = bounded(10.0, 0.0, 200.0)  # 1/s: trunk roll/pitch rate per rad of attitude error
+    flight_attitude_kp: float = bounded(10.0, 0.0, 200.0)  # 1/s: the trunk's commanded rate per rad of error
     flight_attitude_max: float = bounded(0.5, 0.01, 1.0)  # rad: the counter-rotation's bound on each axis
-    # With flight_attitude: False, the trunk's yaw rate is left to the momentum (the legs do not turn about the
-    # vertical). True: the yaw too, toward the landing target's heading at flight_attitude_kp x its error.
-    flight_attitude_yaw: bool = flag(False)
-
-    def relations(self):
-        return ((self.flight_attitude or not self.flight_attitude_yaw,
-                 "flight_attitude_yaw = True: needs flight_attitude = True"),)
+    # Per trunk axis (roll, pitch, yaw), the share of the trunk's rotation the legs take: the trunk's rate is
+    # commanded to (1 - share) x the rate the swing alone would leave it + share x the attitude feedback; 0: the axis
+    # is free (no counter-rotation about it).
+    flight_attitude_share: tuple[float, float, float] = bounded((1.0, 1.0, 0.0), 0.0, 1.0, length=3)
 
 
 

@@ -187,7 +187,7 @@ class Controller:
             # momentum it balances is then the whole robot's, conserved) and is held through an early touch-down
             rotation = jnp.where(ph.stance | liftoff, 0.0, state.flight_rotation)
             flying = (~ph.stance) & jnp.all(contact < 0.5)
-            rpy_des = cmd.rpy.at[2].set(target[2]) if cfg.swing.flight_attitude_yaw else cmd.rpy  # static config
+            rpy_des = cmd.rpy.at[2].set(target[2])  # level, toward the landing target's heading
             fa = swing.flight_attitude(cfg.swing, view.mass_matrix, view.base_quat, view.gyro, view.q, view.qd,
                                        rpy_des, foot_pos, foot_vel, rotation, self.dt, flying, cfg.stack.wbc.damping)
             foot_pos, foot_vel = fa.foot_pos, fa.foot_vel

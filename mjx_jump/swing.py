@@ -111,19 +111,18 @@ def _solve3(cols, r):
 def flight_attitude(cfg: SwingConfig, mass_matrix, base_quat, gyro, q, qd, rpy_des, foot_pos, foot_vel, rotation,
                     dt: float, active, damping: float = 1e-6) -> FlightAttitude:
     """The swing feet's targets (trunk frame, (4, 3) each) turned about the robot's centre of mass by the legs'
-    counter-rotation, so that the trunk rolls and pitches at cfg.flight_attitude_kp x its attitude error toward
-    rpy_des (its yaw left to the momentum, unless cfg.flight_attitude_yaw) while the feet keep their trajectory's
-    shape.
+    counter-rotation, so that on each trunk axis with cfg.flight_attitude_share s > 0 (roll, pitch, yaw) the trunk
+    turns at (1 - s) x the rate the swing alone would leave it plus s x cfg.flight_attitude_kp x its attitude error
+    toward rpy_des, while the feet keep their trajectory's shape.
 
     In flight nothing but gravity acts, so the whole robot's angular momentum about its centre of mass, L = C_w w +
     C_j qd (`centroidal.momentum_matrix`), is conserved: whatever the legs' joint rates do not carry, the trunk's
     rate does. Each step, with the feet at foot_pos / foot_vel turned by the current counter-rotation, three
-    unknowns make the joint rates of the turned targets (their leg-Jacobian solve) and the commanded trunk rate
-    carry today's L: the counter-rotation's roll and pitch rates and the trunk's yaw rate, or with
-    cfg.flight_attitude_yaw the counter-rotation's three rates (the trunk's yaw commanded too). The counter-rotation
-    (rotation, a rotation vector, trunk frame; its yaw part stays 0 without flight_attitude_yaw) is integrated over
-    dt where `active` and held elsewhere, each axis within +-cfg.flight_attitude_max. The joint position targets
-    (the WBC's IK of foot_pos) then carry the counter-rotation, so the motors' joint stiffness does not resist it.
+    unknowns make the joint rates of the turned targets (their leg-Jacobian solve) and the trunk's rate carry
+    today's L: per axis, the counter-rotation's rate where the trunk's is commanded, else the trunk's rate. The
+    counter-rotation (rotation, a rotation vector, trunk frame; 0 on free axes) is integrated over dt where `active`
+    and held elsewhere, each axis within +-cfg.flight_attitude_max. The joint position targets (the WBC's IK of
+    foot_pos) then carry it, so the motors' joint stiffness does not resist it.
 
     mass_matrix, base_quat, gyro, q, qd: the controller's view (RobotView); damping: the leg solves' (WBCConfig).
     """
@@ -143,11 +142,15 @@ def flight_attitude(cfg: SwingConfig, mass_matrix, base_quat, gyro, q, qd, rpy_d
     w_des = cfg.flight_attitude_kp * (R.T @ rot_log(rpy_to_rot(rpy_des) @ R.T))
     L = C_w @ gyro + C_j @ qd
     rhs = L - C_j @ rates(vel0)
-    if cfg.flight_attitude_yaw:  # static config: the trunk's whole rate commanded, the legs turn on all three axes
-        u = _solve3((B[:, 0], B[:, 1], B[:, 2]), rhs - C_w @ w_des)
-    else:  # roll and pitch commanded; the trunk's yaw rate is the third unknown
-        u = _solve3((B[:, 0], B[:, 1], C_w[:, 2]), rhs - C_w[:, 0:2] @ w_des[0:2])
-        u = u.at[2].set(0.0)
+    w_free = _solve3((C_w[:, 0], C_w[:, 1], C_w[:, 2]), rhs)  # the trunk's rate without a counter-rotation
+    share = cfg.flight_attitude_share
+    w_target = (1.0 - jnp.asarray(share)) * w_free + jnp.asarray(share) * w_des
+    # per trunk axis the unknown is the counter-rotation's rate (a commanded axis: the trunk at w_target) or the
+    # trunk's rate (a free axis, share 0: no counter-rotation)
+    held = [k for k in range(3) if share[k] > 0.0]  # static config
+    cols = tuple(B[:, k] if k in held else C_w[:, k] for k in range(3))
+    u = _solve3(cols, rhs - sum(C_w[:, k] * w_target[k] for k in held))
+    u = u * jnp.array([1.0 if k in held else 0.0 for k in range(3)])
     lim = cfg.flight_attitude_max
     new = jnp.clip(rotation + dt * u, -lim, lim)
     new = jnp.where(active, new, rotation)

@@ -58,41 +58,54 @@ def test_momentum_matrix_is_mujocos_subtree_angmom(mj_model):
     np.testing.assert_allclose(C @ qvel, centroidal.angular_momentum(Mj, quat, qvel), rtol=1e-5, atol=1e-6)
 
 
-@pytest.mark.parametrize("seed, yaw", [(1, False), (2, False), (4, True)])
-def test_targets_carry_the_whole_robots_momentum(mj_model, seed, yaw):
-    """The joint rates of the task's foot velocities, with the trunk at the rate it plans (roll/pitch, and with
-    flight_attitude_yaw yaw: kp x the attitude error; else yaw free), give the robot the angular momentum MuJoCo
-    gives its current state; the targets are the nominal ones turned rigidly about the centre of mass by the
-    counter-rotation."""
-    cfg = dataclasses.replace(ON, flight_attitude_yaw=yaw).validate()
+def _angmom(m, d, w, qd):
+    """MuJoCo's angular momentum of the whole robot about its centre of mass at d's pose, trunk rate w, joint rates qd."""
+    d2, _ = _data(m, d.qpos, np.concatenate([d.qvel[0:3], w, qd]))
+    return d2.subtree_angmom[1].copy()
+
+
+@pytest.mark.parametrize("seed, share", [(1, (1.0, 1.0, 0.0)), (2, (1.0, 0.0, 0.0)), (4, (1.0, 1.0, 1.0)),
+                                         (5, (0.5, 0.5, 0.0))])
+def test_targets_carry_the_whole_robots_momentum(mj_model, seed, share):
+    """The joint rates of the task's foot velocities, with the trunk at the rate it plans (on a commanded axis
+    (1 - share) x the rate the swing alone leaves it + share x kp x the attitude error; free axes: whatever the
+    momentum leaves), give the robot the angular momentum MuJoCo gives its current state; the targets are the
+    nominal ones turned rigidly about the centre of mass by the counter-rotation, on the commanded axes only."""
+    cfg = dataclasses.replace(ON, flight_attitude_share=share).validate()
     d, M = _tilted_state(mj_model, seed)
     r = np.random.default_rng(seed + 10)
     q = d.qpos[7:]
     nominal = np.asarray(kinematics.foot_positions(jnp.asarray(q, jnp.float32))) + r.normal(size=(4, 3)) * 0.02
     nominal_vel = r.normal(size=(4, 3)) * 0.5
-    rotation = np.array([0.1, -0.05, 0.0])
+    rotation = np.array([0.1, -0.05, 0.03]) * (np.array(share) > 0)
     Mj, quat, gyro, qj, qd, pos, vel, rot = _f32(M, d.qpos[3:7], d.qvel[3:6], q, d.qvel[6:], nominal, nominal_vel,
                                                  rotation)
     R = d.xmat[1].reshape(3, 3)
-    heading = float(rot_to_rpy(jnp.asarray(R))[2]) + (0.2 if yaw else 0.0)
+    heading = float(rot_to_rpy(jnp.asarray(R))[2]) + 0.2
     rpy_des = jnp.array([0.0, 0.0, heading])
     fa = swing.flight_attitude(cfg, Mj, quat, gyro, qj, qd, rpy_des, pos, vel, rot, DT, jnp.array(True))
 
-    R_des = Rotation.from_euler("z", heading).as_matrix()  # level (and with yaw: turned 0.2 rad)
-    want = cfg.flight_attitude_kp * R.T @ Rotation.from_matrix(R_des @ R.T).as_rotvec()
-    axes = 3 if yaw else 2
-    np.testing.assert_allclose(fa.trunk_rate[0:axes], want[0:axes], rtol=1e-3, atol=1e-3)
     J = np.asarray(kinematics.leg_jacobians(qj))
-    qd_new = np.concatenate([np.linalg.solve(J[i], np.asarray(fa.foot_vel[i])) for i in range(4)])
-    d2, _ = _data(mj_model, d.qpos, np.concatenate([d.qvel[0:3], np.asarray(fa.trunk_rate), qd_new]))
-    np.testing.assert_allclose(d2.subtree_angmom[1], d.subtree_angmom[1], rtol=3e-3, atol=5e-4)
+    joint_rates = lambda v: np.concatenate([np.linalg.solve(J[i], np.asarray(v[i])) for i in range(4)])
+    Rc = Rotation.from_rotvec(rotation).as_matrix()
+    qd0 = joint_rates(nominal_vel @ Rc.T)  # the turned nominal targets' rates, without a new counter-rotation
+    L0 = _angmom(mj_model, d, np.zeros(3), qd0)
+    C_w = np.stack([_angmom(mj_model, d, e, qd0) - L0 for e in np.eye(3)], axis=1)
+    w_free = np.linalg.solve(C_w, d.subtree_angmom[1] - L0)  # the trunk's rate if the legs did only that
+    R_des = Rotation.from_euler("z", heading).as_matrix()  # level, turned 0.2 rad
+    w_fb = cfg.flight_attitude_kp * R.T @ Rotation.from_matrix(R_des @ R.T).as_rotvec()
+    held = np.array(share) > 0
+    want = (1 - np.array(share)) * w_free + np.array(share) * w_fb
+    np.testing.assert_allclose(fa.trunk_rate[held], want[held], rtol=2e-3, atol=2e-3)
+    np.testing.assert_allclose(_angmom(mj_model, d, np.asarray(fa.trunk_rate), joint_rates(fa.foot_vel)),
+                               d.subtree_angmom[1], rtol=3e-3, atol=5e-4)
 
     # the targets: the nominal ones turned about the centre of mass (trunk frame), moving with the counter-rotation
     c = R.T @ (d.subtree_com[1] - d.xpos[1])
-    Rc = Rotation.from_rotvec(rotation).as_matrix()
     np.testing.assert_allclose(fa.foot_pos, c + (nominal - c) @ Rc.T, atol=2e-4)
     rate = (np.asarray(fa.rotation) - rotation) / DT
-    assert (rate[2] != 0.0) == yaw and np.abs(rate[:2]).max() > 0.1
+    np.testing.assert_array_equal(rate[~held], 0.0)
+    assert np.abs(rate[held]).min() > 0.05
     np.testing.assert_allclose(fa.foot_vel, nominal_vel @ Rc.T + np.cross(rate, np.asarray(fa.foot_pos) - c),
                                rtol=1e-3, atol=2e-3)
     # inactive: the counter-rotation held, the feet turned by it but not moved by it
@@ -193,8 +206,7 @@ def test_flight_attitude_is_off_by_default_and_validated():
     assert SwingConfig().flight_attitude is False
     assert not any(p.swing.flight_attitude for p in ENV_PRESETS.values())
     for field, value in (("flight_attitude", 1), ("flight_attitude_kp", -1.0), ("flight_attitude_max", 0.0),
-                         ("flight_attitude_max", 2.0), ("flight_attitude_yaw", 1)):
+                         ("flight_attitude_max", 2.0), ("flight_attitude_share", (1.0, 1.2, 0.0)),
+                         ("flight_attitude_share", (1.0, 1.0))):
         with pytest.raises(ConfigError, match=field):
             SwingConfig(**{field: value}).validate()
-    with pytest.raises(ConfigError, match="flight_attitude_yaw"):  # the yaw axis only with the task itself
-        SwingConfig(flight_attitude_yaw=True).validate()
