@@ -27,7 +27,7 @@ import numpy as np
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 from experiments import trajectories as T  # noqa: E402
 from mjx_jump.config import DEFAULT_CONTROLLER_PRESET, TaskSpaceConfig, env_preset, replace  # noqa: E402
-from mjx_jump.env import JumpEnv  # noqa: E402
+from mjx_jump.env import TERM_REASONS, JumpEnv  # noqa: E402
 from mjx_jump.evaluate import _git_revision  # noqa: E402
 
 SCRIPT = "push_diagnosis.py"
@@ -100,7 +100,7 @@ def trace(env: JumpEnv) -> dict:
     fin, tr = jax.jit(lambda s: jax.lax.scan(body, s, None, length=env.episode_steps))(s0)
     tr = jax.device_get(tr)
     return {k: np.asarray(v) for k, v in tr.items()}, np.asarray(fin.info.landing_error), \
-        np.asarray(fin.info.used_prep)
+        np.asarray(fin.info.used_prep), (int(fin.info.term_reason), int(fin.info.term_step))
 
 
 def momentum_split(mj_model, qpos, qvel) -> dict:
@@ -163,7 +163,7 @@ def main(argv=None) -> dict:
     if a.set:
         base = replace(base, **T.parse_sets(a.set, base)).validate()
     env = JumpEnv(base)
-    tr, err, prep = trace(env)
+    tr, err, prep, (term_reason, term_step) = trace(env)
     for k in range(0, len(tr["rpy"]), a.attitude_every) if a.attitude_every > 0 else ():
         print(f"step {k} t {k * env.dt:.3f} rpy {np.round(tr['rpy'][k], 3)} w {np.round(tr['ang_vel'][k], 2)} "
               f"v {np.round(tr['vel'][k], 2)} h "
@@ -222,6 +222,8 @@ def main(argv=None) -> dict:
     summary["liftoff_momentum"] = {key: np.round(v, 3).tolist() for key, v in m.items()}
     summary["landing_error_m"] = np.round(err, 3).tolist()
     summary["used_prep"] = prep.tolist()
+    # why and when the episode ended early (landing errors scored after that are of a fallen robot)
+    summary["termination"] = {"reason": TERM_REASONS[term_reason], "step": term_step}
     print(summary, flush=True)
     out = {"command": T.command_line(SCRIPT, argv), "device": T.device_label(), "date": time.strftime("%Y-%m-%d"),
            "git_revision": _git_revision(), "wall_s_including_compile": round(time.perf_counter() - t0, 1),

@@ -359,14 +359,15 @@ class SwingConfig(Checked):
     # toward it, the legs' reaction rolls the trunk further, and the offset grows with the fall. True: it reads the
     # velocity's horizontal part only (heading frame, vertical zeroed, then into the swing frame).
     raibert_horizontal: bool = flag(False)
-    # False (the paper's swing): in flight the trunk takes whatever angular momentum the legs' swing leaves it; the
-    # legs are heavier than the trunk about the roll axis, so a swing that stops the legs relative to the trunk spins
-    # the trunk several times faster than the whole robot's rate. True: while no foot is in contact in the flight,
+    # False (the paper's swing): in flight the trunk takes whatever angular momentum the legs' motion relative to it
+    # leaves it; the legs are heavier than the trunk about the roll axis, so a swing that moves the feet sideways
+    # under the trunk turns the trunk nearly as far the other way. True: while no foot is in contact in the flight,
     # the swing feet's targets are turned about the robot's centre of mass by a counter-rotation chosen each step so
     # that, the whole robot's angular momentum being conserved, the joint rates of the targets leave the trunk
     # turning toward the body command's attitude (level in flight; the landing target's heading on yaw): the legs
-    # carry the momentum instead of the trunk (swing.flight_attitude). The feet land off their Raibert points by the
-    # counter-rotation.
+    # carry the momentum instead of the trunk (swing.flight_attitude). By the same conservation the feet then cannot
+    # make the swing's sideways or fore-aft sweep to their Raibert points, and the landings that follow fail more
+    # often, so it stays off in every preset (experiments/RESULTS.md, "flight attitude through the legs").
     flight_attitude: bool = flag(False)
     flight_attitude_kp: float = bounded(10.0, 0.0, 200.0)  # 1/s: the trunk's commanded rate per rad of error
     flight_attitude_max: float = bounded(0.5, 0.01, 1.0)  # rad: the counter-rotation's bound on each axis
