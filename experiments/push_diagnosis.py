@@ -39,7 +39,7 @@ def trace(env: JumpEnv) -> dict:
 
     from mjx_jump import kinematics
     from mjx_jump.robot import quat_to_rot, rot_to_rpy
-    from mjx_jump.robot import CALF_LENGTH, JOINT_LOWER, JOINT_UPPER, SPEED_LIMIT, THIGH_LENGTH, TORQUE_LIMIT
+    from mjx_jump.robot import CALF_LENGTH, SPEED_LIMIT, THIGH_LENGTH, TORQUE_LIMIT
     from mjx_jump.stack import full_precision
 
     mu, fmax = env.cfg.stack.wbc.friction_coef, env.cfg.stack.wbc.f_max
@@ -89,8 +89,6 @@ def trace(env: JumpEnv) -> dict:
             "contacts": jnp.sum(env.stack.foot_contact(p.state.stack)),
             "qpos": d.qpos, "qvel": d.qvel,  # for the angular momentum split (momentum_split), C model
             "yaw_acc_cmd": w.base_acc_cmd[5], "yaw_acc_plan": w.base_acc[5],
-            # joint targets at their range's end (the WBC's IK clips unreachable foot targets to it)
-            "q_des_at_limit": jnp.sum((w.q_des <= jnp.asarray(JOINT_LOWER) + 1e-3) | (w.q_des >= jnp.asarray(JOINT_UPPER) - 1e-3)),
         }
         if p.state.controller.flight_rotation is not None:  # swing.flight_attitude: the legs' counter-rotation
             rec["flight_rotation"] = p.state.controller.flight_rotation
@@ -192,7 +190,9 @@ def main(argv=None) -> dict:
         momentum.append({"step": k, "t_from_liftoff": round((k - (k0 + ns - 1)) * env.dt, 3), "contacts": int(tr["contacts"][k]),
                          "rpy": np.round(tr["rpy"][k], 3).tolist(), **{key: np.round(v, 3).tolist() for key, v in m.items()}})
         r = momentum[-1]
-        extra = {key: np.round(np.asarray(tr[key][k], np.float64), 3).tolist() for key in ("flight_rotation", "q_des_at_limit")
+        # (what the scan records changes how XLA compiles the episode, and so its rounding: the counter-rotation is
+        # recorded only where the option is on, so the default trace stays the one earlier runs made)
+        extra = {key: np.round(np.asarray(tr[key][k], np.float64), 3).tolist() for key in ("flight_rotation",)
                  if key in tr}
         r.update(extra)
         print(f"L t {r['t_from_liftoff']:+.3f} c{r['contacts']} rpy {r['rpy']} total {r['total']} trunk {r['trunk']} "
