@@ -13,7 +13,7 @@ pyramid faces, normal-force bounds, torque rows), the motors' torque against the
 joint speeds, and each leg's hip-foot distance against full extension. A summary over the stance says how many
 steps each constraint was active, the lift-off velocity, the whole robot's angular momentum split (trunk, legs) at
 the first step after the scheduled lift-off, the trunk's largest rates in the flight and its attitude and rates at
-the first touch-down.
+the first touch-down, and where the feet are then relative to their hips.
 """
 from __future__ import annotations
 
@@ -27,7 +27,7 @@ import numpy as np
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 from experiments import trajectories as T  # noqa: E402
 from mjx_jump.config import DEFAULT_CONTROLLER_PRESET, TaskSpaceConfig, env_preset, replace  # noqa: E402
-from mjx_jump.env import JumpEnv  # noqa: E402
+from mjx_jump.env import TERM_REASONS, JumpEnv  # noqa: E402
 from mjx_jump.evaluate import _git_revision  # noqa: E402
 
 SCRIPT = "push_diagnosis.py"
@@ -90,13 +90,15 @@ def trace(env: JumpEnv) -> dict:
             "qpos": d.qpos, "qvel": d.qvel,  # for the angular momentum split (momentum_split), C model
             "yaw_acc_cmd": w.base_acc_cmd[5], "yaw_acc_plan": w.base_acc[5],
         }
+        if p.state.controller.flight_rotation is not None:  # swing.flight_attitude: the legs' counter-rotation
+            rec["flight_rotation"] = p.state.controller.flight_rotation
         return s2, rec
 
     s0 = env.reset(jax.random.PRNGKey(0))
     fin, tr = jax.jit(lambda s: jax.lax.scan(body, s, None, length=env.episode_steps))(s0)
     tr = jax.device_get(tr)
     return {k: np.asarray(v) for k, v in tr.items()}, np.asarray(fin.info.landing_error), \
-        np.asarray(fin.info.used_prep)
+        np.asarray(fin.info.used_prep), (int(fin.info.term_reason), int(fin.info.term_step))
 
 
 def momentum_split(mj_model, qpos, qvel) -> dict:
@@ -159,7 +161,7 @@ def main(argv=None) -> dict:
     if a.set:
         base = replace(base, **T.parse_sets(a.set, base)).validate()
     env = JumpEnv(base)
-    tr, err, prep = trace(env)
+    tr, err, prep, (term_reason, term_step) = trace(env)
     for k in range(0, len(tr["rpy"]), a.attitude_every) if a.attitude_every > 0 else ():
         print(f"step {k} t {k * env.dt:.3f} rpy {np.round(tr['rpy'][k], 3)} w {np.round(tr['ang_vel'][k], 2)} "
               f"v {np.round(tr['vel'][k], 2)} h "
@@ -188,8 +190,13 @@ def main(argv=None) -> dict:
         momentum.append({"step": k, "t_from_liftoff": round((k - (k0 + ns - 1)) * env.dt, 3), "contacts": int(tr["contacts"][k]),
                          "rpy": np.round(tr["rpy"][k], 3).tolist(), **{key: np.round(v, 3).tolist() for key, v in m.items()}})
         r = momentum[-1]
+        # (what the scan records changes how XLA compiles the episode, and so its rounding: the counter-rotation is
+        # recorded only where the option is on, so the default trace stays the one earlier runs made)
+        extra = {key: np.round(np.asarray(tr[key][k], np.float64), 3).tolist() for key in ("flight_rotation",)
+                 if key in tr}
+        r.update(extra)
         print(f"L t {r['t_from_liftoff']:+.3f} c{r['contacts']} rpy {r['rpy']} total {r['total']} trunk {r['trunk']} "
-              f"legs {r['legs']} rigid rate {r['rigid_rate']} trunk rate {r['trunk_rate']}", flush=True)
+              f"legs {r['legs']} rigid rate {r['rigid_rate']} trunk rate {r['trunk_rate']} {extra}", flush=True)
     summary = {key: int(np.sum(tr[key][st] > 0)) for key in ("friction_active", "fmax_active", "tau_ff_at_limit",
                                                               "faded")}
     summary["qp_not_solved_steps"] = int(np.sum(tr["qp_status"][st] != 0))  # qp.SOLVED
@@ -206,10 +213,17 @@ def main(argv=None) -> dict:
     summary["touchdown_step"] = int(td)
     summary["touchdown_rpy"] = np.round(tr["rpy"][td], 3).tolist()
     summary["touchdown_ang_vel"] = np.round(tr["ang_vel"][td], 3).tolist()
+    # where the feet are at that touch-down: their mean offset from their hips (trunk frame x, y; Raibert places
+    # them ahead of the hips in the direction of travel)
+    from mjx_jump import kinematics
+    off = np.asarray(kinematics.foot_positions(tr["qpos"][td][7:]) - kinematics.hip_points())
+    summary["touchdown_feet_from_hips_xy"] = np.round(off[:, :2].mean(axis=0), 3).tolist()
     m = momentum_split(env.stack.mj_model, np.asarray(tr["qpos"][lo], np.float64), np.asarray(tr["qvel"][lo], np.float64))
     summary["liftoff_momentum"] = {key: np.round(v, 3).tolist() for key, v in m.items()}
     summary["landing_error_m"] = np.round(err, 3).tolist()
     summary["used_prep"] = prep.tolist()
+    # why and when the episode ended early (landing errors scored after that are of a fallen robot)
+    summary["termination"] = {"reason": TERM_REASONS[term_reason], "step": term_step}
     print(summary, flush=True)
     out = {"command": T.command_line(SCRIPT, argv), "device": T.device_label(), "date": time.strftime("%Y-%m-%d"),
            "git_revision": _git_revision(), "wall_s_including_compile": round(time.perf_counter() - t0, 1),
