@@ -359,6 +359,12 @@ class SwingConfig(Checked):
     # toward it, the legs' reaction rolls the trunk further, and the offset grows with the fall. True: it reads the
     # velocity's horizontal part only (heading frame, vertical zeroed, then into the swing frame).
     raibert_horizontal: bool = flag(False)
+    # False: the swing is timed to the scheduled flight (GaitConfig.swing). True: to the flight predicted at lift-off
+    # (swing.predicted_flight: the ballistic time for the trunk to come back down to landing_height, clipped to
+    # [min_flight, GaitConfig.swing]). Flights shorter than scheduled otherwise touch down with the feet still on
+    # their way to the landing points and retracted by the mid-swing clearance.
+    flight_timing: bool = flag(False)
+    min_flight: float = bounded(0.15, 0.05, 2.0)  # s, the shortest predicted flight (flight_timing)
 
 
 
@@ -484,6 +490,9 @@ class EnvConfig(Checked):
                               f"landing_yaw_hold_feedforward")
         if self.landing_yaw_hold_kp > 0.0 and not self.landing_yaw_hold_feedforward:
             raise ConfigError(f"{n}.landing_yaw_hold_kp = {self.landing_yaw_hold_kp}: needs landing_yaw_hold_feedforward")
+        if self.swing.flight_timing and self.swing.min_flight > self.gait.swing:
+            raise ConfigError(f"{n}.swing.min_flight = {self.swing.min_flight}: must be at most gait.swing = "
+                              f"{self.gait.swing} (the predicted flight is clipped to [min_flight, gait.swing])")
         for step_ratio, name in ((self.gait.stance, "gait.stance"), (self.gait.swing, "gait.swing")):
             k = step_ratio / self.stack.sim.timestep
             if abs(k - round(k)) > 1e-6:

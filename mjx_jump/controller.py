@@ -20,6 +20,7 @@ class ControllerState:
     """What the controller carries from one step to the next."""
 
     liftoff_feet: jax.Array | None = None  # (4, 3) feet at the last lift-off, swing frame (stance control)
+    flight_time: jax.Array | None = None  # () the flight predicted at the last lift-off (SwingConfig.flight_timing)
     joint_target: jax.Array | None = None  # (12,) the held joint target (end-to-end baseline)
 
 
@@ -118,7 +119,8 @@ class Controller:
     def init(self) -> ControllerState:
         if self.cfg.control == "e2e":
             return ControllerState(joint_target=self.stand_q)
-        return ControllerState(liftoff_feet=jnp.zeros((4, 3)))
+        flight = jnp.asarray(self.cfg.gait.swing) if self.cfg.swing.flight_timing else None
+        return ControllerState(liftoff_feet=jnp.zeros((4, 3)), flight_time=flight)
 
     def contact(self, ph: gait.GaitPhase, touching):
         """(4,) stance mask: the schedule's, plus early touch-down. A foot that touches the ground (`touching`, the
@@ -176,9 +178,13 @@ class Controller:
         vel_yaw = swing.raibert_velocity(cfg.swing, view.base_vel, Rz, R_s)
         v_des_yaw = R_s.T @ Rz.T @ jnp.concatenate([ctrl.v_liftoff[0:2], jnp.zeros(1)])
         landing = swing.raibert_landing(cfg.swing, vel_yaw, v_des_yaw, R_rp)
-        sw_pos, sw_vel = swing.swing_trajectory(cfg.swing, liftoff_feet, landing, ph.phase_time, cfg.gait.swing)
+        t_flight, flight_time = cfg.gait.swing, None
+        if cfg.swing.flight_timing:  # static config: the swing timed to the flight predicted at lift-off
+            predicted = swing.predicted_flight(cfg.swing, view.base_pos[2], view.base_vel[2], cfg.gait.swing)
+            t_flight = flight_time = jnp.where(liftoff, predicted, state.flight_time)
+        sw_pos, sw_vel = swing.swing_trajectory(cfg.swing, liftoff_feet, landing, ph.phase_time, t_flight)
         inp = StackInput(command=cmd, foot_pos=sw_pos @ R_rp, foot_vel=sw_vel @ R_rp, contact=contact)  # R_rp^T p
-        return state.replace(liftoff_feet=liftoff_feet), inp, ctrl.use_prep
+        return state.replace(liftoff_feet=liftoff_feet, flight_time=flight_time), inp, ctrl.use_prep
 
     def _joint_targets(self, state: ControllerState, ph: gait.GaitPhase, action):
         """End-to-end baseline: joint position targets at e2e_rate_hz (zero-order hold) through the PD loop."""

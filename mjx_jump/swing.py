@@ -5,7 +5,7 @@ import jax.numpy as jnp
 
 from mjx_jump import kinematics
 from mjx_jump.config import SwingConfig
-from mjx_jump.robot import FOOT_RADIUS, rpy_to_rot
+from mjx_jump.robot import FOOT_RADIUS, GRAVITY, rpy_to_rot
 
 
 def raibert_landing(cfg: SwingConfig, vel_yaw, vel_des_yaw, R_rp=None):
@@ -50,18 +50,32 @@ def swing_frame(cfg: SwingConfig, roll, pitch):
     return rpy_to_rot(jnp.stack([k * roll, k * pitch, jnp.zeros_like(roll)]))
 
 
+def predicted_flight(cfg: SwingConfig, height, vz, t_swing: float):
+    """The flight time (s) predicted at lift-off: the ballistic time for the trunk, at `height` (above the floor)
+    rising at `vz`, to come back down to `landing_height` (the trunk height at which straight legs touch down),
+    clipped to [min_flight, t_swing]. A trunk already below that height and falling gives min_flight.
+
+    Why the prediction and not the schedule: the scheduled flight t_swing is what the acceleration controller
+    plans for, but the push rarely reaches the planned vertical speed, so the real flight is shorter; a swing
+    timed to t_swing is then still on its way, feet retracted, at the real touch-down."""
+    drop = height - cfg.landing_height
+    disc = jnp.maximum(vz * vz + 2.0 * GRAVITY * drop, 0.0)
+    return jnp.clip((vz + jnp.sqrt(disc)) / GRAVITY, cfg.min_flight, t_swing)
+
+
 def _min_jerk(s):
     """Minimum-jerk blend 10s^3 - 15s^4 + 6s^5 and its derivative, s in [0, 1]."""
     s = jnp.clip(s, 0.0, 1.0)
     return s**3 * (10 - 15 * s + 6 * s * s), 30 * s * s * (1 - s) ** 2
 
 
-def swing_trajectory(cfg: SwingConfig, liftoff_feet, landing_feet, phase_time, t_swing: float):
+def swing_trajectory(cfg: SwingConfig, liftoff_feet, landing_feet, phase_time, t_swing):
     """Foot positions and velocities (trunk yaw frame, (4, 3) each) during flight.
 
     Minimum-jerk interpolation from the lift-off positions to the landing points over `reach_fraction` of the
     flight (then held, legs ready for touch-down), with a sin-shaped extra retraction of `clearance` at
-    mid-flight so the feet clear the ground while the legs swing.
+    mid-flight so the feet clear the ground while the legs swing. t_swing: the flight the swing is timed to, the
+    scheduled one (a float) or, with cfg.flight_timing, `predicted_flight` (a traced scalar).
     """
     T = cfg.reach_fraction * t_swing
     s, ds = _min_jerk(phase_time / T)

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from mjx_jump import accel, gait, kinematics, swing
-from mjx_jump.config import env_preset
+from mjx_jump.config import ConfigError, env_preset, replace
 from mjx_jump.controller import Controller
 from mjx_jump.robot import STAND_JOINTS, quat_to_rot, rot_to_rpy, rot_z
 from mjx_jump.wbc import RobotView
@@ -131,3 +131,67 @@ def test_e2e_holds_joint_targets_through_the_motors():
     for k in range(25):
         a = np.nan_to_num(np.clip(np.asarray(acts[k - k % 10]), -1.0, 1.0), nan=0.0)  # held from the last 50 Hz tick
         np.testing.assert_allclose(targets[k], stand + cfg.e2e_scale * a, rtol=1e-6, atol=1e-6)
+
+
+def test_predicted_flight_on_handmade_liftoffs():
+    cfg = env_preset("versatile").swing  # landing_height 0.30, min_flight 0.15
+    g = 9.81
+    # at the touch-down height: the symmetric ballistic flight 2 vz / g
+    np.testing.assert_allclose(swing.predicted_flight(cfg, 0.30, 1.2, 0.5), 2 * 1.2 / g, rtol=1e-6)
+    # 5 cm above it: the extra fall after the apex
+    np.testing.assert_allclose(swing.predicted_flight(cfg, 0.35, 1.0, 0.5), (1.0 + np.sqrt(1.0 + 2 * g * 0.05)) / g,
+                               rtol=1e-6)
+    assert float(swing.predicted_flight(cfg, 0.30, 4.0, 0.5)) == pytest.approx(0.5)  # clipped to the schedule
+    assert float(swing.predicted_flight(cfg, 0.25, -0.5, 0.5)) == pytest.approx(0.15)  # below and falling: min
+
+
+def test_swing_reaches_landing_points_at_the_predicted_touchdown():
+    cfg = env_preset("versatile").swing
+    r = np.random.default_rng(3)
+    lift, land = jnp.asarray(r.normal(0, 0.1, (4, 3))), jnp.asarray(r.normal(0, 0.1, (4, 3)))
+    t_pred = swing.predicted_flight(cfg, 0.31, 1.1, 0.5)
+    pos, vel = swing.swing_trajectory(cfg, lift, land, t_pred, t_pred)
+    np.testing.assert_allclose(pos, land, atol=1e-6)  # at the landing points, clearance retraction gone
+    np.testing.assert_allclose(vel[:, 0:2], 0.0, atol=1e-6)
+    # timed to the schedule, the same instant is mid-swing: the feet are still retracted and on their way
+    pos_s, _ = swing.swing_trajectory(cfg, lift, land, t_pred, 0.5)
+    assert np.abs(np.asarray(pos_s - land)).max() > 0.02
+
+
+def test_flight_timing_in_the_controller():
+    base = env_preset("versatile")
+    timed = replace(base, **{"swing.flight_timing": True}).validate()
+    assert Controller(base, DT, STAND_JOINTS).init().flight_time is None  # off: the state carries nothing new
+    c = Controller(timed, DT, STAND_JOINTS)
+    view, target = _view(2), jnp.array([0.0, 1.0, 0.0])
+    view = view.replace(base_pos=view.base_pos.at[2].set(0.32), base_vel=view.base_vel.at[2].set(1.0))
+    ph0 = gait.phase(N_STANCE, DT, base.gait)  # the lift-off step
+    contact = c.contact(ph0, jnp.zeros(4, bool))
+    state, _, _ = c.step(c.init(), view, ph0, contact, target, jnp.zeros(6))
+    expected = swing.predicted_flight(timed.swing, 0.32, 1.0, base.gait.swing)
+    np.testing.assert_allclose(state.flight_time, expected, rtol=1e-6)
+    assert 0.15 < float(expected) < 0.3
+    # later in flight the prediction is held (a different view does not change it) and times the swing: at the
+    # predicted touch-down the feet command is the held landing point with zero velocity
+    k = N_STANCE + int(np.ceil(float(expected) / DT))
+    state2, inp, _ = c.step(state, _view(2), gait.phase(k, DT, base.gait), contact, target, jnp.zeros(6))
+    np.testing.assert_array_equal(state2.flight_time, state.flight_time)
+    np.testing.assert_allclose(inp.foot_vel, 0.0, atol=1e-5)
+    # a lift-off whose predicted flight is the schedule commands the same feet as the scheduled timing
+    fast = view.replace(base_vel=view.base_vel.at[2].set(4.0))
+    d = Controller(base, DT, STAND_JOINTS)
+    s_t, s_d = c.init(), d.init()
+    for kk in (N_STANCE, N_STANCE + 60):
+        s_t, i_t, _ = c.step(s_t, fast, gait.phase(kk, DT, base.gait), contact, target, jnp.zeros(6))
+        s_d, i_d, _ = d.step(s_d, fast, gait.phase(kk, DT, base.gait), contact, target, jnp.zeros(6))
+        np.testing.assert_allclose(i_t.foot_pos, i_d.foot_pos, atol=1e-6)
+        np.testing.assert_allclose(i_t.foot_vel, i_d.foot_vel, atol=1e-5)
+
+
+def test_flight_timing_validation():
+    with pytest.raises(ConfigError, match="swing.min_flight = 0.6: must be at most gait.swing"):
+        env_preset("versatile", **{"swing.flight_timing": True, "swing.min_flight": 0.6})
+    with pytest.raises(ConfigError, match="SwingConfig.min_flight = 0.01"):
+        env_preset("versatile", **{"swing.min_flight": 0.01})
+    with pytest.raises(ConfigError, match="SwingConfig.flight_timing"):
+        env_preset("versatile", **{"swing.flight_timing": 1.0})
