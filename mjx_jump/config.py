@@ -375,6 +375,12 @@ class SwingConfig(Checked):
     # commanded to (1 - share) x the rate the swing alone would leave it + share x the attitude feedback; 0: the axis
     # is free (no counter-rotation about it).
     flight_attitude_share: tuple[float, float, float] = bounded((1.0, 1.0, 0.0), 0.0, 1.0, length=3)
+    # False: the swing is timed to the scheduled flight (GaitConfig.swing). True: to the flight predicted at lift-off
+    # (swing.predicted_flight: the ballistic time for the trunk to come back down to landing_height, clipped to
+    # [min_flight, GaitConfig.swing]). Flights shorter than scheduled otherwise touch down with the feet still on
+    # their way to the landing points and retracted by the mid-swing clearance.
+    flight_timing: bool = flag(False)
+    min_flight: float = bounded(0.15, 0.05, 2.0)  # s, the shortest predicted flight (flight_timing)
 
 
 
@@ -500,6 +506,9 @@ class EnvConfig(Checked):
                               f"landing_yaw_hold_feedforward")
         if self.landing_yaw_hold_kp > 0.0 and not self.landing_yaw_hold_feedforward:
             raise ConfigError(f"{n}.landing_yaw_hold_kp = {self.landing_yaw_hold_kp}: needs landing_yaw_hold_feedforward")
+        if self.swing.flight_timing and self.swing.min_flight > self.gait.swing:
+            raise ConfigError(f"{n}.swing.min_flight = {self.swing.min_flight}: must be at most gait.swing = "
+                              f"{self.gait.swing} (the predicted flight is clipped to [min_flight, gait.swing])")
         for step_ratio, name in ((self.gait.stance, "gait.stance"), (self.gait.swing, "gait.swing")):
             k = step_ratio / self.stack.sim.timestep
             if abs(k - round(k)) > 1e-6:

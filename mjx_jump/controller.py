@@ -22,6 +22,7 @@ class ControllerState:
     liftoff_feet: jax.Array | None = None  # (4, 3) feet at the last lift-off, swing frame (stance control)
     # (3,) the swing legs' counter-rotation of this flight (swing.flight_attitude; None unless swing.flight_attitude)
     flight_rotation: jax.Array | None = None
+    flight_time: jax.Array | None = None  # () the flight predicted at the last lift-off (SwingConfig.flight_timing)
     joint_target: jax.Array | None = None  # (12,) the held joint target (end-to-end baseline)
 
 
@@ -121,7 +122,8 @@ class Controller:
         if self.cfg.control == "e2e":
             return ControllerState(joint_target=self.stand_q)
         rotation = jnp.zeros(3) if self.cfg.swing.flight_attitude else None
-        return ControllerState(liftoff_feet=jnp.zeros((4, 3)), flight_rotation=rotation)
+        flight = jnp.asarray(self.cfg.gait.swing) if self.cfg.swing.flight_timing else None
+        return ControllerState(liftoff_feet=jnp.zeros((4, 3)), flight_rotation=rotation, flight_time=flight)
 
     def contact(self, ph: gait.GaitPhase, touching):
         """(4,) stance mask: the schedule's, plus early touch-down. A foot that touches the ground (`touching`, the
@@ -179,9 +181,13 @@ class Controller:
         vel_yaw = swing.raibert_velocity(cfg.swing, view.base_vel, Rz, R_s)
         v_des_yaw = R_s.T @ Rz.T @ jnp.concatenate([ctrl.v_liftoff[0:2], jnp.zeros(1)])
         landing = swing.raibert_landing(cfg.swing, vel_yaw, v_des_yaw, R_rp)
-        sw_pos, sw_vel = swing.swing_trajectory(cfg.swing, liftoff_feet, landing, ph.phase_time, cfg.gait.swing)
+        t_flight, flight_time = cfg.gait.swing, None
+        if cfg.swing.flight_timing:  # static config: the swing timed to the flight predicted at lift-off
+            predicted = swing.predicted_flight(cfg.swing, view.base_pos[2], view.base_vel[2], cfg.gait.swing)
+            t_flight = flight_time = jnp.where(liftoff, predicted, state.flight_time)
+        sw_pos, sw_vel = swing.swing_trajectory(cfg.swing, liftoff_feet, landing, ph.phase_time, t_flight)
         foot_pos, foot_vel = sw_pos @ R_rp, sw_vel @ R_rp  # R_rp^T p: trunk frame
-        state = state.replace(liftoff_feet=liftoff_feet)
+        state = state.replace(liftoff_feet=liftoff_feet, flight_time=flight_time)
         if cfg.swing.flight_attitude:  # static config
             # each flight's counter-rotation starts at lift-off; it acts only while no foot is in contact (the
             # momentum it balances is then the whole robot's, conserved) and is held through an early touch-down
