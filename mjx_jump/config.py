@@ -230,6 +230,10 @@ class GaitConfig(Checked):
 
     stance: float = bounded(0.5, 0.1, 2.0)
     swing: float = bounded(0.5, 0.1, 2.0)
+    # Fraction of the flight (`swing`) after which a foot that touches the ground counts as in stance (early
+    # touch-down, Controller.contact). A jump that lands before this point of its scheduled flight keeps its legs
+    # held as swing legs at impact; 0 counts any touch during the flight.
+    early_touchdown_from: float = bounded(0.5, 0.0, 1.0)
 
 
 

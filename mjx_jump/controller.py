@@ -122,9 +122,10 @@ class Controller:
 
     def contact(self, ph: gait.GaitPhase, touching):
         """(4,) stance mask: the schedule's, plus early touch-down. A foot that touches the ground (`touching`, the
-        contact sensor) in the second half of the flight is treated as in stance (by the WBC, and by the
-        acceleration controller, which then plans for the next lift-off) rather than held stiffly as a swing leg."""
-        late_swing = (~ph.stance) & (ph.phase_time >= 0.5 * self.cfg.gait.swing)
+        contact sensor) once `gait.early_touchdown_from` of the flight has passed is treated as in stance (by the WBC,
+        and by the acceleration controller, which then plans for the next lift-off) rather than held stiffly as a
+        swing leg."""
+        late_swing = (~ph.stance) & (ph.phase_time >= self.cfg.gait.early_touchdown_from * self.cfg.gait.swing)
         return jnp.maximum(ph.contact, (touching & late_swing).astype(jnp.float32))
 
     def step(self, state: ControllerState, view: RobotView, ph: gait.GaitPhase, contact, target, action):

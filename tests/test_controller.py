@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from mjx_jump import accel, gait, kinematics, swing
-from mjx_jump.config import env_preset
+from mjx_jump.config import ConfigError, env_preset, replace
 from mjx_jump.controller import Controller
 from mjx_jump.robot import STAND_JOINTS, quat_to_rot, rot_to_rpy, rot_z
 from mjx_jump.wbc import RobotView
@@ -110,6 +110,30 @@ def test_early_touchdown_contact():
     np.testing.assert_array_equal(c.contact(early_flight, touching), 0.0)
     late_flight = gait.phase(N_STANCE + 200, DT, cfg.gait)  # second half: a touching foot is in stance
     np.testing.assert_array_equal(c.contact(late_flight, touching), [1.0, 0.0, 1.0, 0.0])
+
+
+def test_early_touchdown_from_moves_the_threshold():
+    """gait.early_touchdown_from sets where in the flight a touching foot starts to count as stance."""
+    touching = jnp.array([True, False, True, False])
+    base = Controller(env_preset("residual"), DT, STAND_JOINTS)
+    env = base.cfg
+    sooner = Controller(replace(env, gait=replace(env.gait, early_touchdown_from=0.2)), DT, STAND_JOINTS)
+    n_flight = int(round(env.gait.swing / DT))
+    for frac, default, lowered in ((0.1, 0.0, 0.0), (0.3, 0.0, 1.0), (0.6, 1.0, 1.0)):
+        ph = gait.phase(N_STANCE + int(frac * n_flight), DT, env.gait)
+        np.testing.assert_array_equal(base.contact(ph, touching), np.array([1, 0, 1, 0]) * default, err_msg=frac)
+        np.testing.assert_array_equal(sooner.contact(ph, touching), np.array([1, 0, 1, 0]) * lowered, err_msg=frac)
+    # 0 counts a touch from the first step of the flight; the schedule's stance is untouched by the field
+    first = Controller(replace(env, gait=replace(env.gait, early_touchdown_from=0.0)), DT, STAND_JOINTS)
+    np.testing.assert_array_equal(first.contact(gait.phase(N_STANCE, DT, env.gait), touching), [1, 0, 1, 0])
+    np.testing.assert_array_equal(first.contact(gait.phase(10, DT, env.gait), jnp.zeros(4, bool)), 1.0)
+
+
+@pytest.mark.parametrize("bad", [-0.1, 1.5])
+def test_early_touchdown_from_validated(bad):
+    env = env_preset("residual")
+    with pytest.raises(ConfigError, match=r"GaitConfig\.early_touchdown_from"):
+        replace(env, gait=replace(env.gait, early_touchdown_from=bad)).validate()
 
 
 def test_e2e_holds_joint_targets_through_the_motors():
