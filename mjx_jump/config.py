@@ -353,10 +353,8 @@ class SwingConfig(Checked):
     clearance: float = bounded(0.04, 0.0, 0.15)  # extra retraction of the foot at mid-flight, m
     reach_fraction: float = bounded(0.6, 0.1, 1.0)  # the foot reaches its landing point after this fraction
     # Fraction of the trunk's roll/pitch the swing trajectory compensates (see swing.swing_frame): 1 keeps the
-    # swing feet fixed in the yaw frame, 0 (default) moves them rigidly with the trunk. Controller-only CPU episodes
-    # completed, `python experiments/controller_only.py ...`: with 0, `--episodes 16 --seed 0` 16/16 and
-    # `--episodes 32 --seed 1` 32/32; with 1 (`--set swing.attitude_compensation=1.0`), `--episodes 16 --seed 0`
-    # 12/16 and `--episodes 16 --seed 1` 14/16.
+    # swing feet fixed in the yaw frame, 0 (default) moves them rigidly with the trunk, which keeps the light trunk
+    # from taking the legs' angular momentum in flight.
     attitude_compensation: float = bounded(0.0, 0.0, 1.0)
     # False: the Raibert offset reads the base velocity in the swing frame, vertical part included, so a trunk that
     # rolls or pitches in flight turns its falling speed into a sideways or fore-aft foot offset; the feet swing

@@ -31,6 +31,11 @@ def _random_state(m, seed):
     qpos[0:3] += r.uniform(-0.5, 0.5, 3)
     qpos[7:] += r.uniform(-0.4, 0.4, 12)
     qvel = r.normal(size=m.nv) * np.concatenate([np.full(6, 1.5), np.full(12, 6.0)])
+    return mujoco_data(m, qpos, qvel)
+
+
+def mujoco_data(m, qpos, qvel):
+    """MuJoCo's data at (qpos, qvel) after the forward pass and subtree velocities, and the full mass matrix."""
     d = mujoco.MjData(m)
     d.qpos[:], d.qvel[:] = qpos, qvel
     mujoco.mj_forward(m, d)

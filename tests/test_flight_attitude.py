@@ -1,6 +1,8 @@
 """The flight attitude task through the legs (swing.flight_attitude): its momentum balance against MuJoCo's, a flight
 in MuJoCo with and without it, the controller's option (off by default, stance untouched) and its config."""
 import dataclasses
+import os
+import sys
 
 import jax
 import jax.numpy as jnp
@@ -15,6 +17,9 @@ from mjx_jump.controller import Controller
 from mjx_jump.robot import STAND_JOINTS, TORQUE_LIMIT, load_mj_model, rot_to_rpy, stand_qpos
 from mjx_jump.wbc import RobotView
 
+sys.path.insert(0, os.path.dirname(__file__))
+from test_centroidal import mujoco_data  # noqa: E402
+
 DT = 0.002
 ON = SwingConfig(flight_attitude=True, flight_attitude_kp=10.0, flight_attitude_max=0.6).validate()
 
@@ -22,16 +27,6 @@ ON = SwingConfig(flight_attitude=True, flight_attitude_kp=10.0, flight_attitude_
 @pytest.fixture(scope="module")
 def mj_model():
     return load_mj_model()
-
-
-def _data(m, qpos, qvel):
-    d = mujoco.MjData(m)
-    d.qpos[:], d.qvel[:] = qpos, qvel
-    mujoco.mj_forward(m, d)
-    mujoco.mj_subtreeVel(m, d)
-    M = np.zeros((m.nv, m.nv))
-    mujoco.mj_fullM(m, d, M)
-    return d, M
 
 
 def _tilted_state(m, seed):
@@ -42,7 +37,7 @@ def _tilted_state(m, seed):
     qpos[3:7] = Rotation.from_euler("xyz", [0.25, -0.15, 0.7]).as_quat(scalar_first=True)
     qpos[7:] += r.uniform(-0.3, 0.3, 12)
     qvel = np.concatenate([[0.2, 1.4, 1.5], r.normal(size=3), r.normal(size=12) * 4.0])
-    return _data(m, qpos, qvel)
+    return mujoco_data(m, qpos, qvel)
 
 
 def _f32(*a):
@@ -60,7 +55,7 @@ def test_momentum_matrix_is_mujocos_subtree_angmom(mj_model):
 
 def _angmom(m, d, w, qd):
     """MuJoCo's angular momentum of the whole robot about its centre of mass at d's pose, trunk rate w, joint rates qd."""
-    d2, _ = _data(m, d.qpos, np.concatenate([d.qvel[0:3], w, qd]))
+    d2, _ = mujoco_data(m, d.qpos, np.concatenate([d.qvel[0:3], w, qd]))
     return d2.subtree_angmom[1].copy()
 
 
@@ -136,7 +131,7 @@ def _flight(m, on: bool, steps: int = 120):
     qpos = stand_qpos()
     qpos[2] = 1.0
     qpos[7:] = np.asarray(kinematics.inverse_kinematics(lo))
-    d, M = _data(m, qpos, np.concatenate([[0.0, 1.4, 1.5], np.zeros(15)]))
+    d, M = mujoco_data(m, qpos, np.concatenate([[0.0, 1.4, 1.5], np.zeros(15)]))
     L0 = d.subtree_angmom[1].copy()
     rotation, rpy = jnp.zeros(3), []
     for k in range(steps):
