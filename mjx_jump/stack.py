@@ -125,7 +125,8 @@ class Stack:
 
     @full_precision
     def init(self, qpos, qvel=None, key=None) -> StackState:
-        """State at a given configuration; the estimator starts at the true base position and zero velocity.
+        """State at a given configuration: the estimator starts at the true base position and zero velocity, and the
+        accelerometer reads what it reads on a trunk that is not accelerating (gravity's reaction).
 
         With randomisation configured, `key` draws the episode's DomainSample (default key: PRNGKey(0))."""
         rcfg = self.cfg.randomization
@@ -137,7 +138,12 @@ class Stack:
         qpos = jnp.asarray(qpos, d.qpos.dtype)
         qvel = jnp.zeros_like(d.qvel) if qvel is None else jnp.asarray(qvel, d.qvel.dtype)
         d = d.replace(qpos=qpos, qvel=qvel)
-        d = mjx.forward(m, d)  # fills the accelerometer for the first filter step
+        # Kinematics only (the first step's contact check reads the feet's poses) and the accelerometer at rest: the
+        # first step's `sense` recomputes every other sensor, and only its filter update reads the accelerometer of a
+        # previous step. A full forward pass here would be a second copy of the physics in every compiled reset.
+        d = mjx.kinematics(m, d)
+        g = jnp.asarray(-np.asarray(self.mj_model.opt.gravity), d.qpos.dtype)
+        d = d.replace(sensordata=d.sensordata.at[self.s_acc].set(robot.quat_to_rot(qpos[3:7]).T @ g))
         est = estimator.init(qpos[0:3], qpos[3:7], qpos[7:], self.cfg.estimator)
         delay = None
         if self.delay_steps > 0:  # the delay line starts full of 'hold this pose' commands
