@@ -13,7 +13,7 @@ pyramid faces, normal-force bounds, torque rows), the motors' torque against the
 joint speeds, and each leg's hip-foot distance against full extension. A summary over the stance says how many
 steps each constraint was active, the lift-off velocity, the whole robot's angular momentum split (trunk, legs) at
 the first step after the scheduled lift-off, the trunk's largest rates in the flight and its attitude and rates at
-the first touch-down, and where the feet are then relative to their hips.
+the first touch-down, and where the feet are then and at lift-off relative to their hips (the swing's sweep).
 """
 from __future__ import annotations
 
@@ -218,6 +218,10 @@ def main(argv=None) -> dict:
     from mjx_jump import kinematics
     off = np.asarray(kinematics.foot_positions(tr["qpos"][td][7:]) - kinematics.hip_points())
     summary["touchdown_feet_from_hips_xy"] = np.round(off[:, :2].mean(axis=0), 3).tolist()
+    # and at the first flight step (the swing's start): the difference is the swing's sweep in the trunk frame
+    off_lo = np.asarray(kinematics.foot_positions(tr["qpos"][lo][7:]) - kinematics.hip_points())
+    summary["liftoff_feet_from_hips_xy"] = np.round(off_lo[:, :2].mean(axis=0), 3).tolist()
+    summary["sweep_xy"] = np.round((off - off_lo)[:, :2].mean(axis=0), 3).tolist()
     m = momentum_split(env.stack.mj_model, np.asarray(tr["qpos"][lo], np.float64), np.asarray(tr["qvel"][lo], np.float64))
     summary["liftoff_momentum"] = {key: np.round(v, 3).tolist() for key, v in m.items()}
     summary["landing_error_m"] = np.round(err, 3).tolist()

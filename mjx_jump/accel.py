@@ -88,6 +88,15 @@ def crouch_speed_of(backward: float, v_xy, yaw):
     return jnp.sqrt(fwd**2 + left**2)
 
 
+def liftoff_lean(roll_gain: float, pitch_gain: float, lean_time: float, v_xy, yaw, t_left):
+    """The stance command's (roll, pitch) for AccelConfig.lean_roll / lean_pitch_backward: roll_gain x the
+    heading-frame leftward part of the lift-off velocity v_xy and pitch_gain x its backward part (0 for a forward
+    one), ramped linearly from 0 at lean_time before lift-off (t_left) to the full lean at lift-off."""
+    fwd, left = heading_parts(v_xy, yaw)
+    ramp = jnp.clip(1.0 - t_left / lean_time, 0.0, 1.0)
+    return ramp * jnp.stack([roll_gain * left, pitch_gain * jnp.maximum(-fwd, 0.0)])
+
+
 def _heading(yaw, option: str):
     if yaw is None:
         raise ValueError(f"AccelConfig.{option} needs the trunk heading (yaw)")
@@ -102,7 +111,7 @@ def accel_controller(cfg: AccelConfig, pos, vel, yaw_rate, feet_center, displace
     position (world); displacement: (dx, dy, dyaw) from the current pose to the landing target, world frame;
     t_left: time left in stance; stance: whether the schedule is in stance (in flight the output is zero, since
     the whole-body controller has no contact to act through). feet (4, 3, world) and yaw (trunk heading): needed
-    with cfg.feasibility = "reach" (both), prep_lean_lateral or crouch_backward != 1 (yaw).
+    with cfg.feasibility = "reach" (both), prep_lean_lateral, crouch_backward != 1 or a lift-off lean (yaw).
     """
     v_lo = liftoff_velocity(displacement, t_swing)
     t = jnp.maximum(t_left, cfg.min_time_left)
@@ -165,6 +174,10 @@ def accel_controller(cfg: AccelConfig, pos, vel, yaw_rate, feet_center, displace
     else:
         a = jnp.where(inside, a_lin, a_prep)
         ay = jnp.where(inside, a_yaw, 0.0)
-    action = jnp.concatenate([a, ay[None], jnp.zeros(2)])
+    lean = jnp.zeros(2)
+    if cfg.lean_roll != 0.0 or cfg.lean_pitch_backward != 0.0:  # static config (off: the paper's level command)
+        lean = liftoff_lean(cfg.lean_roll, cfg.lean_pitch_backward, cfg.lean_time, v_lo[0:2], _heading(yaw, "lean_roll"),
+                            t_left)
+    action = jnp.concatenate([a, ay[None], lean])
     action = jnp.where(stance, action, 0.0)
     return AccelOutput(action=action, v_liftoff=v_lo, liftoff_pos=p_lo, use_prep=~inside & stance)

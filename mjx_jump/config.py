@@ -327,6 +327,18 @@ class AccelConfig(Checked):
     # the body command's angular velocity on those axes is the trunk's rate minus the locked rate's error, so the
     # damping (and the stance legs' joint velocity targets) act on the whole robot's locked rate instead.
     angmom_damping: bool = flag(False)
+    # Anticipatory lean at lift-off (rad per m/s; 0: off, the paper's level stance command). In flight the whole
+    # robot's angular momentum is conserved, so the swing that moves the feet sideways from behind the hips to their
+    # landing points on the jump's side turns the light trunk the other way, roughly in proportion to that sweep:
+    # a sideways jump leaves level and lands rolled toward its side. With lean_roll > 0 the stance command's roll
+    # (heading frame) ends the push at lean_roll x the desired lift-off velocity's leftward part (a left jump leaves
+    # with its left side up), so the flight's roll carries the trunk through level and lands it with less roll.
+    # lean_pitch_backward > 0 does the same on pitch for the backward part (nose down for a backward jump, which
+    # otherwise lands nose-up; forward jumps land level and get no lean). The lean grows linearly over the last
+    # lean_time seconds of the scheduled stance (the push; not an early touch-down's landing).
+    lean_roll: float = bounded(0.0, -1.0, 1.0)
+    lean_pitch_backward: float = bounded(0.0, -1.0, 1.0)
+    lean_time: float = bounded(0.15, 0.002, 1.0)
 
     def validate(self) -> "AccelConfig":
         n = type(self).__name__
@@ -383,6 +395,12 @@ class SwingConfig(Checked):
     # their way to the landing points and retracted by the mid-swing clearance.
     flight_timing: bool = flag(False)
     min_flight: float = bounded(0.15, 0.05, 2.0)  # s, the shortest predicted flight (flight_timing)
+    # Share of the Raibert offset's sideways part (swing frame y) the landing points keep (1: Raibert's rule). The
+    # swing's sideways sweep, from feet trailing the hips at lift-off to their landing points, rolls the trunk the
+    # other way in flight (the whole robot's angular momentum is conserved and the legs outweigh the trunk about the
+    # roll axis), so landing the feet nearer under the hips rolls it less; a sideways jump's next push continues
+    # sideways, so its landing needs less braking than the rule gives.
+    raibert_lateral_scale: float = bounded(1.0, 0.0, 1.0)
 
 
 

@@ -651,3 +651,53 @@ def test_versatile_controller_jumps_forward_finite():
     assert np.all(np.isfinite(obs)) and final.done == 0.0
     assert final.info.jump_completed[0] == 1.0 and final.info.nonfinite_resets == 0
     assert final.info.landing_error[0] < 0.2, final.info.landing_error
+
+
+def test_liftoff_lean_tilts_the_push_end_against_the_flight_roll():
+    """accel.lean_roll / lean_pitch_backward: the stance action's (roll, pitch) ramps from 0 at lean_time before
+    lift-off to lean_roll x the leftward and lean_pitch_backward x the backward part of the lift-off velocity (heading
+    frame); a forward jump gets no pitch; off, the action's roll/pitch stay 0; the heading is needed."""
+    import dataclasses
+    base = AccelConfig()
+    lean = dataclasses.replace(base, lean_roll=0.2, lean_pitch_backward=0.1, lean_time=0.1).validate()
+    pos, vel = [0.0, 0.0, 0.25], [0.0, 0.0, 0.0]
+    # facing +y (yaw pi/2): a world (-0.5, -0.25) m jump asks 1 m/s to the left (world -x) and 0.5 m/s backward
+    for t, ramp in ((0.3, 0.0), (0.1, 0.0), (0.05, 0.5), (0.002, 0.98)):
+        off = _ctrl_yaw(base, pos, vel, [-0.5, -0.25, 0.0], t, np.pi / 2)
+        on = _ctrl_yaw(lean, pos, vel, [-0.5, -0.25, 0.0], t, np.pi / 2)
+        np.testing.assert_allclose(off.action[4:6], 0.0, atol=0.0)
+        np.testing.assert_allclose(on.action[4:6], [ramp * 0.2 * 1.0, ramp * 0.1 * 0.5], rtol=1e-5, atol=1e-6)
+        np.testing.assert_allclose(on.action[0:4], off.action[0:4], rtol=0.0, atol=0.0)  # the push itself unchanged
+    # a forward-right jump: the roll leans the other way, no pitch
+    out = _ctrl_yaw(lean, pos, vel, [0.5, -0.5, 0.0], 0.0, 0.0)
+    np.testing.assert_allclose(out.action[4:6], [0.2 * -1.0, 0.0], rtol=1e-5, atol=1e-6)
+    # out of stance the action is zero, lean included
+    flight = accel.accel_controller(lean, jnp.asarray(pos), jnp.asarray(vel), 0.0, jnp.array([0.0, 0.0, 0.023]),
+                                    jnp.array([0.0, 1.0, 0.0]), 0.0, 0.5, jnp.asarray(False), yaw=jnp.asarray(0.0))
+    np.testing.assert_allclose(flight.action, 0.0, atol=0.0)
+    with pytest.raises(ValueError, match="lean_roll"):
+        _ctrl(lean, pos, vel, [0.0, 0.5, 0.0], 0.05)  # no heading given
+    for field, value in (("lean_roll", 1.5), ("lean_pitch_backward", -2.0), ("lean_time", 0.0)):
+        with pytest.raises(ConfigError, match=field):
+            dataclasses.replace(base, **{field: value}).validate()
+
+
+def test_raibert_lateral_scale_shrinks_the_sideways_offset_only():
+    """swing.raibert_lateral_scale: the landing points' sideways Raibert offset (swing frame y) is scaled, the
+    fore-aft offset and the height are kept; 1 is Raibert's rule."""
+    import dataclasses
+    base = SwingConfig()
+    half = dataclasses.replace(base, raibert_lateral_scale=0.5).validate()
+    v, v_des = jnp.array([0.6, 1.5, 0.3]), jnp.array([0.4, 2.0, 0.0])
+    full_pts = np.asarray(swing.raibert_landing(base, v, v_des))
+    half_pts = np.asarray(swing.raibert_landing(half, v, v_des))
+    hips = np.asarray(kinematics.hip_points())
+    off_y = 1.5 * base.raibert_time + base.raibert_gain * (1.5 - 2.0)
+    np.testing.assert_allclose(full_pts[:, 1] - hips[:, 1], off_y, rtol=1e-5)
+    np.testing.assert_allclose(half_pts[:, 1] - hips[:, 1], 0.5 * off_y, rtol=1e-5)
+    np.testing.assert_allclose(half_pts[:, [0, 2]], full_pts[:, [0, 2]], rtol=0.0, atol=0.0)
+    zero = dataclasses.replace(base, raibert_lateral_scale=0.0).validate()
+    np.testing.assert_allclose(np.asarray(swing.raibert_landing(zero, v, v_des))[:, 1], hips[:, 1], atol=1e-7)
+    for value in (-0.1, 1.5):
+        with pytest.raises(ConfigError, match="raibert_lateral_scale"):
+            dataclasses.replace(base, raibert_lateral_scale=value).validate()
