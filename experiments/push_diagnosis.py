@@ -222,6 +222,11 @@ def main(argv=None) -> dict:
     off_lo = np.asarray(kinematics.foot_positions(tr["qpos"][lo][7:]) - kinematics.hip_points())
     summary["liftoff_feet_from_hips_xy"] = np.round(off_lo[:, :2].mean(axis=0), 3).tolist()
     summary["sweep_xy"] = np.round((off - off_lo)[:, :2].mean(axis=0), 3).tolist()
+    # the touch-down offset in the heading frame (the trunk's roll and pitch undone): where the feet land in the world
+    # relative to their hips, which is what brakes the landing
+    from mjx_jump.robot import rpy_to_rot
+    R_rp = np.asarray(rpy_to_rot(np.array([tr["rpy"][td][0], tr["rpy"][td][1], 0.0])))
+    summary["touchdown_feet_from_hips_heading_xy"] = np.round((off @ R_rp.T)[:, :2].mean(axis=0), 3).tolist()
     m = momentum_split(env.stack.mj_model, np.asarray(tr["qpos"][lo], np.float64), np.asarray(tr["qvel"][lo], np.float64))
     summary["liftoff_momentum"] = {key: np.round(v, 3).tolist() for key, v in m.items()}
     summary["landing_error_m"] = np.round(err, 3).tolist()

@@ -395,12 +395,12 @@ class SwingConfig(Checked):
     # their way to the landing points and retracted by the mid-swing clearance.
     flight_timing: bool = flag(False)
     min_flight: float = bounded(0.15, 0.05, 2.0)  # s, the shortest predicted flight (flight_timing)
-    # Share of the Raibert offset's sideways part (swing frame y) the landing points keep (1: Raibert's rule). The
+    # Scale of the Raibert offset's sideways part (swing frame y) in the landing points (1: Raibert's rule). The
     # swing's sideways sweep, from feet trailing the hips at lift-off to their landing points, rolls the trunk the
     # other way in flight (the whole robot's angular momentum is conserved and the legs outweigh the trunk about the
-    # roll axis), so landing the feet nearer under the hips rolls it less; a sideways jump's next push continues
-    # sideways, so its landing needs less braking than the rule gives.
-    raibert_lateral_scale: float = bounded(1.0, 0.0, 1.0)
+    # roll axis): below 1 the feet land nearer under the hips and the trunk rolls less, but the feet then land
+    # further behind the hips in the world, where they cannot brake the sideways landing; above 1 the other way.
+    raibert_lateral_scale: float = bounded(1.0, 0.0, 2.0)
 
 
 

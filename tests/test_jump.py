@@ -684,7 +684,7 @@ def test_liftoff_lean_tilts_the_push_end_against_the_flight_roll():
 
 def test_raibert_lateral_scale_shrinks_the_sideways_offset_only():
     """swing.raibert_lateral_scale: the landing points' sideways Raibert offset (swing frame y) is scaled, the
-    fore-aft offset and the height are kept; 1 is Raibert's rule."""
+    fore-aft offset and the height are kept; 1 is Raibert's rule, 0 lands under the hips, above 1 further out."""
     import dataclasses
     base = SwingConfig()
     half = dataclasses.replace(base, raibert_lateral_scale=0.5).validate()
@@ -698,6 +698,9 @@ def test_raibert_lateral_scale_shrinks_the_sideways_offset_only():
     np.testing.assert_allclose(half_pts[:, [0, 2]], full_pts[:, [0, 2]], rtol=0.0, atol=0.0)
     zero = dataclasses.replace(base, raibert_lateral_scale=0.0).validate()
     np.testing.assert_allclose(np.asarray(swing.raibert_landing(zero, v, v_des))[:, 1], hips[:, 1], atol=1e-7)
-    for value in (-0.1, 1.5):
+    wide = dataclasses.replace(base, raibert_lateral_scale=1.5).validate()
+    np.testing.assert_allclose(np.asarray(swing.raibert_landing(wide, v, v_des))[:, 1] - hips[:, 1], 1.5 * off_y,
+                               rtol=1e-5)
+    for value in (-0.1, 2.5):
         with pytest.raises(ConfigError, match="raibert_lateral_scale"):
             dataclasses.replace(base, raibert_lateral_scale=value).validate()
