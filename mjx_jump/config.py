@@ -335,7 +335,10 @@ class AccelConfig(Checked):
     # with its left side up), so the flight's roll carries the trunk through level and lands it with less roll.
     # lean_pitch_backward > 0 does the same on pitch for the backward part (nose down for a backward jump, which
     # otherwise lands nose-up; forward jumps land level and get no lean). The lean grows linearly over the last
-    # lean_time seconds of the scheduled stance (the push; not an early touch-down's landing).
+    # lean_time seconds of the scheduled stance (the push; not an early touch-down's landing). It lands the trunk
+    # less rolled but leaves the feet where they were in the world, behind the hips, and the sideways jumps still
+    # roll over in the next stance, so it stays off in every preset (experiments/RESULTS.md, "the sideways sweep's
+    # roll").
     lean_roll: float = bounded(0.0, -1.0, 1.0)
     lean_pitch_backward: float = bounded(0.0, -1.0, 1.0)
     lean_time: float = bounded(0.15, 0.002, 1.0)
@@ -399,7 +402,8 @@ class SwingConfig(Checked):
     # swing's sideways sweep, from feet trailing the hips at lift-off to their landing points, rolls the trunk the
     # other way in flight (the whole robot's angular momentum is conserved and the legs outweigh the trunk about the
     # roll axis): below 1 the feet land nearer under the hips and the trunk rolls less, but the feet then land
-    # further behind the hips in the world, where they cannot brake the sideways landing; above 1 the other way.
+    # further behind the hips in the world, where they cannot brake the sideways landing; above 1 the other way
+    # (experiments/RESULTS.md, "the sideways sweep's roll").
     raibert_lateral_scale: float = bounded(1.0, 0.0, 2.0)
 
 

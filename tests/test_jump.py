@@ -680,6 +680,10 @@ def test_liftoff_lean_tilts_the_push_end_against_the_flight_roll():
     for field, value in (("lean_roll", 1.5), ("lean_pitch_backward", -2.0), ("lean_time", 0.0)):
         with pytest.raises(ConfigError, match=field):
             dataclasses.replace(base, **{field: value}).validate()
+    from mjx_jump.config import ENV_PRESETS
+    for name, env_cfg in ENV_PRESETS.items():  # off in every preset, as is the swing's lateral scale
+        assert env_cfg.accel.lean_roll == 0.0 and env_cfg.accel.lean_pitch_backward == 0.0, name
+        assert env_cfg.swing.raibert_lateral_scale == 1.0, name
 
 
 def test_raibert_lateral_scale_shrinks_the_sideways_offset_only():
