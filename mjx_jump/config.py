@@ -335,10 +335,10 @@ class AccelConfig(Checked):
     # with its left side up), so the flight's roll carries the trunk through level and lands it with less roll.
     # lean_pitch_backward > 0 does the same on pitch for the backward part (nose down for a backward jump, which
     # otherwise lands nose-up; forward jumps land level and get no lean). The lean grows linearly over the last
-    # lean_time seconds of the scheduled stance (the push; not an early touch-down's landing). It lands the trunk
-    # less rolled but leaves the feet where they were in the world, behind the hips, and the sideways jumps still
-    # roll over in the next stance, so it stays off in every preset (experiments/RESULTS.md, "the sideways sweep's
-    # roll").
+    # lean_time seconds of the scheduled stance (the push; not an early touch-down's landing). The roll lean lands
+    # the trunk less rolled but leaves the feet where they were in the world, behind the hips, and the sideways jumps
+    # still roll over in the next stance; the pitch lean lands the long backward jumps further from their targets.
+    # Both stay off in every preset (experiments/RESULTS.md, "the sideways sweep's roll").
     lean_roll: float = bounded(0.0, -1.0, 1.0)
     lean_pitch_backward: float = bounded(0.0, -1.0, 1.0)
     lean_time: float = bounded(0.15, 0.002, 1.0)

@@ -24,7 +24,7 @@ def raibert_landing(cfg: SwingConfig, vel_yaw, vel_des_yaw, R_rp=None):
     own hip as the hip is now (not below the trunk origin), so a pitched body still lands on straight legs.
     """
     offset = vel_yaw[0:2] * cfg.raibert_time + cfg.raibert_gain * (vel_yaw[0:2] - vel_des_yaw[0:2])
-    if cfg.raibert_lateral_scale != 1.0:  # static config: a shorter sideways sweep (SwingConfig)
+    if cfg.raibert_lateral_scale != 1.0:  # static config: the sideways sweep's extent (SwingConfig)
         offset = offset.at[1].multiply(cfg.raibert_lateral_scale)
     hips = kinematics.hip_points()
     if R_rp is not None:
