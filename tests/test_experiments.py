@@ -295,3 +295,18 @@ def test_figure_scripts_run_the_named_controller():
         T.standard_columns(parse(["--preset", "e2e"]), 1)
     with pytest.raises(ConfigError, match="with --checkpoint"):
         T.standard_columns(parse(["--preset", "versatile"]), 1, run=object())
+
+
+def test_roll_inertia_turns_the_trunk_against_the_sweep():
+    """experiments/roll_inertia.py: under zero angular momentum the legs' sideways sweep turns the trunk the other
+    way, by less than the sweep (the legs turn in the world too), and by less with the legs folded (their inertia
+    about the abduction axes falls)."""
+    import mujoco
+    from mjx_jump.config import ASSET_DIR
+    mod = _load("roll_inertia")
+    model = mujoco.MjModel.from_xml_path(os.path.join(ASSET_DIR, "go1.xml"))
+    data = mujoco.MjData(model)
+    straight, stand, folded = (mod.roll_per_abduction(model, data, h, k) for h, k in ((0.9, -0.9), (0.9, -1.8),
+                                                                                       (1.4, -2.8)))
+    assert -1.0 < straight[2] < stand[2] < folded[2] < 0.0
+    assert straight[0] > stand[0] > folded[0] > 0.0  # the locked roll inertia falls as the legs fold
