@@ -155,16 +155,39 @@ def _restore(run_dir, step):
     return checkpoint.restore(m, like, cfg, step), cfg
 
 
+def _quadratic_evaluate(env, hidden=None):
+    """train.make_evaluate's signature and shapes on a noisy quadratic objective instead of the env's episodes: the
+    --seeds tests are about the CLI's batching of runs (one vmapped ARS iteration, one directory per seed), which
+    test_ars checks on toy objectives too; a batched program of the physics episode would be the suite's largest
+    compile for nothing the single-seed runs do not already cover."""
+    import jax
+    import jax.numpy as jnp
+    from mjx_jump import policy
+    d = env.observation_size
+
+    def evaluate(pb, norm, keys):
+        z = jax.vmap(lambda k: jax.random.normal(k, (4, d)))(keys)
+        obs = pb[:, :4 * d].reshape(-1, 4, d) + z
+        return -jnp.sum((pb - 0.01) ** 2, -1) + z[:, 0, 0], jax.vmap(policy.batch_stats)(obs)
+    return evaluate
+
+
 @pytest.fixture(scope="module")
-def multi(tmp_path_factory, shared_train_iteration):
-    out = str(tmp_path_factory.mktemp("train_seeds") / "multi")
-    return out, train.main(TINY + ["--out", out, "--iterations", "2", "--seeds", "0", "1"])
+def multi(tmp_path_factory):
+    """--seeds 0 1 and the --seed 0 run it must equal, both on the quadratic objective."""
+    d = tmp_path_factory.mktemp("train_seeds")
+    out, ref = str(d / "multi"), str(d / "ref")
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(train, "make_evaluate", _quadratic_evaluate)
+        both = train.main(TINY + ["--out", out, "--iterations", "2", "--seeds", "0", "1"])
+        train.main(TINY + ["--out", ref, "--iterations", "2"])
+    return out, both, ref
 
 
-def test_seeds_batched_equal_separate_runs(runs, multi):
-    """--seeds 0 1: one batched program, two complete run directories; s0 is the run --seed 0 makes (runs['b'])
-    up to float round-off of the batched rollouts (contacts amplify it a little by the second iteration)."""
-    out, both = multi
+def test_seeds_batched_equal_separate_runs(multi):
+    """--seeds 0 1: one batched program, two complete run directories; s0 is the run --seed 0 makes up to float
+    round-off of the batched program."""
+    out, both, ref_dir = multi
     assert both.params.shape == (2, 9222) and [int(i) for i in both.iteration] == [2, 2]
     for seed in (0, 1):
         d = os.path.join(out, f"s{seed}")
@@ -174,12 +197,12 @@ def test_seeds_batched_equal_separate_runs(runs, multi):
         assert [int(r["iteration"]) for r in csv.DictReader(open(os.path.join(d, "progress.csv")))] == [1, 2]
         assert checkpoint.make_manager(os.path.join(d, "checkpoints"), every=1, keep=2).all_steps() == [1, 2]
     got, got_cfg = _restore(os.path.join(out, "s0"), 2)
-    ref, ref_cfg = _restore(runs["b"], 2)
+    ref, ref_cfg = _restore(ref_dir, 2)
     assert got_cfg["ars"] == ref_cfg["ars"] and got_cfg["env"] == ref_cfg["env"]  # --seed 0 --resume accepts it
     np.testing.assert_array_equal(np.asarray(got.key), np.asarray(ref.key))
     np.testing.assert_allclose(np.asarray(got.params), np.asarray(ref.params), rtol=1e-4, atol=1e-5)
     rows = [float(r["return_mean"]) for r in csv.DictReader(open(os.path.join(out, "s0", "progress.csv")))]
-    ref_rows = [float(r["return_mean"]) for r in csv.DictReader(open(os.path.join(runs["b"], "progress.csv")))]
+    ref_rows = [float(r["return_mean"]) for r in csv.DictReader(open(os.path.join(ref_dir, "progress.csv")))]
     np.testing.assert_allclose(rows[0], ref_rows[0], rtol=1e-5)
     np.testing.assert_allclose(rows[1], ref_rows[1], rtol=2e-3)
     # the two seeds are different runs
@@ -190,7 +213,7 @@ def test_seeds_resume_checks_every_seed(runs, multi, tmp_path, capsys):
     """--seeds --resume restores every seed's directory; it refuses seeds stopped at different iterations and a
     directory of another seed, before compiling anything and overwriting nothing."""
     import shutil
-    src, _ = multi
+    src = multi[0]
     out = tmp_path / "mixed"
     shutil.copytree(os.path.join(src, "s0"), out / "s0")  # iteration 2
     shutil.copytree(os.path.join(src, "s1"), out / "s1")
