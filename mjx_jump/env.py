@@ -142,7 +142,7 @@ class JumpEnv:
         obs = self._observe(st.est.position, st.est.velocity, quat, st.data.qvel[3:6], st.data.qpos[7:],
                             start_est, target_est, gait.phase(0, self.dt, cfg.gait))
         return State(stack=st, controller=self.controller.init(), info=info, obs=obs, reward=jnp.zeros(()),
-                     done=jnp.zeros(()), metrics={k: jnp.zeros(()) for k in METRICS})
+                     done=jnp.zeros(()), metrics={k: jnp.zeros((), jnp.float32) for k in METRICS})
 
     def draw_tasks(self, rng) -> jax.Array:
         """(n_jumps, 3): the tasks `reset(rng)` draws from cfg.task_space (mjx_jump.tasks.sample), from a stream of
@@ -208,11 +208,14 @@ class JumpEnv:
             apex=jnp.where(live, info.apex.at[jump].max(z), info.apex),
             flight_time=jnp.where(live & flight, info.flight_time.at[jump].add(self.dt), info.flight_time),
             step=info.step + 1)
-        metrics = {"contact_mismatch": (-r["r_contact"]).astype(jnp.float32), "flight": flight.astype(jnp.float32),
+        metrics = {"contact_mismatch": -r["r_contact"], "flight": flight,
                    "height": z, "landing_error": jnp.where(has_prev, info.landing_error[prev], jnp.nan),
                    "yaw_change": jnp.where(has_prev, info.yaw_change[prev], jnp.nan),
                    "r_position": r["r_position"], "r_orientation": r["r_orientation"],
-                   "r_contact": r["r_contact"].astype(jnp.float32), "nonfinite": nonfinite.astype(jnp.float32)}
+                   "r_contact": r["r_contact"], "nonfinite": nonfinite}
+        # one fixed type per metric, reset's included: a state whose leaf types change after the first step makes
+        # every jitted function of it (a Python loop over jit(step), a control/physics split) compile twice
+        metrics = {k: jnp.asarray(v, jnp.float32) for k, v in metrics.items()}
         stack, quat, gyro, q = self.stack.proprioception(stack)  # the policy sees the noisy IMU and encoders
         obs = self._observe(stack.est.position, stack.est.velocity, quat, gyro, q, info.jump_start_est,
                             info.target_est, gait.phase(info.step, self.dt, cfg.gait))

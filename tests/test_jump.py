@@ -708,3 +708,17 @@ def test_raibert_lateral_scale_shrinks_the_sideways_offset_only():
     for value in (-0.1, 2.5):
         with pytest.raises(ConfigError, match="raibert_lateral_scale"):
             dataclasses.replace(base, raibert_lateral_scale=value).validate()
+
+
+def test_state_types_do_not_change_after_a_step():
+    """Every leaf of the env's state keeps its shape, dtype and weak type from reset through a step (traced only,
+    nothing compiled): otherwise each jitted function of the state compiles a second time on the second step (a
+    Python loop over jit(step), deploy's control/physics split)."""
+    env = make_env("controller_only")
+    s0 = jax.eval_shape(env.reset, jax.random.PRNGKey(0))
+    s1 = jax.eval_shape(lambda s: env.step(s, jnp.zeros(6)), s0)
+    kind = lambda x: (x.shape, x.dtype, x.weak_type)
+    assert jax.tree.structure(s0) == jax.tree.structure(s1)
+    changed = [jax.tree_util.keystr(p) for (p, a), b in zip(jax.tree_util.tree_leaves_with_path(s0),
+                                                            jax.tree.leaves(s1)) if kind(a) != kind(b)]
+    assert not changed, changed
