@@ -95,6 +95,7 @@ class SignalStop:
     Outside the main thread (where Python cannot take signals) it does nothing; ignored signals stay ignored."""
 
     SIGNALS = (signal.SIGINT, signal.SIGTERM)
+    RETRY_S = 0.2
 
     def __init__(self):
         self.signum: int | None = None
@@ -106,7 +107,26 @@ class SignalStop:
             self.signum = signum
             if not self._deferred:
                 self._deferred = True  # the stop is under way: ignore further signals while it unwinds
+                self._retry(True)
                 raise Interrupted(signum)
+
+    def _retry(self, on: bool) -> None:
+        """A signal's exception can land in a garbage-collection callback or a __del__, where Python prints and drops
+        it and the program runs on; so until the caller has caught it, raise it again every RETRY_S (SIGALRM)."""
+        if not hasattr(signal, "setitimer") or threading.current_thread() is not threading.main_thread():
+            return
+        if on:
+            self._old.setdefault(signal.SIGALRM, signal.signal(signal.SIGALRM, self._again))
+            signal.setitimer(signal.ITIMER_REAL, self.RETRY_S, self.RETRY_S)
+        elif signal.SIGALRM in self._old:
+            signal.setitimer(signal.ITIMER_REAL, 0.0)
+
+    def _again(self, signum, frame):
+        raise Interrupted(self.signum)
+
+    def caught(self) -> None:
+        """The caller has the Interrupted in hand: stop raising it again."""
+        self._retry(False)
 
     def defer(self) -> None:
         self._deferred = True
@@ -125,6 +145,7 @@ class SignalStop:
         return self
 
     def __exit__(self, *exc) -> None:
+        self._retry(False)
         for s, h in self._old.items():
             signal.signal(s, h)
         self._old = {}
@@ -134,10 +155,11 @@ def run_main(prog: str, main, argv=None):
     """Run a CLI's `main` that keeps nothing worth saving in flight (it writes its outputs when it finishes): SIGINT
     (Ctrl-C) or SIGTERM stops it with one line on stderr and exit status 128 + the signal, instead of a traceback
     from wherever the signal landed."""
-    with SignalStop():
+    with SignalStop() as stop:
         try:
             return main(argv)
         except Interrupted as e:
+            stop.caught()
             print(f"[{prog}] stopped by {e.name}; outputs are written when a run finishes, so this one's are missing "
                   "or incomplete", file=sys.stderr, flush=True)
             raise SystemExit(e.exit_code) from None

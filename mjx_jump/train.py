@@ -237,6 +237,7 @@ def main(argv=None, on_iteration=None) -> ars.ARSState:
         try:
             return _main(argv, on_iteration, stop)
         except cli.Interrupted as e:
+            stop.caught()
             print(f"[train] stopped by {e.name} {e.detail or 'before training started; nothing to save'}",
                   file=sys.stderr, flush=True)
             raise SystemExit(e.exit_code) from None

@@ -101,6 +101,24 @@ def test_signal_stop_raises_then_defers_and_restores_handlers(interactive_sigint
     assert signal.getsignal(signal.SIGTERM) is before
 
 
+def test_a_dropped_signal_exception_is_raised_again():
+    """Python drops an exception raised in a garbage-collection callback or a __del__; a stop that landed there is
+    raised again until the caller catches it, and not after `caught()` or once the block is left."""
+    import time
+    before = signal.getsignal(signal.SIGALRM)
+    with cli.SignalStop() as stop:
+        try:
+            signal.raise_signal(signal.SIGTERM)
+        except cli.Interrupted:
+            pass  # dropped, as a callback would
+        with pytest.raises(cli.Interrupted) as e:
+            time.sleep(5 * cli.SignalStop.RETRY_S)
+        assert e.value.name == "SIGTERM"
+        stop.caught()
+        time.sleep(2 * cli.SignalStop.RETRY_S)  # nothing raised once caught
+    assert signal.getsignal(signal.SIGALRM) is before and signal.getitimer(signal.ITIMER_REAL) == (0.0, 0.0)
+
+
 def test_import_prints_no_missing_warp_notice():
     r = subprocess.run([sys.executable, "-c", "import mjx_jump, mujoco.mjx; print('imported')"], cwd=ROOT,
                        env={**os.environ, "PYTHONPATH": ROOT, "JAX_PLATFORMS": "cpu"}, capture_output=True,
