@@ -2,7 +2,7 @@
 # The owed GPU runs, by priority, in one call: any call that gets a machine does the most valuable work first.
 # Each step runs under its own timeout and writes its outputs to OUT as it finishes (at most 8 files come back, so
 # each step archives what it makes). Usage on the device, from the repo root, with the wheels carried in .whl/:
-#   STEPS="limit_forward limit_yaw caps_capability caps_table1 caps_versatility qp_throughput qp_throughput_polish qp_throughput_fast deploy_bench train" \
+#   STEPS="limit_forward limit_yaw limit_lateral caps_capability caps_table1 caps_versatility qp_throughput qp_throughput_polish qp_throughput_fast deploy_bench train" \
 #     bash benchmarks/device_owed.sh "$OUT"
 # The order above is the priority (BENCHMARKS.md, "Owed GPU runs"); `train` takes what is left of BUDGET_S.
 # The wheel list (mujoco, mujoco-mjx, glfw, pyopengl, websockets, trimesh, tensorboardX) is in BENCHMARKS.md.
@@ -27,6 +27,8 @@ for s in ${STEPS:-limit_forward limit_yaw}; do
                      --objective forward --time-limit ${LIMIT_S:-170} --out "$W/$s/physical_limit_forward.json" ;;
     limit_yaw)     run_step $s $(( ${LIMIT_S:-135} + 35 )) python3 experiments/physical_limit.py --size gpu \
                      --objective yaw --time-limit ${LIMIT_S:-135} --out "$W/$s/physical_limit_yaw.json" ;;
+    limit_lateral) run_step $s $(( ${LIMIT_S:-135} + 35 )) python3 experiments/physical_limit.py --size gpu \
+                     --objective lateral --time-limit ${LIMIT_S:-135} --out "$W/$s/physical_limit_lateral.json" ;;
     caps_capability) run_step $s 150 python3 experiments/capability.py --trials 100 --jumps-per-trial 3 \
                      --distances 0.2 0.4 0.6 0.8 1.0 1.2 1.5 --turns 0.785 1.571 2.0 --swings --preset versatile \
                      --batch 4096 --out "$W/$s/capability_controller_only_versatile" ;;

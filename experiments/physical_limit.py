@@ -1,7 +1,9 @@
-"""The physical limit of this Go1 model, independent of our controller: the longest forward jump and the largest
-yaw per jump that an open-loop push can make under the model's torque, speed and friction limits.
+"""The physical limit of this Go1 model, independent of our controller: the longest forward jump, the longest
+sideways jump and the largest yaw per jump that an open-loop push can make under the model's torque, speed and
+friction limits.
 
-    python experiments/physical_limit.py [--size tiny|cpu|gpu] [--objective forward|displacement|yaw]
+    python experiments/physical_limit.py [--size tiny|cpu|gpu]
+        [--objective forward|displacement|yaw|lateral|lateral_displacement]
         [--iterations N] [--samples N] [--restarts R] [--degree D] [--seed S] [--time-limit SECONDS]
         [--out experiments/results/physical_limit_forward.json] [--plot PATH] [--no-crosscheck]
 
@@ -15,7 +17,11 @@ The push (`PushConfig`, parameters in [-1, 1] mapped to physical ranges): from t
 derivative is the motors' velocity target), then switches to a fixed landing posture (per pair hip and knee
 angles) that it holds through flight, touch-down and after. Forward and displacement objectives use left-right
 mirror-symmetric curves (hip, knee per pair); the yaw objective adds an antisymmetric hip twist (left legs
-against right) and a common abduction shift per pair (front feet against rear feet sideways).
+against right) and a common abduction shift per pair (front feet against rear feet sideways). The sideways
+objectives need the left and right legs to push differently, so their curves are grouped by side instead of by
+pair: each side (right legs, left legs) has its own push duration, abduction, hip and knee curves and landing
+posture (abduction, hip, knee), the abduction counted outward (away from the body) so that swapping the two sides'
+parameters gives the mirror-image push.
 
 The search is CEM with `restarts` independent populations, every sample of an iteration simulated in one jitted,
 vmapped call. A rollout is feasible when the trunk leaves the ground with all four feet (a flight of at least
@@ -25,10 +31,12 @@ ground, a trunk below the env's `min_height` or tilted past its `min_upright`. (
 land at speed and slide or run on before tumbling pass a short upright window.) Objectives: forward, the trunk's
 forward travel from lift-off to touch-down (flight distance); displacement, its forward travel from the start to
 the end of the settle window or to the end of the rollout, whichever is less; yaw, likewise the (unwrapped)
-heading change.
+heading change; lateral and lateral_displacement, the same as forward and displacement along the start
+heading's left (+y) axis.
 
-For the best feasible push: lift-off velocity of the trunk and of the centre of mass, yaw rate, flight time,
-flight distance, apex, displacement, yaw change, whether it stayed upright, peak joint torques and speeds against
+For the best feasible push: lift-off velocity of the trunk and of the centre of mass (and its sideways part), yaw
+rate, flight time, flight distance (forward and sideways), apex, displacement, yaw change, the roll at touch-down
+and the largest roll, whether it stayed upright, peak joint torques and speeds against
 the limits, and friction use (tangential over normal force against the floor's coefficient); the ballistic
 flight implied by the centre of mass's lift-off velocity and the range at that speed at the best angle. The same
 push is replayed in the `accurate_physics` preset (more solver iterations) to show it does not live on solver
@@ -57,14 +65,19 @@ from mjx_jump.robot import GRAVITY, SPEED_LIMIT, TORQUE_LIMIT  # noqa: E402
 from mjx_jump.stack import Stack, full_precision  # noqa: E402
 
 SCRIPT = "physical_limit.py"
-OBJECTIVES = ("forward", "displacement", "yaw")
+OBJECTIVES = ("forward", "displacement", "yaw", "lateral", "lateral_displacement")
 PAIR_OF_LEG = np.array([0, 0, 1, 1])  # FR, FL front; RR, RL rear
 SIDE_OF_LEG = np.array([-1.0, 1.0, -1.0, 1.0])  # right legs -1, left legs +1
+SIDE_GROUP_OF_LEG = np.array([0, 1, 0, 1])  # right legs, left legs
 # Push curves: (name, joint of the leg (0 abduction, 1 hip, 2 knee), left-right pattern). "mirror": the same offset
 # on both sides (a sagittal push); "twist": opposite offsets on the left and right legs (fore-aft forces that turn
-# the trunk); "shift": the same abduction angle on both sides, which moves both feet the same way sideways.
+# the trunk); "shift": the same abduction angle on both sides, which moves both feet the same way sideways;
+# "outward": an abduction angle counted away from the body (positive moves a left foot to +y, a right foot to -y).
 SAGITTAL_CURVES = (("hip", 1, "mirror"), ("knee", 2, "mirror"))
 YAW_CURVES = SAGITTAL_CURVES + (("hip_twist", 1, "twist"), ("abduction_shift", 0, "shift"))
+# Grouped by side (right legs, left legs) rather than by pair: each side's legs share these curves.
+LATERAL_CURVES = (("abduction", 0, "outward"), ("hip", 1, "mirror"), ("knee", 2, "mirror"))
+SIDE_WEIGHTED = ("twist", "outward")  # kinds whose offset is multiplied by SIDE_OF_LEG
 
 
 @dataclasses.dataclass(frozen=True)
@@ -77,6 +90,7 @@ class PushConfig:
     offset_range: tuple[float, float, float] = (0.5, 1.5, 1.0)  # rad, max |offset| of push targets (abd, hip, knee)
     twist_range: float = 0.8  # rad, max |offset| of the antisymmetric hip twist
     landing_range: tuple[float, float] = (0.8, 0.8)  # rad, max |offset| of the landing posture (hip, knee)
+    landing_abduction_range: float = 0.4  # rad, max |outward offset| of the sideways objectives' landing abduction
     horizon: float = 1.8  # s simulated per rollout
     settle: float = 0.5  # s after touch-down by which the robot must be at rest
     rest_speed: float = 0.5  # m/s, horizontal trunk speed at the end of the settle window
@@ -87,12 +101,29 @@ class PushConfig:
     min_upright: float = EnvConfig().min_upright
 
     @property
+    def lateral(self) -> bool:
+        return self.objective in ("lateral", "lateral_displacement")
+
+    @property
     def curves(self) -> tuple:
+        if self.lateral:
+            return LATERAL_CURVES
         return YAW_CURVES if self.objective == "yaw" else SAGITTAL_CURVES
 
     @property
+    def group_of_leg(self) -> np.ndarray:
+        """Which of the two parameter groups (durations, curves, landing) drives each leg: pairs (front, rear),
+        or sides (right, left) for the sideways objectives."""
+        return SIDE_GROUP_OF_LEG if self.lateral else PAIR_OF_LEG
+
+    @property
+    def landing_joints(self) -> tuple:
+        """Joints of the leg that the landing posture sets (the others go back to the stand pose)."""
+        return (0, 1, 2) if self.lateral else (1, 2)
+
+    @property
     def n_params(self) -> int:
-        return 2 + 2 * len(self.curves) * self.degree + 4
+        return 2 + 2 * len(self.curves) * self.degree + 2 * len(self.landing_joints)
 
     def validate(self) -> "PushConfig":
         n = type(self).__name__
@@ -106,8 +137,9 @@ class PushConfig:
         for f in ("offset_range", "landing_range"):
             if any(not 0.0 <= v <= 3.0 for v in getattr(self, f)):
                 raise ConfigError(f"{n}.{f} = {getattr(self, f)}: every entry must be in [0, 3] rad")
-        if not 0.0 <= self.twist_range <= 3.0:
-            raise ConfigError(f"{n}.twist_range = {self.twist_range}: allowed range is [0, 3] rad")
+        for f in ("twist_range", "landing_abduction_range"):
+            if not 0.0 <= getattr(self, f) <= 3.0:
+                raise ConfigError(f"{n}.{f} = {getattr(self, f)}: allowed range is [0, 3] rad")
         if not 0.0 < self.settle < self.horizon or not 0.0 < self.min_flight < self.horizon:
             raise ConfigError(f"{n}.settle / min_flight = {self.settle} / {self.min_flight}: must lie in (0, horizon)")
         if not self.rest_speed > 0.0 or not self.rest_yaw_rate > 0.0:
@@ -167,9 +199,9 @@ SIZES = {  # (PushConfig overrides, CEMConfig, iterations)
 class Push:
     """Decoded push parameters of one rollout."""
 
-    duration: jax.Array  # (2,) s, front and rear pair
+    duration: jax.Array  # (2,) s, per group (front and rear pair, or right and left side)
     control: jax.Array  # (2, C, degree) Bezier control points after the first (offsets, rad)
-    landing: jax.Array  # (2, 2) landing posture offsets (hip, knee) per pair, rad
+    landing: jax.Array  # (2, L) landing posture offsets per group (of cfg.landing_joints), rad
 
 
 def decode(cfg: PushConfig, z) -> Push:
@@ -180,7 +212,8 @@ def decode(cfg: PushConfig, z) -> Push:
     duration = lo + 0.5 * (z[0:2] + 1.0) * (hi - lo)
     scale = jnp.array([cfg.twist_range if kind == "twist" else cfg.offset_range[j] for _, j, kind in cfg.curves])
     control = z[2:2 + 2 * c * n].reshape(2, c, n) * scale[None, :, None]
-    landing = z[2 + 2 * c * n:].reshape(2, 2) * jnp.asarray(cfg.landing_range)
+    land_scale = ((cfg.landing_abduction_range,) if cfg.lateral else ()) + tuple(cfg.landing_range)
+    landing = z[2 + 2 * c * n:].reshape(2, len(cfg.landing_joints)) * jnp.asarray(land_scale)
     return Push(duration=duration, control=control, landing=landing)
 
 
@@ -200,20 +233,22 @@ def bezier(control, u):
 
 
 def joint_targets(cfg: PushConfig, push: Push, stand_q, t):
-    """(q_des, qd_des) of the 12 motors at time t: each pair's push curves, then its landing posture."""
+    """(q_des, qd_des) of the 12 motors at time t: each group's push curves, then its landing posture."""
     u = jnp.clip(t / push.duration, 0.0, 1.0)  # (2,)
     val, slope = bezier(push.control, u[:, None, None])  # (2, C)
     rate = slope / push.duration[:, None]
     pushing = t < push.duration  # (2,)
     off = jnp.zeros((4, 3))
     doff = jnp.zeros((4, 3))
-    pair, side = PAIR_OF_LEG, jnp.asarray(SIDE_OF_LEG)
+    group, side = cfg.group_of_leg, jnp.asarray(SIDE_OF_LEG)
     for ci, (_, joint, kind) in enumerate(cfg.curves):
-        w = side if kind == "twist" else jnp.ones(4)
-        off = off.at[:, joint].add(w * val[pair, ci])
-        doff = doff.at[:, joint].add(w * rate[pair, ci])
-    land = jnp.zeros((4, 3)).at[:, 1:].set(push.landing[pair])
-    use_push = pushing[pair][:, None]
+        w = side if kind in SIDE_WEIGHTED else jnp.ones(4)
+        off = off.at[:, joint].add(w * val[group, ci])
+        doff = doff.at[:, joint].add(w * rate[group, ci])
+    joints = list(cfg.landing_joints)
+    land_w = jnp.ones((4, 3)).at[:, 0].set(side)[:, joints]  # a landing abduction is outward
+    land = jnp.zeros((4, 3)).at[:, joints].set(push.landing[group] * land_w)
+    use_push = pushing[group][:, None]
     off = jnp.where(use_push, off, land)
     doff = jnp.where(use_push, doff, 0.0)
     return stand_q + off.reshape(12), doff.reshape(12)
@@ -363,12 +398,25 @@ class Plant:
         return obj, feasible, jnp.where(feasible, obj, penalty)
 
 
+def left_axis(qpos0) -> np.ndarray:
+    """The start heading's left axis in the world's horizontal plane (x, y)."""
+    w, x, y, z = (float(v) for v in np.asarray(qpos0)[3:7])
+    yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+    return np.array([-math.sin(yaw), math.cos(yaw)], np.float32)
+
+
 def objective_value(objective: str, tr: Track, qpos0):
     if objective == "forward":
         return tr.pos_td[0] - tr.pos_lo[0]
     if objective == "displacement":
         # what it keeps: a landing that rocks back after the settle window gives back that travel
         return jnp.minimum(tr.pos_end[0], tr.pos_last[0]) - qpos0[0]
+    if objective in ("lateral", "lateral_displacement"):
+        left = jnp.asarray(left_axis(qpos0))
+        if objective == "lateral":
+            return jnp.dot(tr.pos_td[:2] - tr.pos_lo[:2], left)
+        start = jnp.dot(jnp.asarray(qpos0[0:2]), left)
+        return jnp.minimum(jnp.dot(tr.pos_end[:2], left), jnp.dot(tr.pos_last[:2], left)) - start
     return jnp.minimum(jnp.abs(tr.yaw_end), jnp.abs(tr.yaw))
 
 
@@ -475,6 +523,8 @@ def report(plant: Plant, z, replay=None) -> tuple[dict, dict]:
         loaded = stance[:, None] & (fz > 5.0)
         mu = plant.stack.cfg.sim.floor_friction
         use = np.where(loaded, ft / np.maximum(fz, 1e-6), 0.0) / mu
+        left = left_axis(plant.qpos0)
+        roll = rec["rpy"][:, 0]
         out.update({
             "liftoff_time_s": float(tr.t_lo),
             "liftoff_trunk_velocity_m_s": v.tolist(), "liftoff_com_velocity_m_s": vc.tolist(),
@@ -483,6 +533,14 @@ def report(plant: Plant, z, replay=None) -> tuple[dict, dict]:
             "flight_time_s": flight_t,
             "flight_distance_m": float(tr.pos_td[0] - tr.pos_lo[0]) if landed else None,
             "flight_distance_com_m": float(com[k_td, 0] - com[k_lo, 0]) if landed else None,
+            "liftoff_lateral_velocity_m_s": float(v[:2] @ left), "liftoff_lateral_com_velocity_m_s": float(vc[:2] @ left),
+            "lateral_flight_distance_m": float((tr.pos_td[:2] - tr.pos_lo[:2]) @ left) if landed else None,
+            "lateral_displacement_m": float((tr.pos_end[:2] - plant.qpos0[0:2]) @ left) if tr.ended else None,
+            "roll_at_liftoff_rad": float(roll[k_lo]),
+            "roll_at_touchdown_rad": float(roll[k_td]) if landed else None,
+            "max_abs_roll_in_flight_rad": float(np.abs(roll[k_lo:k_td + 1]).max()) if landed else None,
+            "max_abs_roll_rad": float(np.abs(roll).max()),
+            "lateral_what": "along the start heading's left (+y) axis; roll from the trunk's roll-pitch-yaw",
             "apex_trunk_m": float(tr.apex),
             "displacement_m": float(tr.pos_end[0] - plant.qpos0[0]) if tr.ended else None,
             "lateral_drift_m": float(tr.pos_end[1] - plant.qpos0[1]) if tr.ended else None,
@@ -525,6 +583,8 @@ def plot(trace: dict, path: str, title: str) -> None:
     t = trace["time"]
     fig, ax = plt.subplots(3, 1, figsize=(7, 7), sharex=True)
     ax[0].plot(t, trace["pos"][:, 0], label="trunk x")
+    ax[0].plot(t, trace["pos"][:, 1], label="trunk y")
+    ax[0].plot(t, trace["rpy"][:, 0], label="roll (rad)")
     ax[0].plot(t, trace["pos"][:, 2], label="trunk z")
     ax[0].plot(t, np.unwrap(trace["rpy"][:, 2]), label="yaw (rad)")
     air = ~trace["on"].any(1)
@@ -635,7 +695,8 @@ def run(argv=None) -> tuple[dict, dict]:
     b = best
     print(f"[physical_limit] best {a.objective}: {b['objective_value']:.3f}, feasible {b['feasible']}; lift-off "
           f"{b.get('liftoff_com_velocity_m_s')}, flight {b.get('flight_time_s')} s, flight distance "
-          f"{b.get('flight_distance_m')} m, yaw {b.get('yaw_change_rad')}; wrote {out_path}", flush=True)
+          f"{b.get('flight_distance_m')} m, sideways {b.get('lateral_flight_distance_m')} m, yaw "
+          f"{b.get('yaw_change_rad')}; wrote {out_path}", flush=True)
     return result, trace
 
 
