@@ -117,7 +117,7 @@ class NativePlant:
         self.sensordata[i] = d.sensordata
 
     def reset(self, qpos, qvel=None):
-        """State of every env; one forward pass fills the sensors (as Stack.init's mjx.forward)."""
+        """State of every env; one forward pass fills the plant's sensors."""
         qpos = np.asarray(qpos, np.float64)
         qvel = np.zeros((self.n, self.m.nv)) if qvel is None else np.asarray(qvel, np.float64)
         for i, d in enumerate(self.datas):
