@@ -62,6 +62,13 @@ def _fast_compile(request):
 
 
 @pytest.fixture(scope="session")
+def mj_model():
+    """The Go1's MuJoCo model (the env's default scene)."""
+    from mjx_jump.robot import load_mj_model
+    return load_mj_model()
+
+
+@pytest.fixture(scope="session")
 def stack():
     from mjx_jump.stack import Stack
     return Stack()

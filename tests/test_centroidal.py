@@ -9,17 +9,12 @@ import pytest
 from mjx_jump import centroidal, gait
 from mjx_jump.config import ConfigError, env_preset
 from mjx_jump.controller import Controller
-from mjx_jump.robot import STAND_JOINTS, load_mj_model, quat_to_rot, stand_qpos
+from mjx_jump.robot import STAND_JOINTS, quat_to_rot, stand_qpos
 from mjx_jump.wbc import RobotView
 
 FAST_COMPILE = True  # short runs: compile time dominates (conftest._fast_compile)
 
 DT = 0.002
-
-
-@pytest.fixture(scope="module")
-def mj_model():
-    return load_mj_model()
 
 
 def _random_state(m, seed):

@@ -14,19 +14,12 @@ from scipy.spatial.transform import Rotation
 from mjx_jump import centroidal, gait, kinematics, swing
 from mjx_jump.config import ENV_PRESETS, ConfigError, SwingConfig, env_preset
 from mjx_jump.controller import Controller
-from mjx_jump.robot import STAND_JOINTS, TORQUE_LIMIT, load_mj_model, rot_to_rpy, stand_qpos
+from mjx_jump.robot import STAND_JOINTS, TORQUE_LIMIT, rot_to_rpy, stand_qpos
 from mjx_jump.wbc import RobotView
 
 sys.path.insert(0, os.path.dirname(__file__))
-from test_centroidal import mujoco_data  # noqa: E402
-
-DT = 0.002
+from test_centroidal import DT, mujoco_data  # noqa: E402
 ON = SwingConfig(flight_attitude=True, flight_attitude_kp=10.0, flight_attitude_max=0.6).validate()
-
-
-@pytest.fixture(scope="module")
-def mj_model():
-    return load_mj_model()
 
 
 def _tilted_state(m, seed):
