@@ -142,8 +142,7 @@ class Stack:
         # first step's `sense` recomputes every other sensor, and only its filter update reads the accelerometer of a
         # previous step. A full forward pass here would be a second copy of the physics in every compiled reset.
         d = mjx.kinematics(m, d)
-        g = jnp.asarray(-np.asarray(self.mj_model.opt.gravity), d.qpos.dtype)
-        d = d.replace(sensordata=d.sensordata.at[self.s_acc].set(robot.quat_to_rot(qpos[3:7]).T @ g))
+        d = d.replace(sensordata=self._sensors_at_rest(qpos, d.sensordata))
         est = estimator.init(qpos[0:3], qpos[3:7], qpos[7:], self.cfg.estimator)
         delay = None
         if self.delay_steps > 0:  # the delay line starts full of 'hold this pose' commands
@@ -158,16 +157,23 @@ class Stack:
                           qp_y=qp_y, qp_rho=qp_rho)
 
     @full_precision
+    def _sensors_at_rest(self, qpos, sensordata):
+        """sensordata with the accelerometer's reading on a trunk at pose qpos that is not accelerating (gravity's
+        reaction, trunk frame): what the next filter update reads of the step before it."""
+        g = jnp.asarray(-np.asarray(self.mj_model.opt.gravity), sensordata.dtype)
+        return sensordata.at[self.s_acc].set(robot.quat_to_rot(qpos[3:7]).T @ g)
+
     def reset_where(self, mask, state: StackState, qpos=None) -> StackState:
         """Where `mask` (() bool), `state` back to standing still at `qpos` (default: the stand pose): the fields the
-        next step reads (qpos, qvel, the solver's warm start, sensors, controls; the filter; the command delay line;
-        the QP warm start). The episode's randomisation draw and the step count are kept. NaN containment: a state
+        next step reads (qpos, qvel, the solver's warm start, sensors with the accelerometer at rest as in `init`,
+        controls; the filter; the command delay line; the QP warm start). The episode's randomisation draw and the step count are kept. NaN containment: a state
         that turned non-finite goes on integrating finite numbers."""
         q0 = jnp.asarray(self.stand_qpos() if qpos is None else qpos, state.data.qpos.dtype)
         d = state.data
         zero = lambda a: jnp.where(mask, jnp.zeros_like(a), a)
+        sensors = jnp.where(mask, self._sensors_at_rest(q0, jnp.zeros_like(d.sensordata)), d.sensordata)
         d = d.replace(qpos=jnp.where(mask, q0, d.qpos), qvel=zero(d.qvel), qacc=zero(d.qacc),
-                      qacc_warmstart=zero(d.qacc_warmstart), sensordata=zero(d.sensordata), ctrl=zero(d.ctrl))
+                      qacc_warmstart=zero(d.qacc_warmstart), sensordata=sensors, ctrl=zero(d.ctrl))
         est0 = estimator.init(q0[0:3], q0[3:7], q0[7:], self.cfg.estimator)
         est = jax.tree.map(lambda a, b: jnp.where(mask, a, b), est0, state.est)
         delay = state.cmd_delay

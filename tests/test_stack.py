@@ -105,3 +105,18 @@ def test_bad_shapes_raise_clear_errors():
 def test_torque_limit_constants_match_model(stack):
     m = stack.mj_model
     np.testing.assert_allclose(m.actuator_ctrlrange[:, 1], TORQUE_LIMIT, rtol=1e-6)
+
+
+def test_reset_where_restores_the_initial_sensors_of_a_nonfinite_state(stack):
+    """NaN containment: a state reset where its mask is set reads as `init` does at the same pose (the first filter
+    update after it sees the accelerometer at rest, not zero); where the mask is off nothing changes."""
+    q0 = stack.stand_qpos()
+    ref = stack.init(q0)
+    bad = ref.replace(data=ref.data.replace(qpos=jnp.full_like(ref.data.qpos, jnp.nan),
+                                            sensordata=jnp.full_like(ref.data.sensordata, jnp.nan)))
+    back = stack.reset_where(jnp.array(True), bad)
+    acc = np.asarray(back.data.sensordata[stack.s_acc])
+    np.testing.assert_allclose(acc, np.asarray(ref.data.sensordata[stack.s_acc]), atol=1e-6)
+    assert acc[2] > 9.0 and np.all(np.isfinite(np.asarray(back.data.sensordata)))
+    kept = stack.reset_where(jnp.array(False), bad)
+    assert np.all(np.isnan(np.asarray(kept.data.sensordata)))
