@@ -65,7 +65,7 @@ def main():
     quat, gyro, accel, q, qd = (jnp.asarray(v, jnp.float32) for v in (s.quat, s.gyro, s.accel, s.q, s.qd))
     P, N, H = ctrl.params, ctrl.norm, fn.hidden
     res = {}
-    res["policy"] = timeit(lambda est, quat, gyro, q: policy.apply(P, N, env_._observe(
+    res["policy"] = timeit(lambda est, quat, gyro, q: policy.apply(P, N, env_.observe(
         est.position, est.velocity, quat, gyro, q, st.jump_start, st.target, ph), H), (st.est, quat, gyro, q), a.reps)
     ss = StackState(data=fn._data0.replace(qpos=jnp.concatenate([st.est.position, quat, q]),
                                            qvel=jnp.concatenate([st.est.velocity, gyro, qd])),

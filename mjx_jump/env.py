@@ -85,7 +85,7 @@ class Pending:
         return self.act.tau
 
 
-def _jump_target(pos, yaw, task):
+def jump_target(pos, yaw, task):
     """(jump start, landing target) as (x, y, yaw) for a task (dx, dy, dyaw) given in the heading frame."""
     start = jnp.concatenate([pos[:2], yaw[None]])
     return start, jnp.concatenate([pos[:2] + rot_z(yaw)[:2, :2] @ task[:2], (yaw + task[2])[None]])
@@ -131,15 +131,15 @@ class JumpEnv:
         quat = jnp.array([jnp.cos(yaw / 2), 0.0, 0.0, jnp.sin(yaw / 2)])
         qpos = qpos.at[3:7].set(quat).at[7:].add(dq)
         st = self.stack.init(qpos, key=jax.random.fold_in(rng, 7))  # (its own stream: nominal draws unchanged)
-        start, target = _jump_target(qpos[0:3], yaw, tasks[0])
-        start_est, target_est = _jump_target(st.est.position, yaw, tasks[0])
+        start, target = jump_target(qpos[0:3], yaw, tasks[0])
+        start_est, target_est = jump_target(st.est.position, yaw, tasks[0])
         i32 = lambda v: jnp.full((), v, jnp.int32)
         info = JumpInfo(step=i32(0), tasks=tasks, target=target, target_est=target_est, jump_start=start,
                         jump_start_est=start_est, apex=jnp.zeros(nj), flight_time=jnp.zeros(nj),
                         landing_error=jnp.full(nj, jnp.nan), yaw_change=jnp.full(nj, jnp.nan),
                         jump_completed=jnp.zeros(nj), used_prep=jnp.zeros(nj), term_reason=i32(0),
                         term_step=i32(-1), nonfinite_resets=i32(0), nan_actions=i32(0))
-        obs = self._observe(st.est.position, st.est.velocity, quat, st.data.qvel[3:6], st.data.qpos[7:],
+        obs = self.observe(st.est.position, st.est.velocity, quat, st.data.qvel[3:6], st.data.qpos[7:],
                             start_est, target_est, gait.phase(0, self.dt, cfg.gait))
         return State(stack=st, controller=self.controller.init(), info=info, obs=obs, reward=jnp.zeros(()),
                      done=jnp.zeros(()), metrics={k: jnp.zeros((), jnp.float32) for k in METRICS})
@@ -217,7 +217,7 @@ class JumpEnv:
         # every jitted function of it (a Python loop over jit(step), a control/physics split) compile twice
         metrics = {k: jnp.asarray(v, jnp.float32) for k, v in metrics.items()}
         stack, quat, gyro, q = self.stack.proprioception(stack)  # the policy sees the noisy IMU and encoders
-        obs = self._observe(stack.est.position, stack.est.velocity, quat, gyro, q, info.jump_start_est,
+        obs = self.observe(stack.est.position, stack.est.velocity, quat, gyro, q, info.jump_start_est,
                             info.target_est, gait.phase(info.step, self.dt, cfg.gait))
         obs = jnp.where(jnp.isfinite(obs), obs, 0.0)
         return State(stack=stack, controller=s.controller, info=info, obs=obs, reward=reward, done=done,
@@ -251,8 +251,8 @@ class JumpEnv:
         has_prev, prev = self._scored(ph)
         scored = lambda x, v: jnp.where(has_prev, x.at[prev].set(v), x)
         task = self._task(info, ph)
-        start, target = _jump_target(true_pos, true_yaw, task)
-        start_est, target_est = _jump_target(pos_est, rot_to_rpy(quat_to_rot(quat_est))[2], task)
+        start, target = jump_target(true_pos, true_yaw, task)
+        start_est, target_est = jump_target(pos_est, rot_to_rpy(quat_to_rot(quat_est))[2], task)
         new = lambda v, old: jnp.where(ph.cycle_start, v, old)
         return info.replace(
             landing_error=scored(info.landing_error, jnp.linalg.norm(true_pos[:2] - info.target[:2])),
@@ -261,7 +261,7 @@ class JumpEnv:
             target=new(target, info.target), target_est=new(target_est, info.target_est),
             jump_start=new(start, info.jump_start), jump_start_est=new(start_est, info.jump_start_est))
 
-    def _observe(self, pos, vel, quat, gyro, q, jump_start_est, target_est, ph):
+    def observe(self, pos, vel, quat, gyro, q, jump_start_est, target_est, ph):
         """The policy's observation (obs_layout), from the estimator's position and velocity and the IMU/encoders."""
         rpy = rot_to_rpy(quat_to_rot(quat))
         Rz = rot_z(rpy[2])

@@ -1,7 +1,7 @@
 """The task space of versatile jumping: sampling an episode's jump tasks, and the versatility protocols' task sets.
 
 A task is (dx, dy, dyaw) per jump in the heading frame at the start of the jump (dx forward, dy left, in metres;
-dyaw in radians, counter-clockwise), the env's convention (`env._jump_target`). `sample` draws an episode's tasks
+dyaw in radians, counter-clockwise), the env's convention (`env.jump_target`). `sample` draws an episode's tasks
 from a `TaskSpaceConfig` (it lives in config.py with the other typed configs; `env.reset(rng)` calls `sample` when
 `EnvConfig.task_space.enabled`). The protocol generators below give the task sets of experiments/versatility.py:
 

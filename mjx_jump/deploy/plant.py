@@ -14,7 +14,7 @@ from mjx_jump import robot
 from mjx_jump.config import EnvConfig
 from mjx_jump.deploy.step import (DeployController, MotorCommand, Sensors, compile_counter, no_gc_pauses,
                                   percentiles_ms, safe_command)
-from mjx_jump.env import _jump_target, terminated
+from mjx_jump.env import jump_target, terminated
 from mjx_jump.export import model_sha256
 from mjx_jump.robot import quat_to_rot, rot_to_rpy
 
@@ -130,7 +130,7 @@ def run(ctrl: DeployController, plant: NativeRobot, ticks: int, realtime: bool =
     n_cycle = ctrl.fn.n_cycle
     f32 = lambda x: np.asarray(x, np.float32)
     # The env's jump target from the plant's true pose (compiled before the loop, like everything it calls).
-    aim = jax.jit(lambda qpos, task: _jump_target(qpos[0:3], rot_to_rpy(quat_to_rot(qpos[3:7]))[2], task)).lower(
+    aim = jax.jit(lambda qpos, task: jump_target(qpos[0:3], rot_to_rpy(quat_to_rot(qpos[3:7]))[2], task)).lower(
         jax.ShapeDtypeStruct((plant.m.nq,), jnp.float32), jax.ShapeDtypeStruct((3,), jnp.float32)).compile()
     target = np.asarray(aim(f32(plant.d.qpos), ctrl.task)[1])
     jumps, lat, cpu = [], np.zeros(ticks), np.zeros(ticks)

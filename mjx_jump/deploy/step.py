@@ -20,7 +20,7 @@ from mujoco import mjx
 from mjx_jump import estimator, gait, kinematics, policy, robot
 from mjx_jump.config import ConfigError, EnvConfig, MotorConfig, RandomizationConfig
 from mjx_jump.controller import ControllerState
-from mjx_jump.env import JumpEnv, _jump_target
+from mjx_jump.env import JumpEnv, jump_target
 from mjx_jump.export import load_bundle
 from mjx_jump.robot import quat_to_rot, rot_to_rpy
 from mjx_jump.stack import Stack, StackState, full_precision
@@ -162,7 +162,7 @@ class StepFn:
         base_pos = jnp.asarray(base_pos, self.dtype)
         base_pos = jnp.where(jnp.all(jnp.isfinite(base_pos)), base_pos, default)
         est = estimator.init(base_pos, quat, q, self.cfg.stack.estimator)
-        start, target = _jump_target(est.position, rot_to_rpy(R)[2], jnp.asarray(task, self.dtype))
+        start, target = jump_target(est.position, rot_to_rpy(R)[2], jnp.asarray(task, self.dtype))
         feet = est.x[6:18].reshape(4, 3)
         z = jnp.zeros((), self.dtype)
         wc = self.cfg.stack.wbc
@@ -183,7 +183,7 @@ class StepFn:
         ph = gait.phase(state.step, self.dt, self.cfg.gait)
         # The policy's observation: JumpEnv.finish's (the filter before this tick's update, the current IMU and
         # encoders, the jump as it stood), then the action.
-        obs = env._observe(state.est.position, state.est.velocity, quat, gyro, q, state.jump_start, state.target, ph)
+        obs = env.observe(state.est.position, state.est.velocity, quat, gyro, q, state.jump_start, state.target, ph)
         obs = jnp.where(jnp.isfinite(obs), obs, 0.0)
         action = policy.apply(params, norm, obs, self.hidden)
         # JumpEnv.control: contact, sensing + filter, the jump's targets at a cycle start, controller, WBC, motors.
@@ -198,7 +198,7 @@ class StepFn:
         ss = StackState(data=data, est=state.est, step=state.step, qp_x=state.qp_x, qp_y=state.qp_y,
                         qp_rho=state.qp_rho)
         ss, view = stack.sense(ss, c * touching, sd)
-        start, target = _jump_target(view.base_pos, rot_to_rpy(quat_to_rot(view.base_quat))[2], task)
+        start, target = jump_target(view.base_pos, rot_to_rpy(quat_to_rot(view.base_quat))[2], task)
         start = jnp.where(ph.cycle_start, start, state.jump_start)
         target = jnp.where(ph.cycle_start, target, state.target)
         cstate, inp, use_prep = ctrl.step(state.controller, view, ph, c, target, action)
