@@ -66,3 +66,14 @@ def momentum_feedback(gain, rate, target_rate):
     since with the feet planted the ground's moment about the centre of mass, which alone changes the robot's
     angular momentum, is what turns the trunk."""
     return jnp.asarray(gain) * (target_rate - rate)
+
+
+def liftoff_target(lateral: float, forward: float, v_xy, yaw):
+    """World-frame roll/pitch rate target (2,) for the locked rate at lift-off: the rotation that carries the feet,
+    below the centre of mass, along the planar velocity v_xy (world). In the heading frame of `yaw` the roll
+    target is lateral x v_xy's leftward part (a left jump: left side up, the feet swinging left) and the pitch target
+    -forward x its forward part (a forward jump: nose-up, the feet swinging forward); rotated back to the world."""
+    c, s = jnp.cos(yaw), jnp.sin(yaw)
+    fwd, left = c * v_xy[0] + s * v_xy[1], -s * v_xy[0] + c * v_xy[1]
+    roll, pitch = lateral * left, -forward * fwd
+    return jnp.stack([c * roll - s * pitch, s * roll + c * pitch])

@@ -327,6 +327,27 @@ class AccelConfig(Checked):
     # the body command's angular velocity on those axes is the trunk's rate minus the locked rate's error, so the
     # damping (and the stance legs' joint velocity targets) act on the whole robot's locked rate instead.
     angmom_damping: bool = flag(False)
+    # Lift-off momentum target toward the jump's side (rad/s of locked rate per m/s of the desired lift-off velocity;
+    # 0: off, the target 0 on roll and pitch). Needs angmom_gain > 0. A sideways push with the feet planted tips the
+    # whole robot about its feet toward the jump (the top leads, the feet trail), so it leaves the ground rolling the
+    # wrong way for a landing: in flight that conserved roll keeps the feet behind their hips, and the swing's sweep
+    # moves them in the world by only a fraction of its extent (experiments/roll_inertia.py). A positive
+    # angmom_lateral sets the roll target (heading frame) to angmom_lateral x the desired lift-off velocity's leftward
+    # part: the whole robot then leaves rolling so that its feet, below the centre of mass, swing toward the jump's
+    # side. angmom_forward does the same on pitch for the forward part (positive: nose-up, carrying the feet
+    # forward), backward jumps included.
+    angmom_lateral: float = bounded(0.0, -5.0, 5.0)
+    angmom_forward: float = bounded(0.0, -5.0, 5.0)
+    # With a lift-off momentum target: False, the whole target from the window's start; True, the roll/pitch target
+    # grows linearly from 0 at angmom_time before the scheduled lift-off to the full target at lift-off, so the
+    # moment that builds it is spread over the push instead of asked for at once.
+    angmom_ramp: bool = flag(False)
+    # With angmom_gain > 0, in the same window: False, the body command keeps its roll and pitch (the stance action's),
+    # so the WBC's attitude PD and the stance legs' joint targets (the IK of the commanded pose, tracked by the
+    # motors' joint stiffness) pull the trunk back toward them, against the feedback's angular acceleration. True:
+    # the command's roll and pitch are the trunk's current ones, so the rotation the feedback asks for is resisted
+    # only by the rate damping (angmom_damping: on the locked rate).
+    angmom_free_attitude: bool = flag(False)
     # Anticipatory lean at lift-off (rad per m/s; 0: off, the paper's level stance command). In flight the whole
     # robot's angular momentum is conserved, so the swing that moves the feet sideways from behind the hips to their
     # landing points on the jump's side turns the light trunk the other way, roughly in proportion to that sweep:
@@ -353,6 +374,14 @@ class AccelConfig(Checked):
             _check(n, "crouch_height", self.crouch_height, 0.05, self.prep_height)
         if self.angmom_damping and self.angmom_gain <= 0.0 and self.angmom_gain_yaw <= 0.0:
             raise ConfigError(f"{n}.angmom_damping = True: needs angmom_gain > 0 or angmom_gain_yaw > 0")
+        for field in ("angmom_lateral", "angmom_forward"):
+            if getattr(self, field) != 0.0 and self.angmom_gain <= 0.0:
+                raise ConfigError(f"{n}.{field} = {getattr(self, field)}: needs angmom_gain > 0 (the roll/pitch "
+                                  f"feedback it sets the target of)")
+        if self.angmom_free_attitude and self.angmom_gain <= 0.0:
+            raise ConfigError(f"{n}.angmom_free_attitude = True: needs angmom_gain > 0")
+        if self.angmom_ramp and self.angmom_lateral == 0.0 and self.angmom_forward == 0.0:
+            raise ConfigError(f"{n}.angmom_ramp = True: needs angmom_lateral or angmom_forward != 0 (a target to ramp)")
         if self.push_acc_z_slope > 0.0 and self.push_acc_z <= 0.0:
             raise ConfigError(f"{n}.push_acc_z_slope = {self.push_acc_z_slope}: needs push_acc_z > 0 (the clip at rest)")
         return self

@@ -78,21 +78,32 @@ def landing_yaw_hold_feedforward(cmd: BodyCommand, target_yaw, early, kp: float,
     return cmd.replace(rpy=rpy, ang_acc=ang_acc, ang_vel=ang_vel)
 
 
-def momentum_command(cfg: AccelConfig, cmd: BodyCommand, view: RobotView, active) -> BodyCommand:
+def momentum_command(cfg: AccelConfig, cmd: BodyCommand, view: RobotView, active, v_xy=None, ramp=1.0) -> BodyCommand:
     """The body command with, where `active`, the centroidal angular momentum feedback added to its angular
     acceleration (AccelConfig.angmom_gain, angmom_gain_yaw): gain x (target - the whole robot's locked rate,
-    centroidal.locked_rate), the target 0 on roll and pitch and the command's own yaw rate on yaw; with
-    cfg.angmom_damping, on the axes with a gain, the command's angular velocity is the trunk's rate minus that error
-    (the WBC's rate damping then acts on the locked rate). The locked rate is computed from the controller's view
-    alone: the WBC's mass matrix and the estimated base and joint velocity."""
+    centroidal.locked_rate), the target on yaw the command's own yaw rate, on roll and pitch 0 or, with
+    cfg.angmom_lateral / angmom_forward, `centroidal.liftoff_target` of the desired lift-off velocity v_xy (world,
+    (2,)) times `ramp` (the window's ramp, cfg.angmom_ramp); with cfg.angmom_damping, on the axes with a gain, the
+    command's angular velocity is the trunk's rate minus that error (the WBC's rate damping then acts on the locked
+    rate); with cfg.angmom_free_attitude the command's roll and pitch are the trunk's current ones. The locked rate is computed from the controller's view alone: the WBC's mass matrix and the estimated base
+    and joint velocity."""
     qvel = jnp.concatenate([view.base_vel, view.gyro, view.qd])
     rate = centroidal.locked_rate(view.mass_matrix, view.base_quat, qvel)
     gain = jnp.array([cfg.angmom_gain, cfg.angmom_gain, cfg.angmom_gain_yaw])
     target = jnp.zeros(3).at[2].set(cmd.ang_vel[2])
+    R = quat_to_rot(view.base_quat)
+    if cfg.angmom_lateral != 0.0 or cfg.angmom_forward != 0.0:  # static config
+        if v_xy is None:
+            raise ValueError("AccelConfig.angmom_lateral / angmom_forward need the desired lift-off velocity (v_xy)")
+        heading = jnp.arctan2(R[1, 0], R[0, 0])
+        target = target.at[0:2].set(ramp * centroidal.liftoff_target(cfg.angmom_lateral, cfg.angmom_forward,
+                                                                       v_xy, heading))
     acc = centroidal.momentum_feedback(gain, rate, target)
     cmd = cmd.replace(ang_acc=cmd.ang_acc + jnp.where(active, acc, 0.0))
+    if cfg.angmom_free_attitude:  # static config
+        cmd = cmd.replace(rpy=jnp.where(active, cmd.rpy.at[0:2].set(rot_to_rpy(R)[0:2]), cmd.rpy))
     if cfg.angmom_damping:  # static config
-        trunk_rate = quat_to_rot(view.base_quat) @ view.gyro
+        trunk_rate = R @ view.gyro
         ang_vel = jnp.where(active & (gain > 0.0), trunk_rate - (rate - target), cmd.ang_vel)
         cmd = cmd.replace(ang_vel=ang_vel)
     return cmd
@@ -169,7 +180,10 @@ class Controller:
         if cfg.accel.angmom_gain > 0.0 or cfg.accel.angmom_gain_yaw > 0.0:  # static config
             # the push's end: the scheduled stance's last angmom_time seconds (not an early touch-down's landing)
             push_end = ph.stance & (ph.time_left <= cfg.accel.angmom_time)
-            cmd = momentum_command(cfg.accel, cmd, view, push_end)
+            ramp = 1.0
+            if cfg.accel.angmom_ramp:  # static config: the lift-off target grows over the window
+                ramp = jnp.clip(1.0 - ph.time_left / cfg.accel.angmom_time, 0.0, 1.0)
+            cmd = momentum_command(cfg.accel, cmd, view, push_end, ctrl.v_liftoff[0:2], ramp)
 
         # Swing: Raibert landing points, min-jerk flight trajectory (swing frame -> trunk frame; the swing frame
         # is the yaw frame unless attitude_compensation < 1, see swing.swing_frame).

@@ -9,7 +9,7 @@ import pytest
 from mjx_jump import centroidal, gait
 from mjx_jump.config import ConfigError, env_preset
 from mjx_jump.controller import Controller
-from mjx_jump.robot import STAND_JOINTS, quat_to_rot, stand_qpos
+from mjx_jump.robot import STAND_JOINTS, quat_to_rot, rot_to_rpy, stand_qpos
 from mjx_jump.wbc import RobotView
 
 FAST_COMPILE = True  # short runs: compile time dominates (conftest._fast_compile)
@@ -125,3 +125,95 @@ def test_angmom_config_is_validated():
     for field, value in (("angmom_gain", -1.0), ("angmom_gain_yaw", -0.5), ("angmom_time", 0.0)):
         with pytest.raises(ConfigError, match=field):
             dataclasses.replace(base.accel, **{field: value}).validate()
+
+
+@pytest.mark.parametrize("yaw", [0.0, 0.7, -2.5])
+def test_liftoff_target_swings_the_feet_along_the_velocity(yaw):
+    """Heading frame: a left velocity gives a positive roll target (left side up), a forward one a nose-up pitch
+    target (negative), each in proportion to its gain; with equal gains the target w, in the world, carries a point
+    below the centre of mass (w x (0, 0, -1)) along the velocity."""
+    c, s = np.cos(yaw), np.sin(yaw)
+    fwd_axis, left_axis = np.array([c, s]), np.array([-s, c])
+    w = np.asarray(centroidal.liftoff_target(0.5, 0.0, jnp.asarray(2.0 * left_axis), yaw))
+    np.testing.assert_allclose(w, 1.0 * fwd_axis, atol=1e-6)  # roll about the heading's forward axis, +1 rad/s
+    w = np.asarray(centroidal.liftoff_target(0.0, 0.25, jnp.asarray(2.0 * fwd_axis), yaw))
+    np.testing.assert_allclose(w, -0.5 * left_axis, atol=1e-6)  # nose-up: about the heading's left axis, negative
+    np.testing.assert_array_equal(np.asarray(centroidal.liftoff_target(0.5, 0.0, jnp.asarray(fwd_axis), yaw)), 0.0)
+    v = np.array([0.8, -1.3])
+    w = np.asarray(centroidal.liftoff_target(0.6, 0.6, jnp.asarray(v), yaw))
+    feet_vel = np.cross(np.append(w, 0.0), [0.0, 0.0, -1.0])
+    np.testing.assert_allclose(feet_vel, 0.6 * np.append(v, 0.0), atol=1e-6)
+
+
+def _accel(base, **kw):
+    return dataclasses.replace(base, accel=dataclasses.replace(base.accel, **kw)).validate()
+
+
+def test_angmom_lateral_sets_the_roll_target_toward_the_jumps_side(mj_model):
+    """A target to the trunk's left: the roll/pitch feedback's target is angmom_lateral x the desired lift-off
+    velocity's leftward part about the heading's forward axis (positive: left side up); ramped, a fraction of it;
+    outside the window nothing changes."""
+    base = env_preset("versatile")
+    gain_only = _accel(base, angmom_gain=20.0, angmom_time=0.2)
+    lateral = _accel(base, angmom_gain=20.0, angmom_time=0.2, angmom_lateral=0.5)
+    ramped = _accel(base, angmom_gain=20.0, angmom_time=0.2, angmom_lateral=0.5, angmom_ramp=True)
+    ctrls = [Controller(c, DT, STAND_JOINTS) for c in (gain_only, lateral, ramped)]
+    view = _view(mj_model)
+    R = np.asarray(quat_to_rot(view.base_quat))
+    heading = np.arctan2(R[1, 0], R[0, 0])
+    fwd_axis, left_axis = np.array([np.cos(heading), np.sin(heading)]), np.array([-np.sin(heading), np.cos(heading)])
+    target = jnp.asarray(np.append(np.asarray(view.base_pos[:2]) + 0.6 * left_axis, heading))
+    v_left = 0.6 / base.gait.swing  # the desired lift-off velocity's leftward part (accel.liftoff_velocity)
+    for k in (100, 200, 249, 260):  # stance before the window, inside it (twice), flight
+        ph = gait.phase(k, DT, base.gait)
+        contact = ctrls[0].contact(ph, jnp.zeros(4, bool))
+        a, b, r = (c.step(c.init(), view, ph, contact, target, jnp.zeros(6))[1].command for c in ctrls)
+        d, d_ramp = np.asarray(b.ang_acc - a.ang_acc), np.asarray(r.ang_acc - a.ang_acc)
+        if 100 < k < 250:
+            want = 20.0 * np.append(0.5 * v_left * fwd_axis, 0.0)  # gain x the target (the locked rate cancels)
+            assert want @ np.append(fwd_axis, 0.0) > 1.0  # positive roll about the heading's forward axis
+            np.testing.assert_allclose(d, want, rtol=1e-4, atol=1e-4)
+            np.testing.assert_allclose(d_ramp, (1.0 - float(ph.time_left) / 0.2) * want, rtol=1e-4, atol=1e-4)
+        else:
+            np.testing.assert_array_equal(d, 0.0)
+            np.testing.assert_array_equal(d_ramp, 0.0)
+        for x, y in ((a, b), (a, r)):
+            np.testing.assert_array_equal(x.lin_acc, y.lin_acc)
+            np.testing.assert_array_equal(x.rpy, y.rpy)
+
+
+def test_angmom_free_attitude_takes_the_trunks_roll_and_pitch_in_the_window(mj_model):
+    base = env_preset("versatile")
+    off, on = (Controller(_accel(base, angmom_gain=20.0, angmom_free_attitude=f), DT, STAND_JOINTS)
+               for f in (False, True))
+    view, target = _view(mj_model), jnp.array([0.8, 0.2, 0.5])
+    rpy = np.asarray(rot_to_rpy(quat_to_rot(view.base_quat)))
+    for k, active in ((100, False), (230, True)):
+        ph = gait.phase(k, DT, base.gait)
+        contact = off.contact(ph, jnp.zeros(4, bool))
+        a, b = (c.step(c.init(), view, ph, contact, target, jnp.zeros(6))[1].command for c in (off, on))
+        np.testing.assert_array_equal(b.ang_acc, a.ang_acc)
+        np.testing.assert_array_equal(b.rpy[2], a.rpy[2])
+        if active:
+            np.testing.assert_allclose(b.rpy[:2], rpy[:2], atol=1e-6)
+            assert np.abs(np.asarray(a.rpy[:2]) - rpy[:2]).max() > 0.1  # the random state is far from level
+        else:
+            np.testing.assert_array_equal(b.rpy, a.rpy)
+
+
+def test_liftoff_momentum_options_are_validated_and_off_in_every_preset():
+    from mjx_jump.config import ENV_PRESETS
+
+    base = env_preset("versatile").accel
+    for kw, field in (({"angmom_lateral": 0.5}, "angmom_lateral"), ({"angmom_forward": 0.5}, "angmom_forward"),
+                      ({"angmom_gain": 10.0, "angmom_ramp": True}, "angmom_ramp"),
+                      ({"angmom_free_attitude": True}, "angmom_free_attitude"),
+                      ({"angmom_gain": 10.0, "angmom_lateral": 9.0}, "angmom_lateral"),
+                      ({"angmom_gain": 10.0, "angmom_forward": -9.0}, "angmom_forward")):
+        with pytest.raises(ConfigError, match=field):
+            dataclasses.replace(base, **kw).validate()
+    dataclasses.replace(base, angmom_gain=10.0, angmom_lateral=-0.5, angmom_forward=0.3, angmom_ramp=True,
+                        angmom_free_attitude=True).validate()
+    for cfg in ENV_PRESETS.values():
+        a = cfg.accel
+        assert (a.angmom_lateral, a.angmom_forward, a.angmom_ramp, a.angmom_free_attitude) == (0.0, 0.0, False, False)
