@@ -308,15 +308,15 @@ class AccelConfig(Checked):
     # part). The knees point backward, so a low trunk that moves backward over its feet brings the front calves to
     # the floor (a body contact) before the push ends.
     crouch_backward: float = bounded(1.0, 0.0, 1.0)
-    # Centroidal angular momentum feedback (1/s; 0: off, the paper, whose stance command regulates the trunk's
-    # attitude and rate alone). > 0: in the last angmom_time seconds of the scheduled stance the body command's
-    # angular acceleration gets angmom_gain x (target - the whole robot's locked rate about its centre of mass,
-    # I_G^-1 L_G; mjx_jump.centroidal) on the world's horizontal axes (roll, pitch), the target 0. The trunk leaves
-    # the ground level and nearly still while the legs, swinging about the planted feet, carry angular momentum; in
-    # flight the total is conserved and the trunk takes it once the swing stops the legs (experiments/RESULTS.md,
-    # "whole-robot angular momentum at lift-off"). The feedback aims the total, not the trunk's rate, at zero by
-    # lift-off, so that the flight has less to hand to the trunk; the WBC realises only part of it, at a cost to the
-    # push (same section), so it stays off in every preset.
+    # Centroidal angular momentum feedback (1/s; 0: off, the paper, whose stance command regulates the trunk's attitude
+    # and rate alone). > 0: in the last angmom_time seconds of the scheduled stance the body command's angular
+    # acceleration gets angmom_gain x (target - the whole robot's locked rate about its centre of mass, I_G^-1 L_G;
+    # mjx_jump.centroidal) on the world's horizontal axes (roll, pitch), the target 0 (or the lift-off target,
+    # angmom_lateral / angmom_forward). The trunk leaves the ground level and nearly still while the legs, swinging about
+    # the planted feet, carry angular momentum; in flight the total is conserved and the trunk takes it once the swing
+    # stops the legs (experiments/RESULTS.md, "whole-robot angular momentum at lift-off"). The feedback aims the total,
+    # not the trunk's rate, at zero by lift-off, so that the flight has less to hand to the trunk; the WBC realises only
+    # part of it, at a cost to the push (same section), so it stays off in every preset.
     angmom_gain: float = bounded(0.0, 0.0, 1e3)
     # 1/s; the same on the vertical axis, the target the stance command's yaw rate (desired_yaw_rate), so a
     # jump-turn keeps the yaw momentum its turn needs (0: off).
@@ -348,6 +348,10 @@ class AccelConfig(Checked):
     # the command's roll and pitch are the trunk's current ones, so the rotation the feedback asks for is resisted
     # only by the rate damping (angmom_damping: on the locked rate).
     angmom_free_attitude: bool = flag(False)
+    # With angmom_gain > 0: False, the roll/pitch feedback acts on both horizontal axes; True, on the heading frame's
+    # roll axis alone (the locked pitch rate is left to the push): a forward push builds nose-up momentum that forward
+    # jumps land with, and feedback against it costs the push.
+    angmom_roll_only: bool = flag(False)
     # Anticipatory lean at lift-off (rad per m/s; 0: off, the paper's level stance command). In flight the whole
     # robot's angular momentum is conserved, so the swing that moves the feet sideways from behind the hips to their
     # landing points on the jump's side turns the light trunk the other way, roughly in proportion to that sweep:
@@ -378,6 +382,8 @@ class AccelConfig(Checked):
             if getattr(self, field) != 0.0 and self.angmom_gain <= 0.0:
                 raise ConfigError(f"{n}.{field} = {getattr(self, field)}: needs angmom_gain > 0 (the roll/pitch "
                                   f"feedback it sets the target of)")
+        if self.angmom_roll_only and self.angmom_gain <= 0.0:
+            raise ConfigError(f"{n}.angmom_roll_only = True: needs angmom_gain > 0")
         if self.angmom_free_attitude and self.angmom_gain <= 0.0:
             raise ConfigError(f"{n}.angmom_free_attitude = True: needs angmom_gain > 0")
         if self.angmom_ramp and self.angmom_lateral == 0.0 and self.angmom_forward == 0.0:

@@ -83,22 +83,26 @@ def momentum_command(cfg: AccelConfig, cmd: BodyCommand, view: RobotView, active
     acceleration (AccelConfig.angmom_gain, angmom_gain_yaw): gain x (target - the whole robot's locked rate,
     centroidal.locked_rate), the target on yaw the command's own yaw rate, on roll and pitch 0 or, with
     cfg.angmom_lateral / angmom_forward, `centroidal.liftoff_target` of the desired lift-off velocity v_xy (world,
-    (2,)) times `ramp` (the window's ramp, cfg.angmom_ramp); with cfg.angmom_damping, on the axes with a gain, the
-    command's angular velocity is the trunk's rate minus that error (the WBC's rate damping then acts on the locked
-    rate); with cfg.angmom_free_attitude the command's roll and pitch are the trunk's current ones. The locked rate is computed from the controller's view alone: the WBC's mass matrix and the estimated base
-    and joint velocity."""
+    (2,)) times `ramp` (the window's ramp, cfg.angmom_ramp). With cfg.angmom_roll_only the horizontal feedback is
+    kept on the heading's roll axis alone; with cfg.angmom_damping, on the axes with a gain, the command's angular
+    velocity is the trunk's rate minus the locked rate's error (the WBC's rate damping then acts on the locked rate);
+    with cfg.angmom_free_attitude the command's roll and pitch are the trunk's current ones. The locked rate is
+    computed from the controller's view alone: the WBC's mass matrix and the estimated base and joint velocity."""
     qvel = jnp.concatenate([view.base_vel, view.gyro, view.qd])
     rate = centroidal.locked_rate(view.mass_matrix, view.base_quat, qvel)
     gain = jnp.array([cfg.angmom_gain, cfg.angmom_gain, cfg.angmom_gain_yaw])
     target = jnp.zeros(3).at[2].set(cmd.ang_vel[2])
     R = quat_to_rot(view.base_quat)
+    heading = jnp.arctan2(R[1, 0], R[0, 0])
     if cfg.angmom_lateral != 0.0 or cfg.angmom_forward != 0.0:  # static config
         if v_xy is None:
             raise ValueError("AccelConfig.angmom_lateral / angmom_forward need the desired lift-off velocity (v_xy)")
-        heading = jnp.arctan2(R[1, 0], R[0, 0])
         target = target.at[0:2].set(ramp * centroidal.liftoff_target(cfg.angmom_lateral, cfg.angmom_forward,
                                                                        v_xy, heading))
     acc = centroidal.momentum_feedback(gain, rate, target)
+    if cfg.angmom_roll_only:  # static config: the horizontal part projected on the heading's forward (roll) axis
+        fwd = jnp.stack([jnp.cos(heading), jnp.sin(heading)])
+        acc = acc.at[0:2].set(fwd * jnp.dot(fwd, acc[0:2]))
     cmd = cmd.replace(ang_acc=cmd.ang_acc + jnp.where(active, acc, 0.0))
     if cfg.angmom_free_attitude:  # static config
         cmd = cmd.replace(rpy=jnp.where(active, cmd.rpy.at[0:2].set(rot_to_rpy(R)[0:2]), cmd.rpy))

@@ -201,6 +201,22 @@ def test_angmom_free_attitude_takes_the_trunks_roll_and_pitch_in_the_window(mj_m
             np.testing.assert_array_equal(b.rpy, a.rpy)
 
 
+def test_angmom_roll_only_keeps_the_feedback_on_the_headings_roll_axis(mj_model):
+    base = env_preset("versatile")
+    ctrls = [Controller(c, DT, STAND_JOINTS) for c in
+             (base, _accel(base, angmom_gain=20.0), _accel(base, angmom_gain=20.0, angmom_roll_only=True))]
+    view, target = _view(mj_model), jnp.array([0.8, 0.2, 0.5])
+    R = np.asarray(quat_to_rot(view.base_quat))
+    fwd = np.array([R[0, 0], R[1, 0]]) / np.hypot(R[0, 0], R[1, 0])
+    ph = gait.phase(230, DT, base.gait)
+    contact = ctrls[0].contact(ph, jnp.zeros(4, bool))
+    o, a, r = (np.asarray(c.step(c.init(), view, ph, contact, target, jnp.zeros(6))[1].command.ang_acc) for c in ctrls)
+    full, roll = a - o, r - o
+    assert np.abs(full[:2] - fwd * (fwd @ full[:2])).max() > 1.0  # the full feedback has a pitch part here
+    np.testing.assert_allclose(roll[:2], fwd * (fwd @ full[:2]), rtol=1e-4, atol=1e-4)
+    np.testing.assert_array_equal(roll[2], 0.0)
+
+
 def test_liftoff_momentum_options_are_validated_and_off_in_every_preset():
     from mjx_jump.config import ENV_PRESETS
 
@@ -208,12 +224,14 @@ def test_liftoff_momentum_options_are_validated_and_off_in_every_preset():
     for kw, field in (({"angmom_lateral": 0.5}, "angmom_lateral"), ({"angmom_forward": 0.5}, "angmom_forward"),
                       ({"angmom_gain": 10.0, "angmom_ramp": True}, "angmom_ramp"),
                       ({"angmom_free_attitude": True}, "angmom_free_attitude"),
+                      ({"angmom_roll_only": True}, "angmom_roll_only"),
                       ({"angmom_gain": 10.0, "angmom_lateral": 9.0}, "angmom_lateral"),
                       ({"angmom_gain": 10.0, "angmom_forward": -9.0}, "angmom_forward")):
         with pytest.raises(ConfigError, match=field):
             dataclasses.replace(base, **kw).validate()
     dataclasses.replace(base, angmom_gain=10.0, angmom_lateral=-0.5, angmom_forward=0.3, angmom_ramp=True,
-                        angmom_free_attitude=True).validate()
+                        angmom_free_attitude=True, angmom_roll_only=True).validate()
     for cfg in ENV_PRESETS.values():
         a = cfg.accel
-        assert (a.angmom_lateral, a.angmom_forward, a.angmom_ramp, a.angmom_free_attitude) == (0.0, 0.0, False, False)
+        assert (a.angmom_lateral, a.angmom_forward, a.angmom_ramp, a.angmom_free_attitude, a.angmom_roll_only) == \
+            (0.0, 0.0, False, False, False)
