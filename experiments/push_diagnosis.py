@@ -2,7 +2,7 @@
 forward distance").
 
     python experiments/push_diagnosis.py [--distance 1.0] [--lateral 0.0] [--jumps 2] [--stance 1] [--every 10]
-        [--attitude-every 0] [--set FIELD=VALUE ...] [--out experiments/results/push_diagnosis.json]
+        [--attitude-every 0] [--wbc-angular] [--set FIELD=VALUE ...] [--out experiments/results/push_diagnosis.json]
 
 One episode of --jumps identical forward jumps, no initial noise, seed 0. For the stance that launches jump
 --stance (0 = the first), every --every control steps: the acceleration controller's command (= the WBC's linear
@@ -33,7 +33,7 @@ from mjx_jump.evaluate import _git_revision  # noqa: E402
 SCRIPT = "push_diagnosis.py"
 
 
-def trace(env: JumpEnv) -> dict:
+def trace(env: JumpEnv, wbc_angular: bool = False) -> dict:
     import jax
     import jax.numpy as jnp
 
@@ -92,6 +92,8 @@ def trace(env: JumpEnv) -> dict:
         }
         if p.state.controller.flight_rotation is not None:  # swing.flight_attitude: the legs' counter-rotation
             rec["flight_rotation"] = p.state.controller.flight_rotation
+        if wbc_angular:  # the WBC's commanded and planned base angular acceleration (trunk frame)
+            rec["ang_acc_cmd"], rec["ang_acc_plan"] = w.base_acc_cmd[3:6], w.base_acc[3:6]
         return s2, rec
 
     s0 = env.reset(jax.random.PRNGKey(0))
@@ -146,6 +148,9 @@ def main(argv=None) -> dict:
     p.add_argument("--attitude-every", type=int, default=0, metavar="N",
                    help="also print the trunk's roll/pitch/yaw, velocity, height, feet in contact and total ground "
                         "force every N steps of the whole episode (0: off)")
+    p.add_argument("--wbc-angular", action="store_true",
+                   help="also record and print the WBC's commanded and planned base angular acceleration (trunk "
+                        "frame, rad/s^2) in the stance rows (off: the scan records what earlier runs did)")
     p.add_argument("--jumps", type=int, default=2)
     p.add_argument("--stance", type=int, default=1, help="which stance to print (0 = the first)")
     p.add_argument("--every", type=int, default=10)
@@ -161,7 +166,7 @@ def main(argv=None) -> dict:
     if a.set:
         base = replace(base, **T.parse_sets(a.set, base)).validate()
     env = JumpEnv(base)
-    tr, err, prep, (term_reason, term_step) = trace(env)
+    tr, err, prep, (term_reason, term_step) = trace(env, a.wbc_angular)
     for k in range(0, len(tr["rpy"]), a.attitude_every) if a.attitude_every > 0 else ():
         print(f"step {k} t {k * env.dt:.3f} rpy {np.round(tr['rpy'][k], 3)} w {np.round(tr['ang_vel'][k], 2)} "
               f"v {np.round(tr['vel'][k], 2)} h "
@@ -182,7 +187,9 @@ def main(argv=None) -> dict:
               f" tau {r['tau_applied_ratio']:.2f} [a,h,k] {np.round(r['tau_ff_ratio_joint'], 2)} sp {r['speed_ratio']:.2f}"
               f" [a,h,k] {np.round(r['speed_ratio_joint'], 2)} grf/rest [h,k] {np.round(r['tau_grf_ratio_joint'][1:], 2)}/"
               f"{np.round(r['tau_rest_ratio_joint'][1:], 2)} fz f/r {np.round(r['fz_front_rear'], 0)} fade {r['faded']} ext {r['leg_ext']:.2f}"
-              f" yaw acc cmd/plan {r['yaw_acc_cmd']:.1f}/{r['yaw_acc_plan']:.1f} rpy {np.round(r['rpy'], 2)} w {np.round(r['ang_vel'], 2)} knee {np.round(r['knee_ratio_legs'], 2)} qp {r['qp_status']} {r['qp_prim_res']:.1e} c{r['contacts']}", flush=True)
+              f" yaw acc cmd/plan {r['yaw_acc_cmd']:.1f}/{r['yaw_acc_plan']:.1f} rpy {np.round(r['rpy'], 2)} w {np.round(r['ang_vel'], 2)} knee {np.round(r['knee_ratio_legs'], 2)} qp {r['qp_status']} {r['qp_prim_res']:.1e} c{r['contacts']}"
+              + (f" ang acc cmd/plan {np.round(r['ang_acc_cmd'], 0)}/{np.round(r['ang_acc_plan'], 0)}"
+                 if a.wbc_angular else ""), flush=True)
     st = slice(k0, k0 + ns)
     momentum = []
     for k in range(k0 + ns - 50, min(k0 + nc + 10, len(tr["qpos"])), a.momentum_every) if a.momentum_every > 0 else ():
