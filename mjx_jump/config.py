@@ -308,15 +308,15 @@ class AccelConfig(Checked):
     # part). The knees point backward, so a low trunk that moves backward over its feet brings the front calves to
     # the floor (a body contact) before the push ends.
     crouch_backward: float = bounded(1.0, 0.0, 1.0)
-    # Centroidal angular momentum feedback (1/s; 0: off, the paper, whose stance command regulates the trunk's
-    # attitude and rate alone). > 0: in the last angmom_time seconds of the scheduled stance the body command's
-    # angular acceleration gets angmom_gain x (target - the whole robot's locked rate about its centre of mass,
-    # I_G^-1 L_G; mjx_jump.centroidal) on the world's horizontal axes (roll, pitch), the target 0. The trunk leaves
-    # the ground level and nearly still while the legs, swinging about the planted feet, carry angular momentum; in
-    # flight the total is conserved and the trunk takes it once the swing stops the legs (experiments/RESULTS.md,
-    # "whole-robot angular momentum at lift-off"). The feedback aims the total, not the trunk's rate, at zero by
-    # lift-off, so that the flight has less to hand to the trunk; the WBC realises only part of it, at a cost to the
-    # push (same section), so it stays off in every preset.
+    # Centroidal angular momentum feedback (1/s; 0: off, the paper, whose stance command regulates the trunk's attitude
+    # and rate alone). > 0: in the last angmom_time seconds of the scheduled stance the body command's angular
+    # acceleration gets angmom_gain x (target - the whole robot's locked rate about its centre of mass, I_G^-1 L_G;
+    # mjx_jump.centroidal) on the world's horizontal axes (roll, pitch), the target 0 (or the lift-off target,
+    # angmom_lateral / angmom_forward). The trunk leaves the ground level and nearly still while the legs, swinging about
+    # the planted feet, carry angular momentum; in flight the total is conserved and the trunk takes it once the swing
+    # stops the legs (experiments/RESULTS.md, "whole-robot angular momentum at lift-off"). The feedback aims the total,
+    # not the trunk's rate, at zero by lift-off, so that the flight has less to hand to the trunk; the WBC realises only
+    # part of it, at a cost to the push (same section), so it stays off in every preset.
     angmom_gain: float = bounded(0.0, 0.0, 1e3)
     # 1/s; the same on the vertical axis, the target the stance command's yaw rate (desired_yaw_rate), so a
     # jump-turn keeps the yaw momentum its turn needs (0: off).
@@ -327,6 +327,31 @@ class AccelConfig(Checked):
     # the body command's angular velocity on those axes is the trunk's rate minus the locked rate's error, so the
     # damping (and the stance legs' joint velocity targets) act on the whole robot's locked rate instead.
     angmom_damping: bool = flag(False)
+    # Lift-off momentum target toward the jump's side (rad/s of locked rate per m/s of the desired lift-off velocity;
+    # 0: off, the target 0 on roll and pitch). Needs angmom_gain > 0. A sideways push with the feet planted tips the
+    # whole robot about its feet toward the jump (the top leads, the feet trail), so it leaves the ground rolling the
+    # wrong way for a landing: in flight that conserved roll keeps the feet behind their hips, and the swing's sweep
+    # moves them in the world by only a fraction of its extent (experiments/roll_inertia.py). A positive
+    # angmom_lateral sets the roll target (heading frame) to angmom_lateral x the desired lift-off velocity's leftward
+    # part: the whole robot then leaves rolling so that its feet, below the centre of mass, swing toward the jump's
+    # side. angmom_forward does the same on pitch for the forward part (positive: nose-up, carrying the feet
+    # forward), backward jumps included.
+    angmom_lateral: float = bounded(0.0, -5.0, 5.0)
+    angmom_forward: float = bounded(0.0, -5.0, 5.0)
+    # With a lift-off momentum target: False, the whole target from the window's start; True, the roll/pitch target
+    # grows linearly from 0 at angmom_time before the scheduled lift-off to the full target at lift-off, so the
+    # moment that builds it is spread over the push instead of asked for at once.
+    angmom_ramp: bool = flag(False)
+    # With angmom_gain > 0, in the same window: False, the body command keeps its roll and pitch (the stance action's),
+    # so the WBC's attitude PD and the stance legs' joint targets (the IK of the commanded pose, tracked by the
+    # motors' joint stiffness) pull the trunk back toward them, against the feedback's angular acceleration. True:
+    # the command's roll and pitch are the trunk's current ones, so the rotation the feedback asks for is resisted
+    # only by the rate damping (angmom_damping: on the locked rate).
+    angmom_free_attitude: bool = flag(False)
+    # With angmom_gain > 0: False, the roll/pitch feedback acts on both horizontal axes; True, on the heading frame's
+    # roll axis alone (the locked pitch rate is left to the push): a forward push builds nose-up momentum that forward
+    # jumps land with, and feedback against it costs the push.
+    angmom_roll_only: bool = flag(False)
     # Anticipatory lean at lift-off (rad per m/s; 0: off, the paper's level stance command). In flight the whole
     # robot's angular momentum is conserved, so the swing that moves the feet sideways from behind the hips to their
     # landing points on the jump's side turns the light trunk the other way, roughly in proportion to that sweep:
@@ -353,6 +378,16 @@ class AccelConfig(Checked):
             _check(n, "crouch_height", self.crouch_height, 0.05, self.prep_height)
         if self.angmom_damping and self.angmom_gain <= 0.0 and self.angmom_gain_yaw <= 0.0:
             raise ConfigError(f"{n}.angmom_damping = True: needs angmom_gain > 0 or angmom_gain_yaw > 0")
+        for field in ("angmom_lateral", "angmom_forward"):
+            if getattr(self, field) != 0.0 and self.angmom_gain <= 0.0:
+                raise ConfigError(f"{n}.{field} = {getattr(self, field)}: needs angmom_gain > 0 (the roll/pitch "
+                                  f"feedback it sets the target of)")
+        if self.angmom_roll_only and self.angmom_gain <= 0.0:
+            raise ConfigError(f"{n}.angmom_roll_only = True: needs angmom_gain > 0")
+        if self.angmom_free_attitude and self.angmom_gain <= 0.0:
+            raise ConfigError(f"{n}.angmom_free_attitude = True: needs angmom_gain > 0")
+        if self.angmom_ramp and self.angmom_lateral == 0.0 and self.angmom_forward == 0.0:
+            raise ConfigError(f"{n}.angmom_ramp = True: needs angmom_lateral or angmom_forward != 0 (a target to ramp)")
         if self.push_acc_z_slope > 0.0 and self.push_acc_z <= 0.0:
             raise ConfigError(f"{n}.push_acc_z_slope = {self.push_acc_z_slope}: needs push_acc_z > 0 (the clip at rest)")
         return self
