@@ -97,6 +97,21 @@ def liftoff_lean(roll_gain: float, pitch_gain: float, lean_time: float, v_xy, ya
     return ramp * jnp.stack([roll_gain * left, pitch_gain * jnp.maximum(-fwd, 0.0)])
 
 
+def zmp_limited(acc_xy, pos, feet, yaw):
+    """acc_xy (2, world) clipped on each heading-frame axis to the range whose zero-moment point stays within the
+    feet's extent on that axis: a point mass at pos, h above the feet's mean height, accelerated by a has its ZMP at
+    pos - h a / g, so with the feet from lo to hi (offsets from pos) a lies in [-g max(hi, 0) / h, -g min(lo, 0) / h].
+    A brake toward feet that are all behind the body is then 0: the support cannot give it without tipping."""
+    h = jnp.maximum(pos[2] - jnp.mean(feet[:, 2]), 0.05)
+    fwd, left = heading_parts((feet[:, 0:2] - pos[0:2]).T, yaw)
+    a_f, a_l = heading_parts(acc_xy, yaw)
+    k = GRAVITY / h
+    a_f = jnp.clip(a_f, -k * jnp.maximum(jnp.max(fwd), 0.0), -k * jnp.minimum(jnp.min(fwd), 0.0))
+    a_l = jnp.clip(a_l, -k * jnp.maximum(jnp.max(left), 0.0), -k * jnp.minimum(jnp.min(left), 0.0))
+    c, s = jnp.cos(yaw), jnp.sin(yaw)
+    return jnp.stack([c * a_f - s * a_l, s * a_f + c * a_l])
+
+
 def _heading(yaw, option: str):
     if yaw is None:
         raise ValueError(f"AccelConfig.{option} needs the trunk heading (yaw)")
@@ -111,7 +126,8 @@ def accel_controller(cfg: AccelConfig, pos, vel, yaw_rate, feet_center, displace
     position (world); displacement: (dx, dy, dyaw) from the current pose to the landing target, world frame;
     t_left: time left in stance; stance: whether the schedule is in stance (in flight the output is zero, since
     the whole-body controller has no contact to act through). feet (4, 3, world) and yaw (trunk heading): needed
-    with cfg.feasibility = "reach" (both), prep_lean_lateral, crouch_backward != 1 or a lift-off lean (yaw).
+    with cfg.feasibility = "reach" (both), zmp_limit (both), prep_lean_lateral, crouch_backward != 1 or a lift-off
+    lean (yaw).
     """
     v_lo = liftoff_velocity(displacement, t_swing)
     t = jnp.maximum(t_left, cfg.min_time_left)
@@ -167,6 +183,13 @@ def accel_controller(cfg: AccelConfig, pos, vel, yaw_rate, feet_center, displace
     if cfg.prep_lean_lateral != 0.0:  # static config
         prep = prep.at[0:2].add(lateral_lean(cfg.prep_lean_lateral, v_lo[0:2], _heading(yaw, "prep_lean_lateral")))
     a_prep = jnp.clip(cfg.prep_kp * (prep - pos) - cfg.prep_kd * vel, -lim, lim)
+    if cfg.zmp_limit != "off":  # static config (off: the paper's fallback and push)
+        if feet is None:
+            raise ValueError("AccelConfig.zmp_limit needs the stance feet")
+        yaw_z = _heading(yaw, "zmp_limit")
+        a_prep = a_prep.at[0:2].set(zmp_limited(a_prep[0:2], pos, feet, yaw_z))
+        if cfg.zmp_limit == "all":
+            a_lin = a_lin.at[0:2].set(zmp_limited(a_lin[0:2], pos, feet, yaw_z))
     if cfg.per_axis_fallback:  # static config: horizontal and vertical fall back on their own box test
         ok = jnp.array([in_xy, in_xy, in_z])
         a = jnp.where(ok, a_lin, a_prep)

@@ -342,6 +342,12 @@ class AccelConfig(Checked):
     lean_roll: float = bounded(0.0, -1.0, 1.0)
     lean_pitch_backward: float = bounded(0.0, -1.0, 1.0)
     lean_time: float = bounded(0.15, 0.002, 1.0)
+    # Horizontal acceleration within what the stance feet support ("off": the paper's clip alone). "fallback": the
+    # preparation-pose PD's horizontal part is clipped on each heading-frame axis so that the point mass's
+    # zero-moment point stays within the feet's extent (accel.zmp_limited); "all": the lift-off tracking command's
+    # too. A landing whose feet are behind the body (its capture point beyond the support) otherwise gets the PD's
+    # full brake toward the pose above the feet, which the ground can give only by tipping the trunk over them.
+    zmp_limit: str = choice(("off", "fallback", "all"), "off")
 
     def validate(self) -> "AccelConfig":
         n = type(self).__name__
@@ -405,6 +411,13 @@ class SwingConfig(Checked):
     # further behind the hips in the world, where they cannot brake the sideways landing; above 1 the other way
     # (experiments/RESULTS.md, "the sideways sweep's roll").
     raibert_lateral_scale: float = bounded(1.0, 0.0, 2.0)
+    # Capture-point landing, per swing-frame axis (forward, lateral; 0: off, Raibert's offset alone). c > 0 blends
+    # the landing offset toward the capture point of the landing velocity, (1 - c) x Raibert's + c x v /
+    # sqrt(g / landing_height), clipped to +-capture_max (m) (swing.capture_offset): feet that land short of the
+    # capture point leave the stance no brake that does not tip the trunk over them, and a fast sideways landing
+    # with Raibert's short offset lands them even behind their hips (the flight's roll).
+    capture_gain: tuple[float, float] = bounded((0.0, 0.0), 0.0, 1.0, length=2)
+    capture_max: float = bounded(0.15, 0.0, 0.25)
 
 
 

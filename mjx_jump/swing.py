@@ -26,11 +26,29 @@ def raibert_landing(cfg: SwingConfig, vel_yaw, vel_des_yaw, R_rp=None):
     offset = vel_yaw[0:2] * cfg.raibert_time + cfg.raibert_gain * (vel_yaw[0:2] - vel_des_yaw[0:2])
     if cfg.raibert_lateral_scale != 1.0:  # static config: the sideways sweep's extent (SwingConfig)
         offset = offset.at[1].multiply(cfg.raibert_lateral_scale)
+    if any(c > 0.0 for c in cfg.capture_gain):  # static config (off: Raibert's offset alone)
+        offset = capture_offset(cfg, offset, vel_yaw)
     hips = kinematics.hip_points()
     if R_rp is not None:
         hips = hips @ R_rp.T
     feet = hips.at[:, 2].add(-cfg.landing_height + FOOT_RADIUS)
     return feet.at[:, 0:2].add(offset[None, :])
+
+
+def capture_offset(cfg: SwingConfig, raibert_offset, vel_yaw):
+    """The landing offset (2,) with, on each swing-frame axis k whose cfg.capture_gain[k] = c > 0, the blend
+    (1 - c) x Raibert's offset + c x the capture point's v_k / omega (omega = sqrt(g / landing_height), the linear
+    inverted pendulum of a trunk landing at that height), clipped to +-cfg.capture_max; axes with c = 0 keep
+    Raibert's offset exactly.
+
+    Why: a foot placed at the capture point lets the stance stop the landing velocity without the trunk tipping
+    over its feet; Raibert's short neutral offset leaves a fast sideways landing with its capture point beyond the
+    support, where the stance's brake can only roll the trunk toward the jump's side."""
+    c = jnp.asarray(cfg.capture_gain)
+    capture = vel_yaw[0:2] * jnp.sqrt(cfg.landing_height / GRAVITY)
+    blended = jnp.clip((1.0 - c) * raibert_offset + c * capture, -cfg.capture_max, cfg.capture_max)
+    on = jnp.asarray([g > 0.0 for g in cfg.capture_gain])
+    return jnp.where(on, blended, raibert_offset)
 
 
 def raibert_velocity(cfg: SwingConfig, base_vel, Rz, R_s):

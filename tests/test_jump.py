@@ -722,3 +722,79 @@ def test_state_types_do_not_change_after_a_step():
     changed = [jax.tree_util.keystr(p) for (p, a), b in zip(jax.tree_util.tree_leaves_with_path(s0),
                                                             jax.tree.leaves(s1)) if kind(a) != kind(b)]
     assert not changed, changed
+
+
+def test_zmp_limit_clips_the_brake_to_what_the_feet_support():
+    """accel.zmp_limit: the fallback's horizontal acceleration keeps the point mass's zero-moment point (pos - h a /
+    g) within the feet's extent on each heading axis; with every foot behind the body no brake is left; "all" clips
+    the lift-off tracking command too; "off" leaves the action exactly as it was; the feet and heading are needed."""
+    import dataclasses
+    base = AccelConfig()
+    fb = dataclasses.replace(base, zmp_limit="fallback").validate()
+    every = dataclasses.replace(base, zmp_limit="all").validate()
+    h = 0.30 - 0.023
+    k = 9.81 / h
+    ctrl = lambda cfg, pos, vel, disp, t, feet=FEET, yaw=0.0: accel.accel_controller(
+        cfg, jnp.asarray(pos), jnp.asarray(vel), 0.0, FEET_CENTER, jnp.asarray(disp), t, 0.5, jnp.asarray(True),
+        feet=jnp.asarray(feet), yaw=jnp.asarray(yaw))
+    # landing at 1.3 m/s to the left, 0.1 m left of the feet's centre: the box sends it to the preparation pose
+    pos, vel = [0.0, 0.1, 0.30], [0.0, 1.3, -0.5]
+    off, on = ctrl(base, pos, vel, [0.0, 0.0, 0.0], 0.45), ctrl(fb, pos, vel, [0.0, 0.0, 0.0], 0.45)
+    assert bool(off.use_prep) and bool(on.use_prep)
+    assert float(off.action[1]) == -15.0  # the PD's full brake (max_lin_acc)
+    left_edge = float(np.max(FEET[:, 1])) - 0.1  # the left feet 0.027 m left of the trunk
+    np.testing.assert_allclose(on.action[1], -k * left_edge, rtol=1e-5)
+    np.testing.assert_allclose(np.asarray(on.action)[[0, 2, 3]], np.asarray(off.action)[[0, 2, 3]], rtol=0.0, atol=0.0)
+    # every foot behind the body on the jump's side: no brake at all; a push away from the feet is kept up to the
+    # rear edge's bound
+    behind = FEET.copy()
+    behind[:, 1] -= 0.25
+    np.testing.assert_allclose(ctrl(fb, [0.0, 0.0, 0.30], vel, [0.0, 0.0, 0.0], 0.45, behind).action[1], 0.0,
+                               atol=1e-6)
+    a = accel.zmp_limited(jnp.array([0.0, 20.0]), jnp.array([0.0, 0.0, 0.30]), jnp.asarray(behind), 0.0)
+    np.testing.assert_allclose(a, [0.0, -k * float(np.min(behind[:, 1]))], rtol=1e-5)
+    # the heading frame: the same feet and state turned by 90 degrees give the turned acceleration
+    c, s = 0.0, 1.0
+    Rz = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    turned = ctrl(fb, Rz @ np.array(pos), Rz @ np.array(vel), [0.0, 0.0, 0.0], 0.45, FEET @ Rz.T, np.pi / 2)
+    np.testing.assert_allclose(turned.action[0:2], (Rz[:2, :2] @ np.asarray(on.action[0:2])), rtol=1e-5, atol=1e-5)
+    # tracking (inside reach, late in the push): "fallback" leaves it, "all" clips it
+    args = ([0.0, 0.0, 0.30], [0.0, 0.0, 2.0], [0.0, 0.6, 0.2], 0.02)
+    assert not bool(ctrl(base, *args).use_prep)
+    np.testing.assert_allclose(ctrl(fb, *args).action, ctrl(base, *args).action, rtol=0.0, atol=0.0)
+    np.testing.assert_allclose(ctrl(every, *args).action[1], k * float(-np.min(FEET[:, 1])), rtol=1e-5)
+    with pytest.raises(ValueError, match="zmp_limit"):
+        accel.accel_controller(fb, jnp.asarray(pos), jnp.asarray(vel), 0.0, FEET_CENTER, jnp.zeros(3), 0.45, 0.5,
+                               jnp.asarray(True), feet=jnp.asarray(FEET))  # no heading given
+    with pytest.raises(ConfigError, match="zmp_limit"):
+        dataclasses.replace(base, zmp_limit="brake").validate()
+
+
+def test_capture_gain_blends_the_landing_offset_toward_the_capture_point():
+    """swing.capture_gain: on each axis with c > 0 the landing offset is (1 - c) Raibert's + c v / omega (omega =
+    sqrt(g / landing_height)), clipped to capture_max; an axis with c = 0 keeps Raibert's offset exactly, and the
+    default (0, 0) leaves the landing points exactly as they were."""
+    import dataclasses
+    base = SwingConfig(raibert_time=0.05)
+    v, v_des = jnp.array([0.6, 0.8, -0.3]), jnp.array([0.4, 0.5, 0.0])
+    hips = np.asarray(kinematics.hip_points())
+    raibert = np.asarray(swing.raibert_landing(base, v, v_des))
+    off_raibert = 0.05 * np.array([0.6, 0.8]) + base.raibert_gain * np.array([0.2, 0.3])
+    np.testing.assert_allclose(raibert[:, 0:2] - hips[:, 0:2], np.broadcast_to(off_raibert, (4, 2)), rtol=1e-5)
+    t_c = np.sqrt(base.landing_height / 9.81)
+    lat = dataclasses.replace(base, capture_gain=(0.0, 0.5)).validate()
+    pts = np.asarray(swing.raibert_landing(lat, v, v_des))
+    np.testing.assert_allclose(pts[:, 0], raibert[:, 0], rtol=0.0, atol=0.0)  # forward: Raibert's, to the bit
+    np.testing.assert_allclose(pts[:, 2], raibert[:, 2], rtol=0.0, atol=0.0)
+    np.testing.assert_allclose(pts[:, 1] - hips[:, 1], 0.5 * off_raibert[1] + 0.5 * 0.8 * t_c, rtol=1e-5)
+    full = dataclasses.replace(base, capture_gain=(1.0, 1.0), capture_max=0.12).validate()
+    pts = np.asarray(swing.raibert_landing(full, v, v_des))
+    np.testing.assert_allclose(pts[:, 0:2] - hips[:, 0:2], np.broadcast_to([0.6 * t_c, 0.12], (4, 2)), rtol=1e-5)
+    np.testing.assert_allclose(np.asarray(swing.raibert_landing(full, -v, -v_des))[:, 1] - hips[:, 1], -0.12,
+                               rtol=1e-5)
+    for field, value in (("capture_gain", (0.0, 1.5)), ("capture_gain", (-0.1, 0.0)), ("capture_max", 0.3)):
+        with pytest.raises(ConfigError, match=field):
+            dataclasses.replace(base, **{field: value}).validate()
+    from mjx_jump.config import ENV_PRESETS
+    for name, env_cfg in ENV_PRESETS.items():  # off in every preset
+        assert env_cfg.swing.capture_gain == (0.0, 0.0) and env_cfg.accel.zmp_limit == "off", name
