@@ -16,7 +16,7 @@ Per landing (the first step with a foot on the ground after a flight), in the he
              mass must put its support to stop (the linear inverted pendulum's capture point)
   margin     edge - capture (< 0: the capture point is outside the feet, so no stance force stops the body without
              tipping it over the edge)
-Per fall: the step, the scheduled phase (stance / flight of its cycle), the time since the last touch-down, the
+Per fall: the step, the lowest non-foot body (what touched the floor in a body contact), the scheduled phase (stance / flight of its cycle), the time since the last touch-down, the
 number of feet down, the jump just landed and the jump being prepared (their targets: direction, distance, yaw),
 and the stance's commanded horizontal acceleration along the landing velocity (negative: a brake).
 
@@ -32,6 +32,7 @@ import time
 
 import jax
 import jax.numpy as jnp
+import mujoco
 import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
@@ -59,7 +60,8 @@ def record(env: JumpEnv, keys, tasks) -> dict[str, np.ndarray]:
         d = s2.stack.data
         R = quat_to_rot(d.qpos[3:7])
         feet = d.qpos[0:3] + kinematics.foot_positions(d.qpos[7:]) @ R.T
-        return {"pos": d.qpos[0:3], "vel": d.qvel[0:3], "rpy": rot_to_rpy(R), "feet": feet,
+        clearance = env.stack.ground.clearance(d.geom_xpos, d.geom_xmat)
+        return {"lowest_geom": jnp.argmin(clearance), "lowest_clearance": jnp.min(clearance), "pos": d.qpos[0:3], "vel": d.qvel[0:3], "rpy": rot_to_rpy(R), "feet": feet,
                 "contact": env.stack.foot_contact(p.state.stack), "a_cmd": p.act.wbc.base_acc_cmd[:3],
                 "done": s2.done}
 
@@ -120,7 +122,8 @@ def landings(tr: dict, i: int, n_stance: int, n_cycle: int, n_jumps: int) -> lis
     return out
 
 
-def fall(tr: dict, i: int, tasks: np.ndarray, lands: list[dict], n_stance: int, n_cycle: int, dt: float) -> dict | None:
+def fall(tr: dict, i: int, tasks: np.ndarray, lands: list[dict], n_stance: int, n_cycle: int, dt: float,
+         geom_names: list[str]) -> dict | None:
     step = int(tr["term_step"][i])
     if step < 0:
         return None
@@ -135,6 +138,7 @@ def fall(tr: dict, i: int, tasks: np.ndarray, lands: list[dict], n_stance: int, 
     stance_lo = cycle * n_cycle
     early_liftoff = bool(k < n_stance and np.any(~contact[stance_lo + 10:step + 1].any(axis=1)))
     out = {"step": step, "reason": TERM_REASONS[int(tr["term_reason"][i])], "cycle": cycle,
+           "lowest_body": geom_names[int(tr["lowest_geom"][i, step])], "height_at_fall": round(float(tr["pos"][i, step, 2]), 3),
            "scheduled_phase": "stance" if k < n_stance else "flight", "step_in_phase": int(k if k < n_stance else k - n_stance),
            "feet_down": feet_down, "feet_down_last_50_mean": round(float(window.mean()), 2),
            "left_ground_in_stance": early_liftoff,
@@ -184,11 +188,13 @@ def main(argv=None) -> dict:
     tr = record(env, keys, tasks)
     n_stance = int(round(cfg.gait.stance / env.dt))
     n_cycle = n_stance + int(round(cfg.gait.swing / env.dt))
+    m = env.stack.mj_model
+    names = [mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, int(g)) for g in env.stack.ground.geom_ids]
     trials = []
     for i in range(args.trials):
         lands = landings(tr, i, n_stance, n_cycle, env.n_jumps)
         trials.append({"trial": i, "tasks": [task_label(t) for t in tasks[i]], "landings": lands,
-                       "fall": fall(tr, i, tasks, lands, n_stance, n_cycle, env.dt)})
+                       "fall": fall(tr, i, tasks, lands, n_stance, n_cycle, env.dt, names)})
     report = {"command": T.command_line(SCRIPT, argv), "preset": args.preset, "sets": args.set,
               "git_revision": git_revision(), "trials": trials,
               "wall_s": round(time.perf_counter() - t0, 1)}
@@ -207,7 +213,7 @@ def summary(report: dict) -> str:
             continue
         ll = f.get("last_landing") or {}
         lines.append(
-            f"trial {t['trial']}: {f['reason']} at step {f['step']} (cycle {f['cycle']}, {f['scheduled_phase']} +"
+            f"trial {t['trial']}: {f['reason']} ({f['lowest_body']}, height {f['height_at_fall']}) at step {f['step']} (cycle {f['cycle']}, {f['scheduled_phase']} +"
             f"{f['step_in_phase']}), {f['jumps_succeeded']} jumps ok; landed {f['jump_landed']}; prepared "
             f"{f['jump_prepared']}; since touch-down {f.get('since_touchdown_s')} s, feet down {f['feet_down']} "
             f"(mean {f['feet_down_last_50_mean']} over 50 steps), left ground in stance {f['left_ground_in_stance']}; "

@@ -88,6 +88,14 @@ def crouch_speed_of(backward: float, v_xy, yaw):
     return jnp.sqrt(fwd**2 + left**2)
 
 
+def turn_crouch_scale(crouch_yaw: float, crouch_yaw_from: float, v_yaw):
+    """The share of the push crouch's depth a jump keeps at lift-off yaw rate v_yaw (AccelConfig.crouch_yaw): 1 up
+    to |v_yaw| = crouch_yaw_from (a straight jump's heading drift leaves its crouch exactly as it was), falling
+    linearly to 0 at |v_yaw| = crouch_yaw."""
+    excess = jnp.maximum(jnp.abs(v_yaw) - crouch_yaw_from, 0.0)
+    return jnp.where(excess > 0.0, jnp.clip(1.0 - excess / (crouch_yaw - crouch_yaw_from), 0.0, 1.0), 1.0)
+
+
 def liftoff_lean(roll_gain: float, pitch_gain: float, lean_time: float, v_xy, yaw, t_left):
     """The stance command's (roll, pitch) for AccelConfig.lean_roll / lean_pitch_backward: roll_gain x the
     heading-frame leftward part of the lift-off velocity v_xy and pitch_gain x its backward part (0 for a forward
@@ -175,6 +183,8 @@ def accel_controller(cfg: AccelConfig, pos, vel, yaw_rate, feet_center, displace
             if cfg.crouch_backward != 1.0:  # static config: a backward jump's own part counts less
                 speed = crouch_speed_of(cfg.crouch_backward, v_lo[0:2], _heading(yaw, "crouch_backward"))
             depth = jnp.minimum(speed / cfg.crouch_speed, 1.0)
+            if cfg.crouch_yaw > 0.0:  # static config: a turning jump crouches less
+                depth = depth * turn_crouch_scale(cfg.crouch_yaw, cfg.crouch_yaw_from, v_lo[3])
             crouch = cfg.prep_height - depth * (cfg.prep_height - cfg.crouch_height)
         prep_h = jnp.where(t_left <= cfg.crouch_time, crouch, cfg.prep_height)
     prep = jnp.array([feet_center[0], feet_center[1], feet_center[2] + prep_h])

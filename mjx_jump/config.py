@@ -308,6 +308,12 @@ class AccelConfig(Checked):
     # part). The knees point backward, so a low trunk that moves backward over its feet brings the front calves to
     # the floor (a body contact) before the push ends.
     crouch_backward: float = bounded(1.0, 0.0, 1.0)
+    # rad/s; with crouch_speed > 0, the crouch's depth scales down linearly with the desired lift-off yaw rate, from
+    # the full depth at crouch_yaw_from to none at crouch_yaw (0: off, the depth ignores the turn). A long jump that
+    # also turns yaws its trunk over the planted feet while it sinks into the deep crouch, and a calf or thigh
+    # reaches the floor before the push ends.
+    crouch_yaw: float = bounded(0.0, 0.0, 100.0)
+    crouch_yaw_from: float = bounded(0.5, 0.0, 100.0)
     # Centroidal angular momentum feedback (1/s; 0: off, the paper, whose stance command regulates the trunk's
     # attitude and rate alone). > 0: in the last angmom_time seconds of the scheduled stance the body command's
     # angular acceleration gets angmom_gain x (target - the whole robot's locked rate about its centre of mass,
@@ -359,6 +365,12 @@ class AccelConfig(Checked):
             _check(n, "crouch_height", self.crouch_height, 0.05, self.prep_height)
         if self.angmom_damping and self.angmom_gain <= 0.0 and self.angmom_gain_yaw <= 0.0:
             raise ConfigError(f"{n}.angmom_damping = True: needs angmom_gain > 0 or angmom_gain_yaw > 0")
+        if self.crouch_yaw > 0.0 and (self.crouch_speed <= 0.0 or self.crouch_height <= 0.0):
+            raise ConfigError(f"{n}.crouch_yaw = {self.crouch_yaw}: needs crouch_height > 0 and crouch_speed > 0 (the "
+                              f"depth it scales)")
+        if self.crouch_yaw > 0.0 and self.crouch_yaw <= self.crouch_yaw_from:
+            raise ConfigError(f"{n}.crouch_yaw = {self.crouch_yaw}: must be above crouch_yaw_from = "
+                              f"{self.crouch_yaw_from}")
         if self.push_acc_z_slope > 0.0 and self.push_acc_z <= 0.0:
             raise ConfigError(f"{n}.push_acc_z_slope = {self.push_acc_z_slope}: needs push_acc_z > 0 (the clip at rest)")
         return self

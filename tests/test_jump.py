@@ -798,3 +798,38 @@ def test_capture_gain_blends_the_landing_offset_toward_the_capture_point():
     from mjx_jump.config import ENV_PRESETS
     for name, env_cfg in ENV_PRESETS.items():  # off in every preset
         assert env_cfg.swing.capture_gain == (0.0, 0.0) and env_cfg.accel.zmp_limit == "off", name
+        assert env_cfg.accel.crouch_yaw == 0.0, name
+
+
+def test_crouch_yaw_keeps_a_turning_jump_out_of_the_deep_crouch():
+    """accel.crouch_yaw: with crouch_speed, the crouch's depth below prep_height is kept up to a lift-off yaw rate
+    (the jump's remaining yaw / the 0.5 s flight) of crouch_yaw_from and shrinks linearly to none at crouch_yaw; a
+    jump whose turn stays below crouch_yaw_from crouches exactly as before; 0 ignores the turn; it needs the crouch
+    it scales."""
+    import dataclasses
+    full = dataclasses.replace(AccelConfig(), crouch_height=0.10, crouch_time=0.3, crouch_speed=2.0).validate()
+    turn = dataclasses.replace(full, crouch_yaw=4.5, crouch_yaw_from=0.5).validate()
+    pos, vel, feet_z, kp = [0.0, 0.0, 0.25], [0.0, 0.0, 0.0], 0.023, full.prep_kp
+    az = lambda h: np.clip(kp * (feet_z + h - 0.25), -25.0, 25.0)
+    depth = full.prep_height - 0.10
+    # 1 m forward asks the full crouch; with 1.25 rad of yaw (2.5 rad/s) it keeps half of it, with 2.5 rad (5 rad/s)
+    # none; 0.5 m with 0.75 rad: a quarter of the depth (1 m/s) times 0.75
+    for disp, h_full, h_turn in (([1.0, 0.0, 0.0], 0.10, 0.10), ([1.0, 0.0, 1.25], 0.10, 0.10 + 0.5 * depth),
+                                 ([1.0, 0.0, -2.5], 0.10, full.prep_height),
+                                 ([0.5, 0.0, 0.75], 0.135, full.prep_height - 0.5 * 0.75 * depth)):
+        a, b = _ctrl(full, pos, vel, disp, 0.25), _ctrl(turn, pos, vel, disp, 0.25)
+        assert bool(a.use_prep) and bool(b.use_prep)
+        np.testing.assert_allclose(a.action[2], az(h_full), rtol=1e-5)
+        np.testing.assert_allclose(b.action[2], az(h_turn), rtol=1e-5)
+    for yaw in (0.0, 0.2):  # a turn below crouch_yaw_from: the action to the bit
+        np.testing.assert_allclose(_ctrl(turn, pos, vel, [0.8, 0.3, yaw], 0.25).action,
+                                   _ctrl(full, pos, vel, [0.8, 0.3, yaw], 0.25).action, rtol=0.0, atol=0.0)
+    np.testing.assert_allclose(accel.turn_crouch_scale(4.5, 0.5, jnp.array([0.0, -0.5, -1.5, 3.5, 5.0])),
+                               [1.0, 1.0, 0.75, 0.25, 0.0])
+    for cfg in (dataclasses.replace(AccelConfig(), crouch_yaw=4.0),
+                dataclasses.replace(full, crouch_speed=0.0, crouch_yaw=4.0),
+                dataclasses.replace(full, crouch_yaw=0.4)):
+        with pytest.raises(ConfigError, match="crouch_yaw"):
+            cfg.validate()
+    with pytest.raises(ConfigError, match="crouch_yaw"):
+        dataclasses.replace(full, crouch_yaw=-1.0).validate()
