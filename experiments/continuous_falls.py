@@ -17,7 +17,8 @@ Per landing (the first step with a foot on the ground after a flight), in the he
   margin     edge - capture (< 0: the capture point is outside the feet, so no stance force stops the body without
              tipping it over the edge)
 Per fall: the step, the lowest non-foot body (what touched the floor in a body contact), the scheduled phase (stance / flight of its cycle), the time since the last touch-down, the
-number of feet down, the jump just landed and the jump being prepared (their targets: direction, distance, yaw),
+number of feet down, the jump just landed (for a fall in a flight: that flight's jump) and the jump being
+prepared (their targets: direction, distance, yaw),
 and the stance's commanded horizontal acceleration along the landing velocity (negative: a brake).
 
 Writes OUT/continuous_falls.json (default runs/continuous_falls).

@@ -310,3 +310,39 @@ def test_roll_inertia_turns_the_trunk_against_the_sweep():
                                                                                        (1.4, -2.8)))
     assert -1.0 < straight[2] < stand[2] < folded[2] < 0.0
     assert straight[0] > stand[0] > folded[0] > 0.0  # the locked roll inertia falls as the legs fold
+
+
+def test_continuous_falls_landing_and_fall_on_a_hand_built_trajectory():
+    """experiments/continuous_falls.py: a touch-down at 1.2 m/s to the left with the feet under the hips' line has its
+    support edge 0.13 m ahead, the capture point |v| / sqrt(g / h) beyond it (a negative margin); a fall in the next
+    stance names the landed and the prepared jumps, the body, and the commanded brake along the landing velocity."""
+    mod = _load("continuous_falls")
+    n_stance, n_cycle, steps = 5, 10, 30
+    hips = np.array([[0.19, -0.13], [0.19, 0.13], [-0.19, -0.13], [-0.19, 0.13]])
+    pos = np.zeros((1, steps, 3))
+    pos[..., 2] = 0.28
+    vel = np.zeros((1, steps, 3))
+    vel[0, :, 1] = 1.2
+    feet = np.zeros((1, steps, 4, 3))
+    feet[..., 0:2] = hips
+    contact = np.ones((1, steps, 4))
+    contact[0, 6:12] = 0.0  # the flight of jump 0, touch-down at step 12
+    a_cmd = np.zeros((1, steps, 3))
+    a_cmd[0, :, 1] = -15.0
+    done = np.zeros((1, steps))
+    done[0, 25:] = 1.0
+    tr = {"pos": pos, "vel": vel, "rpy": np.zeros((1, steps, 3)), "feet": feet, "contact": contact, "a_cmd": a_cmd,
+          "done": done, "term_step": np.array([25]), "term_reason": np.array([3]), "lowest_geom": np.zeros((1, steps), int),
+          "jump_completed": np.array([[1.0, 1.0, 0.0]])}
+    tasks = np.array([[[0.0, 0.9, 0.5], [0.3, 0.0, 0.0], [0.0, -0.5, 0.0]]])
+    lands = mod.landings(tr, 0, n_stance, n_cycle, 3)
+    assert [d["step"] for d in lands] == [12]
+    d = lands[0]
+    capture = 1.2 / np.sqrt(9.81 / 0.28)
+    assert d["v_heading"] == [0.0, 1.2] and d["edge_along_v"] == pytest.approx(0.13, abs=1e-3)
+    assert d["capture"] == pytest.approx(capture, abs=1e-3) and d["margin"] == pytest.approx(0.13 - capture, abs=2e-3)
+    f = mod.fall(tr, 0, tasks, lands, n_stance, n_cycle, 0.002, ["RL_thigh"])
+    assert f["reason"] == "body_contact" and f["lowest_body"] == "RL_thigh" and f["scheduled_phase"] == "flight"
+    assert f["jump_landed"]["index"] == 2 and f["jump_prepared"] is None  # it fell in jump 2's flight window
+    assert f["since_touchdown_s"] == pytest.approx(13 * 0.002) and f["a_cmd_along_v_mean"] == pytest.approx(-15.0)
+    assert mod.task_label(tasks[0, 0]) == {"direction_deg": 90.0, "distance_m": 0.9, "yaw_deg": 28.6}
