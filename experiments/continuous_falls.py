@@ -2,7 +2,7 @@
 capture point, and for every fall the phase it happens in and the targets of the jumps around it.
 
     python experiments/continuous_falls.py --trials 6                          # the versatile controller alone
-    python experiments/continuous_falls.py --trials 6 --set swing.capture_gain=0.5 --out /tmp/cf
+    python experiments/continuous_falls.py --trials 24 --set accel.crouch_yaw=4.0 --out /tmp/cf
 
 The trials are versatility.py's continuous ones (the same seeds and drawn targets: evaluate.trial_keys(--seed),
 env.draw_tasks on the task space of --max-distance / --max-yaw-deg), recorded step by step by a program of their
@@ -16,9 +16,9 @@ Per landing (the first step with a foot on the ground after a flight), in the he
              mass must put its support to stop (the linear inverted pendulum's capture point)
   margin     edge - capture (< 0: the capture point is outside the feet, so no stance force stops the body without
              tipping it over the edge)
-Per fall: the step, the lowest non-foot body (what touched the floor in a body contact), the scheduled phase (stance / flight of its cycle), the time since the last touch-down, the
-number of feet down, the jump just landed (for a fall in a flight: that flight's jump) and the jump being
-prepared (their targets: direction, distance, yaw),
+Per fall: the step, the lowest non-foot body (what touched the floor in a body contact), the scheduled phase
+(stance / flight of its cycle), the time since the last touch-down, the number of feet down, the jump just landed
+(for a fall in a flight: that flight's jump) and the jump being prepared (their targets: direction, distance, yaw),
 and the stance's commanded horizontal acceleration along the landing velocity (negative: a brake).
 
 Writes OUT/continuous_falls.json (default runs/continuous_falls).
