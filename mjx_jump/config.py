@@ -308,6 +308,12 @@ class AccelConfig(Checked):
     # part). The knees point backward, so a low trunk that moves backward over its feet brings the front calves to
     # the floor (a body contact) before the push ends.
     crouch_backward: float = bounded(1.0, 0.0, 1.0)
+    # rad/s; with crouch_speed > 0, the crouch's depth scales down linearly with the desired lift-off yaw rate, from
+    # the full depth at crouch_yaw_from to none at crouch_yaw (0: off, the depth ignores the turn). A long jump that
+    # also turns yaws its trunk over the planted feet while it sinks into the deep crouch, and a calf or thigh
+    # reaches the floor before the push ends.
+    crouch_yaw: float = bounded(0.0, 0.0, 100.0)
+    crouch_yaw_from: float = bounded(0.5, 0.0, 100.0)
     # Centroidal angular momentum feedback (1/s; 0: off, the paper, whose stance command regulates the trunk's attitude
     # and rate alone). > 0: in the last angmom_time seconds of the scheduled stance the body command's angular
     # acceleration gets angmom_gain x (target - the whole robot's locked rate about its centre of mass, I_G^-1 L_G;
@@ -367,6 +373,12 @@ class AccelConfig(Checked):
     lean_roll: float = bounded(0.0, -1.0, 1.0)
     lean_pitch_backward: float = bounded(0.0, -1.0, 1.0)
     lean_time: float = bounded(0.15, 0.002, 1.0)
+    # Horizontal acceleration within what the stance feet support ("off": the paper's clip alone). "fallback": the
+    # preparation-pose PD's horizontal part is clipped on each heading-frame axis so that the point mass's
+    # zero-moment point stays within the feet's extent (accel.zmp_limited); "all": the lift-off tracking command's
+    # too. A landing whose feet are behind the body (its capture point beyond the support) otherwise gets the PD's
+    # full brake toward the pose above the feet, which the ground can give only by tipping the trunk over them.
+    zmp_limit: str = choice(("off", "fallback", "all"), "off")
 
     def validate(self) -> "AccelConfig":
         n = type(self).__name__
@@ -388,6 +400,12 @@ class AccelConfig(Checked):
             raise ConfigError(f"{n}.angmom_free_attitude = True: needs angmom_gain > 0")
         if self.angmom_ramp and self.angmom_lateral == 0.0 and self.angmom_forward == 0.0:
             raise ConfigError(f"{n}.angmom_ramp = True: needs angmom_lateral or angmom_forward != 0 (a target to ramp)")
+        if self.crouch_yaw > 0.0 and (self.crouch_speed <= 0.0 or self.crouch_height <= 0.0):
+            raise ConfigError(f"{n}.crouch_yaw = {self.crouch_yaw}: needs crouch_height > 0 and crouch_speed > 0 (the "
+                              f"depth it scales)")
+        if self.crouch_yaw > 0.0 and self.crouch_yaw <= self.crouch_yaw_from:
+            raise ConfigError(f"{n}.crouch_yaw = {self.crouch_yaw}: must be above crouch_yaw_from = "
+                              f"{self.crouch_yaw_from}")
         if self.push_acc_z_slope > 0.0 and self.push_acc_z <= 0.0:
             raise ConfigError(f"{n}.push_acc_z_slope = {self.push_acc_z_slope}: needs push_acc_z > 0 (the clip at rest)")
         return self
@@ -440,6 +458,13 @@ class SwingConfig(Checked):
     # further behind the hips in the world, where they cannot brake the sideways landing; above 1 the other way
     # (experiments/RESULTS.md, "the sideways sweep's roll").
     raibert_lateral_scale: float = bounded(1.0, 0.0, 2.0)
+    # Capture-point landing, per swing-frame axis (forward, lateral; 0: off, Raibert's offset alone). c > 0 blends
+    # the landing offset toward the capture point of the landing velocity, (1 - c) x Raibert's + c x v /
+    # sqrt(g / landing_height), clipped to +-capture_max (m) (swing.capture_offset): feet that land short of the
+    # capture point leave the stance no brake that does not tip the trunk over them, and a fast sideways landing
+    # with Raibert's short offset lands them even behind their hips (the flight's roll).
+    capture_gain: tuple[float, float] = bounded((0.0, 0.0), 0.0, 1.0, length=2)
+    capture_max: float = bounded(0.15, 0.0, 0.25)
 
 
 
