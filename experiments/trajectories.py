@@ -16,7 +16,8 @@ hidden), cached) and returns NumPy arrays with a leading batch axis B and a time
                          contact term and contact_mismatch metric): foot sphere within 2 mm of the floor at the
                          step's sensing
   desired_contact (B,T,4) the schedule during step k (1 = stance)
-  stance (B,T)           scheduled stance (all feet down) during step k; cycle (B,T) the jump cycle index
+  stance (B,T)           scheduled stance (all feet down) during step k; cycle (B,T) the jump cycle index;
+                         clock (B,T) the gait clock it ran on (the step index unless gait.touchdown_reset)
   done (B,T)             1 once terminated (latched); reward (B,T)
   action (B,T,A)         the policy's raw output (the env clips it to [-1, 1]; zeros for the controller alone)
   target, jump_start (B,T,3)  the current jump's landing target and start, (x, y, yaw), true frame
@@ -71,7 +72,7 @@ def _recorder(env: JumpEnv, hidden: int):
 
     def collect(t):
         p, s2, a = t.pending, t.next, t.action
-        ph = gait.phase(t.state.info.step, dt, gcfg)
+        ph = gait.phase(p.state.info.clock, dt, gcfg)  # the schedule this step ran on
         d = s2.stack.data
         R = quat_to_rot(d.qpos[3:7])
         w_body = d.qvel[3:6]
@@ -79,7 +80,7 @@ def _recorder(env: JumpEnv, hidden: int):
             "pos": d.qpos[0:3], "lin_vel": d.qvel[0:3], "rpy": rot_to_rpy(R), "ang_vel": R @ w_body,
             "ang_vel_body": w_body, "est_pos": s2.stack.est.position,
             "foot_contact": env.stack.foot_contact(p.state.stack).astype(jnp.float32),
-            "desired_contact": ph.contact, "stance": ph.stance, "cycle": ph.cycle,
+            "desired_contact": ph.contact, "stance": ph.stance, "cycle": ph.cycle, "clock": ph.step,
             "done": s2.done, "reward": s2.reward, "action": jnp.asarray(a, jnp.float32),
             "target": s2.info.target, "jump_start": s2.info.jump_start,
         }
@@ -133,7 +134,10 @@ def landings(traj: dict, i: int) -> list[dict]:
     out = []
     n_jumps, n_cycle = traj["tasks"].shape[1], int(traj["n_cycle"])
     for j in range(n_jumps):
-        k = n_cycle * (j + 1) - 1
+        # the step before the one that starts cycle j + 1 (on the gait clock: n_cycle * (j + 1) - 1 unless
+        # gait.touchdown_reset moved it); the episode's last step if the clock never got there
+        starts = np.flatnonzero(traj["clock"][i] == n_cycle * (j + 1)) if "clock" in traj else np.array([n_cycle * (j + 1)])
+        k = min(int(starts[0]) if starts.size else traj["pos"].shape[1], traj["pos"].shape[1]) - 1
         start, target, land = traj["jump_start"][i, k], traj["target"][i, k], traj["pos"][i, k, :2]
         want = target[:2] - start[:2]
         dist = float(np.linalg.norm(want))

@@ -234,6 +234,14 @@ class GaitConfig(Checked):
     # touch-down, Controller.contact). A jump that lands before this point of its scheduled flight keeps its legs
     # held as swing legs at impact; 0 counts any touch during the flight.
     early_touchdown_from: float = bounded(0.5, 0.0, 1.0)
+    # False (the paper): the schedule runs on the step count alone. True: the schedule runs on a gait clock that
+    # jumps to the next cycle's first step at a flight's touch-down (at least `touchdown_feet` feet touching once
+    # early_touchdown_from of the flight has passed), so the stance lasts `stance` from the actual touch-down and
+    # the next lift-off comes that much sooner instead of waiting out the scheduled flight.
+    touchdown_reset: bool = flag(False)
+    # How many feet on the ground make a touch-down for touchdown_reset (1: the first foot, as the acceleration
+    # controller's early stance; 4: every foot).
+    touchdown_feet: int = bounded(1, 1, 4, integer=True)
 
 
 
@@ -593,6 +601,8 @@ class EnvConfig(Checked):
         if self.swing.flight_timing and self.swing.min_flight > self.gait.swing:
             raise ConfigError(f"{n}.swing.min_flight = {self.swing.min_flight}: must be at most gait.swing = "
                               f"{self.gait.swing} (the predicted flight is clipped to [min_flight, gait.swing])")
+        if self.gait.touchdown_feet != 1 and not self.gait.touchdown_reset:
+            raise ConfigError(f"{n}.gait.touchdown_feet = {self.gait.touchdown_feet}: needs gait.touchdown_reset = True")
         for step_ratio, name in ((self.gait.stance, "gait.stance"), (self.gait.swing, "gait.swing")):
             k = step_ratio / self.stack.sim.timestep
             if abs(k - round(k)) > 1e-6:

@@ -145,8 +145,7 @@ class Controller:
         contact sensor) once `gait.early_touchdown_from` of the flight has passed is treated as in stance (by the WBC,
         and by the acceleration controller, which then plans for the next lift-off) rather than held stiffly as a
         swing leg."""
-        late_swing = (~ph.stance) & (ph.phase_time >= self.cfg.gait.early_touchdown_from * self.cfg.gait.swing)
-        return jnp.maximum(ph.contact, (touching & late_swing).astype(jnp.float32))
+        return jnp.maximum(ph.contact, (touching & gait.late_swing(ph, self.cfg.gait)).astype(jnp.float32))
 
     def step(self, state: ControllerState, view: RobotView, ph: gait.GaitPhase, contact, target, action):
         """One control step: (next ControllerState, the stack's StackInput, () bool preparation-pose fallback).

@@ -41,6 +41,7 @@ class JumpInfo:
     """The task's bookkeeping: the jump sequence, the current jump's target, per-jump results, why it ended."""
 
     step: jax.Array  # () int32 control steps taken
+    clock: jax.Array  # () int32 gait clock the schedule reads (gait.touchdown_clock; = step unless gait.touchdown_reset)
     tasks: jax.Array  # (J, 3) (dx, dy, dyaw) per jump, in the heading frame at the jump's start
     # The current jump's landing target and start pose, (x, y, yaw): true, and in the estimator's frame.
     target: jax.Array
@@ -134,7 +135,7 @@ class JumpEnv:
         start, target = jump_target(qpos[0:3], yaw, tasks[0])
         start_est, target_est = jump_target(st.est.position, yaw, tasks[0])
         i32 = lambda v: jnp.full((), v, jnp.int32)
-        info = JumpInfo(step=i32(0), tasks=tasks, target=target, target_est=target_est, jump_start=start,
+        info = JumpInfo(step=i32(0), clock=i32(0), tasks=tasks, target=target, target_est=target_est, jump_start=start,
                         jump_start_est=start_est, apex=jnp.zeros(nj), flight_time=jnp.zeros(nj),
                         landing_error=jnp.full(nj, jnp.nan), yaw_change=jnp.full(nj, jnp.nan),
                         jump_completed=jnp.zeros(nj), used_prep=jnp.zeros(nj), term_reason=i32(0),
@@ -162,8 +163,9 @@ class JumpEnv:
         controller, WBC and motors. sensordata: the plant's sensors in place of MJX's (sim2sim; Stack.sense)."""
         action = self._check_action(action)
         info = state.info
-        ph = gait.phase(info.step, self.dt, self.cfg.gait)
         touching = self.stack.foot_contact(state.stack)
+        info = info.replace(clock=gait.touchdown_clock(info.clock, touching, self.dt, self.cfg.gait))
+        ph = gait.phase(info.clock, self.dt, self.cfg.gait)
         contact = self.controller.contact(ph, touching)
         stack, view = self.stack.sense(state.stack, contact * touching, sensordata)  # filter: stance legs touching
         info = self._new_cycle(info, ph, stack.data.qpos, view.base_pos, view.base_quat, state.done)
@@ -184,7 +186,7 @@ class JumpEnv:
         `advance(pending)` on MJX, or another engine's qpos/qvel in `pending.state.stack.data` (Stack.finish)."""
         cfg, s = self.cfg, pending.state
         info, done_before = s.info, s.done
-        ph = gait.phase(info.step, self.dt, cfg.gait)
+        ph = gait.phase(info.clock, self.dt, cfg.gait)
         stack, si = self.stack.finish(s.stack, pending.act, next_data)
         r = reward_terms(cfg, si.true_pos[:2], info.target[:2], self._task(info, ph)[:2], si.true_rpy,
                          si.foot_contact, ph.contact)
@@ -204,10 +206,10 @@ class JumpEnv:
         has_prev, prev = self._scored(ph)
         info = info.replace(
             nonfinite_resets=info.nonfinite_resets + nonfinite.astype(jnp.int32),
-            term_reason=jnp.where(first, reason, info.term_reason), term_step=jnp.where(first, ph.step, info.term_step),
+            term_reason=jnp.where(first, reason, info.term_reason), term_step=jnp.where(first, info.step, info.term_step),
             apex=jnp.where(live, info.apex.at[jump].max(z), info.apex),
             flight_time=jnp.where(live & flight, info.flight_time.at[jump].add(self.dt), info.flight_time),
-            step=info.step + 1)
+            step=info.step + 1, clock=info.clock + 1)
         metrics = {"contact_mismatch": -r["r_contact"], "flight": flight,
                    "height": z, "landing_error": jnp.where(has_prev, info.landing_error[prev], jnp.nan),
                    "yaw_change": jnp.where(has_prev, info.yaw_change[prev], jnp.nan),
@@ -218,7 +220,7 @@ class JumpEnv:
         metrics = {k: jnp.asarray(v, jnp.float32) for k, v in metrics.items()}
         stack, quat, gyro, q = self.stack.proprioception(stack)  # the policy sees the noisy IMU and encoders
         obs = self.observe(stack.est.position, stack.est.velocity, quat, gyro, q, info.jump_start_est,
-                            info.target_est, gait.phase(info.step, self.dt, cfg.gait))
+                            info.target_est, gait.phase(info.clock, self.dt, cfg.gait))
         obs = jnp.where(jnp.isfinite(obs), obs, 0.0)
         return State(stack=stack, controller=s.controller, info=info, obs=obs, reward=reward, done=done,
                      metrics=metrics)

@@ -275,6 +275,10 @@ def export_bundle(out: str, env_cfg, params=None, normalizer=None, hidden: int |
     out = os.path.abspath(os.fspath(out))
     if os.path.exists(out) and not (os.path.isdir(out) and os.path.isfile(os.path.join(out, BUNDLE_FILE))):
         raise BundleError(f"{out}: exists and is not a deployment bundle; refusing to overwrite it")
+    if env_cfg.gait.touchdown_reset:
+        from mjx_jump.deploy.step import nominal
+
+        nominal(env_cfg)  # refuses what a robot cannot run, naming the field
     env_json = to_json(env_cfg.validate())
     m = robot.load_mj_model(env_cfg.stack.sim)
     header = {"format": BUNDLE_FORMAT, "version": BUNDLE_VERSION, "env_config": env_json,

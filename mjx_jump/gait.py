@@ -1,4 +1,5 @@
-"""Open-loop, time-based pronking contact scheduler: desired contact per leg and time left in the phase."""
+"""Pronking contact scheduler: desired contact per leg and time left in the phase, on a step clock that is
+open-loop (the step count) or moved to the next cycle at a flight's touch-down (`touchdown_clock`)."""
 from __future__ import annotations
 
 import jax.numpy as jnp
@@ -36,3 +37,25 @@ def phase(step, dt: float, cfg: GaitConfig) -> GaitPhase:
     return GaitPhase(step=step, cycle=cycle, stance=stance, contact=contact, phase_time=phase_steps * dt,
                      time_left=(phase_len - phase_steps) * dt, cycle_time_left=(n_cycle - k) * dt,
                      cycle_start=k == 0)
+
+
+def late_swing(ph: GaitPhase, cfg: GaitConfig):
+    """() bool: the flight has run `cfg.early_touchdown_from` of its scheduled length, so a foot touching the ground
+    counts as an early touch-down (Controller.contact, touchdown_clock)."""
+    return (~ph.stance) & (ph.phase_time >= cfg.early_touchdown_from * cfg.swing)
+
+
+def touchdown_clock(clock, touching, dt: float, cfg: GaitConfig):
+    """The gait clock (int32 steps) of this step, given the feet `touching` the ground (4,) bool.
+
+    With `cfg.touchdown_reset` off: `clock` unchanged (the env advances it by one step after each step, so it is
+    the step count). On: a touch-down (at least `cfg.touchdown_feet` feet touching in the late flight,
+    `late_swing`) moves it to the first step of the next cycle, so this step starts the next jump's stance.
+    """
+    clock = jnp.asarray(clock, jnp.int32)
+    if not cfg.touchdown_reset:  # static config
+        return clock
+    ph = phase(clock, dt, cfg)
+    n_cycle = int(round(cfg.stance / dt)) + int(round(cfg.swing / dt))
+    down = jnp.sum(jnp.asarray(touching, jnp.int32)) >= cfg.touchdown_feet
+    return jnp.where(late_swing(ph, cfg) & down, (ph.cycle + 1) * n_cycle, clock).astype(jnp.int32)

@@ -29,6 +29,55 @@ def test_schedule_timing():
     assert np.isclose(float(f.time_left), 0.3) and np.isclose(float(f.cycle_time_left), 0.7)
 
 
+def test_touchdown_clock_moves_to_the_next_cycle_at_a_late_touch_down():
+    """gait.touchdown_clock on hand-made clocks: off it never moves; on, a touch-down in the late flight (from
+    early_touchdown_from of it) moves the clock to the next cycle's first step, one in the early flight or in the
+    stance does not, and fewer than touchdown_feet feet do not count."""
+    n_stance, n_cycle = 250, 500
+    on = GaitConfig(touchdown_reset=True)
+    clk = lambda k, feet, cfg=on: int(gait.touchdown_clock(k, jnp.arange(4) < feet, DT, cfg))
+    for k in (10, n_stance + 50, n_stance + 200, 3 * n_cycle + n_stance + 249):
+        assert clk(k, 4, GaitConfig()) == k  # off: the step count's schedule
+    assert clk(n_stance + 124, 4) == n_stance + 124  # first half of the flight: the schedule's swing
+    assert clk(n_stance + 125, 1) == n_cycle  # from early_touchdown_from = 0.5 of it: the next cycle starts
+    assert clk(3 * n_cycle + n_stance + 249, 2) == 4 * n_cycle  # also at the flight's last step
+    assert clk(n_stance + 200, 0) == n_stance + 200  # no foot down: the flight goes on
+    for k in (0, 10, n_stance - 1, n_cycle + 3):  # in the stance a touching foot is the schedule's
+        assert clk(k, 4) == k
+    assert bool(gait.phase(clk(n_stance + 200, 4), DT, on).cycle_start)
+    two = GaitConfig(touchdown_reset=True, touchdown_feet=2)
+    assert clk(n_stance + 200, 1, two) == n_stance + 200 and clk(n_stance + 200, 2, two) == n_cycle
+    late = GaitConfig(touchdown_reset=True, early_touchdown_from=0.8)
+    assert clk(n_stance + 150, 4, late) == n_stance + 150 and clk(n_stance + 200, 4, late) == n_cycle
+    # the same late-flight rule as Controller.contact's early touch-down
+    assert not bool(gait.late_swing(gait.phase(n_stance + 124, DT, on), on))
+    assert bool(gait.late_swing(gait.phase(n_stance + 125, DT, on), on))
+
+
+def test_touchdown_reset_validated_and_off_in_every_preset():
+    from mjx_jump.config import ENV_PRESETS
+    assert not any(c.gait.touchdown_reset for c in ENV_PRESETS.values())
+    with pytest.raises(ConfigError, match=r"GaitConfig\.touchdown_feet"):
+        env_preset("versatile", **{"gait.touchdown_reset": True, "gait.touchdown_feet": 5})
+    with pytest.raises(ConfigError, match=r"gait\.touchdown_feet = 2: needs gait\.touchdown_reset"):
+        env_preset("versatile", **{"gait.touchdown_feet": 2})
+    with pytest.raises(ConfigError, match=r"GaitConfig\.touchdown_reset"):
+        env_preset("versatile", **{"gait.touchdown_reset": 1.0})
+
+
+def test_deploy_refuses_the_touchdown_clock(tmp_path):
+    """The deployed controller runs on the step count's schedule: the bundle export and the step function's config
+    refuse gait.touchdown_reset, naming it, before writing anything."""
+    from mjx_jump.deploy.step import nominal
+    from mjx_jump.export import export_bundle
+    cfg = env_preset("versatile", **{"gait.touchdown_reset": True})
+    with pytest.raises(ConfigError, match=r"gait\.touchdown_reset"):
+        nominal(cfg)
+    with pytest.raises(ConfigError, match=r"gait\.touchdown_reset"):
+        export_bundle(str(tmp_path / "b"), cfg)
+    assert list(tmp_path.iterdir()) == []
+
+
 def test_liftoff_velocity_formulas():
     v = np.asarray(accel.liftoff_velocity(jnp.array([1.0, -0.2, 0.5]), 0.5))
     np.testing.assert_allclose(v, [2.0, -0.4, 0.5 * 9.81 * 0.5, 1.0], rtol=1e-6)
@@ -585,6 +634,7 @@ def test_one_full_jump_has_a_flight_phase(one_jump):
     assert final.info.apex[0] > 0.4  # base rises well above its 0.27 m stance
     assert final.info.landing_error[0] < 0.1
     assert final.info.jump_completed[0] == 1.0
+    assert int(final.info.clock) == int(final.info.step) == 750  # gait.touchdown_reset off: the step count's clock
     assert np.all(np.isfinite(obs)) and obs.shape == (750, 29)
     assert reward.min() > 0.0  # alive bonus dominates while it jumps cleanly
     # the warm start is carried: the state holds the last solution (forces in N; 4 feet x 3), finite every step

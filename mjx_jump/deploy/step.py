@@ -116,9 +116,13 @@ IN, OUT = _slices(IN_LAYOUT), _slices(OUT_LAYOUT)
 
 def nominal(cfg: EnvConfig) -> EnvConfig:
     """The controller's config on a robot: without training-time randomisation (sensor noise, delays, gains are
-    the simulator's model of a robot; the robot brings its own). Refuses ground-truth estimation."""
+    the simulator's model of a robot; the robot brings its own). Refuses ground-truth estimation
+    and the event-based gait clock (gait.touchdown_reset)."""
     if cfg.stack.estimator.use_ground_truth:
         raise ConfigError("estimator.use_ground_truth: a robot has no ground truth; deploy needs the filter")
+    if cfg.gait.touchdown_reset:
+        raise ConfigError("gait.touchdown_reset: the deployed controller and its jump queue run on the step count's "
+                          "schedule; deploy needs touchdown_reset = False")
     return dataclasses.replace(cfg, stack=dataclasses.replace(cfg.stack, randomization=RandomizationConfig())
                                ).validate()
 
