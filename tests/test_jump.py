@@ -642,6 +642,22 @@ def test_one_full_jump_has_a_flight_phase(one_jump):
     assert qp_x.shape == (750, 12) and np.all(np.isfinite(qp_x)) and np.abs(qp_x).max() > 10.0
 
 
+def test_touchdown_reset_starts_the_next_jump_at_the_touch_down():
+    """With gait.touchdown_reset the env's control step reads the gait clock: feet on the ground in the late flight
+    make this step the next cycle's first (the landed jump scored, the next target recorded, the controller in
+    stance); in the early flight the clock stays, and the step count runs on either way."""
+    env = make_env("controller_only", tasks=((0.0, 0.0, 0.0), (0.3, 0.0, 0.0)), init_yaw_range=0.0,
+                   **{"gait.touchdown_reset": True})
+    s0 = env.reset(jax.random.PRNGKey(0))  # standing: every foot on the ground
+    control = jax.jit(lambda s: env.control(s, jnp.zeros(6)).state.info)
+    late = jax.tree.map(np.asarray, control(s0.replace(info=s0.info.replace(clock=jnp.int32(250 + 200)))))
+    assert int(late.clock) == 500 and int(late.step) == 0
+    assert np.isfinite(late.landing_error[0]) and late.jump_completed[0] == 1.0
+    np.testing.assert_allclose(late.target[:2] - late.jump_start[:2], [0.3, 0.0], atol=1e-5)
+    early = jax.tree.map(np.asarray, control(s0.replace(info=s0.info.replace(clock=jnp.int32(250 + 50)))))
+    assert int(early.clock) == 300 and np.isnan(early.landing_error[0])
+
+
 def test_e2e_baseline_holds_joint_targets_at_50hz():
     env = make_env("e2e", tasks=((0.0, 0.0, 0.0),), init_yaw_range=0.0, init_joint_noise=0.0)
     assert env.action_size == 12 and env.observation_size == 29
