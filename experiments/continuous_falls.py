@@ -53,7 +53,7 @@ SCRIPT = "continuous_falls.py"
 
 def record(env: JumpEnv, keys, tasks) -> dict[str, np.ndarray]:
     """Per-step arrays (B, T, ...) of the controller alone: base pose and velocity, feet (world), foot contact,
-    the WBC's commanded base acceleration, the schedule."""
+    the WBC's commanded base acceleration, the gait clock each step ran on."""
 
     @full_precision
     def collect(t):
@@ -64,7 +64,7 @@ def record(env: JumpEnv, keys, tasks) -> dict[str, np.ndarray]:
         clearance = env.stack.ground.clearance(d.geom_xpos, d.geom_xmat)
         return {"lowest_geom": jnp.argmin(clearance), "lowest_clearance": jnp.min(clearance), "pos": d.qpos[0:3], "vel": d.qvel[0:3], "rpy": rot_to_rpy(R), "feet": feet,
                 "contact": env.stack.foot_contact(p.state.stack), "a_cmd": p.act.wbc.base_acc_cmd[:3],
-                "done": s2.done}
+                "done": s2.done, "clock": p.state.info.clock}
 
     def one(key, tk):
         s, _, tr = episode(env, zero_actor(env), key, tk, collect=collect)
@@ -92,10 +92,11 @@ def landings(tr: dict, i: int, n_stance: int, n_cycle: int, n_jumps: int) -> lis
     docstring)."""
     contact = tr["contact"][i].astype(bool)
     alive = tr["done"][i] < 0.5
+    at = _clock_steps(tr, i)
     out = []
     for j in range(n_jumps):
-        lo = j * n_cycle + n_stance  # the scheduled lift-off of jump j
-        hi = min((j + 1) * n_cycle + n_stance, contact.shape[0])
+        lo = at(j * n_cycle + n_stance)  # the scheduled lift-off of jump j
+        hi = min(at((j + 1) * n_cycle + n_stance), contact.shape[0])
         seg = contact[lo:hi].any(axis=1)
         off = np.flatnonzero(~seg)
         if off.size == 0:
@@ -114,7 +115,7 @@ def landings(tr: dict, i: int, n_stance: int, n_cycle: int, n_jumps: int) -> lis
         h = float(pos[2])
         capture = speed / math.sqrt(GRAVITY / max(h, 1e-3))
         edge = float(np.max(rel @ u))
-        out.append({"jump": j, "step": int(k), "scheduled_touchdown_step": (j + 1) * n_cycle,
+        out.append({"jump": j, "step": int(k), "scheduled_touchdown_step": at((j + 1) * n_cycle),
                     "v_heading": [round(float(x), 3) for x in v], "speed": round(speed, 3), "height": round(h, 3),
                     "feet_mean_heading": [round(float(x), 3) for x in rel.mean(0)],
                     "feet_mean_along_v": round(float(rel.mean(0) @ u), 3), "edge_along_v": round(edge, 3),
@@ -123,12 +124,19 @@ def landings(tr: dict, i: int, n_stance: int, n_cycle: int, n_jumps: int) -> lis
     return out
 
 
+def _clock_steps(tr: dict, i: int):
+    """The first step of episode i whose gait clock has reached a clock value (the clock never runs back; without
+    gait.touchdown_reset it is the step count)."""
+    clock = tr["clock"][i] if "clock" in tr else np.arange(tr["contact"].shape[1])
+    return lambda c: int(np.searchsorted(clock, c, side="left"))
+
+
 def fall(tr: dict, i: int, tasks: np.ndarray, lands: list[dict], n_stance: int, n_cycle: int, dt: float,
          geom_names: list[str]) -> dict | None:
     step = int(tr["term_step"][i])
     if step < 0:
         return None
-    cycle, k = divmod(step, n_cycle)
+    cycle, k = divmod(int(tr["clock"][i, step]) if "clock" in tr else step, n_cycle)
     contact = tr["contact"][i].astype(bool)
     before = [d for d in lands if d["step"] <= step]
     last = before[-1] if before else None
@@ -136,7 +144,7 @@ def fall(tr: dict, i: int, tasks: np.ndarray, lands: list[dict], n_stance: int, 
     feet_down = int(contact[step].sum())
     # feet down over the 50 steps before the fall, and whether the robot left the ground during the scheduled stance
     window = contact[max(step - 50, 0):step + 1].sum(axis=1)
-    stance_lo = cycle * n_cycle
+    stance_lo = _clock_steps(tr, i)(cycle * n_cycle)
     early_liftoff = bool(k < n_stance and np.any(~contact[stance_lo + 10:step + 1].any(axis=1)))
     out = {"step": step, "reason": TERM_REASONS[int(tr["term_reason"][i])], "cycle": cycle,
            "lowest_body": geom_names[int(tr["lowest_geom"][i, step])], "height_at_fall": round(float(tr["pos"][i, step, 2]), 3),

@@ -346,3 +346,43 @@ def test_continuous_falls_landing_and_fall_on_a_hand_built_trajectory():
     assert f["jump_landed"]["index"] == 2 and f["jump_prepared"] is None  # it fell in jump 2's flight window
     assert f["since_touchdown_s"] == pytest.approx(13 * 0.002) and f["a_cmd_along_v_mean"] == pytest.approx(-15.0)
     assert mod.task_label(tasks[0, 0]) == {"direction_deg": 90.0, "distance_m": 0.9, "yaw_deg": 28.6}
+
+
+def test_continuous_falls_reads_the_gait_clock():
+    """experiments/continuous_falls.py under gait.touchdown_reset: the windows and the fall's phase follow the
+    recorded gait clock, which jumps to the next cycle at the touch-down, not the step count."""
+    mod = _load("continuous_falls")
+    n_stance, n_cycle, steps = 5, 10, 30
+    contact = np.ones((1, steps, 4))
+    contact[0, 6:8] = 0.0  # the flight of jump 0, touch-down at step 8 (late in its scheduled flight)
+    clock = np.concatenate([np.arange(8), np.arange(10, 10 + steps - 8)])[None]  # the next cycle from step 8
+    z = lambda *s: np.zeros((1, steps) + s)
+    pos = z(3)
+    pos[..., 2] = 0.28
+    done = z()
+    done[0, 20:] = 1.0
+    tr = {"pos": pos, "vel": z(3), "rpy": z(3), "feet": z(4, 3), "contact": contact, "a_cmd": z(3), "done": done,
+          "clock": clock, "term_step": np.array([20]), "term_reason": np.array([3]),
+          "lowest_geom": np.zeros((1, steps), int), "jump_completed": np.array([[1.0, 0.0, 0.0]])}
+    tasks = np.array([[[0.3, 0.0, 0.0], [0.3, 0.0, 0.0], [0.0, -0.5, 0.0]]])
+    lands = mod.landings(tr, 0, n_stance, n_cycle, 3)
+    assert [(d["step"], d["scheduled_touchdown_step"]) for d in lands] == [(8, 8)]
+    f = mod.fall(tr, 0, tasks, lands, n_stance, n_cycle, 0.002, ["RL_thigh"])
+    # step 20 runs on clock 22: the stance of cycle 2, two steps in (by the step count it would be cycle 2's start)
+    assert f["cycle"] == 2 and f["scheduled_phase"] == "stance" and f["step_in_phase"] == 2
+
+
+def test_trajectory_landings_read_the_gait_clock():
+    """trajectories.landings scores a jump at the step before the gait clock's next cycle start (its env's landing
+    instant): the scheduled one on the step count's clock, the touch-down's under gait.touchdown_reset."""
+    n_cycle, steps = 10, 25
+    pos = np.zeros((1, steps, 3))
+    pos[0, :, 0] = np.arange(steps) * 0.01  # x = 0.01 m per step: the landing's step can be read off
+    traj = {"tasks": np.array([[[0.3, 0.0, 0.0], [0.0, 0.0, 0.0]]]), "n_cycle": n_cycle, "pos": pos,
+            "jump_start": np.zeros((1, steps, 3)), "target": np.tile([0.3, 0.0, 0.0], (1, steps, 1)),
+            "jump_completed": np.ones((1, 2)), "done": np.zeros((1, steps)), "jump_apex": np.zeros((1, 2)),
+            "jump_flight_time": np.zeros((1, 2)), "jump_yaw_change": np.zeros((1, 2))}
+    plain = dict(traj, clock=np.arange(steps)[None])
+    assert [d["landing_xy"][0] for d in T.landings(plain, 0)] == pytest.approx([0.09, 0.19])
+    reset = dict(traj, clock=np.concatenate([np.arange(8), np.arange(10, 10 + steps - 8)])[None])  # next cycle at 8
+    assert [d["landing_xy"][0] for d in T.landings(reset, 0)] == pytest.approx([0.07, 0.17])
