@@ -242,6 +242,10 @@ class GaitConfig(Checked):
     # How many feet on the ground make a touch-down for touchdown_reset (1: the first foot, as the acceleration
     # controller's early stance; 4: every foot).
     touchdown_feet: int = bounded(1, 1, 4, integer=True)
+    # s; with touchdown_reset, the clock moves to this long before the next cycle's start instead of onto it (never
+    # back): the touch-down's landing (the early touch-down's stance, its heading hold, the jump not yet scored)
+    # lasts at least this long before the next jump's stance starts.
+    touchdown_hold: float = bounded(0.0, 0.0, 1.0)
 
 
 
@@ -601,6 +605,8 @@ class EnvConfig(Checked):
         if self.swing.flight_timing and self.swing.min_flight > self.gait.swing:
             raise ConfigError(f"{n}.swing.min_flight = {self.swing.min_flight}: must be at most gait.swing = "
                               f"{self.gait.swing} (the predicted flight is clipped to [min_flight, gait.swing])")
+        if self.gait.touchdown_hold > 0.0 and not self.gait.touchdown_reset:
+            raise ConfigError(f"{n}.gait.touchdown_hold = {self.gait.touchdown_hold}: needs gait.touchdown_reset = True")
         if self.gait.touchdown_feet != 1 and not self.gait.touchdown_reset:
             raise ConfigError(f"{n}.gait.touchdown_feet = {self.gait.touchdown_feet}: needs gait.touchdown_reset = True")
         for step_ratio, name in ((self.gait.stance, "gait.stance"), (self.gait.swing, "gait.swing")):

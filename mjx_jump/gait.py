@@ -50,7 +50,8 @@ def touchdown_clock(clock, touching, dt: float, cfg: GaitConfig):
 
     With `cfg.touchdown_reset` off: `clock` unchanged (the env advances it by one step after each step, so it is
     the step count). On: a touch-down (at least `cfg.touchdown_feet` feet touching in the late flight,
-    `late_swing`) moves it to the first step of the next cycle, so this step starts the next jump's stance.
+    `late_swing`) moves it to the first step of the next cycle, so this step starts the next jump's stance; with
+    `cfg.touchdown_hold` to that many seconds before it, unless the clock is already past that point.
     """
     clock = jnp.asarray(clock, jnp.int32)
     if not cfg.touchdown_reset:  # static config
@@ -58,4 +59,5 @@ def touchdown_clock(clock, touching, dt: float, cfg: GaitConfig):
     ph = phase(clock, dt, cfg)
     n_cycle = int(round(cfg.stance / dt)) + int(round(cfg.swing / dt))
     down = jnp.sum(jnp.asarray(touching, jnp.int32)) >= cfg.touchdown_feet
-    return jnp.where(late_swing(ph, cfg) & down, (ph.cycle + 1) * n_cycle, clock).astype(jnp.int32)
+    moved = jnp.maximum(clock, (ph.cycle + 1) * n_cycle - int(round(cfg.touchdown_hold / dt)))
+    return jnp.where(late_swing(ph, cfg) & down, moved, clock).astype(jnp.int32)

@@ -49,6 +49,9 @@ def test_touchdown_clock_moves_to_the_next_cycle_at_a_late_touch_down():
     assert clk(n_stance + 200, 1, two) == n_stance + 200 and clk(n_stance + 200, 2, two) == n_cycle
     late = GaitConfig(touchdown_reset=True, early_touchdown_from=0.8)
     assert clk(n_stance + 150, 4, late) == n_stance + 150 and clk(n_stance + 200, 4, late) == n_cycle
+    hold = GaitConfig(touchdown_reset=True, touchdown_hold=0.1)  # 50 steps of landing before the next stance
+    assert clk(n_stance + 125, 4, hold) == n_cycle - 50 and clk(n_cycle - 50, 4, hold) == n_cycle - 50
+    assert clk(n_cycle - 20, 4, hold) == n_cycle - 20  # already later than the hold: the clock runs on
     # the same late-flight rule as Controller.contact's early touch-down
     assert not bool(gait.late_swing(gait.phase(n_stance + 124, DT, on), on))
     assert bool(gait.late_swing(gait.phase(n_stance + 125, DT, on), on))
@@ -61,6 +64,8 @@ def test_touchdown_reset_validated_and_off_in_every_preset():
         env_preset("versatile", **{"gait.touchdown_reset": True, "gait.touchdown_feet": 5})
     with pytest.raises(ConfigError, match=r"gait\.touchdown_feet = 2: needs gait\.touchdown_reset"):
         env_preset("versatile", **{"gait.touchdown_feet": 2})
+    with pytest.raises(ConfigError, match=r"gait\.touchdown_hold = 0.1: needs gait\.touchdown_reset"):
+        env_preset("versatile", **{"gait.touchdown_hold": 0.1})
     with pytest.raises(ConfigError, match=r"GaitConfig\.touchdown_reset"):
         env_preset("versatile", **{"gait.touchdown_reset": 1.0})
 
