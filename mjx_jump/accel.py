@@ -6,7 +6,7 @@ from flax import struct
 
 from mjx_jump.config import AccelConfig
 from mjx_jump.kinematics import hip_points
-from mjx_jump.robot import CALF_LENGTH, GRAVITY, THIGH_LENGTH
+from mjx_jump.robot import CALF_LENGTH, GRAVITY, THIGH_LENGTH, rot_z
 
 # The paper's 6-D stance action: linear acceleration (3, world frame), yaw acceleration (1), roll, pitch (2).
 ACTION_SIZE = 6
@@ -116,8 +116,7 @@ def zmp_limited(acc_xy, pos, feet, yaw):
     k = GRAVITY / h
     a_f = jnp.clip(a_f, -k * jnp.maximum(jnp.max(fwd), 0.0), -k * jnp.minimum(jnp.min(fwd), 0.0))
     a_l = jnp.clip(a_l, -k * jnp.maximum(jnp.max(left), 0.0), -k * jnp.minimum(jnp.min(left), 0.0))
-    c, s = jnp.cos(yaw), jnp.sin(yaw)
-    return jnp.stack([c * a_f - s * a_l, s * a_f + c * a_l])
+    return rot_z(yaw)[0:2, 0:2] @ jnp.stack([a_f, a_l])
 
 
 def _heading(yaw, option: str):

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
-from mjx_jump.robot import quat_to_rot, skew
+from mjx_jump.robot import quat_to_rot, rot_z, skew
 
 # All from the floating-base mass matrix the whole-body controller already reads (RobotView.mass_matrix, MuJoCo's
 # qvel coordinates: the trunk origin's world-frame linear velocity, the trunk-frame angular velocity, the 12 joint
@@ -73,7 +73,6 @@ def liftoff_target(lateral: float, forward: float, v_xy, yaw):
     below the centre of mass, along the planar velocity v_xy (world). In the heading frame of `yaw` the roll
     target is lateral x v_xy's leftward part (a left jump: left side up, the feet swinging left) and the pitch target
     -forward x its forward part (a forward jump: nose-up, the feet swinging forward); rotated back to the world."""
-    c, s = jnp.cos(yaw), jnp.sin(yaw)
-    fwd, left = c * v_xy[0] + s * v_xy[1], -s * v_xy[0] + c * v_xy[1]
-    roll, pitch = lateral * left, -forward * fwd
-    return jnp.stack([c * roll - s * pitch, s * roll + c * pitch])
+    heading = rot_z(yaw)[0:2, 0:2]
+    fwd, left = heading.T @ v_xy
+    return heading @ jnp.stack([lateral * left, -forward * fwd])
