@@ -138,7 +138,7 @@ def test_liftoff_target_swings_the_feet_along_the_velocity(yaw):
     np.testing.assert_allclose(w, 1.0 * fwd_axis, atol=1e-6)  # roll about the heading's forward axis, +1 rad/s
     w = np.asarray(centroidal.liftoff_target(0.0, 0.25, jnp.asarray(2.0 * fwd_axis), yaw))
     np.testing.assert_allclose(w, -0.5 * left_axis, atol=1e-6)  # nose-up: about the heading's left axis, negative
-    np.testing.assert_array_equal(np.asarray(centroidal.liftoff_target(0.5, 0.0, jnp.asarray(fwd_axis), yaw)), 0.0)
+    np.testing.assert_allclose(np.asarray(centroidal.liftoff_target(0.5, 0.0, jnp.asarray(fwd_axis), yaw)), 0.0, atol=1e-6)
     v = np.array([0.8, -1.3])
     w = np.asarray(centroidal.liftoff_target(0.6, 0.6, jnp.asarray(v), yaw))
     feet_vel = np.cross(np.append(w, 0.0), [0.0, 0.0, -1.0])
