@@ -30,6 +30,10 @@ class ARSConfig(Checked):
     episodes_per_direction: int = bounded(1, 1, 1 << 16, integer=True)
     normalize_observations: bool = flag(True)  # V2: running state normaliser (frozen within an iteration)
     eval_center: bool = flag(True)  # also run E episodes of the unperturbed policy (logged, not used in the update)
+    # Common random numbers across directions: every direction (and the centre) plays the same E episode seeds, so
+    # with sampled tasks the ranking by max(r+, r-) compares directions on the same tasks instead of partly ranking
+    # task difficulty; this lets a small N (a CPU-sized run) train on the whole task space.
+    common_tasks: bool = flag(False)
     seed: int = bounded(0, 0, 2 ** 31 - 1, integer=True)
 
     def validate(self) -> "ARSConfig":
@@ -48,6 +52,10 @@ ARS_PRESETS: dict[str, ARSConfig] = {
     "gpu_versatile": ARSConfig(num_directions=2048, top_directions=1024),
     # Two CPU cores: a smoke-sized job (smaller step: with b = 2 the normalised step is ~alpha sqrt(P / b)).
     "cpu": ARSConfig(num_directions=4, top_directions=2, step_size=0.01),
+    # Two CPU cores, the whole task space: few directions, so they all play the same sampled tasks (common_tasks)
+    # and each plays two of them, which keeps the ranking about the directions rather than the tasks.
+    "cpu_versatile": ARSConfig(num_directions=16, top_directions=8, step_size=0.01, episodes_per_direction=2,
+                               common_tasks=True),
 }
 
 
@@ -113,7 +121,8 @@ def make_iteration(cfg: ARSConfig, evaluate: Evaluate, mesh: Mesh | None = None,
     Rollouts: [theta + nu delta_i]_{i,e}, [theta - nu delta_i]_{i,e} (and E centre rollouts if `eval_center`),
     M = 2 N E (+E) in ONE call of `evaluate`, its leading axis sharded over the mesh axis 'd' (shard_map: every
     device runs its slice locally). M is padded up to a multiple of the device count with copies of theta;
-    padded results are discarded. Episode e of direction i uses the same env seed for +delta and -delta.
+    padded results are discarded. Episode e of direction i uses the same env seed for +delta and -delta (with
+    `common_tasks`, also the same seed for every direction i and for the centre).
     The normaliser is frozen during the iteration and then merged with the statistics of the perturbed
     rollouts (if `normalize_observations`; non-finite statistics are dropped).
     Non-finite returns: replaced by the iteration's minimum finite return before the per-direction means
@@ -139,7 +148,11 @@ def make_iteration(cfg: ARSConfig, evaluate: Evaluate, mesh: Mesh | None = None,
         pert = cfg.noise_std * deltas
         pm = jnp.stack([theta + pert, theta - pert])  # (2, N, P)
         pm = jnp.broadcast_to(pm[:, :, None], (2, N, E, theta.shape[0])).reshape(2 * N * E, -1)
-        env_keys = jax.random.split(k_env, N * E + n_center)
+        if cfg.common_tasks:
+            shared = jax.random.split(k_env, E)
+            env_keys = jnp.concatenate([jnp.tile(shared, (N, 1)), shared[:n_center]])
+        else:
+            env_keys = jax.random.split(k_env, N * E + n_center)
         keys = jnp.concatenate([env_keys[:N * E], env_keys[:N * E], env_keys[N * E:]])
         params_b = jnp.concatenate([pm, jnp.broadcast_to(theta, (Mp - 2 * N * E, theta.shape[0]))])
         keys = jnp.concatenate([keys, jnp.broadcast_to(keys[:1], (Mp - M, 2))])

@@ -32,6 +32,10 @@ SIZES = {
     # limit loses little (--time-limit stops cleanly; --resume continues).
     "gpu_versatile": {"ars": ars.ARS_PRESETS["gpu_versatile"], "env": {}, "iterations": 2000,
                       "checkpoint_every": 5},
+    # Two CPU cores, the whole task space (--preset versatile): N=16 on common tasks, 2 episodes each -> 66 rollouts
+    # of the 5-jump episode per iteration; a checkpoint every 2 iterations, for --resume across sessions.
+    "cpu_versatile": {"ars": ars.ARS_PRESETS["cpu_versatile"], "env": {}, "iterations": 500,
+                      "checkpoint_every": 2},
 }
 CSV_FIELDS = ["iteration", "wall_s", "episodes_per_s", "env_steps_per_s", "return_mean", "return_max",
               "return_min", "return_center", "sigma_r", "update_norm", "param_norm", "nonfinite_returns",
@@ -95,7 +99,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="cpu (default): N=4, b=2, one in-place jump (750 steps), 8 iterations, a few minutes on "
                         "2 cores. gpu: N=256, b=128, the paper's 5-jump episodes (2750 steps), 500 iterations. "
                         "gpu_versatile: N=2048, b=1024, 2000 iterations, a checkpoint every 5 (for --preset "
-                        "versatile).")
+                        "versatile). cpu_versatile: N=16, b=8 on common tasks, 2 episodes each, for --preset "
+                        "versatile on a CPU (hours).")
     p.add_argument("--iterations", type=int, default=None,
                    help="total ARS iterations to reach (with --resume: including those already done); "
                         "default from --size")
@@ -109,7 +114,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="override config fields, validated: env.FIELD=VALUE (EnvConfig, dotted for nested, e.g. "
                         "env.init_yaw_range=0.5) or ars.FIELD=VALUE (ARSConfig: num_directions, top_directions, "
                         "step_size, noise_std, episodes_per_direction, normalize_observations, eval_center, "
-                        "seed); values are Python literals")
+                        "common_tasks, seed); values are Python literals")
     p.add_argument("--time-limit", type=float, default=None, metavar="MINUTES",
                    help="stop cleanly (checkpoint saved) before an iteration that would end past this many minutes "
                         "of wall-clock time from the start (compile included); --resume continues later")

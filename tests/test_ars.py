@@ -109,6 +109,19 @@ def test_plus_minus_share_env_seeds():
     np.testing.assert_array_equal(np.asarray(s1.params), np.ones(P, np.float32))
 
 
+@pytest.mark.parametrize("common", [False, True])
+def test_common_tasks_give_every_direction_the_centre_seeds(common):
+    """Returns that depend only on the env seed: with common_tasks every direction's E episodes are the centre's E, so
+    the mean over all rollouts is the centre's mean; without, the directions draw their own seeds."""
+    def evaluate(pb, norm, keys):
+        r = jax.vmap(lambda k: jax.random.uniform(k, ()))(keys)
+        return r, jax.vmap(policy.batch_stats)(pb[:, None, :D])
+    cfg = ars.ARSConfig(num_directions=6, top_directions=3, episodes_per_direction=2, common_tasks=common)
+    _, m = ars.make_iteration(cfg, evaluate)(ars.init_state(cfg, jnp.ones(P), D))
+    same = np.isclose(float(m["return_mean"]), float(m["return_center"]), rtol=0, atol=1e-6)
+    assert same == common
+
+
 def test_nonfinite_returns_do_not_poison_the_update():
     cfg = ars.ARSConfig(num_directions=8, top_directions=4, step_size=0.05, noise_std=0.1, seed=1)
     theta = np.zeros(P, np.float32)
