@@ -565,6 +565,10 @@ class EnvConfig(Checked):
     w_position: float = bounded(1.0, 0.0, 100.0)
     w_orientation: float = bounded(5.0, 0.0, 100.0)
     w_contact: float = bounded(0.4, 0.0, 100.0)
+    # Ours beyond the paper: a heading term, w_y * -(target yaw - yaw)^2. The paper's reward has none, so a policy
+    # trained on jump-turns is scored on where it lands but not on which way it faces; unnormalised, so 0.1 rad of
+    # heading costs what 0.1 m costs on a 1 m jump, as in the accuracy definition's tolerances.
+    w_yaw: float = bounded(0.0, 0.0, 100.0)
     min_jump_distance: float = bounded(0.2, 0.01, 2.0)  # m; normaliser of the position term for short (in-place) jumps
     # Early termination (paper).
     min_height: float = bounded(0.08, 0.0, 0.3)
@@ -650,8 +654,9 @@ ENV_PRESETS: dict[str, EnvConfig] = {
     # does not deepen the crouch (crouch_backward 0): the knees point backward, and a low trunk moving backward over
     # its feet brings the front calves to the floor (experiments/RESULTS.md, "omni-directional jumps"). The
     # feed-forward landing hold (landing_yaw_hold_feedforward) is left off: it lands more of the largest turns but costs
-    # the medium sideways jumps their yaw accuracy (RESULTS, "the two session-12 proposals together").
-    "versatile": EnvConfig(desired_yaw_rate="liftoff", landing_yaw_hold=True,
+    # the medium sideways jumps their yaw accuracy (RESULTS, "the two session-12 proposals together"). The reward
+    # adds a heading term (w_yaw), since the task space asks for turns the paper's reward does not score.
+    "versatile": EnvConfig(desired_yaw_rate="liftoff", landing_yaw_hold=True, w_yaw=1.0,
                            accel=AccelConfig(feasibility="reach", per_axis_fallback=True, reach=0.88,
                                              box_z=(0.05, 0.32), crouch_height=0.06, crouch_time=0.3,
                                              crouch_speed=2.0, crouch_backward=0.0, push_acc_z=12.0, prep_kp=200.0,

@@ -188,7 +188,7 @@ class JumpEnv:
         info, done_before = s.info, s.done
         ph = gait.phase(info.clock, self.dt, cfg.gait)
         stack, si = self.stack.finish(s.stack, pending.act, next_data)
-        r = reward_terms(cfg, si.true_pos[:2], info.target[:2], self._task(info, ph)[:2], si.true_rpy,
+        r = reward_terms(cfg, si.true_pos[:2], info.target, self._task(info, ph)[:2], si.true_rpy,
                          si.foot_contact, ph.contact)
         z, upright = si.true_pos[2], quat_to_rot(stack.data.qpos[3:7])[2, 2]
         fell = terminated(cfg, z, upright, si.body_clearance)
@@ -278,19 +278,22 @@ class JumpEnv:
         return jnp.concatenate([parts[name] for name, _ in obs_layout()])
 
 
-def reward_terms(cfg: EnvConfig, pos_xy, target_xy, jump_xy, rpy, foot_contact, desired_contact) -> dict:
-    """The paper's reward: r = r_alive + w_p r_position + w_o r_orientation + w_c r_contact.
+def reward_terms(cfg: EnvConfig, pos_xy, target, jump_xy, rpy, foot_contact, desired_contact) -> dict:
+    """The paper's reward: r = r_alive + w_p r_position + w_o r_orientation + w_c r_contact (+ w_y r_yaw, ours).
 
-    r_position = -|p_xy - target_xy|^2 / D, D = the jump's desired distance (at least `min_jump_distance`,
-    so the in-place jump has a finite normaliser); r_orientation = -(roll^2 + pitch^2);
-    r_contact = -sum_i 1(c_i != c_hat_i) over the four feet (actual vs scheduled contact).
+    `target` = the landing target (x, y, yaw). r_position = -|p_xy - target_xy|^2 / D, D = the jump's desired
+    distance (at least `min_jump_distance`, so the in-place jump has a finite normaliser); r_orientation =
+    -(roll^2 + pitch^2); r_contact = -sum_i 1(c_i != c_hat_i) over the four feet (actual vs scheduled contact);
+    r_yaw = -wrap(target_yaw - yaw)^2 (weight `w_yaw`, 0 in the paper's reward).
     """
     dist = jnp.maximum(jnp.linalg.norm(jump_xy), cfg.min_jump_distance)
-    r_pos = -jnp.sum((pos_xy - target_xy) ** 2) / dist
+    r_pos = -jnp.sum((pos_xy - target[:2]) ** 2) / dist
     r_ori = -(rpy[0] ** 2 + rpy[1] ** 2)
     r_contact = -jnp.sum(jnp.asarray(foot_contact, jnp.float32) != jnp.asarray(desired_contact, jnp.float32))
+    r_yaw = -wrap_angle(target[2] - rpy[2]) ** 2
     reward = cfg.alive_bonus + cfg.w_position * r_pos + cfg.w_orientation * r_ori + cfg.w_contact * r_contact
-    return {"reward": reward, "r_position": r_pos, "r_orientation": r_ori, "r_contact": r_contact}
+    reward = reward + cfg.w_yaw * r_yaw
+    return {"reward": reward, "r_position": r_pos, "r_orientation": r_ori, "r_contact": r_contact, "r_yaw": r_yaw}
 
 
 def terminated(cfg: EnvConfig, height, upright_cos, body_clearance):

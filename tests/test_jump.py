@@ -1,4 +1,6 @@
 """Pronking pieces: schedule, acceleration controller, swing trajectory, reward, termination, one real jump."""
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -580,18 +582,28 @@ def test_swing_frame_attitude_compensation():
 def test_reward_terms_on_hand_made_states():
     cfg = env_preset("residual")
     up = jnp.ones(4, bool)
-    r = reward_terms(cfg, jnp.array([1.0, 0.0]), jnp.array([1.0, 0.0]), jnp.array([1.0, 0.0]), jnp.zeros(3),
+    r = reward_terms(cfg, jnp.array([1.0, 0.0]), jnp.array([1.0, 0.0, 0.0]), jnp.array([1.0, 0.0]), jnp.zeros(3),
                      up, jnp.ones(4))
     assert float(r["reward"]) == pytest.approx(4.0)  # on target, level, contacts as scheduled
-    r = reward_terms(cfg, jnp.array([0.5, 0.0]), jnp.array([1.0, 0.0]), jnp.array([1.0, 0.0]),
+    r = reward_terms(cfg, jnp.array([0.5, 0.0]), jnp.array([1.0, 0.0, 0.0]), jnp.array([1.0, 0.0]),
                      jnp.array([0.1, -0.2, 1.0]), jnp.array([True, False, True, True]), jnp.ones(4))
     assert float(r["r_position"]) == pytest.approx(-0.25)  # 0.5^2 / 1 m
     assert float(r["r_orientation"]) == pytest.approx(-0.05)  # yaw does not count
     assert float(r["r_contact"]) == pytest.approx(-1.0)
     assert float(r["reward"]) == pytest.approx(4.0 - 0.25 - 5 * 0.05 - 0.4)
     # in-place jump: the normaliser is min_jump_distance
-    r = reward_terms(cfg, jnp.array([0.1, 0.0]), jnp.zeros(2), jnp.zeros(2), jnp.zeros(3), up, jnp.ones(4))
+    r = reward_terms(cfg, jnp.array([0.1, 0.0]), jnp.zeros(3), jnp.zeros(2), jnp.zeros(3), up, jnp.ones(4))
     assert float(r["r_position"]) == pytest.approx(-0.01 / cfg.min_jump_distance)
+    # the heading term (ours): weighted by w_yaw, through the +-pi wrap, and not in the paper's reward
+    yawed = dataclasses.replace(cfg, w_yaw=2.0)
+    on_target = jnp.array([1.0, 0.0])
+    r = reward_terms(yawed, on_target, jnp.array([1.0, 0.0, 3.0]), on_target, jnp.array([0.0, 0.0, -3.0]), up,
+                     jnp.ones(4))
+    gap = 2.0 * np.pi - 6.0
+    assert float(r["r_yaw"]) == pytest.approx(-gap ** 2, rel=1e-5)
+    assert float(r["reward"]) == pytest.approx(4.0 - 2.0 * gap ** 2, rel=1e-5)
+    assert float(reward_terms(cfg, on_target, jnp.array([1.0, 0.0, 3.0]), on_target, jnp.zeros(3), up,
+                              jnp.ones(4))["reward"]) == pytest.approx(4.0)
 
 
 def test_each_termination_condition():
