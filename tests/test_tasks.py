@@ -97,7 +97,8 @@ def test_versatile_preset_and_train_size():
     assert dataclasses.replace(cfg, task_space=TaskSpaceConfig()) == dataclasses.replace(
         plus, accel=cfg.accel, swing=cfg.swing, stack=dataclasses.replace(plus.stack, wbc=cfg.stack.wbc),
         landing_yaw_hold=cfg.landing_yaw_hold, landing_yaw_hold_feedforward=cfg.landing_yaw_hold_feedforward,
-        landing_yaw_hold_pose_below=cfg.landing_yaw_hold_pose_below)
+        landing_yaw_hold_pose_below=cfg.landing_yaw_hold_pose_below, w_yaw=cfg.w_yaw)
+    assert cfg.w_yaw > 0.0 and plus.w_yaw == 0.0  # the heading term is the versatile preset's, not the paper's
     assert cfg.stack.wbc == dataclasses.replace(plus.stack.wbc, friction_coef=cfg.stack.wbc.friction_coef,
                                                 w_base_ang=cfg.stack.wbc.w_base_ang)
     assert all(not p.task_space.enabled for n, p in ENV_PRESETS.items() if n != "versatile")
@@ -108,6 +109,10 @@ def test_versatile_preset_and_train_size():
     # the existing sizes are unchanged
     assert train.SIZES["gpu"]["ars"] == ars.ARSConfig() and train.SIZES["gpu"]["checkpoint_every"] == 10
     assert train.SIZES["cpu"]["ars"].num_directions == 4
+    # the CPU size for the task space: common tasks, the task space's own episodes
+    run = train.resolve(train.build_parser().parse_args(["--preset", "versatile", "--size", "cpu_versatile",
+                                                         "--out", "x"]))
+    assert run["ars_cfg"].common_tasks and run["env_cfg"] == cfg
     # a --set reaches the task space
     args = train.build_parser().parse_args(["--preset", "versatile", "--out", "x", "--set",
                                             "env.task_space.distance=(0.2,0.8)"])
