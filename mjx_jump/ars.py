@@ -53,7 +53,8 @@ ARS_PRESETS: dict[str, ARSConfig] = {
     # Two CPU cores: a smoke-sized job (smaller step: with b = 2 the normalised step is ~alpha sqrt(P / b)).
     "cpu": ARSConfig(num_directions=4, top_directions=2, step_size=0.01),
     # Two CPU cores, the whole task space: few directions, so they all play the same sampled tasks (common_tasks)
-    # and each plays two of them, which keeps the ranking about the directions rather than the tasks.
+    # and each plays two of them, which keeps the ranking about the directions rather than the tasks. Too few
+    # directions for the MLP's parameter count to learn (experiments/RESULTS.md): a check of the path.
     "cpu_versatile": ARSConfig(num_directions=16, top_directions=8, step_size=0.01, episodes_per_direction=2,
                                common_tasks=True),
 }

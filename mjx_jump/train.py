@@ -33,7 +33,8 @@ SIZES = {
     "gpu_versatile": {"ars": ars.ARS_PRESETS["gpu_versatile"], "env": {}, "iterations": 2000,
                       "checkpoint_every": 5},
     # Two CPU cores, the whole task space (--preset versatile): N=16 on common tasks, 2 episodes each -> 66 rollouts
-    # of the 5-jump episode per iteration; a checkpoint every 2 iterations, for --resume across sessions.
+    # of the 5-jump episode per iteration. A check of the task-space training path, not a way to a policy: with
+    # 8 of 16 directions in a 9k-parameter space each update is mostly noise (experiments/RESULTS.md).
     "cpu_versatile": {"ars": ars.ARS_PRESETS["cpu_versatile"], "env": {}, "iterations": 500,
                       "checkpoint_every": 2},
 }
@@ -99,8 +100,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="cpu (default): N=4, b=2, one in-place jump (750 steps), 8 iterations, a few minutes on "
                         "2 cores. gpu: N=256, b=128, the paper's 5-jump episodes (2750 steps), 500 iterations. "
                         "gpu_versatile: N=2048, b=1024, 2000 iterations, a checkpoint every 5 (for --preset "
-                        "versatile). cpu_versatile: N=16, b=8 on common tasks, 2 episodes each, for --preset "
-                        "versatile on a CPU (hours).")
+                        "versatile). cpu_versatile: N=16, b=8 on common tasks, 2 episodes each (--preset "
+                        "versatile on a CPU: checks the task-space path; too few directions to learn).")
     p.add_argument("--iterations", type=int, default=None,
                    help="total ARS iterations to reach (with --resume: including those already done); "
                         "default from --size")
