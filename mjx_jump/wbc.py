@@ -40,10 +40,11 @@ N_ROWS = 32  # 4 feet x (4 pyramid faces + 1 normal force) + 12 torque limits
 QP_POLISH = {
     "none": qp.QPOptions(),
     "active_set": qp.QPOptions(polish_passes=2, polish_steps=4, polish_swaps=6, polish_rho=1e4, linsolve="inv"),
-    # The same finish with fewer, cheaper solves: two passes, four single changes, each change a Sherman-Morrison
-    # update of the equality-QP inverse instead of a new one; a penalty of 3e4 (fewer swaps leave the
-    # multipliers less settled at 1e4; much larger penalties lose the force cost next to the rows in float32).
-    "active_set_fast": qp.QPOptions(polish_passes=2, polish_steps=4, polish_swaps=4, polish_rho=3e4,
+    # The same finish with fewer, cheaper solves: two passes and six single changes, each change a Sherman-Morrison
+    # update of the equality-QP inverse instead of a new one, then one new inverse on the final working set. The
+    # penalty stays at active_set's 1e4: at larger ones a drop's update cancels in float32, and which CPU's rounding
+    # it meets decides whether the bar holds.
+    "active_set_fast": qp.QPOptions(polish_passes=2, polish_steps=4, polish_swaps=6, polish_rho=1e4,
                                     polish_update="rank1"),
 }
 

@@ -709,14 +709,16 @@ def test_versatile_preset_leaves_the_paper_presets_alone():
     expected = replace(EnvConfig(), desired_yaw_rate=v.desired_yaw_rate, accel=v.accel, task_space=v.task_space,
                        swing=v.swing, landing_yaw_hold=v.landing_yaw_hold,
                        landing_yaw_hold_feedforward=v.landing_yaw_hold_feedforward,
-                       landing_yaw_hold_pose_below=v.landing_yaw_hold_pose_below, **{"stack.wbc.friction_coef": v.stack.wbc.friction_coef,
-                                         "stack.wbc.w_base_ang": v.stack.wbc.w_base_ang})
+                       landing_yaw_hold_pose_below=v.landing_yaw_hold_pose_below, w_yaw=v.w_yaw,
+                       **{"stack.wbc.friction_coef": v.stack.wbc.friction_coef,
+                          "stack.wbc.w_base_ang": v.stack.wbc.w_base_ang})
     assert v == expected
     for name in ("controller_only", "residual", "policy_only", "e2e", "residual_plus"):
         cfg = ENV_PRESETS[name]
         assert cfg.accel.feasibility == "box" and cfg.accel == AccelConfig(), name
         assert cfg.stack.wbc.friction_coef == 0.5, name
         assert cfg.swing == SwingConfig(), name
+        assert cfg.w_yaw == 0.0, name  # the paper's reward
 
 
 def test_versatile_controller_jumps_forward_finite():

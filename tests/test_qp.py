@@ -375,8 +375,9 @@ def test_warm_start(wbc, solve_batch):
         rel[it] = rel_err(warm)
     print(f"\n[warm start] worst rel. objective error: cold {rel_err(cold).max():.1e}, "
           f"warm {ITERS} it {rel[ITERS].max():.1e}, warm 5 it {rel[5].max():.1e}")
-    # at least as accurate (up to float32 noise), and already solved after 5 iterations
-    assert rel[ITERS].max() <= 2 * rel_err(cold).max() + 1e-6
+    # at least as accurate (up to float32 noise on an objective of a few dozen terms), and already solved after 5
+    # iterations
+    assert rel[ITERS].max() <= 2 * rel_err(cold).max() + 1e-5
     assert rel[5].max() <= 1e-3
 
 

@@ -132,18 +132,20 @@ def test_wbc_qps_match_library(wbc_problems):
 def test_single_problem_cpu_form_matches_the_unrolled_form(wbc_problems):
     """QPOptions(unroll=False, matmul="dot"), the deploy step's form for one robot (loops and XLA dots: fewer
     XLA:CPU kernels), solves the WBC's QPs as the unrolled, broadcast-multiply form (an accelerator's default)
-    does, one problem at a time: the same steps, rounded otherwise. (ADMM's iterations amplify rounding, so the
-    unrolled form alone differs between its batched and unbatched calls by more than this test's bound;
-    BENCHMARKS.md, deploy section.)"""
-    args = _f32(wbc_problems)
+    does, one problem at a time: the same steps, rounded otherwise. In float64: ADMM's iterations amplify float32
+    rounding by how much depends on the CPU (the unrolled form alone differs between its batched and unbatched
+    calls by tenths of a newton; BENCHMARKS.md, deploy section)."""
     sols = {}
-    for name, o in (("default", qp.QPOptions(unroll=True)), ("cpu", qp.QPOptions(unroll=False, matmul="dot"))):
-        one = jax.jit(functools.partial(qp.solve, iters=20, impl="admm", options=o))
-        sols[name] = [one(*(v[i] for v in args)) for i in range(args[0].shape[0])]
-    x = {k: np.stack([np.asarray(s.x) for s in v]) for k, v in sols.items()}
+    with jax.enable_x64(True):  # float64, so that what differs is the steps, not how a CPU's float32 rounds them
+        args = [np.asarray(v, np.float64) for v in wbc_problems]
+        for name, o in (("default", qp.QPOptions(unroll=True)), ("cpu", qp.QPOptions(unroll=False, matmul="dot"))):
+            one = jax.jit(functools.partial(qp.solve, iters=20, impl="admm", options=o))
+            sols[name] = [one(*(v[i] for v in args)) for i in range(args[0].shape[0])]
+        x = {k: np.stack([np.asarray(s.x) for s in v]) for k, v in sols.items()}
+    assert x["cpu"].dtype == np.float64
     dx = np.abs(x["cpu"] - x["default"]).max()
-    print(f"\n[admm WBC, 20 it] |x_cpu_form - x_default| = {dx:.2e} N")
-    assert dx <= 0.1  # newtons, forces of ~30-80 N per foot
+    print(f"\n[admm WBC, 20 it, float64] |x_cpu_form - x_default| = {dx:.2e} N")
+    assert dx <= 1e-4  # newtons, forces of ~30-80 N per foot; float32 gives tenths
     assert [int(s.status) for s in sols["cpu"]] == [int(s.status) for s in sols["default"]]
 
 

@@ -319,6 +319,13 @@ def _polish_rank1(o, Ps, qs, As, ls, us, eq, fl, fu, x, y, unscale, sol):
         fa, bnd = working(act_u, act_l)
         x, y, Px, Ax = refine(Hinv, x, y, fa, bnd)
         best = candidate(act_u, act_l, x, y, Px, Ax, best)
+    if o.polish_swaps:
+        # A drop's update subtracts rho h h^T from an inverse that holds it, which cancels in float32 when rho is
+        # large; one refactorisation on the final working set bounds what the chain of updates can lose.
+        fa, bnd = working(act_u, act_l)
+        Hinv = sweep_inverse(Ps + rho * _mm(As.T * fa[None, :], As) + reg * eye, piv_tol)
+        x, y, Px, Ax = refine(Hinv, x, y, fa, bnd)
+        best = candidate(act_u, act_l, x, y, Px, Ax, best)
     new = unscale(best[0], best[1])
     ratio = lambda s: jnp.maximum(s[2] / s[4], s[3] / s[5])
     take = (ratio(new) < ratio(sol)) & jnp.all(jnp.isfinite(new[0]))
