@@ -549,6 +549,15 @@ class EnvConfig(Checked):
     # linearly between (0: the yaw acceleration alone). A small drift is then corrected as by the plain hold, a
     # large unfinished turn without the joint-space twist.
     landing_yaw_hold_pose_below: float = bounded(0.0, 0.0, 1.6)
+    # rad; with landing_yaw_hold_feedforward, 0: every jump's hold is the feed-forward one. > 0: only a jump whose
+    # commanded yaw (its target's heading minus its start's) is at least this in magnitude holds through the yaw
+    # acceleration; the others keep the plain hold, which corrects the heading drift of jumps that ask for no turn
+    # through the joint targets, while a large turn's unfinished yaw is left to the task-space PD alone
+    # (controller.feedforward_share).
+    landing_yaw_hold_feedforward_from: float = bounded(0.0, 0.0, 3.2)
+    # False: a step at landing_yaw_hold_feedforward_from. True (needs it > 0): the feed-forward hold's share grows
+    # linearly with |commanded yaw| from none at 0 to all at the threshold, the plain hold's shrinking with it.
+    landing_yaw_hold_feedforward_ramp: bool = flag(False)
     # "stance": the action drives the stance controller (residual / policy-only). "e2e": end-to-end baseline,
     # the action is 12 joint position targets (stand pose + e2e_scale * action) at e2e_rate_hz through the
     # motors' PD loop (feed-forward torque 0), no acceleration/swing/whole-body controller.
@@ -606,6 +615,11 @@ class EnvConfig(Checked):
                               f"landing_yaw_hold_feedforward")
         if self.landing_yaw_hold_kp > 0.0 and not self.landing_yaw_hold_feedforward:
             raise ConfigError(f"{n}.landing_yaw_hold_kp = {self.landing_yaw_hold_kp}: needs landing_yaw_hold_feedforward")
+        if self.landing_yaw_hold_feedforward_from > 0.0 and not self.landing_yaw_hold_feedforward:
+            raise ConfigError(f"{n}.landing_yaw_hold_feedforward_from = {self.landing_yaw_hold_feedforward_from}: needs "
+                              f"landing_yaw_hold_feedforward")
+        if self.landing_yaw_hold_feedforward_ramp and self.landing_yaw_hold_feedforward_from <= 0.0:
+            raise ConfigError(f"{n}.landing_yaw_hold_feedforward_ramp = True: needs landing_yaw_hold_feedforward_from > 0")
         if self.swing.flight_timing and self.swing.min_flight > self.gait.swing:
             raise ConfigError(f"{n}.swing.min_flight = {self.swing.min_flight}: must be at most gait.swing = "
                               f"{self.gait.swing} (the predicted flight is clipped to [min_flight, gait.swing])")

@@ -78,6 +78,30 @@ def landing_yaw_hold_feedforward(cmd: BodyCommand, target_yaw, early, kp: float,
     return cmd.replace(rpy=rpy, ang_acc=ang_acc, ang_vel=ang_vel)
 
 
+def feedforward_share(commanded_yaw, threshold: float, ramp: bool = False):
+    """The feed-forward landing hold's share (0..1) for a jump commanding `commanded_yaw` (rad; traced), with
+    threshold > 0 (static; EnvConfig.landing_yaw_hold_feedforward_from): 1 where |commanded_yaw| >= threshold, else 0;
+    with `ramp` (static; EnvConfig.landing_yaw_hold_feedforward_ramp) |commanded_yaw| / threshold clipped to 1, so the
+    hold changes continuously with the jump's turn."""
+    mag = jnp.abs(wrap_angle(commanded_yaw))
+    if ramp:
+        return jnp.clip(mag / threshold, 0.0, 1.0)
+    return (mag >= threshold).astype(jnp.result_type(float))
+
+
+def blend_landing_holds(plain: BodyCommand, feedforward: BodyCommand, share) -> BodyCommand:
+    """The plain hold's command (`landing_yaw_hold`) where share <= 0, the feed-forward one's
+    (`landing_yaw_hold_feedforward`) where share >= 1, each exactly; in between, both holds' heading corrections
+    scaled by their shares: the command's yaw moved (1 - share) of the way from the feed-forward's (current) yaw to
+    the plain's held heading (on the short way round), the yaw acceleration share x the feed-forward's. The two
+    commands must come from the same unheld command (their yaw rates agree)."""
+    yaw = feedforward.rpy[2] + (1.0 - share) * wrap_angle(plain.rpy[2] - feedforward.rpy[2])
+    mixed = feedforward.replace(rpy=feedforward.rpy.at[2].set(yaw),
+                                ang_acc=plain.ang_acc + share * (feedforward.ang_acc - plain.ang_acc))
+    pick = lambda p, f, m: jnp.where(share <= 0.0, p, jnp.where(share >= 1.0, f, m))
+    return jax.tree.map(pick, plain, feedforward, mixed)
+
+
 def momentum_command(cfg: AccelConfig, cmd: BodyCommand, view: RobotView, active, v_xy=None, ramp=1.0) -> BodyCommand:
     """The body command with, where `active`, the centroidal angular momentum feedback added to its angular
     acceleration (AccelConfig.angmom_gain, angmom_gain_yaw): gain x (target - the whole robot's locked rate,
@@ -147,10 +171,13 @@ class Controller:
         swing leg."""
         return jnp.maximum(ph.contact, (touching & gait.late_swing(ph, self.cfg.gait)).astype(jnp.float32))
 
-    def step(self, state: ControllerState, view: RobotView, ph: gait.GaitPhase, contact, target, action):
+    def step(self, state: ControllerState, view: RobotView, ph: gait.GaitPhase, contact, target, action,
+             jump_start=None):
         """One control step: (next ControllerState, the stack's StackInput, () bool preparation-pose fallback).
 
-        contact: `contact(ph, touching)`; target: the landing target (x, y, yaw) in the estimator's frame."""
+        contact: `contact(ph, touching)`; target: the landing target (x, y, yaw) in the estimator's frame;
+        jump_start: the current jump's start pose (x, y, yaw), same frame (needed only by
+        EnvConfig.landing_yaw_hold_feedforward_from, whose jump's commanded yaw is target's minus jump_start's)."""
         if self.cfg.control == "e2e":
             return self._joint_targets(state, ph, action)
         cfg = self.cfg
@@ -176,8 +203,15 @@ class Controller:
                              ctrl.v_liftoff[3], ph.stance | early)
         if cfg.landing_yaw_hold and cfg.landing_yaw_hold_feedforward:  # static config
             kp = cfg.landing_yaw_hold_kp or cfg.stack.wbc.kp_base_ang[2]
-            cmd = landing_yaw_hold_feedforward(cmd, target[2], early, kp, cfg.landing_yaw_hold_max,
-                                               cfg.landing_yaw_hold_pose_below)
+            ff = landing_yaw_hold_feedforward(cmd, target[2], early, kp, cfg.landing_yaw_hold_max,
+                                              cfg.landing_yaw_hold_pose_below)
+            if cfg.landing_yaw_hold_feedforward_from > 0.0:  # static config: the feed-forward hold for large turns
+                if jump_start is None:
+                    raise ValueError("EnvConfig.landing_yaw_hold_feedforward_from needs the jump's start (jump_start)")
+                share = feedforward_share(target[2] - jump_start[2], cfg.landing_yaw_hold_feedforward_from,
+                                          cfg.landing_yaw_hold_feedforward_ramp)
+                ff = blend_landing_holds(landing_yaw_hold(cmd, target[2], early, cfg.landing_yaw_hold_max), ff, share)
+            cmd = ff
         elif cfg.landing_yaw_hold:  # static config: hold the landing target's heading through an early touch-down
             cmd = landing_yaw_hold(cmd, target[2], early, cfg.landing_yaw_hold_max)
         if cfg.accel.angmom_gain > 0.0 or cfg.accel.angmom_gain_yaw > 0.0:  # static config

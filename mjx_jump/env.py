@@ -169,7 +169,8 @@ class JumpEnv:
         contact = self.controller.contact(ph, touching)
         stack, view = self.stack.sense(state.stack, contact * touching, sensordata)  # filter: stance legs touching
         info = self._new_cycle(info, ph, stack.data.qpos, view.base_pos, view.base_quat, state.done)
-        ctrl, inp, use_prep = self.controller.step(state.controller, view, ph, contact, info.target_est, action)
+        ctrl, inp, use_prep = self.controller.step(state.controller, view, ph, contact, info.target_est, action,
+                                                   info.jump_start_est)
         info = info.replace(used_prep=info.used_prep.at[self._jump(ph)].max(use_prep.astype(jnp.float32)),
                             nan_actions=info.nan_actions + jnp.any(jnp.isnan(action)).astype(jnp.int32))
         stack, act = self.stack.control(stack, view, inp)

@@ -129,6 +129,32 @@ def test_early_touchdown_from_moves_the_threshold():
     np.testing.assert_array_equal(first.contact(gait.phase(10, DT, env.gait), jnp.zeros(4, bool)), 1.0)
 
 
+def test_landing_yaw_hold_feedforward_from_follows_the_jumps_commanded_yaw():
+    """env.landing_yaw_hold_feedforward_from in the controller: in an early touch-down, a jump whose commanded yaw
+    (target's minus jump start's) reaches the threshold gets the feed-forward hold's command, one below it (no turn)
+    the plain hold's, each bit for bit; 0 (the default) is the feed-forward hold for every jump, as before. The
+    jump start is required with the option."""
+    base = replace(env_preset("versatile"), landing_yaw_hold_feedforward=False)
+    ff_cfg = replace(base, landing_yaw_hold_feedforward=True)
+    split = replace(ff_cfg, landing_yaw_hold_feedforward_from=0.8)
+    plain, ff, c = (Controller(cfg, DT, STAND_JOINTS) for cfg in (base, ff_cfg, split))
+    view = _view(2)
+    ph = gait.phase(N_STANCE + 200, DT, base.gait)  # late flight
+    contact = c.contact(ph, jnp.array([True, False, True, False]))  # an early touch-down
+    start = jnp.array([0.3, -0.1, 0.35])
+
+    def cmd(ctrl, dyaw, **kw):
+        target = jnp.array([0.6, 0.1, 0.35 + dyaw])
+        return ctrl.step(ctrl.init(), view, ph, contact, target, jnp.zeros(6), **kw)[1].command.to_vector()
+
+    for dyaw, want in ((1.571, ff), (-0.9, ff), (0.0, plain), (0.5, plain)):
+        np.testing.assert_array_equal(cmd(c, dyaw, jump_start=start), cmd(want, dyaw), err_msg=str(dyaw))
+    assert np.abs(cmd(ff, 0.5) - cmd(plain, 0.5)).max() > 0.1  # the two holds differ where it matters
+    np.testing.assert_array_equal(cmd(ff, 0.5, jump_start=start), cmd(ff, 0.5))  # default: jump_start unused
+    with pytest.raises(ValueError, match="jump_start"):
+        cmd(c, 0.5)
+
+
 @pytest.mark.parametrize("bad", [-0.1, 1.5])
 def test_early_touchdown_from_validated(bad):
     env = env_preset("residual")

@@ -494,6 +494,49 @@ def test_landing_yaw_hold_feedforward_keeps_the_commanded_heading():
         dataclasses.replace(EnvConfig(), landing_yaw_hold=True, landing_yaw_hold_pose_below=0.15).validate()
 
 
+def test_landing_yaw_hold_feedforward_from_picks_the_hold_by_the_commanded_yaw():
+    """env.landing_yaw_hold_feedforward_from: the feed-forward hold's share is a step at the threshold on
+    |commanded yaw| (short way round), or with _ramp |yaw| / threshold clipped to 1; a share of 0 gives the plain
+    hold's command and 1 the feed-forward one's exactly, and in between both corrections are scaled by their share
+    (so the WBC's commanded yaw acceleration is the plain hold's throughout). Both options are validated."""
+    import dataclasses
+    from mjx_jump.config import EnvConfig, WBCConfig
+    from mjx_jump.controller import (blend_landing_holds, feedforward_share, landing_yaw_hold,
+                                     landing_yaw_hold_feedforward, stance_command)
+    from mjx_jump.robot import rot_log, rpy_to_rot
+    for yaw, step, ramp in ((0.0, 0.0, 0.0), (0.4, 0.0, 0.5), (-0.79, 0.0, 0.9875), (0.8, 1.0, 1.0),
+                            (-1.571, 1.0, 1.0), (2 * np.pi - 0.1, 0.0, 0.125)):
+        assert float(feedforward_share(yaw, 0.8)) == step, yaw
+        np.testing.assert_allclose(feedforward_share(yaw, 0.8, ramp=True), ramp, rtol=1e-5, atol=1e-6)
+    act6 = jnp.array([1.0, 2.0, 3.0, 4.0, 0.0, 0.0])
+    c = stance_command("liftoff", jnp.zeros(3), jnp.zeros(3), jnp.array([0.0, 0.0, 0.7]), act6, 1.5, 3.0,
+                       jnp.array(True))
+    kp, kd = WBCConfig().kp_base_ang[2], WBCConfig().kd_base_ang[2]
+    R = rpy_to_rot(c.rpy)
+    wbc_acc = lambda cmd: cmd.ang_acc[2] + kp * rot_log(rpy_to_rot(cmd.rpy) @ R.T)[2] + kd * (cmd.ang_vel[2] - 1.5)
+    for early in (True, False):
+        plain = landing_yaw_hold(c, 1.2, jnp.array(early))
+        ff = landing_yaw_hold_feedforward(c, 1.2, jnp.array(early), kp)
+        for share, want in ((0.0, plain), (1.0, ff)):
+            got = blend_landing_holds(plain, ff, jnp.asarray(share))
+            np.testing.assert_array_equal(got.to_vector(), want.to_vector())
+        half = blend_landing_holds(plain, ff, jnp.asarray(0.25))
+        want_yaw, want_acc = (0.7 + 0.75 * 0.5, 4.0 + 0.25 * kp * 0.5) if early else (0.7, 4.0)
+        np.testing.assert_allclose(half.rpy, [0.0, 0.0, want_yaw], rtol=1e-6, atol=1e-7)
+        np.testing.assert_allclose(half.ang_acc, [0.0, 0.0, want_acc], rtol=1e-6)
+        np.testing.assert_allclose(half.ang_vel, plain.ang_vel)
+        np.testing.assert_allclose(wbc_acc(half), wbc_acc(plain), rtol=1e-5)
+    on = dict(landing_yaw_hold=True, landing_yaw_hold_feedforward=True)
+    assert dataclasses.replace(EnvConfig(), **on, landing_yaw_hold_feedforward_from=0.8,
+                               landing_yaw_hold_feedforward_ramp=True).validate()
+    with pytest.raises(ConfigError, match="landing_yaw_hold_feedforward_from"):
+        dataclasses.replace(EnvConfig(), landing_yaw_hold=True, landing_yaw_hold_feedforward_from=0.8).validate()
+    with pytest.raises(ConfigError, match="landing_yaw_hold_feedforward_from"):
+        dataclasses.replace(EnvConfig(), **on, landing_yaw_hold_feedforward_from=-0.1).validate()
+    with pytest.raises(ConfigError, match="landing_yaw_hold_feedforward_ramp"):
+        dataclasses.replace(EnvConfig(), **on, landing_yaw_hold_feedforward_ramp=True).validate()
+
+
 def test_stance_command_desired_yaw_rate():
     """env.desired_yaw_rate: the paper's zero angular velocity, the current yaw rate, or the acceleration
     controller's lift-off yaw rate, in stance only; the rest of the body command is the paper's interface."""

@@ -205,7 +205,7 @@ class StepFn:
         start, target = jump_target(view.base_pos, rot_to_rpy(quat_to_rot(view.base_quat))[2], task)
         start = jnp.where(ph.cycle_start, start, state.jump_start)
         target = jnp.where(ph.cycle_start, target, state.target)
-        cstate, inp, use_prep = ctrl.step(state.controller, view, ph, c, target, action)
+        cstate, inp, use_prep = ctrl.step(state.controller, view, ph, c, target, action, start)
         ss, act = stack.control(ss, view, inp)
         if act.wbc is None:  # joint targets through the motors' PD alone (end-to-end baseline)
             z = jnp.zeros(12, self.dtype)
