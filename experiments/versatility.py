@@ -185,6 +185,17 @@ def continuous_stats(raw: dict[str, np.ndarray]) -> dict:
         by_distance.append({"distance_m": [float(lo), float(hi)], "jumps_attempted": int(m.sum()),
                             "accurate_jump_rate": float((accurate & m).sum() / m.sum()) if m.any() else None})
     yaw_err = np.abs(raw["yaw_change"] - tasks[..., 2])
+    # the same split by the jump's |commanded yaw|: where falls and heading errors come from among the turns
+    abs_yaw = np.abs(tasks[..., 2])
+    yaw_edges = np.linspace(0.0, max(float(abs_yaw.max()), 1e-6), 4)
+    by_yaw = []
+    for lo, hi in zip(yaw_edges[:-1], yaw_edges[1:]):
+        m = attempted & (abs_yaw >= lo) & ((abs_yaw < hi) | (hi == yaw_edges[-1]))
+        by_yaw.append({"abs_yaw_rad": [float(lo), float(hi)], "jumps_attempted": int(m.sum()),
+                       "jumps_failed": int((m & ~jump_ok).sum()),
+                       "accurate_jump_rate": float((accurate & m).sum() / m.sum()) if m.any() else None,
+                       "accurate_yaw_jump_rate": float((yaw_ok & jump_ok & m).sum() / m.sum()) if m.any() else None,
+                       "yaw_error_rad": _stat(yaw_err[jump_ok & m])})
     return {
         "trials": int(n), "jumps_per_trial": int(n_jumps),
         "trial_success_rate": float(trial_ok.mean()),
@@ -195,6 +206,7 @@ def continuous_stats(raw: dict[str, np.ndarray]) -> dict:
         "accurate_position_jump_rate": float((jump_ok & pos_ok).sum() / attempted.sum()),
         "accurate_yaw_jump_rate": float((jump_ok & yaw_ok).sum() / attempted.sum()),
         "accurate_by_distance": by_distance,
+        "accurate_by_abs_yaw": by_yaw,
         "landing_error_m": _stat(raw["landing_error"][jump_ok]),
         "yaw_error_rad": _stat(yaw_err[jump_ok]),
         "task_distance_m": _stat(dist), "task_abs_yaw_rad": _stat(np.abs(tasks[..., 2])),

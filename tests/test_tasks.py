@@ -221,6 +221,12 @@ def test_continuous_stats_scores_each_jump_against_its_task():
     assert s["trial_success_rate"] == 0.5 and s["jumps_attempted"] == 5 and s["jumps_succeeded"] == 4
     assert s["accurate_jump_rate"] == pytest.approx(3 / 5) and s["accurate_of_scheduled_jumps"] == pytest.approx(3 / 6)
     assert s["per_trial"]["jumps_accurate"] == [2, 1] and s["terminations"]["height"] == 1
+    # split by |commanded yaw| (thirds of the largest): the fall is a no-turn jump's, the one turn accurate
+    small, middle, large = s["accurate_by_abs_yaw"]
+    assert (small["jumps_attempted"], small["jumps_failed"], small["accurate_jump_rate"]) == (4, 1, pytest.approx(0.5))
+    assert middle["jumps_attempted"] == 0 and middle["accurate_jump_rate"] is None
+    assert (large["jumps_attempted"], large["jumps_failed"], large["accurate_yaw_jump_rate"]) == (1, 0, 1.0)
+    assert large["yaw_error_rad"]["mean"] == pytest.approx(0.1) and large["abs_yaw_rad"] == [pytest.approx(2 / 3), 1.0]
 
 
 
