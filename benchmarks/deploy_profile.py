@@ -78,9 +78,9 @@ def main():
                            (st.est,), a.reps)
     ss2, view = jax.jit(lambda ss, sd: stack.sense(ss, touch, sd))(ss, sd)
     cont = c.contact(ph, touch > 0.5)
-    res["controller"] = timeit(lambda cs, v: c.step(cs, v, ph, cont, st.target, jnp.zeros(6))[1].foot_pos,
+    res["controller"] = timeit(lambda cs, v: c.step(cs, v, ph, cont, st.target, jnp.zeros(6), st.jump_start)[1].foot_pos,
                                (st.controller, view), a.reps)
-    _, inp, _ = jax.jit(lambda cs, v: c.step(cs, v, ph, cont, st.target, jnp.zeros(6)))(st.controller, view)
+    _, inp, _ = jax.jit(lambda cs, v: c.step(cs, v, ph, cont, st.target, jnp.zeros(6), st.jump_start))(st.controller, view)
     wc = cfg.stack.wbc
     res["wbc_plan"] = timeit(lambda v, i: wbc.qp_problem(wc, v, i.command, i.foot_pos, i.foot_vel, i.contact),
                              (view, inp), a.reps)

@@ -667,10 +667,13 @@ ENV_PRESETS: dict[str, EnvConfig] = {
     # yaw moment of a nose-up landing (experiments/RESULTS.md, "the controller's caps"). A backward jump's own part
     # does not deepen the crouch (crouch_backward 0): the knees point backward, and a low trunk moving backward over
     # its feet brings the front calves to the floor (experiments/RESULTS.md, "omni-directional jumps"). The
-    # feed-forward landing hold (landing_yaw_hold_feedforward) is left off: it lands more of the largest turns but costs
-    # the medium sideways jumps their yaw accuracy (RESULTS, "the two session-12 proposals together"). The reward
+    # feed-forward landing hold (landing_yaw_hold_feedforward) lands the largest turns, but on jumps without a turn
+    # it costs the medium sideways ones their yaw accuracy (RESULTS, "the two session-12 proposals together"), so
+    # it holds only jumps asked to turn by more than 0.8 rad (landing_yaw_hold_feedforward_from; RESULTS, "the
+    # feed-forward landing hold for large turns only"): jumps asked to turn less land as before. The reward
     # adds a heading term (w_yaw), since the task space asks for turns the paper's reward does not score.
-    "versatile": EnvConfig(desired_yaw_rate="liftoff", landing_yaw_hold=True, w_yaw=1.0,
+    "versatile": EnvConfig(desired_yaw_rate="liftoff", landing_yaw_hold=True, landing_yaw_hold_feedforward=True,
+                           landing_yaw_hold_feedforward_from=0.8, w_yaw=1.0,
                            accel=AccelConfig(feasibility="reach", per_axis_fallback=True, reach=0.88,
                                              box_z=(0.05, 0.32), crouch_height=0.06, crouch_time=0.3,
                                              crouch_speed=2.0, crouch_backward=0.0, push_acc_z=12.0, prep_kp=200.0,

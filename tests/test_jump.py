@@ -753,6 +753,8 @@ def test_versatile_preset_leaves_the_paper_presets_alone():
                        swing=v.swing, landing_yaw_hold=v.landing_yaw_hold,
                        landing_yaw_hold_feedforward=v.landing_yaw_hold_feedforward,
                        landing_yaw_hold_pose_below=v.landing_yaw_hold_pose_below, w_yaw=v.w_yaw,
+                       landing_yaw_hold_feedforward_from=v.landing_yaw_hold_feedforward_from,
+                       landing_yaw_hold_feedforward_ramp=v.landing_yaw_hold_feedforward_ramp,
                        **{"stack.wbc.friction_coef": v.stack.wbc.friction_coef,
                           "stack.wbc.w_base_ang": v.stack.wbc.w_base_ang})
     assert v == expected

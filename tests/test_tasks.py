@@ -97,7 +97,9 @@ def test_versatile_preset_and_train_size():
     assert dataclasses.replace(cfg, task_space=TaskSpaceConfig()) == dataclasses.replace(
         plus, accel=cfg.accel, swing=cfg.swing, stack=dataclasses.replace(plus.stack, wbc=cfg.stack.wbc),
         landing_yaw_hold=cfg.landing_yaw_hold, landing_yaw_hold_feedforward=cfg.landing_yaw_hold_feedforward,
-        landing_yaw_hold_pose_below=cfg.landing_yaw_hold_pose_below, w_yaw=cfg.w_yaw)
+        landing_yaw_hold_pose_below=cfg.landing_yaw_hold_pose_below, w_yaw=cfg.w_yaw,
+        landing_yaw_hold_feedforward_from=cfg.landing_yaw_hold_feedforward_from,
+        landing_yaw_hold_feedforward_ramp=cfg.landing_yaw_hold_feedforward_ramp)
     assert cfg.w_yaw > 0.0 and plus.w_yaw == 0.0  # the heading term is the versatile preset's, not the paper's
     assert cfg.stack.wbc == dataclasses.replace(plus.stack.wbc, friction_coef=cfg.stack.wbc.friction_coef,
                                                 w_base_ang=cfg.stack.wbc.w_base_ang)
