@@ -104,9 +104,20 @@ class WBCConfig(Checked):
     # equality-QP inverse instead of a new factorisation (fewer kernel launches, the same accuracy bar).
     qp_polish: str = choice(QP_POLISH, "none")
     damping: float = bounded(1e-6, 0.0, 1.0)  # damped least squares for leg Jacobian inverses, m^2
+    # Factors on the motors' position (kp) and velocity (kd) gains of the legs in contact (the WBC's stance mask),
+    # on top of any randomised gain factor; swing legs keep their gains. The stance legs' joint targets are the
+    # IK of the commanded pose, so at full gain they pull the trunk back to it against the QP's feed-forward
+    # torques; lower factors leave the stance to the planned forces (WBIC's torque-controlled stance). 1 = off.
+    stance_kp_scale: float = bounded(1.0, 0.0, 1.0)
+    stance_kd_scale: float = bounded(1.0, 0.0, 1.0)
 
     def relations(self):
         return ((self.f_min < self.f_max, f"f_min = {self.f_min} must be below WBCConfig.f_max = {self.f_max}"),)
+
+    @property
+    def stance_gains(self) -> bool:
+        """Whether the stance legs' motor gains are scaled (the motor command then carries per-joint gains)."""
+        return self.stance_kp_scale != 1.0 or self.stance_kd_scale != 1.0
 
 
 MAX_LATENCY = 0.02  # s, the longest command delay RandomizationConfig.latency may draw

@@ -53,7 +53,8 @@ def load_models(cfg: SimConfig = SimConfig()) -> tuple[mujoco.MjModel, mjx.Model
     return m, mjx.put_model(m)
 
 
-def motor_torque(cfg: MotorConfig, q, qd, q_des, qd_des, tau_ff, strength=1.0, kp_scale=1.0, kd_scale=1.0):
+def motor_torque(cfg: MotorConfig, q, qd, q_des, qd_des, tau_ff, strength=1.0, kp_scale=1.0, kd_scale=1.0,
+                 kp=None, kd=None):
     """Impedance law tau = kp (q_des - q) + kd (qd_des - qd) + tau_ff, within torque and speed limits.
 
     Torque limits: clipped to +-TORQUE_LIMIT. Speed limits: torque that would accelerate a joint further in its
@@ -61,10 +62,12 @@ def motor_torque(cfg: MotorConfig, q, qd, q_des, qd_des, tau_ff, strength=1.0, k
     linear torque-speed envelope, as in the motors' data sheets); braking torque is always available.
     Non-finite inputs give zero torque for that joint (documented safe output: the motor goes limp).
     Domain randomisation: gains scaled by kp_scale / kd_scale; `strength` (scalar or (12,)) scales the motor's
-    whole torque-speed envelope (a weaker motor reaches less torque everywhere).
+    whole torque-speed envelope (a weaker motor reaches less torque everywhere). kp_scale / kd_scale may be (12,)
+    (per-joint factors, e.g. WBCConfig.stance_kp_scale's). kp / kd: per-joint gains (12,) instead of the config's
+    (a motor command that carries its own, as the deployed one does).
     """
-    kp = jnp.tile(jnp.asarray(cfg.kp), N_LEGS) * kp_scale
-    kd = jnp.tile(jnp.asarray(cfg.kd), N_LEGS) * kd_scale
+    kp = (jnp.tile(jnp.asarray(cfg.kp), N_LEGS) if kp is None else jnp.asarray(kp)) * kp_scale
+    kd = (jnp.tile(jnp.asarray(cfg.kd), N_LEGS) if kd is None else jnp.asarray(kd)) * kd_scale
     tau = kp * (q_des - q) + kd * (qd_des - qd) + tau_ff
     lim = jnp.asarray(TORQUE_LIMIT)
     tau = jnp.clip(tau, -lim, lim)

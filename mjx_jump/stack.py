@@ -36,7 +36,9 @@ class StackState:
     est: estimator.EstimatorState
     step: jax.Array  # () int32 control steps taken
     dr: randomize.DomainSample | None = None  # this episode's randomisation (None unless configured)
-    cmd_delay: jax.Array | None = None  # (L + 1, 36) recent motor commands (q_des, qd_des, tau_ff), newest first
+    # (L + 1, 36) recent motor commands (q_des, qd_des, tau_ff), newest first; (L + 1, 60) with the per-joint gain
+    # factors (kp, kd) after them where wbc.stance_gains (a robot's motor command carries its gains, delayed with it).
+    cmd_delay: jax.Array | None = None
     # The previous control step's QP solution, the next QP's warm start (None unless wbc.qp_warm_start; zeros at
     # reset, which the ADMM solver treats as a cold start).
     qp_x: jax.Array | None = None  # (12,) foot forces
@@ -146,8 +148,7 @@ class Stack:
         est = estimator.init(qpos[0:3], qpos[3:7], qpos[7:], self.cfg.estimator)
         delay = None
         if self.delay_steps > 0:  # the delay line starts full of 'hold this pose' commands
-            hold = jnp.concatenate([qpos[7:], jnp.zeros(24, qpos.dtype)])
-            delay = jnp.tile(hold[None, :], (self.delay_steps + 1, 1))
+            delay = jnp.tile(self._hold_command(qpos)[None, :], (self.delay_steps + 1, 1))
         qp_x = qp_y = qp_rho = None
         if self.cfg.wbc.qp_warm_start:
             qp_x, qp_y = jnp.zeros(12, qpos.dtype), jnp.zeros(N_ROWS, qpos.dtype)
@@ -155,6 +156,13 @@ class Stack:
                 qp_rho = jnp.zeros((), qpos.dtype)
         return StackState(data=d, est=est, step=jnp.zeros((), jnp.int32), dr=dr, cmd_delay=delay, qp_x=qp_x,
                           qp_y=qp_y, qp_rho=qp_rho)
+
+    def _hold_command(self, qpos):
+        """The delay line's 'hold this pose' command: the joints of `qpos`, no velocity or torque, full gains."""
+        hold = [qpos[7:], jnp.zeros(24, qpos.dtype)]
+        if self.cfg.wbc.stance_gains:
+            hold.append(jnp.ones(24, qpos.dtype))
+        return jnp.concatenate(hold)
 
     @full_precision
     def _sensors_at_rest(self, qpos, sensordata):
@@ -178,8 +186,7 @@ class Stack:
         est = jax.tree.map(lambda a, b: jnp.where(mask, a, b), est0, state.est)
         delay = state.cmd_delay
         if delay is not None:
-            hold = jnp.concatenate([q0[7:], jnp.zeros(24, q0.dtype)])
-            delay = jnp.where(mask, jnp.broadcast_to(hold, delay.shape), delay)
+            delay = jnp.where(mask, jnp.broadcast_to(self._hold_command(q0), delay.shape), delay)
         if state.qp_x is not None:  # QP warm start back to a cold start
             state = state.replace(qp_x=zero(state.qp_x), qp_y=zero(state.qp_y))
         if state.qp_rho is not None:
@@ -231,7 +238,7 @@ class Stack:
         physics. The returned state has the delay line advanced and this QP's solution as the next warm start."""
         if inp.joint_target is not None:
             z = jnp.zeros(12, view.q.dtype)
-            return self._motors(state, jnp.asarray(inp.joint_target, z.dtype), z, z, None)
+            return self._motors(state, jnp.asarray(inp.joint_target, z.dtype), z, z, None, z + 1.0, z + 1.0)
         contact = jnp.asarray(inp.contact, view.q.dtype)
         warm = None
         if state.qp_x is not None:
@@ -245,20 +252,30 @@ class Stack:
             state = state.replace(qp_x=out.qp.x, qp_y=out.qp.y)
             if state.qp_rho is not None and out.qp.rho is not None:  # (the interior-point QPs have none)
                 state = state.replace(qp_rho=jnp.asarray(out.qp.rho, state.qp_rho.dtype))
-        return self._motors(state, out.q_des, out.qd_des, out.tau_ff, out)
+        return self._motors(state, out.q_des, out.qd_des, out.tau_ff, out, out.kp_scale, out.kd_scale)
 
-    def _motors(self, state: StackState, q_des, qd_des, tau_ff, out) -> tuple[StackState, Actuation]:
+    def _motors(self, state: StackState, q_des, qd_des, tau_ff, out, kp_scale=None, kd_scale=None
+                ) -> tuple[StackState, Actuation]:
         """Motor impedance loop (on the motors' own, noise-free encoders), through the command delay line and the
-        episode's motor strength and gains when randomised."""
+        episode's motor strength and gains when randomised. kp_scale / kd_scale: the command's per-joint gain
+        factors (12,), read only where wbc.stance_gains (they then travel through the delay line with the
+        command, and the episode's randomised factors multiply them)."""
         with jax.named_scope("motors"):  # stage name for benchmarks/kernel_count.py (metadata only)
             d, dr = state.data, state.dr
+            per_joint = self.cfg.wbc.stance_gains
             delay = state.cmd_delay
             if delay is not None:
-                delay = jnp.concatenate([jnp.concatenate([q_des, qd_des, tau_ff])[None, :], delay[:-1]], axis=0)
+                row = [q_des, qd_des, tau_ff] + ([kp_scale, kd_scale] if per_joint else [])
+                delay = jnp.concatenate([jnp.concatenate(row)[None, :], delay[:-1]], axis=0)
                 c = delay[jnp.clip(dr.latency_steps, 0, self.delay_steps)]
                 q_des, qd_des, tau_ff = c[0:12], c[12:24], c[24:36]
+                if per_joint:
+                    kp_scale, kd_scale = c[36:48], c[48:60]
             gains = {} if dr is None else {"strength": dr.strength, "kp_scale": dr.kp_scale,
                                            "kd_scale": dr.kd_scale}
+            if per_joint:
+                gains["kp_scale"] = gains.get("kp_scale", 1.0) * kp_scale
+                gains["kd_scale"] = gains.get("kd_scale", 1.0) * kd_scale
             tau = robot.motor_torque(self.cfg.motor, d.qpos[7:], d.qvel[6:], q_des, qd_des, tau_ff, **gains)
             return state.replace(cmd_delay=delay), Actuation(tau=tau, wbc=out)
 

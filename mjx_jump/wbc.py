@@ -105,6 +105,10 @@ class WBCOutput:
     contact_jacobian: jax.Array  # (12, 18) world-frame foot Jacobians used (swing feet zeroed)
     qp: qp.QPSolution
     command_ok: jax.Array  # () bool: command and inputs finite (else a hold-still command was used)
+    # (12,) factors on the motors' kp / kd per joint (WBCConfig.stance_kp_scale / stance_kd_scale on the stance
+    # legs, 1 on the swing legs); None where the config leaves every gain as it is.
+    kp_scale: jax.Array | None = None
+    kd_scale: jax.Array | None = None
 
 
 
@@ -151,9 +155,21 @@ def wbc(cfg: WBCConfig, view: RobotView, cmd: BodyCommand, foot_pos_des, foot_ve
     tau_ff = jnp.clip(tau_raw, -tau_lim, tau_lim)
     q_des = jnp.clip(p["q_des"], jnp.asarray(JOINT_LOWER), jnp.asarray(JOINT_UPPER))
     qdd = p["qdd_cmd"].at[:6].add(d_fb)
+    kp_scale = kd_scale = None
+    if cfg.stance_gains:
+        kp_scale, kd_scale = stance_gain_scales(cfg, contact)
     return WBCOutput(q_des=q_des, qd_des=p["qd_des"], tau_ff=tau_ff, tau_ff_raw=tau_raw, forces=F.reshape(4, 3),
                      base_acc=qdd[:6], base_acc_cmd=p["base_acc_cmd"], qdd=qdd, contact_jacobian=p["Jc"],
-                     qp=sol, command_ok=p["ok"])
+                     qp=sol, command_ok=p["ok"], kp_scale=kp_scale, kd_scale=kd_scale)
+
+
+def stance_gain_scales(cfg: WBCConfig, contact):
+    """(kp factors (12,), kd factors (12,)): the config's stance factors on the joints of the legs the WBC treats as
+    in contact (contact > 0.5, as its force plan does), 1 on the others."""
+    stance = jnp.repeat(jnp.asarray(contact) > 0.5, 3)
+    one = jnp.ones((), jnp.result_type(contact, float))
+    return (jnp.where(stance, cfg.stance_kp_scale, one).astype(one.dtype),
+            jnp.where(stance, cfg.stance_kd_scale, one).astype(one.dtype))
 
 
 def _plan(cfg, view, cmd, foot_pos_des, foot_vel_des, contact):

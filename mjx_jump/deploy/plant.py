@@ -55,8 +55,8 @@ class NativeRobot:
         f64 = lambda *s: jax.ShapeDtypeStruct(s, jnp.float64 if jax.config.jax_enable_x64 else jnp.float32)
         z12 = f64(12)
         # The plant's motor model and fall check, compiled before the loop (the plant never compiles mid-run).
-        self._motor = jax.jit(lambda q, qd, a, b, c: robot.motor_torque(cfg.stack.motor, q, qd, a, b, c)).lower(
-            z12, z12, z12, z12, z12).compile()
+        self._motor = jax.jit(lambda q, qd, a, b, c, kp, kd: robot.motor_torque(
+            cfg.stack.motor, q, qd, a, b, c, kp=kp, kd=kd)).lower(z12, z12, z12, z12, z12, z12, z12).compile()
         self._fell = jax.jit(lambda qpos, gx, gm: terminated(
             cfg, qpos[2], quat_to_rot(qpos[3:7])[2, 2], jnp.min(self._ground.clearance(gx, gm)))).lower(
             f64(m.nq), f64(m.ngeom, 3), f64(m.ngeom, 9)).compile()
@@ -92,8 +92,9 @@ class NativeRobot:
     def write(self, cmd: MotorCommand) -> None:
         d = self.d
         f = lambda x: np.asarray(x, np.float32)
-        # The command's kp/kd are the motor config's (DeployController); the motor model applies those gains.
-        tau = self._motor(f(d.qpos[7:]), f(d.qvel[6:]), f(cmd.q_des), f(cmd.qd_des), f(cmd.tau_ff))
+        # The motor model applies the command's own per-joint kp/kd, as a robot's motors do.
+        tau = self._motor(f(d.qpos[7:]), f(d.qvel[6:]), f(cmd.q_des), f(cmd.qd_des), f(cmd.tau_ff), f(cmd.kp),
+                          f(cmd.kd))
         bad = int(mujoco.mjtWarning.mjWARN_BADQACC)
         n_bad = d.warning[bad].number
         d.ctrl[:] = np.asarray(tau, np.float64)

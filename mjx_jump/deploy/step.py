@@ -99,7 +99,9 @@ class DeployState:
 # or float64 where JAX runs with jax_enable_x64 (the env's own dtype then, as the equivalence test uses).
 IN_LAYOUT = (("quat", 4), ("gyro", 3), ("accel", 3), ("q", 12), ("qd", 12), ("foot_contact", 4),
              ("contact_valid", 1), ("task", 3), ("base_state", 6), ("base_state_valid", 1))
-OUT_LAYOUT = (("q_des", 12), ("qd_des", 12), ("tau_ff", 12), ("ok", 1), ("use_prep", 1))
+# kp_scale / kd_scale: factors on the motor config's gains per joint (WBCConfig.stance_kp_scale's; else 1).
+OUT_LAYOUT = (("q_des", 12), ("qd_des", 12), ("tau_ff", 12), ("ok", 1), ("use_prep", 1), ("kp_scale", 12),
+              ("kd_scale", 12))
 IN_SIZE, OUT_SIZE = sum(n for _, n in IN_LAYOUT), sum(n for _, n in OUT_LAYOUT)
 
 
@@ -207,18 +209,23 @@ class StepFn:
         target = jnp.where(ph.cycle_start, target, state.target)
         cstate, inp, use_prep = ctrl.step(state.controller, view, ph, c, target, action)
         ss, act = stack.control(ss, view, inp)
+        one = jnp.ones(12, self.dtype)
+        kp_scale = kd_scale = one
         if act.wbc is None:  # joint targets through the motors' PD alone (end-to-end baseline)
             z = jnp.zeros(12, self.dtype)
             q_des, qd_des, tau_ff = inp.joint_target, z, z
         else:
             q_des, qd_des, tau_ff = act.wbc.q_des, act.wbc.qd_des, act.wbc.tau_ff
+            if act.wbc.kp_scale is not None:  # the stance legs' gain factors (WBCConfig.stance_gains)
+                kp_scale, kd_scale = act.wbc.kp_scale.astype(self.dtype), act.wbc.kd_scale.astype(self.dtype)
         ok = (jnp.all(jnp.isfinite(q_des)) & jnp.all(jnp.isfinite(qd_des)) & jnp.all(jnp.isfinite(tau_ff))
+              & jnp.all(jnp.isfinite(kp_scale)) & jnp.all(jnp.isfinite(kd_scale))
               & jnp.all(jnp.isfinite(ss.est.x)) & jnp.all(jnp.isfinite(ss.est.P)))
         new = DeployState(est=ss.est, controller=cstate, step=state.step + 1,
                           foot_z=ss.data.geom_xpos[stack.foot_geoms, 2], jump_start=start, target=target,
                           qp_x=ss.qp_x, qp_y=ss.qp_y, qp_rho=ss.qp_rho)
         out = jnp.concatenate([q_des, qd_des, tau_ff, ok.astype(self.dtype)[None],
-                               jnp.asarray(use_prep, self.dtype)[None]])
+                               jnp.asarray(use_prep, self.dtype)[None], kp_scale, kd_scale])
         return new, out
 
     # ------------------------------------------------------------------------------------------ compiled
@@ -444,7 +451,7 @@ class DeployController:
         self._state, self.steps = (vec, step), self.steps + 1
         self.used_prep = self.used_prep or bool(out[OUT["use_prep"]][0] > 0.5)
         return MotorCommand(q_des=out[OUT["q_des"]], qd_des=out[OUT["qd_des"]], tau_ff=out[OUT["tau_ff"]],
-                            kp=self.fn.motor_kp, kd=self.fn.motor_kd)
+                            kp=self.fn.motor_kp * out[OUT["kp_scale"]], kd=self.fn.motor_kd * out[OUT["kd_scale"]])
 
 
 @contextlib.contextmanager
