@@ -110,6 +110,13 @@ class WBCConfig(Checked):
     # torques; lower factors leave the stance to the planned forces (WBIC's torque-controlled stance). 1 = off.
     stance_kp_scale: float = bounded(1.0, 0.0, 1.0)
     stance_kd_scale: float = bounded(1.0, 0.0, 1.0)
+    # The attitude the stance legs' joint targets are the IK of: "command" = the body command's; "planned" = the
+    # attitude the trunk reaches `stance_attitude_horizon` s ahead at its current rate and the commanded angular
+    # acceleration (feed-forward + attitude PD, which the QP plans), with the rate it has then as the velocity
+    # target. The joints then follow the planned rotation instead of holding the commanded pose against it; the
+    # attitude feedback stays in the commanded acceleration.
+    stance_attitude: str = choice(("command", "planned"), "command")
+    stance_attitude_horizon: float = bounded(0.02, 0.0, 0.2)
 
     def relations(self):
         return ((self.f_min < self.f_max, f"f_min = {self.f_min} must be below WBCConfig.f_max = {self.f_max}"),)

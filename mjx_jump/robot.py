@@ -178,6 +178,17 @@ def skew(v):
     return jnp.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
 
 
+def rot_exp(phi):
+    """Rotation matrix of a rotation vector (axis * angle), Rodrigues' formula; exact to first order at 0."""
+    t2 = jnp.dot(phi, phi)
+    small = t2 < 1e-8
+    t = jnp.sqrt(jnp.where(small, 1.0, t2))
+    a = jnp.where(small, 1.0 - t2 / 6.0, jnp.sin(t) / t)
+    b = jnp.where(small, 0.5 - t2 / 24.0, (1.0 - jnp.cos(t)) / jnp.where(small, 1.0, t2))
+    K = skew(phi)
+    return jnp.eye(3) + a * K + b * (K @ K)
+
+
 def rot_log(R):
     """Rotation vector (axis * angle) of a rotation matrix; accurate for small angles, finite everywhere."""
     cos = jnp.clip((jnp.trace(R) - 1.0) / 2.0, -1.0, 1.0)

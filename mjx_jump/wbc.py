@@ -10,7 +10,7 @@ from flax import struct
 from mjx_jump import kinematics, linalg, qp
 from mjx_jump.config import WBCConfig
 from mjx_jump.robot import (GRAVITY, JOINT_LOWER, JOINT_UPPER, SPEED_LIMIT, TORQUE_LIMIT, TOTAL_MASS,
-                            quat_to_rot, rot_log, rot_to_rpy, rpy_to_rot, skew)
+                            quat_to_rot, rot_exp, rot_log, rot_to_rpy, rpy_to_rot, skew)
 
 # Kinematic part. WBIC stacks tasks (body orientation > body position > swing feet) in the null space of the
 # stance-foot contacts: dq += (J_i N_pre)^+ (e_i - J_i dq). For a quadruped with 3-DoF legs and point feet every
@@ -208,6 +208,18 @@ def _plan(cfg, view, cmd, foot_pos_des, foot_vel_des, contact):
     a_ang_w = cmd.ang_acc + jnp.asarray(cfg.kp_base_ang) * e_ori + jnp.asarray(cfg.kd_base_ang) * (cmd.ang_vel - R @ w_b)
     a_ang_b = R.T @ a_ang_w
     base_acc_cmd = jnp.concatenate([a_lin, a_ang_b])
+
+    if cfg.stance_attitude == "planned":  # stance joints follow the planned rotation (WBCConfig.stance_attitude)
+        h = cfg.stance_attitude_horizon
+        w_w = R @ w_b
+        R_plan = rot_exp(w_w * h + 0.5 * h * h * a_ang_w) @ R
+        w_plan_b = R.T @ (w_w + h * a_ang_w)
+        stance_target = (r @ R.T + (view.base_pos - cmd.pos)) @ R_plan
+        q_des = kinematics.inverse_kinematics(jnp.where(stance[:, None], stance_target, foot_pos_des))
+        stance_vel = -(R.T @ cmd.lin_vel)[None, :] - jnp.cross(w_plan_b[None, :], r)
+        vel_target = jnp.where(stance[:, None], stance_vel, foot_vel_des)
+        qd_des = kinematics.solve_legs(J, vel_target, cfg.damping).reshape(12)
+        qd_des = jnp.clip(qd_des, -jnp.asarray(SPEED_LIMIT), jnp.asarray(SPEED_LIMIT))
 
     # ---- Joint accelerations: stance feet stay still, swing feet track their targets.
     drift = (R.T @ a_lin)[None, :] + jnp.cross(a_ang_b[None, :], r) \

@@ -144,3 +144,48 @@ def test_plant_applies_the_commands_own_gains():
     kp = np.where(STANCE_JOINTS, 25.0, 100.0).astype(np.float32)
     plant.write(MotorCommand(q_des=q + 0.05, qd_des=z, tau_ff=z, kp=kp, kd=z))
     np.testing.assert_allclose(plant.d.ctrl, kp * 0.05, rtol=1e-5)
+
+
+def test_rot_exp_inverts_rot_log():
+    for phi in ([0.0, 0.0, 0.0], [1e-5, -2e-5, 0.0], [0.3, -0.2, 0.1], [0.0, 1.2, 0.0]):
+        R = robot.rot_exp(jnp.asarray(phi))
+        np.testing.assert_allclose(R @ R.T, np.eye(3), atol=1e-6)
+        np.testing.assert_allclose(robot.rot_log(R), phi, atol=1e-5)
+    np.testing.assert_allclose(robot.rot_exp(jnp.array([0.0, 0.0, 0.4])), robot.rot_z(0.4), atol=1e-6)
+
+
+def _view_rolled(gyro):
+    """A stand rolled 0.1 rad, rolling at `gyro` (trunk frame); dynamics placeholders (only the joint targets are
+    read)."""
+    from mjx_jump.wbc import RobotView
+    q = jnp.asarray(robot.STAND_JOINTS, jnp.float32)
+    c, s = np.cos(0.05), np.sin(0.05)
+    return RobotView(base_pos=jnp.array([0.0, 0.0, 0.27]), base_vel=jnp.zeros(3), base_quat=jnp.array([c, s, 0.0, 0.0]),
+                     gyro=jnp.asarray(gyro, jnp.float32), q=q, qd=jnp.zeros(12), mass_matrix=jnp.eye(18),
+                     bias=jnp.zeros(18))
+
+
+def test_planned_attitude_stance_targets_follow_the_trunk():
+    """"planned": with no lead (horizon 0) the stance joints' targets are where they are (the commanded level
+    attitude no longer pulls); with a lead h and a rate w (no acceleration commanded) the targets are the joints
+    after rotating by w h, to first order q + qd_des h; "command" pulls the joints toward the level pose."""
+    from mjx_jump.wbc import _plan
+    cmd = BodyCommand(pos=jnp.array([0.0, 0.0, 0.27]), rpy=jnp.zeros(3), lin_vel=jnp.zeros(3), ang_vel=jnp.zeros(3),
+                      lin_acc=jnp.zeros(3), ang_acc=jnp.zeros(3))
+    feet, vel = jnp.tile(jnp.array([0.0, 0.0, -0.25]), (4, 1)), jnp.zeros((4, 3))
+    no_pd = dict(kp_base_ang=(0.0,) * 3, kd_base_ang=(0.0,) * 3)
+    plan = jax.jit(lambda cfg, gyro: _plan(cfg, _view_rolled(gyro), cmd, feet, vel, CONTACT), static_argnums=0)
+    q = np.asarray(robot.STAND_JOINTS)
+    at_rest = plan(WBCConfig(stance_attitude="planned", stance_attitude_horizon=0.0, **no_pd), jnp.zeros(3))
+    np.testing.assert_allclose(at_rest["q_des"][STANCE_JOINTS], q[STANCE_JOINTS], atol=1e-4)
+    command = plan(WBCConfig(**no_pd), jnp.zeros(3))
+    assert np.abs(command["q_des"][STANCE_JOINTS] - q[STANCE_JOINTS]).max() > 0.02
+    h, w = 0.02, jnp.array([2.0, -1.0, 0.5])
+    lead = plan(WBCConfig(stance_attitude="planned", stance_attitude_horizon=h, **no_pd), w)
+    qd = np.asarray(lead["qd_des"])[STANCE_JOINTS]
+    assert np.abs(qd).max() > 0.1
+    np.testing.assert_allclose(lead["q_des"][STANCE_JOINTS], q[STANCE_JOINTS] + h * qd, atol=2e-3)
+    with pytest.raises(ConfigError, match="stance_attitude"):
+        WBCConfig(stance_attitude="current").validate()
+    for cfg in [c.stack for c in ENV_PRESETS.values()] + list(STACK_PRESETS.values()):
+        assert cfg.wbc.stance_attitude == "command"
