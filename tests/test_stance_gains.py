@@ -189,3 +189,25 @@ def test_planned_attitude_stance_targets_follow_the_trunk():
         WBCConfig(stance_attitude="current").validate()
     for cfg in [c.stack for c in ENV_PRESETS.values()] + list(STACK_PRESETS.values()):
         assert cfg.wbc.stance_attitude == "command"
+
+
+def test_deployed_command_carries_the_stance_gains(tmp_path):
+    """A controller-alone bundle with stance factors: standing (every foot in contact), the deployed MotorCommand's
+    gains are the motor config's times the factors, and the plant applies them."""
+    from mjx_jump.deploy.plant import NativeRobot
+    from mjx_jump.deploy.step import DeployController
+    from mjx_jump.export import export_bundle
+
+    base = env_preset("versatile")
+    cfg = dataclasses.replace(base, stack=dataclasses.replace(
+        base.stack, wbc=dataclasses.replace(base.stack.wbc, stance_kp_scale=0.25, stance_kd_scale=0.5)))
+    ctrl = DeployController(export_bundle(str(tmp_path / "B"), cfg))
+    st = Stack(cfg.stack)
+    plant = NativeRobot(st.mj_model, cfg, st.stand_qpos())
+    ctrl.reset(plant.read())
+    for _ in range(3):
+        cmd = ctrl.step(plant.read())
+        plant.write(cmd)
+    assert ctrl.fault is None
+    np.testing.assert_allclose(cmd.kp, np.tile(cfg.stack.motor.kp, 4) * 0.25, rtol=1e-6)
+    np.testing.assert_allclose(cmd.kd, np.tile(cfg.stack.motor.kd, 4) * 0.5, rtol=1e-6)
