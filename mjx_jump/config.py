@@ -114,7 +114,8 @@ class WBCConfig(Checked):
     # attitude the trunk reaches `stance_attitude_horizon` s ahead at its current rate and the commanded angular
     # acceleration (feed-forward + attitude PD, which the QP plans), with the rate it has then as the velocity
     # target. The joints then follow the planned rotation instead of holding the commanded pose against it; the
-    # attitude feedback stays in the commanded acceleration.
+    # attitude feedback stays in the commanded acceleration. A lead h > 0 puts the position target ahead of the
+    # joints' motion, so kp adds kp h of negative damping along it (against kd); h = 0 neither holds nor drives it.
     stance_attitude: str = choice(("command", "planned"), "command")
     stance_attitude_horizon: float = bounded(0.02, 0.0, 0.2)
 
