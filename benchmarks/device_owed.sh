@@ -2,7 +2,7 @@
 # The owed GPU runs, by priority, in one call: any call that gets a machine does the most valuable work first.
 # Each step runs under its own timeout and writes its outputs to OUT as it finishes (at most 8 files come back, so
 # each step archives what it makes). Usage on the device, from the repo root, with the wheels carried in .whl/:
-#   STEPS="limit_forward limit_yaw limit_lateral caps_capability caps_table1 caps_versatility caps_versatility_g0l qp_throughput qp_throughput_polish qp_throughput_fast deploy_bench train" \
+#   STEPS="limit_forward limit_yaw limit_lateral caps_capability caps_table1 caps_versatility caps_versatility_g0l caps_versatility_g qp_throughput qp_throughput_polish qp_throughput_fast deploy_bench train" \
 #     bash benchmarks/device_owed.sh "$OUT"
 # The order above is the priority (BENCHMARKS.md, "Owed GPU runs"); `train` takes what is left of BUDGET_S.
 # The wheel list (mujoco, mujoco-mjx, glfw, pyopengl, websockets, trimesh, tensorboardX) is in BENCHMARKS.md.
@@ -39,6 +39,10 @@ for s in ${STEPS:-limit_forward limit_yaw}; do
     caps_versatility_g0l)  # a candidate variant (centroidal feedback toward zero + the lift-off lean; BENCHMARKS.md, owed runs)
                      run_step $s 240 python3 experiments/versatility.py --preset versatile --trials 100 \
                      --batch 4096 --set accel.angmom_gain=50 accel.lean_roll=0.15 --out "$W/$s/versatility_g0l" ;;
+    caps_versatility_g)  # a candidate variant on the continuous protocol (the lift-off roll target; BENCHMARKS.md, owed runs)
+                     run_step $s 240 python3 experiments/versatility.py --preset versatile --trials 100 \
+                     --batch 4096 --protocols continuous --set accel.angmom_gain=50 accel.angmom_lateral=1.5 \
+                     --out "$W/$s/versatility_g" ;;
     qp_throughput) run_step $s 240 python3 benchmarks/throughput.py --envs 4096 16384 --only both --steps 200 \
                      --repeats 2 --out "$W/$s/throughput_default.json" ;;
     qp_throughput_polish) run_step $s 240 python3 benchmarks/throughput.py --envs 4096 16384 --only both \
