@@ -89,8 +89,8 @@ def test_angmom_gain_changes_the_stance_command_at_the_push_end(mj_model):
     for k, active in ((100, False), (200, True), (249, True), (260, False)):  # stance early / late, flight
         ph = gait.phase(k, DT, cfg.gait)
         contact = off.contact(ph, jnp.zeros(4, bool))
-        _, a, _ = off.step(off.init(), view, ph, contact, target, jnp.zeros(6))
-        _, b, _ = on.step(on.init(), view, ph, contact, target, jnp.zeros(6))
+        _, a, _ = off.step(off.init(), view, ph, contact, target, jnp.zeros(6), jnp.zeros(3))
+        _, b, _ = on.step(on.init(), view, ph, contact, target, jnp.zeros(6), jnp.zeros(3))
         d = np.asarray(b.command.ang_acc - a.command.ang_acc)
         if active:
             want = np.array([20.0, 20.0, 5.0]) * (np.array([0.0, 0.0, a.command.ang_vel[2]]) - rate)
@@ -112,8 +112,8 @@ def test_angmom_damping_moves_the_rate_reference_to_the_locked_rate(mj_model):
     trunk_rate = np.asarray(quat_to_rot(view.base_quat) @ view.gyro)
     ph = gait.phase(230, DT, cfg.gait)
     contact = off.contact(ph, jnp.zeros(4, bool))
-    _, a, _ = off.step(off.init(), view, ph, contact, target, jnp.zeros(6))
-    _, b, _ = on.step(on.init(), view, ph, contact, target, jnp.zeros(6))
+    _, a, _ = off.step(off.init(), view, ph, contact, target, jnp.zeros(6), jnp.zeros(3))
+    _, b, _ = on.step(on.init(), view, ph, contact, target, jnp.zeros(6), jnp.zeros(3))
     np.testing.assert_allclose(b.command.ang_vel[:2], trunk_rate[:2] - rate[:2], rtol=1e-4, atol=1e-5)
     np.testing.assert_array_equal(b.command.ang_vel[2], a.command.ang_vel[2])  # no yaw gain: yaw untouched
     with pytest.raises(ConfigError, match="angmom_damping"):
@@ -167,7 +167,7 @@ def test_angmom_lateral_sets_the_roll_target_toward_the_jumps_side(mj_model):
     for k in (100, 200, 249, 260):  # stance before the window, inside it (twice), flight
         ph = gait.phase(k, DT, base.gait)
         contact = ctrls[0].contact(ph, jnp.zeros(4, bool))
-        a, b, r = (c.step(c.init(), view, ph, contact, target, jnp.zeros(6))[1].command for c in ctrls)
+        a, b, r = (c.step(c.init(), view, ph, contact, target, jnp.zeros(6), jnp.zeros(3))[1].command for c in ctrls)
         d, d_ramp = np.asarray(b.ang_acc - a.ang_acc), np.asarray(r.ang_acc - a.ang_acc)
         if 100 < k < 250:
             want = 20.0 * np.append(0.5 * v_left * fwd_axis, 0.0)  # gain x the target (the locked rate cancels)
@@ -191,7 +191,7 @@ def test_angmom_free_attitude_takes_the_trunks_roll_and_pitch_in_the_window(mj_m
     for k, active in ((100, False), (230, True)):
         ph = gait.phase(k, DT, base.gait)
         contact = off.contact(ph, jnp.zeros(4, bool))
-        a, b = (c.step(c.init(), view, ph, contact, target, jnp.zeros(6))[1].command for c in (off, on))
+        a, b = (c.step(c.init(), view, ph, contact, target, jnp.zeros(6), jnp.zeros(3))[1].command for c in (off, on))
         np.testing.assert_array_equal(b.ang_acc, a.ang_acc)
         np.testing.assert_array_equal(b.rpy[2], a.rpy[2])
         if active:
@@ -210,7 +210,7 @@ def test_angmom_roll_only_keeps_the_feedback_on_the_headings_roll_axis(mj_model)
     fwd = np.array([R[0, 0], R[1, 0]]) / np.hypot(R[0, 0], R[1, 0])
     ph = gait.phase(230, DT, base.gait)
     contact = ctrls[0].contact(ph, jnp.zeros(4, bool))
-    o, a, r = (np.asarray(c.step(c.init(), view, ph, contact, target, jnp.zeros(6))[1].command.ang_acc) for c in ctrls)
+    o, a, r = (np.asarray(c.step(c.init(), view, ph, contact, target, jnp.zeros(6), jnp.zeros(3))[1].command.ang_acc) for c in ctrls)
     full, roll = a - o, r - o
     assert np.abs(full[:2] - fwd * (fwd @ full[:2])).max() > 1.0  # the full feedback has a pitch part here
     np.testing.assert_allclose(roll[:2], fwd * (fwd @ full[:2]), rtol=1e-4, atol=1e-4)

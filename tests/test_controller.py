@@ -134,7 +134,7 @@ def test_landing_yaw_hold_feedforward_from_follows_the_jumps_commanded_yaw():
     (target's minus jump start's) reaches the threshold gets the feed-forward hold's command, one below it (no turn)
     the plain hold's, each bit for bit; 0 (the default) is the feed-forward hold for every jump, as before. The
     jump start is required with the option."""
-    base = replace(env_preset("versatile"), landing_yaw_hold_feedforward=False)
+    base = replace(env_preset("versatile"), landing_yaw_hold_feedforward=False, landing_yaw_hold_feedforward_from=0.0)
     ff_cfg = replace(base, landing_yaw_hold_feedforward=True)
     split = replace(ff_cfg, landing_yaw_hold_feedforward_from=0.8)
     plain, ff, c = (Controller(cfg, DT, STAND_JOINTS) for cfg in (base, ff_cfg, split))
@@ -217,14 +217,14 @@ def test_flight_timing_in_the_controller():
     view = view.replace(base_pos=view.base_pos.at[2].set(0.32), base_vel=view.base_vel.at[2].set(1.0))
     ph0 = gait.phase(N_STANCE, DT, base.gait)  # the lift-off step
     contact = c.contact(ph0, jnp.zeros(4, bool))
-    state, _, _ = c.step(c.init(), view, ph0, contact, target, jnp.zeros(6))
+    state, _, _ = c.step(c.init(), view, ph0, contact, target, jnp.zeros(6), jnp.zeros(3))
     expected = swing.predicted_flight(timed.swing, 0.32, 1.0, base.gait.swing)
     np.testing.assert_allclose(state.flight_time, expected, rtol=1e-6)
     assert 0.15 < float(expected) < 0.3
     # later in flight the prediction is held (a different view does not change it) and times the swing: at the
     # predicted touch-down the feet command is the held landing point with zero velocity
     k = N_STANCE + int(np.ceil(float(expected) / DT))
-    state2, inp, _ = c.step(state, _view(2), gait.phase(k, DT, base.gait), contact, target, jnp.zeros(6))
+    state2, inp, _ = c.step(state, _view(2), gait.phase(k, DT, base.gait), contact, target, jnp.zeros(6), jnp.zeros(3))
     np.testing.assert_array_equal(state2.flight_time, state.flight_time)
     np.testing.assert_allclose(inp.foot_vel, 0.0, atol=1e-5)
     # a lift-off whose predicted flight is the schedule commands the same feet as the scheduled timing
@@ -232,8 +232,8 @@ def test_flight_timing_in_the_controller():
     d = Controller(base, DT, STAND_JOINTS)
     s_t, s_d = c.init(), d.init()
     for kk in (N_STANCE, N_STANCE + 60):
-        s_t, i_t, _ = c.step(s_t, fast, gait.phase(kk, DT, base.gait), contact, target, jnp.zeros(6))
-        s_d, i_d, _ = d.step(s_d, fast, gait.phase(kk, DT, base.gait), contact, target, jnp.zeros(6))
+        s_t, i_t, _ = c.step(s_t, fast, gait.phase(kk, DT, base.gait), contact, target, jnp.zeros(6), jnp.zeros(3))
+        s_d, i_d, _ = d.step(s_d, fast, gait.phase(kk, DT, base.gait), contact, target, jnp.zeros(6), jnp.zeros(3))
         np.testing.assert_allclose(i_t.foot_pos, i_d.foot_pos, atol=1e-6)
         np.testing.assert_allclose(i_t.foot_vel, i_d.foot_vel, atol=1e-5)
 

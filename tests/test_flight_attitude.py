@@ -170,8 +170,8 @@ def test_the_controller_option_acts_in_flight_only(mj_model):
     for k in (100, 249, 250, 251, 252, 253):  # stance, last stance step, lift-off, flight
         ph = gait.phase(k, DT, cfg.gait)
         contact = off.contact(ph, jnp.zeros(4, bool))
-        s_off, a, _ = off.step(s_off, view, ph, contact, target, jnp.zeros(6))
-        s_on, b, _ = on.step(s_on, view, ph, contact, target, jnp.zeros(6))
+        s_off, a, _ = off.step(s_off, view, ph, contact, target, jnp.zeros(6), jnp.zeros(3))
+        s_on, b, _ = on.step(s_on, view, ph, contact, target, jnp.zeros(6), jnp.zeros(3))
         jax.tree.map(np.testing.assert_array_equal, b.command, a.command)
         np.testing.assert_array_equal(b.contact, a.contact)
         np.testing.assert_array_equal(s_on.liftoff_feet, s_off.liftoff_feet)
@@ -184,9 +184,9 @@ def test_the_controller_option_acts_in_flight_only(mj_model):
     assert 0.0 < np.abs(np.asarray(s_on.flight_rotation)).max() <= cfg.swing.flight_attitude_max
     # an early touch-down holds the counter-rotation; the next stance clears it
     ph = gait.phase(400, DT, cfg.gait)
-    held, _, _ = on.step(s_on, view, ph, on.contact(ph, jnp.ones(4, bool)), target, jnp.zeros(6))
+    held, _, _ = on.step(s_on, view, ph, on.contact(ph, jnp.ones(4, bool)), target, jnp.zeros(6), jnp.zeros(3))
     np.testing.assert_array_equal(held.flight_rotation, s_on.flight_rotation)
-    cleared, _, _ = on.step(s_on, view, gait.phase(500, DT, cfg.gait), jnp.ones(4), target, jnp.zeros(6))
+    cleared, _, _ = on.step(s_on, view, gait.phase(500, DT, cfg.gait), jnp.ones(4), target, jnp.zeros(6), jnp.zeros(3))
     np.testing.assert_array_equal(cleared.flight_rotation, 0.0)
 
 
