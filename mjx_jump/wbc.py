@@ -191,18 +191,8 @@ def _plan(cfg, view, cmd, foot_pos_des, foot_vel_des, contact):
     rv = jnp.einsum("lij,lj->li", J, qd.reshape(4, 3))
     jdqd = kinematics.foot_bias_accelerations(q, qd)
 
-    # ---- Kinematic part: joint position and velocity targets.
-    R_des = rpy_to_rot(cmd.rpy)
-    stance_target = (r @ R.T + (view.base_pos - cmd.pos)) @ R_des  # R_des^T (p_foot - p_des)
-    target = jnp.where(stance[:, None], stance_target, foot_pos_des)
-    q_des = kinematics.inverse_kinematics(target)
-    w_des_b = R.T @ cmd.ang_vel
-    stance_vel = -(R.T @ cmd.lin_vel)[None, :] - jnp.cross(w_des_b[None, :], r)
-    vel_target = jnp.where(stance[:, None], stance_vel, foot_vel_des)
-    qd_des = kinematics.solve_legs(J, vel_target, cfg.damping).reshape(12)
-    qd_des = jnp.clip(qd_des, -jnp.asarray(SPEED_LIMIT), jnp.asarray(SPEED_LIMIT))
-
     # ---- Commanded base acceleration: feed-forward + PD on the estimated state (world frame).
+    R_des = rpy_to_rot(cmd.rpy)
     a_lin = cmd.lin_acc + jnp.asarray(cfg.kp_base_lin) * (cmd.pos - view.base_pos) \
         + jnp.asarray(cfg.kd_base_lin) * (cmd.lin_vel - view.base_vel)
     e_ori = rot_log(R_des @ R.T)
@@ -210,17 +200,22 @@ def _plan(cfg, view, cmd, foot_pos_des, foot_vel_des, contact):
     a_ang_b = R.T @ a_ang_w
     base_acc_cmd = jnp.concatenate([a_lin, a_ang_b])
 
-    if cfg.stance_attitude == "planned":  # stance joints follow the planned rotation (WBCConfig.stance_attitude)
+    # ---- Kinematic part: joint position and velocity targets, for the stance legs those of the trunk at the
+    # commanded attitude and rate, or (WBCConfig.stance_attitude="planned") at the planned rotation's.
+    if cfg.stance_attitude == "planned":  # static config
         h = cfg.stance_attitude_horizon
         w_w = R @ w_b
-        R_plan = rot_exp(w_w * h + 0.5 * h * h * a_ang_w) @ R
-        w_plan_b = R.T @ (w_w + h * a_ang_w)
-        stance_target = (r @ R.T + (view.base_pos - cmd.pos)) @ R_plan
-        q_des = kinematics.inverse_kinematics(jnp.where(stance[:, None], stance_target, foot_pos_des))
-        stance_vel = -(R.T @ cmd.lin_vel)[None, :] - jnp.cross(w_plan_b[None, :], r)
-        vel_target = jnp.where(stance[:, None], stance_vel, foot_vel_des)
-        qd_des = kinematics.solve_legs(J, vel_target, cfg.damping).reshape(12)
-        qd_des = jnp.clip(qd_des, -jnp.asarray(SPEED_LIMIT), jnp.asarray(SPEED_LIMIT))
+        R_stance = rot_exp(w_w * h + 0.5 * h * h * a_ang_w) @ R
+        w_stance_b = R.T @ (w_w + h * a_ang_w)
+    else:
+        R_stance, w_stance_b = R_des, R.T @ cmd.ang_vel
+    stance_target = (r @ R.T + (view.base_pos - cmd.pos)) @ R_stance  # R_stance^T (p_foot - p_des)
+    target = jnp.where(stance[:, None], stance_target, foot_pos_des)
+    q_des = kinematics.inverse_kinematics(target)
+    stance_vel = -(R.T @ cmd.lin_vel)[None, :] - jnp.cross(w_stance_b[None, :], r)
+    vel_target = jnp.where(stance[:, None], stance_vel, foot_vel_des)
+    qd_des = kinematics.solve_legs(J, vel_target, cfg.damping).reshape(12)
+    qd_des = jnp.clip(qd_des, -jnp.asarray(SPEED_LIMIT), jnp.asarray(SPEED_LIMIT))
 
     # ---- Joint accelerations: stance feet stay still, swing feet track their targets.
     drift = (R.T @ a_lin)[None, :] + jnp.cross(a_ang_b[None, :], r) \
