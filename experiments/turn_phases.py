@@ -96,6 +96,8 @@ def main(argv=None) -> dict:
     base = replace(ENV_PRESETS[a.preset], task_space=TaskSpaceConfig())
     if a.set:
         base = replace(base, **T.parse_sets(a.set, base))
+    if base.gait.touchdown_reset:  # the phase split reads the schedule off the step count
+        p.error("--set gait.touchdown_reset=True: the phase split needs the step count's schedule")
     env = JumpEnv(E.trial_env_config(base.validate(), a.jumps))
     tr = T.record(env, keys=np.asarray(E.trial_keys(a.seed, a.trials)), tasks=np.asarray([a.task] * a.jumps, np.float32))
     per_trial = [jump_phases(tr, i) for i in range(a.trials)]

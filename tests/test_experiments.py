@@ -386,3 +386,11 @@ def test_trajectory_landings_read_the_gait_clock():
     assert [d["landing_xy"][0] for d in T.landings(plain, 0)] == pytest.approx([0.09, 0.19])
     reset = dict(traj, clock=np.concatenate([np.arange(8), np.arange(10, 10 + steps - 8)])[None])  # next cycle at 8
     assert [d["landing_xy"][0] for d in T.landings(reset, 0)] == pytest.approx([0.07, 0.17])
+
+
+def test_turn_phases_refuses_the_event_clock(capsys):
+    from experiments import turn_phases
+
+    with pytest.raises(SystemExit):
+        turn_phases.main(["--set", "gait.touchdown_reset=True"])
+    assert "touchdown_reset" in capsys.readouterr().err
