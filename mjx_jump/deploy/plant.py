@@ -39,9 +39,12 @@ class Robot(Protocol):
 class NativeRobot:
     """A simulated Go1 on native MuJoCo (the C engine, as sim2sim's plant): `write` applies the command through
     the motor model (robot.motor_torque, on the plant's own joint state) and integrates one timestep (mj_step2,
-    then mj_step1 for the new state's sensors); `read` returns that state's IMU, encoders and foot contact.
-    Simulated time advances by `dt` per write, so a late loop makes no stale sensors here: it only misses its
-    wall-clock deadline."""
+    then mj_step1 for the new state's sensors); `read` returns that state's IMU and encoders, and the foot contact
+    of the state the last command was computed on, as the env's contact sensor reads it (Stack.foot_contact: the
+    feet's poses of the previous sensed step; at reset, of the reset state). The stand-in robot is the simulator
+    the policy was trained and scored on: a contact one tick fresher changes every touchdown's and lift-off's tick
+    for the filter and the gait's contact logic. Simulated time advances by `dt` per write, so a late loop makes no
+    stale sensors here: it only misses its wall-clock deadline."""
 
     def __init__(self, m: mujoco.MjModel, cfg: EnvConfig, qpos, qvel=None, foot_contact: bool = True):
         self.m, self.d = m, mujoco.MjData(m)
@@ -76,7 +79,12 @@ class NativeRobot:
         self.d.qpos[:] = np.asarray(qpos, np.float64)
         self.d.qvel[:] = 0.0 if qvel is None else np.asarray(qvel, np.float64)
         mujoco.mj_forward(self.m, self.d)
+        self._contact = self._touching()
         self.unstable = False
+
+    def _touching(self) -> np.ndarray:
+        """(4,) bool: the feet of the current state touching the floor (robot.foot_touching)."""
+        return robot.foot_touching(self.d.geom_xpos[self._feet, 2])
 
     @property
     def time(self) -> float:
@@ -84,7 +92,7 @@ class NativeRobot:
 
     def read(self) -> Sensors:
         d, f = self.d, lambda x: np.asarray(x, np.float32)
-        contact = robot.foot_touching(d.geom_xpos[self._feet, 2]) if self.foot_contact else None
+        contact = self._contact.copy() if self.foot_contact else None
         return Sensors(quat=f(d.sensordata[self._sl["orientation"]]), gyro=f(d.sensordata[self._sl["gyro"]]),
                        accel=f(d.sensordata[self._sl["accelerometer"]]), q=f(d.qpos[7:]), qd=f(d.qvel[6:]),
                        foot_contact=contact, t=float(d.time))
@@ -98,6 +106,7 @@ class NativeRobot:
         bad = int(mujoco.mjtWarning.mjWARN_BADQACC)
         n_bad = d.warning[bad].number
         d.ctrl[:] = np.asarray(tau, np.float64)
+        self._contact = self._touching()  # the next read's contact: this (sensed) state's feet, as the env's
         mujoco.mj_step2(self.m, d)
         mujoco.mj_step1(self.m, d)
         self.unstable |= d.warning[bad].number != n_bad

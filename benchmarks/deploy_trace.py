@@ -1,0 +1,242 @@
+"""Record `deploy run`'s native loop and sim2sim's native rollout of the same trial tick by tick, and compare them.
+
+    PYTHONPATH=$PWD python benchmarks/deploy_trace.py --bundle runs/B_rp --ticks 5000 --out runs/trace.npz
+    PYTHONPATH=$PWD python benchmarks/deploy_trace.py --compare runs/trace.npz
+
+Per tick k (both paths): the plant's qpos / qvel before the tick's command (float64), the sensors the controller
+read (float32: IMU quaternion, gyro, accelerometer, joints, foot contact), the motor command (q_des, qd_des, tau_ff,
+kp, kd), the torques applied, the filter state after the tick's update, the tick count (gait phase) and the jump's
+start and target as the controller holds them. `--compare` prints the first tick where each quantity differs and
+the landing errors of both. Variants that change only rounding (for the noise floor): `--base-state` (deploy's
+internal model on the plant's base state), `--sim2sim-batch 2` (sim2sim's rollout vmapped over two copies of the
+trial), `--x64` (both controllers in float64).
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+
+def _setup(bundle: str, trial: int, seed: int):
+    from mjx_jump.config import from_json
+    from mjx_jump.deploy.step import DeployController, JumpQueue, nominal
+    from mjx_jump.deploy.plant import NativeRobot
+    from mjx_jump.env import JumpEnv
+    from mjx_jump.export import read_bundle
+    from mjx_jump.rollout import trial_keys
+    from mjx_jump.sim2sim import native_model
+
+    cfg = from_json(read_bundle(bundle)["env_config"]).validate()
+    jumps = [list(t) for t in cfg.tasks]
+    env = JumpEnv(dataclasses.replace(nominal(cfg), tasks=tuple(tuple(j) for j in jumps)).validate())
+    key = trial_keys(seed, trial + 1)[trial]
+    s0 = jax.jit(env.reset)(key, jnp.asarray(jumps, jnp.float32))
+    m = native_model(cfg)
+    qpos, qvel = np.asarray(s0.stack.data.qpos, np.float64), np.asarray(s0.stack.data.qvel, np.float64)
+    plant = NativeRobot(m, cfg, qpos, qvel)
+    ctrl = DeployController(bundle, model_sha=plant.model_sha256, commands=JumpQueue(jumps))
+    return cfg, env, key, jumps, s0, m, plant, ctrl
+
+
+def record_deploy(ctrl, plant, ticks: int, base_pos, base_state: bool = False) -> dict:
+    """deploy.plant.run's loop, unpaced, recording every tick."""
+    from mjx_jump.deploy.plant import NativeRobot  # noqa: F401  (the plant is NativeRobot)
+
+    ctrl.reset(plant.read(), base_pos)
+    n_cycle = ctrl.fn.n_cycle
+    rec = {k: [] for k in ("qpos", "qvel", "quat", "gyro", "accel", "q", "qd", "contact", "q_des", "qd_des",
+                           "tau_ff", "kp", "kd", "tau", "est_x", "step", "jump_start", "target")}
+    landing, target = [], None
+    from mjx_jump.env import jump_target
+    from mjx_jump.robot import quat_to_rot, rot_to_rpy
+    aim = jax.jit(lambda qpos, task: jump_target(qpos[0:3], rot_to_rpy(quat_to_rot(qpos[3:7]))[2], task))
+    target = np.asarray(aim(np.asarray(plant.d.qpos, np.float32), ctrl.task)[1])
+    for k in range(ticks):
+        s = plant.read()
+        if base_state:
+            s.base_state = np.concatenate([plant.d.qpos[0:3], plant.d.qvel[0:3]]).astype(np.float32)
+        if k > 0 and k % n_cycle == 0:
+            landing.append(float(np.linalg.norm(plant.d.qpos[0:2] - target[:2])))
+        rec["qpos"].append(plant.d.qpos.copy())
+        rec["qvel"].append(plant.d.qvel.copy())
+        for f in ("quat", "gyro", "accel", "q", "qd"):
+            rec[f].append(np.asarray(getattr(s, f)).copy())
+        rec["contact"].append(np.asarray(s.foot_contact, bool).copy())
+        cmd = ctrl.step(s)
+        if k > 0 and k % n_cycle == 0:
+            target = np.asarray(aim(np.asarray(plant.d.qpos, np.float32), ctrl.task)[1])
+        for f in ("q_des", "qd_des", "tau_ff", "kp", "kd"):
+            rec[f].append(np.asarray(getattr(cmd, f)).copy())
+        st = ctrl.state
+        rec["est_x"].append(np.asarray(st.est.x))
+        rec["step"].append(int(st.step))
+        rec["jump_start"].append(np.asarray(st.jump_start))
+        rec["target"].append(np.asarray(st.target))
+        plant.write(cmd)
+        rec["tau"].append(plant.d.ctrl.copy())
+    out = {k: np.stack([np.asarray(v) for v in vs]) for k, vs in rec.items()}
+    out["landing"] = np.asarray(landing)
+    out["fault"] = np.asarray(str(ctrl.fault))
+    return out
+
+
+def record_sim2sim(env, m, key, jumps, params, norm, hidden, ticks: int, batch: int = 1) -> dict:
+    """sim2sim.native_rollout's loop (the same jitted, vmapped functions), recording env 0 every tick."""
+    from mjx_jump import protocol
+    from mjx_jump.sim2sim import NativePlant, native_fns
+
+    flat, nrm = protocol.policy_or_zero(env, params, norm, hidden)
+    start, cycle, last = native_fns(env, hidden)
+    keys = np.repeat(np.asarray(key)[None], batch, 0)
+    tasks = np.repeat(np.asarray(jumps, np.float32)[None], batch, 0)
+    s0 = jax.jit(jax.vmap(env.reset))(jnp.asarray(keys), jnp.asarray(tasks))
+    plant = NativePlant(m, batch)
+    plant.reset(np.asarray(s0.stack.data.qpos), np.asarray(s0.stack.data.qvel))
+    st = env.stack
+    rec = {k: [] for k in ("qpos", "qvel", "quat", "gyro", "accel", "q", "qd", "contact", "q_des", "qd_des",
+                           "tau_ff", "kp", "kd", "tau", "est_x", "step", "jump_start", "target")}
+    kp0 = np.tile(np.asarray(env.cfg.stack.motor.kp, np.float32), 4)
+    kd0 = np.tile(np.asarray(env.cfg.stack.motor.kd, np.float32), 4)
+    s = s0
+    contact = np.asarray(jax.vmap(st.foot_contact)(s0.stack))[0]
+    p = None
+    active = np.ones(batch, bool)
+    for k in range(ticks):
+        qpos, qvel, sd = plant.observed()
+        rec["qpos"].append(plant.qpos[0].copy())
+        rec["qvel"].append(plant.qvel[0].copy())
+        rec["quat"].append(sd[0, st.s_quat])
+        rec["gyro"].append(sd[0, st.s_gyro])
+        rec["accel"].append(sd[0, st.s_acc])
+        rec["q"].append(qpos[0, 7:])
+        rec["qd"].append(qvel[0, 6:])
+        if k == 0:
+            p = start(s0, jnp.asarray(sd), flat, nrm)
+        else:
+            p, _, done = cycle(p, jnp.asarray(qpos), jnp.asarray(qvel), jnp.asarray(sd), jnp.zeros(batch), flat, nrm)
+            active = np.asarray(done) == 0
+            # the contact the env read this tick: the feet of the previous sense (Stack.foot_contact of the state
+            # `finish` left, i.e. before this control's sense)
+        w = p.act.wbc
+        rec["contact"].append(contact)
+        contact = np.asarray(jax.vmap(st.foot_contact)(p.state.stack))[0]
+        rec["q_des"].append(np.asarray(w.q_des)[0])
+        rec["qd_des"].append(np.asarray(w.qd_des)[0])
+        rec["tau_ff"].append(np.asarray(w.tau_ff)[0])
+        ks = np.ones(12, np.float32) if w.kp_scale is None else np.asarray(w.kp_scale)[0]
+        kds = np.ones(12, np.float32) if w.kd_scale is None else np.asarray(w.kd_scale)[0]
+        rec["kp"].append(kp0 * ks)
+        rec["kd"].append(kd0 * kds)
+        rec["tau"].append(np.asarray(p.tau, np.float64)[0])
+        rec["est_x"].append(np.asarray(p.state.stack.est.x)[0])
+        rec["step"].append(int(np.asarray(p.state.info.clock)[0]) + 1)
+        rec["jump_start"].append(np.asarray(p.state.info.jump_start_est)[0])
+        rec["target"].append(np.asarray(p.state.info.target_est)[0])
+        plant.step(np.asarray(p.tau), active)
+    qpos, qvel, _ = plant.observed()
+    s, _ = last(p, jnp.asarray(qpos), jnp.asarray(qvel), jnp.zeros(batch))
+    out = {k: np.stack([np.asarray(v) for v in vs]) for k, vs in rec.items()}
+    out["landing"] = np.asarray(s.info.landing_error)[0]
+    out["landing_all"] = np.asarray(s.info.landing_error)
+    return out
+
+
+FIELDS = ("qpos", "qvel", "quat", "gyro", "accel", "q", "qd", "contact", "est_x", "step", "jump_start", "target",
+          "q_des", "qd_des", "tau_ff", "kp", "kd", "tau")
+
+
+def compare(a: dict, b: dict, names=("deploy", "sim2sim"), show: int = 3) -> dict:
+    """First tick where each recorded quantity differs (exactly, and by more than 1e-6 relative), and by how much."""
+    n = min(len(a["qpos"]), len(b["qpos"]))
+    res = {}
+    for f in FIELDS:
+        x, y = np.asarray(a[f][:n], np.float64).reshape(n, -1), np.asarray(b[f][:n], np.float64).reshape(n, -1)
+        d = np.abs(x - y)
+        scale = np.maximum(np.abs(x), np.abs(y))
+        per = d.max(axis=1)
+        rel = (d / np.maximum(scale, 1e-30)).max(axis=1)
+        first = int(np.argmax(per > 0)) if np.any(per > 0) else None
+        first_rel = int(np.argmax(rel > 1e-6)) if np.any(rel > 1e-6) else None
+        res[f] = {"first_tick": first, "abs_at_first": None if first is None else float(per[first]),
+                  "rel_at_first": None if first is None else float(rel[first]),
+                  "entry_at_first": None if first is None else int(np.argmax(d[first])),
+                  "first_tick_rel_1e-6": first_rel,
+                  "max_abs_first_100": float(per[:100].max()), "max_abs_first_1000": float(per[:1000].max()),
+                  "max_abs": float(per.max())}
+    return res
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--bundle", default="runs/B_rp")
+    p.add_argument("--ticks", type=int, default=5000)
+    p.add_argument("--trial", type=int, default=0)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", default=None, help="write both recordings to this .npz")
+    p.add_argument("--only", choices=["deploy", "sim2sim", "both"], default="both")
+    p.add_argument("--base-state", action="store_true", help="deploy: the plant's base state for the internal model")
+    p.add_argument("--sim2sim-batch", type=int, default=1)
+    p.add_argument("--x64", action="store_true", help="jax_enable_x64 (both controllers in float64)")
+    p.add_argument("--compare", nargs="+", default=None, metavar="NPZ",
+                   help="compare recordings instead: one file (its deploy vs its sim2sim) or two (PREFIX:FILE, "
+                        "e.g. deploy:a.npz sim2sim:b.npz)")
+    args = p.parse_args(argv)
+    if args.compare:
+        recs = []
+        for spec in args.compare:
+            if ":" in spec:
+                pre, f = spec.split(":", 1)
+                z = np.load(f)
+                recs.append(({k[len(pre) + 1:]: z[k] for k in z.files if k.startswith(pre + "_")}, f"{pre}:{f}"))
+            else:
+                z = np.load(spec)
+                for pre in ("deploy", "sim2sim"):
+                    recs.append(({k[len(pre) + 1:]: z[k] for k in z.files if k.startswith(pre + "_")},
+                                 f"{pre}:{spec}"))
+        (a, na), (b, nb) = recs[:2]
+        res = compare(a, b)
+        print(f"{na} vs {nb}")
+        for f, r in res.items():
+            print(f"  {f:10s} first differs at tick {r['first_tick']} (abs {r['abs_at_first']}, rel "
+                  f"{r['rel_at_first']}, entry {r['entry_at_first']}); first rel>1e-6 at {r['first_tick_rel_1e-6']}; "
+                  f"max abs first 100 / 1000 / all: {r['max_abs_first_100']:.3g} / {r['max_abs_first_1000']:.3g} / "
+                  f"{r['max_abs']:.3g}")
+        la, lb = np.asarray(a["landing"])[:5], np.asarray(b["landing"])[:5]
+        print("  landing errors (m):", np.round(la, 5), np.round(lb, 5))
+        print("  |difference| (mm):", np.round(1e3 * np.abs(la - lb), 2))
+        return res
+    if args.x64:
+        jax.config.update("jax_enable_x64", True)
+    cfg, env, key, jumps, s0, m, plant, ctrl = _setup(args.bundle, args.trial, args.seed)
+    out = {}
+    if args.only in ("deploy", "both"):
+        t = time.perf_counter()
+        d = record_deploy(ctrl, plant, args.ticks, np.asarray(s0.stack.data.qpos[0:3]), args.base_state)
+        print(f"deploy: {time.perf_counter() - t:.0f} s, landing {np.round(d['landing'][:5], 5)}", flush=True)
+        out.update({f"deploy_{k}": v for k, v in d.items()})
+    if args.only in ("sim2sim", "both"):
+        t = time.perf_counter()
+        params = None if ctrl.header["policy"] is None else ctrl.params
+        norm = None if ctrl.header["policy"] is None else ctrl.norm
+        s = record_sim2sim(env, m, key, jumps, params, norm, ctrl.fn.hidden, min(args.ticks, env.episode_steps),
+                           args.sim2sim_batch)
+        print(f"sim2sim: {time.perf_counter() - t:.0f} s, landing {np.round(s['landing'][:5], 5)}", flush=True)
+        out.update({f"sim2sim_{k}": v for k, v in s.items()})
+    if args.out:
+        np.savez_compressed(args.out, **out)
+    if args.only == "both":
+        res = compare(d, s)
+        for f, r in res.items():
+            print(f"  {f:10s} first differs at tick {r['first_tick']} (abs {r['abs_at_first']}, rel "
+                  f"{r['rel_at_first']}, entry {r['entry_at_first']}); max abs first 100 / 1000 / all: "
+                  f"{r['max_abs_first_100']:.3g} / {r['max_abs_first_1000']:.3g} / {r['max_abs']:.3g}")
+        print("  |landing difference| (mm):", np.round(1e3 * np.abs(d["landing"][:5] - s["landing"][:5]), 2))
+
+
+if __name__ == "__main__":
+    main()
