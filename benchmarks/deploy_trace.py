@@ -7,9 +7,12 @@ Per tick k (both paths): the plant's qpos / qvel before the tick's command (floa
 read (float32: IMU quaternion, gyro, accelerometer, joints, foot contact), the motor command (q_des, qd_des, tau_ff,
 kp, kd), the torques applied, the filter state after the tick's update, the tick count (gait phase) and the jump's
 start and target as the controller holds them. `--compare` prints the first tick where each quantity differs and
-the landing errors of both. Variants that change only rounding (for the noise floor): `--base-state` (deploy's
+the landing errors of both. `--fresh-contact`: deploy with the plant's
+contact timing before the fix. Variants that change only rounding (for the noise floor): `--base-state` (deploy's
 internal model on the plant's base state), `--sim2sim-batch 2` (sim2sim's rollout vmapped over two copies of the
-trial), `--x64` (both controllers in float64).
+trial), `--qp-env-form` (deploy's QP unrolled with multiply-sum products, as the env's), `--qp-env-products`
+(only its products as the env's), `--x64` (both
+controllers in float64).
 """
 from __future__ import annotations
 
@@ -22,7 +25,7 @@ import jax.numpy as jnp
 import numpy as np
 
 
-def _setup(bundle: str, trial: int, seed: int):
+def _setup(bundle: str, trial: int, seed: int, qp_form: dict | None = None):
     from mjx_jump.config import from_json
     from mjx_jump.deploy.step import DeployController, JumpQueue, nominal
     from mjx_jump.deploy.plant import NativeRobot
@@ -39,12 +42,14 @@ def _setup(bundle: str, trial: int, seed: int):
     m = native_model(cfg)
     qpos, qvel = np.asarray(s0.stack.data.qpos, np.float64), np.asarray(s0.stack.data.qvel, np.float64)
     plant = NativeRobot(m, cfg, qpos, qvel)
-    ctrl = DeployController(bundle, model_sha=plant.model_sha256, commands=JumpQueue(jumps))
+    ctrl = DeployController(bundle, model_sha=plant.model_sha256, commands=JumpQueue(jumps), **(qp_form or {}))
     return cfg, env, key, jumps, s0, m, plant, ctrl
 
 
-def record_deploy(ctrl, plant, ticks: int, base_pos, base_state: bool = False) -> dict:
-    """deploy.plant.run's loop, unpaced, recording every tick."""
+def record_deploy(ctrl, plant, ticks: int, base_pos, base_state: bool = False, fresh_contact: bool = False
+                  ) -> dict:
+    """deploy.plant.run's loop, unpaced, recording every tick. fresh_contact: the foot contact of the state just
+    read (the plant's contact timing before it read the env's)."""
     from mjx_jump.deploy.plant import NativeRobot  # noqa: F401  (the plant is NativeRobot)
 
     ctrl.reset(plant.read(), base_pos)
@@ -60,6 +65,8 @@ def record_deploy(ctrl, plant, ticks: int, base_pos, base_state: bool = False) -
         s = plant.read()
         if base_state:
             s.base_state = np.concatenate([plant.d.qpos[0:3], plant.d.qvel[0:3]]).astype(np.float32)
+        if fresh_contact:
+            s.foot_contact = plant._touching()
         if k > 0 and k % n_cycle == 0:
             landing.append(float(np.linalg.norm(plant.d.qpos[0:2] - target[:2])))
         rec["qpos"].append(plant.d.qpos.copy())
@@ -180,6 +187,12 @@ def main(argv=None):
     p.add_argument("--out", default=None, help="write both recordings to this .npz")
     p.add_argument("--only", choices=["deploy", "sim2sim", "both"], default="both")
     p.add_argument("--base-state", action="store_true", help="deploy: the plant's base state for the internal model")
+    p.add_argument("--fresh-contact", action="store_true",
+                   help="deploy: the foot contact of the state just read (the plant's old contact timing)")
+    p.add_argument("--qp-env-form", action="store_true",
+                   help="deploy: the QP in the env's form (unrolled, multiply-sum products) instead of deploy's")
+    p.add_argument("--qp-env-products", action="store_true",
+                   help="deploy: the QP's set-up products as the env's (multiply-sum), its iterations still a loop")
     p.add_argument("--sim2sim-batch", type=int, default=1)
     p.add_argument("--x64", action="store_true", help="jax_enable_x64 (both controllers in float64)")
     p.add_argument("--compare", nargs="+", default=None, metavar="NPZ",
@@ -212,11 +225,14 @@ def main(argv=None):
         return res
     if args.x64:
         jax.config.update("jax_enable_x64", True)
-    cfg, env, key, jumps, s0, m, plant, ctrl = _setup(args.bundle, args.trial, args.seed)
+    cfg, env, key, jumps, s0, m, plant, ctrl = _setup(args.bundle, args.trial, args.seed,
+                                                        dict(qp_unroll=None, qp_matmul=None) if args.qp_env_form
+                                                        else dict(qp_matmul=None) if args.qp_env_products else None)
     out = {}
     if args.only in ("deploy", "both"):
         t = time.perf_counter()
-        d = record_deploy(ctrl, plant, args.ticks, np.asarray(s0.stack.data.qpos[0:3]), args.base_state)
+        d = record_deploy(ctrl, plant, args.ticks, np.asarray(s0.stack.data.qpos[0:3]), args.base_state,
+                          args.fresh_contact)
         print(f"deploy: {time.perf_counter() - t:.0f} s, landing {np.round(d['landing'][:5], 5)}", flush=True)
         out.update({f"deploy_{k}": v for k, v in d.items()})
     if args.only in ("sim2sim", "both"):

@@ -156,6 +156,41 @@ def test_step_equals_batched_env_float64(bundle, trace):
                 np.testing.assert_allclose(got[name], tr[name], atol=1e-5, rtol=0, err_msg=f"{name}, base {base}")
 
 
+NATIVE_TICKS = 100  # stance from the first tick: the feet settle, and some lose contact, within the first 15 ticks
+
+
+def test_native_loop_is_sim2sims_native_rollout(bundle):
+    """`deploy run`'s loop on the native plant is sim2sim's native rollout of the same trial: in float64 (where
+    the two programs' rounding is far below what the WBC's QP amplifies into the trajectory) the plant's states
+    agree tick by tick. The plant's foot contact is the env's sensor (the feet of the state the last command was
+    computed on); one tick fresher, the first foot that loses contact does so a tick earlier for the deployed
+    controller and the states part at once."""
+    from mjx_jump.deploy.plant import NativeRobot
+    from mjx_jump.rollout import trial_keys
+    from mjx_jump.sim2sim import native_model, native_rollout
+
+    with jax.enable_x64(True):
+        cfg, params, norm, hidden, _ = export.load_bundle(bundle)
+        env = JumpEnv(nominal(cfg))
+        key = trial_keys(0, 1)[0]
+        tasks = np.asarray(cfg.tasks, np.float32)
+        s0 = jax.jit(env.reset)(key, jnp.asarray(tasks))
+        qpos0, qvel0 = np.asarray(s0.stack.data.qpos, np.float64), np.asarray(s0.stack.data.qvel, np.float64)
+        m = native_model(cfg)
+        plant = NativeRobot(m, cfg, qpos0, qvel0)
+        ctrl = DeployController(bundle, model_sha=plant.model_sha256, commands=JumpQueue(cfg.tasks))
+        ctrl.reset(plant.read(), qpos0[0:3])
+        got = []
+        for _ in range(NATIVE_TICKS):
+            plant.write(ctrl.step(plant.read()))
+            got.append(plant.d.qpos.copy())
+        assert ctrl.fault is None
+        _, _, (ref, _) = native_rollout(env, m, np.asarray(key)[None], tasks[None], params, norm, hidden,
+                                        steps=NATIVE_TICKS, trace=True)
+    err = np.abs(np.stack(got) - ref[:, 0]).max(axis=1)
+    assert err.max() < 1e-5, f"deploy's native loop leaves sim2sim's at tick {int(np.argmax(err > 1e-5))}"
+
+
 def test_bundle_round_trip(bundle, ckpt):
     cfg, params, norm, hidden, h = export.load_bundle(bundle)
     assert cfg == from_json(ckpt.config["env"]) and hidden == ckpt.config["hidden"]

@@ -55,7 +55,8 @@ class NativeRobot:
         self._feet = robot.foot_geom_ids(m)
         self._ground = robot.GroundCheck.from_model(m)
         self._sha = model_sha256(m)
-        f64 = lambda *s: jax.ShapeDtypeStruct(s, jnp.float64 if jax.config.jax_enable_x64 else jnp.float32)
+        self._dtype = np.float64 if jax.config.jax_enable_x64 else np.float32  # what the compiled plant takes
+        f64 = lambda *s: jax.ShapeDtypeStruct(s, self._dtype)
         z12 = f64(12)
         # The plant's motor model and fall check, compiled before the loop (the plant never compiles mid-run).
         self._motor = jax.jit(lambda q, qd, a, b, c, kp, kd: robot.motor_torque(
@@ -99,7 +100,8 @@ class NativeRobot:
 
     def write(self, cmd: MotorCommand) -> None:
         d = self.d
-        f = lambda x: np.asarray(x, np.float32)
+        # The controller's float32 view of the state (sim2sim's too), in the compiled motor model's dtype
+        f = lambda x: np.asarray(np.asarray(x, np.float32), self._dtype)
         # The motor model applies the command's own per-joint kp/kd, as a robot's motors do.
         tau = self._motor(f(d.qpos[7:]), f(d.qvel[6:]), f(cmd.q_des), f(cmd.qd_des), f(cmd.tau_ff), f(cmd.kp),
                           f(cmd.kd))
@@ -113,7 +115,7 @@ class NativeRobot:
 
     def fell(self) -> bool:
         """The env's termination test (height, uprightness, body-ground contact) on the true state."""
-        d, f = self.d, lambda x: np.asarray(x, np.float32)
+        d, f = self.d, lambda x: np.asarray(np.asarray(x, np.float32), self._dtype)
         return self.unstable or bool(self._fell(f(d.qpos), f(d.geom_xpos), f(d.geom_xmat)))
 
 
