@@ -22,7 +22,8 @@ from mjx_jump.robot import quat_to_rot, rot_to_rpy
 class Robot(Protocol):
     """What the loop needs of a robot. A Go1 binding (unitree_legged_sdk's low-level UDP interface) implements it
     as: `read` = one LowState (IMU quaternion, gyroscope, accelerometer; per motor q, dq; foot force sensors
-    thresholded into foot_contact; its tick as `t`), `write` = one LowCmd with, per motor, q, dq, tau, Kp, Kd
+    thresholded into foot_contact (a tick fresher than the env's contact sensor, which NativeRobot reproduces);
+    its tick as `t`), `write` = one LowCmd with, per motor, q, dq, tau, Kp, Kd
     from the MotorCommand (the SDK's motor order FR, FL, RR, RL x hip, thigh, calf is ours), `model_sha256` = None
     (the bundle is checked against the MJCF of its config instead)."""
 
