@@ -50,15 +50,14 @@ def record_deploy(ctrl, plant, ticks: int, base_pos, base_state: bool = False, f
                   ) -> dict:
     """deploy.plant.run's loop, unpaced, recording every tick. fresh_contact: the foot contact of the state just
     read (the plant's contact timing before it read the env's)."""
-    from mjx_jump.deploy.plant import NativeRobot  # noqa: F401  (the plant is NativeRobot)
-
     ctrl.reset(plant.read(), base_pos)
     n_cycle = ctrl.fn.n_cycle
     rec = {k: [] for k in ("qpos", "qvel", "quat", "gyro", "accel", "q", "qd", "contact", "q_des", "qd_des",
                            "tau_ff", "kp", "kd", "tau", "est_x", "step", "jump_start", "target")}
-    landing, target = [], None
     from mjx_jump.env import jump_target
     from mjx_jump.robot import quat_to_rot, rot_to_rpy
+
+    landing = []
     aim = jax.jit(lambda qpos, task: jump_target(qpos[0:3], rot_to_rpy(quat_to_rot(qpos[3:7]))[2], task))
     target = np.asarray(aim(np.asarray(plant.d.qpos, np.float32), ctrl.task)[1])
     for k in range(ticks):
@@ -127,9 +126,9 @@ def record_sim2sim(env, m, key, jumps, params, norm, hidden, ticks: int, batch: 
         else:
             p, _, done = cycle(p, jnp.asarray(qpos), jnp.asarray(qvel), jnp.asarray(sd), jnp.zeros(batch), flat, nrm)
             active = np.asarray(done) == 0
-            # the contact the env read this tick: the feet of the previous sense (Stack.foot_contact of the state
-            # `finish` left, i.e. before this control's sense)
         w = p.act.wbc
+        # the contact the env read this tick (Stack.foot_contact: the feet of the previous tick's sense); the next
+        # tick reads this tick's
         rec["contact"].append(contact)
         contact = np.asarray(jax.vmap(st.foot_contact)(p.state.stack))[0]
         rec["q_des"].append(np.asarray(w.q_des)[0])
@@ -219,7 +218,8 @@ def main(argv=None):
                   f"{r['rel_at_first']}, entry {r['entry_at_first']}); first rel>1e-6 at {r['first_tick_rel_1e-6']}; "
                   f"max abs first 100 / 1000 / all: {r['max_abs_first_100']:.3g} / {r['max_abs_first_1000']:.3g} / "
                   f"{r['max_abs']:.3g}")
-        la, lb = np.asarray(a["landing"])[:5], np.asarray(b["landing"])[:5]
+        n = min(len(a["landing"]), len(b["landing"]), 5)
+        la, lb = np.asarray(a["landing"])[:n], np.asarray(b["landing"])[:n]
         print("  landing errors (m):", np.round(la, 5), np.round(lb, 5))
         print("  |difference| (mm):", np.round(1e3 * np.abs(la - lb), 2))
         return res
@@ -251,7 +251,8 @@ def main(argv=None):
             print(f"  {f:10s} first differs at tick {r['first_tick']} (abs {r['abs_at_first']}, rel "
                   f"{r['rel_at_first']}, entry {r['entry_at_first']}); max abs first 100 / 1000 / all: "
                   f"{r['max_abs_first_100']:.3g} / {r['max_abs_first_1000']:.3g} / {r['max_abs']:.3g}")
-        print("  |landing difference| (mm):", np.round(1e3 * np.abs(d["landing"][:5] - s["landing"][:5]), 2))
+        n = min(len(d["landing"]), len(s["landing"]), 5)
+        print("  |landing difference| (mm):", np.round(1e3 * np.abs(d["landing"][:n] - s["landing"][:n]), 2))
 
 
 if __name__ == "__main__":
