@@ -22,7 +22,8 @@ from mjx_jump.robot import quat_to_rot, rot_to_rpy
 class Robot(Protocol):
     """What the loop needs of a robot. A Go1 binding (unitree_legged_sdk's low-level UDP interface) implements it
     as: `read` = one LowState (IMU quaternion, gyroscope, accelerometer; per motor q, dq; foot force sensors
-    thresholded into foot_contact; its tick as `t`), `write` = one LowCmd with, per motor, q, dq, tau, Kp, Kd
+    thresholded into foot_contact (a tick fresher than the env's contact sensor, which NativeRobot reproduces);
+    its tick as `t`), `write` = one LowCmd with, per motor, q, dq, tau, Kp, Kd
     from the MotorCommand (the SDK's motor order FR, FL, RR, RL x hip, thigh, calf is ours), `model_sha256` = None
     (the bundle is checked against the MJCF of its config instead)."""
 
@@ -39,9 +40,12 @@ class Robot(Protocol):
 class NativeRobot:
     """A simulated Go1 on native MuJoCo (the C engine, as sim2sim's plant): `write` applies the command through
     the motor model (robot.motor_torque, on the plant's own joint state) and integrates one timestep (mj_step2,
-    then mj_step1 for the new state's sensors); `read` returns that state's IMU, encoders and foot contact.
-    Simulated time advances by `dt` per write, so a late loop makes no stale sensors here: it only misses its
-    wall-clock deadline."""
+    then mj_step1 for the new state's sensors); `read` returns that state's IMU and encoders, and the foot contact
+    of the state the last command was computed on, as the env's contact sensor reads it (Stack.foot_contact: the
+    feet's poses of the previous sensed step; at reset, of the reset state). The stand-in robot is the simulator
+    the policy was trained and scored on: a contact one tick fresher changes every touchdown's and lift-off's tick
+    for the filter and the gait's contact logic. Simulated time advances by `dt` per write, so a late loop makes no
+    stale sensors here: it only misses its wall-clock deadline."""
 
     def __init__(self, m: mujoco.MjModel, cfg: EnvConfig, qpos, qvel=None, foot_contact: bool = True):
         self.m, self.d = m, mujoco.MjData(m)
@@ -52,7 +56,8 @@ class NativeRobot:
         self._feet = robot.foot_geom_ids(m)
         self._ground = robot.GroundCheck.from_model(m)
         self._sha = model_sha256(m)
-        f64 = lambda *s: jax.ShapeDtypeStruct(s, jnp.float64 if jax.config.jax_enable_x64 else jnp.float32)
+        self._dtype = np.float64 if jax.config.jax_enable_x64 else np.float32  # what the compiled plant takes
+        f64 = lambda *s: jax.ShapeDtypeStruct(s, self._dtype)
         z12 = f64(12)
         # The plant's motor model and fall check, compiled before the loop (the plant never compiles mid-run).
         self._motor = jax.jit(lambda q, qd, a, b, c, kp, kd: robot.motor_torque(
@@ -76,7 +81,12 @@ class NativeRobot:
         self.d.qpos[:] = np.asarray(qpos, np.float64)
         self.d.qvel[:] = 0.0 if qvel is None else np.asarray(qvel, np.float64)
         mujoco.mj_forward(self.m, self.d)
+        self._contact = self._touching()
         self.unstable = False
+
+    def _touching(self) -> np.ndarray:
+        """(4,) bool: the feet of the current state touching the floor (robot.foot_touching)."""
+        return robot.foot_touching(self.d.geom_xpos[self._feet, 2])
 
     @property
     def time(self) -> float:
@@ -84,27 +94,29 @@ class NativeRobot:
 
     def read(self) -> Sensors:
         d, f = self.d, lambda x: np.asarray(x, np.float32)
-        contact = robot.foot_touching(d.geom_xpos[self._feet, 2]) if self.foot_contact else None
+        contact = self._contact.copy() if self.foot_contact else None
         return Sensors(quat=f(d.sensordata[self._sl["orientation"]]), gyro=f(d.sensordata[self._sl["gyro"]]),
                        accel=f(d.sensordata[self._sl["accelerometer"]]), q=f(d.qpos[7:]), qd=f(d.qvel[6:]),
                        foot_contact=contact, t=float(d.time))
 
     def write(self, cmd: MotorCommand) -> None:
         d = self.d
-        f = lambda x: np.asarray(x, np.float32)
+        # The controller's float32 view of the state (sim2sim's too), in the compiled motor model's dtype
+        f = lambda x: np.asarray(np.asarray(x, np.float32), self._dtype)
         # The motor model applies the command's own per-joint kp/kd, as a robot's motors do.
         tau = self._motor(f(d.qpos[7:]), f(d.qvel[6:]), f(cmd.q_des), f(cmd.qd_des), f(cmd.tau_ff), f(cmd.kp),
                           f(cmd.kd))
         bad = int(mujoco.mjtWarning.mjWARN_BADQACC)
         n_bad = d.warning[bad].number
         d.ctrl[:] = np.asarray(tau, np.float64)
+        self._contact = self._touching()  # the next read's contact: this (sensed) state's feet, as the env's
         mujoco.mj_step2(self.m, d)
         mujoco.mj_step1(self.m, d)
         self.unstable |= d.warning[bad].number != n_bad
 
     def fell(self) -> bool:
         """The env's termination test (height, uprightness, body-ground contact) on the true state."""
-        d, f = self.d, lambda x: np.asarray(x, np.float32)
+        d, f = self.d, lambda x: np.asarray(np.asarray(x, np.float32), self._dtype)
         return self.unstable or bool(self._fell(f(d.qpos), f(d.geom_xpos), f(d.geom_xmat)))
 
 
