@@ -294,6 +294,7 @@ def test_cli_run_reports(bundle, tmp_path):
     for k in ("ticks", "deadline_misses", "falls", "landing_error_m", "p99_ms", "compiles_during_ticks"):
         assert k in saved
     assert r["ticks"] == 100 and r["falls"] == 0 and r["compiles_during_ticks"] == 0 and r["fault"] is None
+    assert saved["jax_enable_x64"] is False  # the precision a run's numbers were made in is on record
 
 
 def test_run_interrupted_leaves_the_robot_on_the_safe_command(bundle, monkeypatch):

@@ -134,7 +134,7 @@ def _header(args, ctrl) -> dict:
             "bundle_source": ctrl.header.get("source"), "model_sha256": ctrl.header["model"]["sha256"],
             "trial": args.trial, "seed": args.seed,
             "jax_cpu_async_dispatch": bool(jax.config.values["jax_cpu_enable_async_dispatch"]),
-            "xla_flags": os.environ.get("XLA_FLAGS", "")}
+            "jax_enable_x64": bool(jax.config.jax_enable_x64), "xla_flags": os.environ.get("XLA_FLAGS", "")}
 
 
 def main(argv=None) -> dict:
