@@ -2,9 +2,9 @@
 # The owed GPU runs, by priority, in one call: any call that gets a machine does the most valuable work first.
 # Each step runs under its own timeout and writes its outputs to OUT as it finishes (at most 8 files come back, so
 # each step archives what it makes). Usage on the device, from the repo root, with the wheels carried in .whl/:
-#   STEPS="limit_forward limit_yaw limit_lateral caps_capability caps_table1 caps_versatility caps_versatility_g0l caps_versatility_g qp_throughput qp_throughput_polish qp_throughput_fast deploy_bench train" \
-#     bash benchmarks/device_owed.sh "$OUT"
-# The order above is the priority (BENCHMARKS.md, "Owed GPU runs"); `train` takes what is left of BUDGET_S.
+#   STEPS="caps_capability qp_throughput_polish limit_forward qp_throughput_fast limit_yaw limit_lateral" \
+#     LIMIT_S=90 BUDGET_S=540 bash benchmarks/device_owed.sh "$OUT"
+# BENCHMARKS.md, "Owed GPU runs", gives the priority over calls; `train` takes what is left of BUDGET_S.
 # The wheel list (mujoco, mujoco-mjx, glfw, pyopengl, websockets, trimesh, tensorboardX) is in BENCHMARKS.md.
 set -uo pipefail
 OUT=${1:?output folder}
