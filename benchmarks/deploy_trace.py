@@ -46,14 +46,18 @@ def _setup(bundle: str, trial: int, seed: int, qp_form: dict | None = None):
     return cfg, env, key, jumps, s0, m, plant, ctrl
 
 
-def record_deploy(ctrl, plant, ticks: int, base_pos, base_state: bool = False, fresh_contact: bool = False
-                  ) -> dict:
+def record_deploy(ctrl, plant, ticks: int, base_pos, base_state: bool = False, fresh_contact: bool = False,
+                  exact_reset: bool = False) -> dict:
     """deploy.plant.run's loop, unpaced, recording every tick. fresh_contact: the foot contact of the state just
-    read (the plant's contact timing before it read the env's)."""
-    ctrl.reset(plant.read(), base_pos)
+    read (the plant's contact timing before it read the env's). exact_reset: the filter started from the plant's
+    own orientation and joints (as the env's reset starts it) instead of their float32 sensor readings."""
+    s = plant.read()
+    if exact_reset:
+        s.quat, s.q = plant.d.qpos[3:7].copy(), plant.d.qpos[7:].copy()
+    ctrl.reset(s, base_pos)
     n_cycle = ctrl.fn.n_cycle
     rec = {k: [] for k in ("qpos", "qvel", "quat", "gyro", "accel", "q", "qd", "contact", "q_des", "qd_des",
-                           "tau_ff", "kp", "kd", "tau", "est_x", "step", "jump_start", "target")}
+                           "tau_ff", "kp", "kd", "tau", "est_x", "step", "jump_start", "target", "qp_rho")}
     from mjx_jump.env import jump_target
     from mjx_jump.robot import quat_to_rot, rot_to_rpy
 
@@ -83,6 +87,7 @@ def record_deploy(ctrl, plant, ticks: int, base_pos, base_state: bool = False, f
         rec["step"].append(int(st.step))
         rec["jump_start"].append(np.asarray(st.jump_start))
         rec["target"].append(np.asarray(st.target))
+        rec["qp_rho"].append(np.asarray(np.nan if st.qp_rho is None else st.qp_rho))
         plant.write(cmd)
         rec["tau"].append(plant.d.ctrl.copy())
     out = {k: np.stack([np.asarray(v) for v in vs]) for k, vs in rec.items()}
@@ -105,7 +110,7 @@ def record_sim2sim(env, m, key, jumps, params, norm, hidden, ticks: int, batch: 
     plant.reset(np.asarray(s0.stack.data.qpos), np.asarray(s0.stack.data.qvel))
     st = env.stack
     rec = {k: [] for k in ("qpos", "qvel", "quat", "gyro", "accel", "q", "qd", "contact", "q_des", "qd_des",
-                           "tau_ff", "kp", "kd", "tau", "est_x", "step", "jump_start", "target")}
+                           "tau_ff", "kp", "kd", "tau", "est_x", "step", "jump_start", "target", "qp_rho")}
     kp0 = np.tile(np.asarray(env.cfg.stack.motor.kp, np.float32), 4)
     kd0 = np.tile(np.asarray(env.cfg.stack.motor.kd, np.float32), 4)
     s = s0
@@ -143,6 +148,8 @@ def record_sim2sim(env, m, key, jumps, params, norm, hidden, ticks: int, batch: 
         rec["step"].append(int(np.asarray(p.state.info.clock)[0]) + 1)
         rec["jump_start"].append(np.asarray(p.state.info.jump_start_est)[0])
         rec["target"].append(np.asarray(p.state.info.target_est)[0])
+        rho = p.state.stack.qp_rho
+        rec["qp_rho"].append(np.asarray(np.nan if rho is None else np.asarray(rho)[0]))
         plant.step(np.asarray(p.tau), active)
     qpos, qvel, _ = plant.observed()
     s, _ = last(p, jnp.asarray(qpos), jnp.asarray(qvel), jnp.zeros(batch))
@@ -153,7 +160,7 @@ def record_sim2sim(env, m, key, jumps, params, norm, hidden, ticks: int, batch: 
 
 
 FIELDS = ("qpos", "qvel", "quat", "gyro", "accel", "q", "qd", "contact", "est_x", "step", "jump_start", "target",
-          "q_des", "qd_des", "tau_ff", "kp", "kd", "tau")
+          "q_des", "qd_des", "tau_ff", "kp", "kd", "tau", "qp_rho")
 
 
 def compare(a: dict, b: dict, names=("deploy", "sim2sim"), show: int = 3) -> dict:
@@ -161,6 +168,8 @@ def compare(a: dict, b: dict, names=("deploy", "sim2sim"), show: int = 3) -> dic
     n = min(len(a["qpos"]), len(b["qpos"]))
     res = {}
     for f in FIELDS:
+        if f not in a or f not in b:  # (a recording made before the field was recorded)
+            continue
         x, y = np.asarray(a[f][:n], np.float64).reshape(n, -1), np.asarray(b[f][:n], np.float64).reshape(n, -1)
         d = np.abs(x - y)
         scale = np.maximum(np.abs(x), np.abs(y))
@@ -192,6 +201,8 @@ def main(argv=None):
                    help="deploy: the QP in the env's form (unrolled, multiply-sum products) instead of deploy's")
     p.add_argument("--qp-env-products", action="store_true",
                    help="deploy: the QP's set-up products as the env's (multiply-sum), its iterations still a loop")
+    p.add_argument("--exact-reset", action="store_true",
+                   help="deploy: the filter started from the plant's qpos, not its float32 sensors (the env's reset)")
     p.add_argument("--sim2sim-batch", type=int, default=1)
     p.add_argument("--x64", action="store_true", help="jax_enable_x64 (both controllers in float64)")
     p.add_argument("--compare", nargs="+", default=None, metavar="NPZ",
@@ -232,7 +243,7 @@ def main(argv=None):
     if args.only in ("deploy", "both"):
         t = time.perf_counter()
         d = record_deploy(ctrl, plant, args.ticks, np.asarray(s0.stack.data.qpos[0:3]), args.base_state,
-                          args.fresh_contact)
+                          args.fresh_contact, args.exact_reset)
         print(f"deploy: {time.perf_counter() - t:.0f} s, landing {np.round(d['landing'][:5], 5)}", flush=True)
         out.update({f"deploy_{k}": v for k, v in d.items()})
     if args.only in ("sim2sim", "both"):

@@ -422,8 +422,8 @@ class DeployController:
         if why is not None:
             raise Fault(f"reset: {why}")
         self.task = self.commands.next(0)
-        pos = np.full(3, np.nan, np.float32) if base_pos is None else np.asarray(base_pos, np.float32)
-        dt = self.fn.dtype
+        dt = self.fn.dtype  # (the given position in the controller's dtype: a float64 run starts where it is told)
+        pos = np.full(3, np.nan, dt) if base_pos is None else np.asarray(base_pos, dt)
         self._state = self._init(np.asarray(s.quat, dt), np.asarray(s.q, dt), np.asarray(self.task, dt),
                                 np.asarray(pos, dt))
         self.fault, self.steps, self.used_prep = None, 0, False
