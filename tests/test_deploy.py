@@ -180,6 +180,8 @@ def test_native_loop_is_sim2sims_native_rollout(bundle):
         plant = NativeRobot(m, cfg, qpos0, qvel0)
         ctrl = DeployController(bundle, model_sha=plant.model_sha256, commands=JumpQueue(cfg.tasks))
         ctrl.reset(plant.read(), qpos0[0:3])
+        # the filter starts where it is told, in the controller's dtype (not rounded to float32 on the way)
+        np.testing.assert_array_equal(np.asarray(ctrl.state.est.position), qpos0[0:3])
         got = []
         for _ in range(NATIVE_TICKS):
             plant.write(ctrl.step(plant.read()))
