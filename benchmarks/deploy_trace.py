@@ -12,7 +12,10 @@ contact timing before the fix. Variants that change only rounding (for the noise
 internal model on the plant's base state), `--sim2sim-batch 2` (sim2sim's rollout vmapped over two copies of the
 trial), `--qp-env-form` (deploy's QP unrolled with multiply-sum products, as the env's), `--qp-env-products`
 (only its products as the env's), `--x64` (both
-controllers in float64).
+controllers in float64), `--exact-reset` (deploy's filter started from the plant's qpos, as the env's reset starts
+it, not from its float32 sensors), `--sensors-x64` (with --x64: both plants' state unrounded to the controllers; the
+two paths then differ only by their programs' float64 rounding). The QP's carried penalty (`qp_rho`, with
+wbc.qp_rho_carry) is recorded too.
 """
 from __future__ import annotations
 
@@ -23,6 +26,37 @@ import time
 import jax
 import jax.numpy as jnp
 import numpy as np
+
+
+def _float64_sensors() -> None:
+    """Both plants hand the controllers their state unrounded (float64) instead of as float32 readings: the
+    deploy plant's sensors and motor-model inputs, sim2sim's observed state. A float64 run then starts both paths
+    from the same numbers and differs only by the two programs' own float64 rounding (a diagnostic: this replaces
+    the plants' methods for the process)."""
+    import mujoco
+
+    from mjx_jump.deploy.plant import NativeRobot
+    from mjx_jump.deploy.step import Sensors
+    from mjx_jump.sim2sim import NativePlant
+
+    f = lambda x: np.array(x, np.float64)
+
+    def read(self):
+        d, sl = self.d, self._sl
+        return Sensors(quat=f(d.sensordata[sl["orientation"]]), gyro=f(d.sensordata[sl["gyro"]]),
+                       accel=f(d.sensordata[sl["accelerometer"]]), q=f(d.qpos[7:]), qd=f(d.qvel[6:]),
+                       foot_contact=self._contact.copy() if self.foot_contact else None, t=float(d.time))
+
+    def write(self, cmd):
+        d = self.d
+        d.ctrl[:] = np.asarray(self._motor(f(d.qpos[7:]), f(d.qvel[6:]), f(cmd.q_des), f(cmd.qd_des), f(cmd.tau_ff),
+                                           f(cmd.kp), f(cmd.kd)), np.float64)
+        self._contact = self._touching()
+        mujoco.mj_step2(self.m, d)
+        mujoco.mj_step1(self.m, d)
+
+    NativeRobot.read, NativeRobot.write = read, write
+    NativePlant.observed = lambda self: (self.qpos.copy(), self.qvel.copy(), self.sensordata.copy())
 
 
 def _setup(bundle: str, trial: int, seed: int, qp_form: dict | None = None):
@@ -203,6 +237,8 @@ def main(argv=None):
                    help="deploy: the QP's set-up products as the env's (multiply-sum), its iterations still a loop")
     p.add_argument("--exact-reset", action="store_true",
                    help="deploy: the filter started from the plant's qpos, not its float32 sensors (the env's reset)")
+    p.add_argument("--sensors-x64", action="store_true",
+                   help="with --x64: both plants' state to the controllers unrounded (float64), not float32 readings")
     p.add_argument("--sim2sim-batch", type=int, default=1)
     p.add_argument("--x64", action="store_true", help="jax_enable_x64 (both controllers in float64)")
     p.add_argument("--compare", nargs="+", default=None, metavar="NPZ",
@@ -236,6 +272,10 @@ def main(argv=None):
         return res
     if args.x64:
         jax.config.update("jax_enable_x64", True)
+    if args.sensors_x64:
+        if not args.x64:
+            p.error("--sensors-x64 needs --x64")
+        _float64_sensors()
     cfg, env, key, jumps, s0, m, plant, ctrl = _setup(args.bundle, args.trial, args.seed,
                                                         dict(qp_unroll=None, qp_matmul=None) if args.qp_env_form
                                                         else dict(qp_matmul=None) if args.qp_env_products else None)
