@@ -12,7 +12,10 @@ contact timing before the fix. Variants that change only rounding (for the noise
 internal model on the plant's base state), `--sim2sim-batch 2` (sim2sim's rollout vmapped over two copies of the
 trial), `--qp-env-form` (deploy's QP unrolled with multiply-sum products, as the env's), `--qp-env-products`
 (only its products as the env's), `--x64` (both
-controllers in float64).
+controllers in float64), `--exact-reset` (deploy's filter started from the plant's qpos, as the env's reset starts
+it, not from its float32 sensors), `--sensors-x64` (with --x64: both plants' state unrounded to the controllers; the
+two paths then differ only by their programs' float64 rounding). The QP's carried penalty (`qp_rho`, with
+wbc.qp_rho_carry) is recorded too.
 """
 from __future__ import annotations
 
@@ -23,6 +26,37 @@ import time
 import jax
 import jax.numpy as jnp
 import numpy as np
+
+
+def _float64_sensors() -> None:
+    """Both plants hand the controllers their state unrounded (float64) instead of as float32 readings: the
+    deploy plant's sensors and motor-model inputs, sim2sim's observed state. A float64 run then starts both paths
+    from the same numbers and differs only by the two programs' own float64 rounding (a diagnostic: this replaces
+    the plants' methods for the process)."""
+    import mujoco
+
+    from mjx_jump.deploy.plant import NativeRobot
+    from mjx_jump.deploy.step import Sensors
+    from mjx_jump.sim2sim import NativePlant
+
+    f = lambda x: np.array(x, np.float64)
+
+    def read(self):
+        d, sl = self.d, self._sl
+        return Sensors(quat=f(d.sensordata[sl["orientation"]]), gyro=f(d.sensordata[sl["gyro"]]),
+                       accel=f(d.sensordata[sl["accelerometer"]]), q=f(d.qpos[7:]), qd=f(d.qvel[6:]),
+                       foot_contact=self._contact.copy() if self.foot_contact else None, t=float(d.time))
+
+    def write(self, cmd):
+        d = self.d
+        d.ctrl[:] = np.asarray(self._motor(f(d.qpos[7:]), f(d.qvel[6:]), f(cmd.q_des), f(cmd.qd_des), f(cmd.tau_ff),
+                                           f(cmd.kp), f(cmd.kd)), np.float64)
+        self._contact = self._touching()
+        mujoco.mj_step2(self.m, d)
+        mujoco.mj_step1(self.m, d)
+
+    NativeRobot.read, NativeRobot.write = read, write
+    NativePlant.observed = lambda self: (self.qpos.copy(), self.qvel.copy(), self.sensordata.copy())
 
 
 def _setup(bundle: str, trial: int, seed: int, qp_form: dict | None = None):
@@ -46,14 +80,18 @@ def _setup(bundle: str, trial: int, seed: int, qp_form: dict | None = None):
     return cfg, env, key, jumps, s0, m, plant, ctrl
 
 
-def record_deploy(ctrl, plant, ticks: int, base_pos, base_state: bool = False, fresh_contact: bool = False
-                  ) -> dict:
+def record_deploy(ctrl, plant, ticks: int, base_pos, base_state: bool = False, fresh_contact: bool = False,
+                  exact_reset: bool = False) -> dict:
     """deploy.plant.run's loop, unpaced, recording every tick. fresh_contact: the foot contact of the state just
-    read (the plant's contact timing before it read the env's)."""
-    ctrl.reset(plant.read(), base_pos)
+    read (the plant's contact timing before it read the env's). exact_reset: the filter started from the plant's
+    own orientation and joints (as the env's reset starts it) instead of their float32 sensor readings."""
+    s = plant.read()
+    if exact_reset:
+        s.quat, s.q = plant.d.qpos[3:7].copy(), plant.d.qpos[7:].copy()
+    ctrl.reset(s, base_pos)
     n_cycle = ctrl.fn.n_cycle
     rec = {k: [] for k in ("qpos", "qvel", "quat", "gyro", "accel", "q", "qd", "contact", "q_des", "qd_des",
-                           "tau_ff", "kp", "kd", "tau", "est_x", "step", "jump_start", "target")}
+                           "tau_ff", "kp", "kd", "tau", "est_x", "step", "jump_start", "target", "qp_rho")}
     from mjx_jump.env import jump_target
     from mjx_jump.robot import quat_to_rot, rot_to_rpy
 
@@ -83,6 +121,7 @@ def record_deploy(ctrl, plant, ticks: int, base_pos, base_state: bool = False, f
         rec["step"].append(int(st.step))
         rec["jump_start"].append(np.asarray(st.jump_start))
         rec["target"].append(np.asarray(st.target))
+        rec["qp_rho"].append(np.asarray(np.nan if st.qp_rho is None else st.qp_rho))
         plant.write(cmd)
         rec["tau"].append(plant.d.ctrl.copy())
     out = {k: np.stack([np.asarray(v) for v in vs]) for k, vs in rec.items()}
@@ -105,7 +144,7 @@ def record_sim2sim(env, m, key, jumps, params, norm, hidden, ticks: int, batch: 
     plant.reset(np.asarray(s0.stack.data.qpos), np.asarray(s0.stack.data.qvel))
     st = env.stack
     rec = {k: [] for k in ("qpos", "qvel", "quat", "gyro", "accel", "q", "qd", "contact", "q_des", "qd_des",
-                           "tau_ff", "kp", "kd", "tau", "est_x", "step", "jump_start", "target")}
+                           "tau_ff", "kp", "kd", "tau", "est_x", "step", "jump_start", "target", "qp_rho")}
     kp0 = np.tile(np.asarray(env.cfg.stack.motor.kp, np.float32), 4)
     kd0 = np.tile(np.asarray(env.cfg.stack.motor.kd, np.float32), 4)
     s = s0
@@ -143,6 +182,8 @@ def record_sim2sim(env, m, key, jumps, params, norm, hidden, ticks: int, batch: 
         rec["step"].append(int(np.asarray(p.state.info.clock)[0]) + 1)
         rec["jump_start"].append(np.asarray(p.state.info.jump_start_est)[0])
         rec["target"].append(np.asarray(p.state.info.target_est)[0])
+        rho = p.state.stack.qp_rho
+        rec["qp_rho"].append(np.asarray(np.nan if rho is None else np.asarray(rho)[0]))
         plant.step(np.asarray(p.tau), active)
     qpos, qvel, _ = plant.observed()
     s, _ = last(p, jnp.asarray(qpos), jnp.asarray(qvel), jnp.zeros(batch))
@@ -153,7 +194,7 @@ def record_sim2sim(env, m, key, jumps, params, norm, hidden, ticks: int, batch: 
 
 
 FIELDS = ("qpos", "qvel", "quat", "gyro", "accel", "q", "qd", "contact", "est_x", "step", "jump_start", "target",
-          "q_des", "qd_des", "tau_ff", "kp", "kd", "tau")
+          "q_des", "qd_des", "tau_ff", "kp", "kd", "tau", "qp_rho")
 
 
 def compare(a: dict, b: dict, names=("deploy", "sim2sim"), show: int = 3) -> dict:
@@ -161,6 +202,8 @@ def compare(a: dict, b: dict, names=("deploy", "sim2sim"), show: int = 3) -> dic
     n = min(len(a["qpos"]), len(b["qpos"]))
     res = {}
     for f in FIELDS:
+        if f not in a or f not in b:  # (a recording made before the field was recorded)
+            continue
         x, y = np.asarray(a[f][:n], np.float64).reshape(n, -1), np.asarray(b[f][:n], np.float64).reshape(n, -1)
         d = np.abs(x - y)
         scale = np.maximum(np.abs(x), np.abs(y))
@@ -192,6 +235,10 @@ def main(argv=None):
                    help="deploy: the QP in the env's form (unrolled, multiply-sum products) instead of deploy's")
     p.add_argument("--qp-env-products", action="store_true",
                    help="deploy: the QP's set-up products as the env's (multiply-sum), its iterations still a loop")
+    p.add_argument("--exact-reset", action="store_true",
+                   help="deploy: the filter started from the plant's qpos, not its float32 sensors (the env's reset)")
+    p.add_argument("--sensors-x64", action="store_true",
+                   help="with --x64: both plants' state to the controllers unrounded (float64), not float32 readings")
     p.add_argument("--sim2sim-batch", type=int, default=1)
     p.add_argument("--x64", action="store_true", help="jax_enable_x64 (both controllers in float64)")
     p.add_argument("--compare", nargs="+", default=None, metavar="NPZ",
@@ -225,6 +272,10 @@ def main(argv=None):
         return res
     if args.x64:
         jax.config.update("jax_enable_x64", True)
+    if args.sensors_x64:
+        if not args.x64:
+            p.error("--sensors-x64 needs --x64")
+        _float64_sensors()
     cfg, env, key, jumps, s0, m, plant, ctrl = _setup(args.bundle, args.trial, args.seed,
                                                         dict(qp_unroll=None, qp_matmul=None) if args.qp_env_form
                                                         else dict(qp_matmul=None) if args.qp_env_products else None)
@@ -232,7 +283,7 @@ def main(argv=None):
     if args.only in ("deploy", "both"):
         t = time.perf_counter()
         d = record_deploy(ctrl, plant, args.ticks, np.asarray(s0.stack.data.qpos[0:3]), args.base_state,
-                          args.fresh_contact)
+                          args.fresh_contact, args.exact_reset)
         print(f"deploy: {time.perf_counter() - t:.0f} s, landing {np.round(d['landing'][:5], 5)}", flush=True)
         out.update({f"deploy_{k}": v for k, v in d.items()})
     if args.only in ("sim2sim", "both"):
