@@ -105,6 +105,17 @@ def liftoff_lean(roll_gain: float, pitch_gain: float, lean_time: float, v_xy, ya
     return ramp * jnp.stack([roll_gain * left, pitch_gain * jnp.maximum(-fwd, 0.0)])
 
 
+def governed_liftoff(v_lo, cap: float, yaw_from: float, yaw_full: float):
+    """v_lo (vx, vy, vz, v_yaw) with the planar speed above `cap` removed in the share w = clip((|v_yaw| -
+    yaw_from) / (yaw_full - yaw_from), 0, 1) of a turning jump (AccelConfig.govern_speed); direction, vertical and
+    yaw parts kept. A jump at most `cap` fast or turning at most yaw_from is returned as it was, to the bit."""
+    speed = jnp.linalg.norm(v_lo[0:2])
+    w = jnp.clip((jnp.abs(v_lo[3]) - yaw_from) / (yaw_full - yaw_from), 0.0, 1.0)
+    target = speed - w * jnp.maximum(speed - cap, 0.0)
+    governed = v_lo.at[0:2].multiply(target / jnp.maximum(speed, 1e-9))
+    return jnp.where((w > 0.0) & (speed > cap), governed, v_lo)
+
+
 def zmp_limited(acc_xy, pos, feet, yaw):
     """acc_xy (2, world) clipped on each heading-frame axis to the range whose zero-moment point stays within the
     feet's extent on that axis: a point mass at pos, h above the feet's mean height, accelerated by a has its ZMP at
@@ -137,6 +148,8 @@ def accel_controller(cfg: AccelConfig, pos, vel, yaw_rate, feet_center, displace
     lean (yaw).
     """
     v_lo = liftoff_velocity(displacement, t_swing)
+    if cfg.govern_speed > 0.0:  # static config (off: every jump planned at p / t_swing)
+        v_lo = governed_liftoff(v_lo, cfg.govern_speed, cfg.govern_yaw_from, cfg.govern_yaw_full)
     t = jnp.maximum(t_left, cfg.min_time_left)
     a_lin = (v_lo[0:3] - vel) / t
     a_yaw = (v_lo[3] - yaw_rate) / t

@@ -410,6 +410,16 @@ class AccelConfig(Checked):
     # too. A landing whose feet are behind the body (its capture point beyond the support) otherwise gets the PD's
     # full brake toward the pose above the feet, which the ground can give only by tipping the trunk over them.
     zmp_limit: str = choice(("off", "fallback", "all"), "off")
+    # Feasibility governor for long jump-turns (m/s; 0: off, every jump is planned at the paper's p / t_swing). > 0:
+    # the desired lift-off velocity's planar speed above govern_speed is taken away, in the share w of a jump that
+    # also turns: w = 0 up to a lift-off yaw rate of govern_yaw_from, 1 from govern_yaw_full, linear between. A long
+    # jump that also turns is what the continuous protocol falls on, in its push (the trunk yaws over planted feet in
+    # a deep crouch) and in the next stance (it lands fast and sideways in its new heading); planning it shorter
+    # trades landing accuracy for both. A jump slower than govern_speed, or turning less than govern_yaw_from x the
+    # flight, is planned exactly as before (experiments/RESULTS.md, "hazard map").
+    govern_speed: float = bounded(0.0, 0.0, 10.0)
+    govern_yaw_from: float = bounded(1.0, 0.0, 100.0)  # rad/s
+    govern_yaw_full: float = bounded(2.0, 0.0, 100.0)  # rad/s
 
     def validate(self) -> "AccelConfig":
         n = type(self).__name__
@@ -437,6 +447,9 @@ class AccelConfig(Checked):
         if self.crouch_yaw > 0.0 and self.crouch_yaw <= self.crouch_yaw_from:
             raise ConfigError(f"{n}.crouch_yaw = {self.crouch_yaw}: must be above crouch_yaw_from = "
                               f"{self.crouch_yaw_from}")
+        if self.govern_speed > 0.0 and self.govern_yaw_full <= self.govern_yaw_from:
+            raise ConfigError(f"{n}.govern_yaw_full = {self.govern_yaw_full}: must be above govern_yaw_from = "
+                              f"{self.govern_yaw_from}")
         if self.push_acc_z_slope > 0.0 and self.push_acc_z <= 0.0:
             raise ConfigError(f"{n}.push_acc_z_slope = {self.push_acc_z_slope}: needs push_acc_z > 0 (the clip at rest)")
         return self

@@ -963,3 +963,37 @@ def test_crouch_yaw_keeps_a_turning_jump_out_of_the_deep_crouch():
             cfg.validate()
     with pytest.raises(ConfigError, match="crouch_yaw"):
         dataclasses.replace(full, crouch_yaw=-1.0).validate()
+
+
+def test_govern_speed_plans_long_jump_turns_slower_and_leaves_the_rest():
+    """accel.govern_speed: a jump faster than govern_speed that turns is planned with its planar speed above the cap
+    removed in the share w of its turn (0 up to govern_yaw_from, 1 from govern_yaw_full); direction, vertical and
+    yaw kept; a slow jump or a straight one gets the same action to the bit; off in every preset; the ramp must
+    rise."""
+    import dataclasses
+    base = AccelConfig()
+    gov = dataclasses.replace(base, govern_speed=1.4, govern_yaw_from=1.0, govern_yaw_full=2.0).validate()
+    pos, vel = [0.0, 0.0, 0.25], [0.0, 0.0, 0.0]
+    # 1 m at 90 deg of yaw (2 m/s, 3.1 rad/s: w = 1): planned at 1.4 m/s, same direction
+    for disp, speed in (([0.6, 0.8, 1.5708], 1.4), ([0.6, -0.8, -0.75], 2.0 - 0.5 * 0.6), ([1.0, 0.0, 0.6], 2.0 - 0.2 * 0.6)):
+        v = np.asarray(_ctrl(gov, pos, vel, disp, 0.25).v_liftoff)
+        v0 = np.asarray(_ctrl(base, pos, vel, disp, 0.25).v_liftoff)
+        np.testing.assert_allclose(np.hypot(v[0], v[1]), speed, rtol=1e-5)
+        np.testing.assert_allclose(v[0:2] / np.hypot(v[0], v[1]), v0[0:2] / np.hypot(v0[0], v0[1]), rtol=1e-5)
+        np.testing.assert_allclose(v[2:], v0[2:], rtol=0.0, atol=0.0)
+    # outside the trigger: a straight 1 m jump, a 0.6 m (1.2 m/s) jump-turn, an in-place 90 deg turn: to the bit
+    for disp in ([1.0, 0.0, 0.0], [0.0, -1.0, 0.4], [0.36, 0.48, 1.5708], [0.0, 0.0, 1.5708]):
+        for t_left in (0.25, 0.02):
+            a, b = _ctrl(gov, pos, vel, disp, t_left), _ctrl(base, pos, vel, disp, t_left)
+            for x, y in ((a.action, b.action), (a.v_liftoff, b.v_liftoff), (a.liftoff_pos, b.liftoff_pos)):
+                np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+    # the governed jump's push is planned for the lower speed: its predicted lift-off point moves in by 0.7
+    a, b = _ctrl(gov, pos, vel, [0.6, 0.8, 1.5708], 0.25), _ctrl(base, pos, vel, [0.6, 0.8, 1.5708], 0.25)
+    np.testing.assert_allclose(np.asarray(a.liftoff_pos[0:2]), 0.7 * np.asarray(b.liftoff_pos[0:2]), rtol=1e-5)
+    with pytest.raises(ConfigError, match="govern_yaw_full"):
+        dataclasses.replace(gov, govern_yaw_full=1.0).validate()
+    with pytest.raises(ConfigError, match="govern_speed"):
+        dataclasses.replace(base, govern_speed=-1.0).validate()
+    from mjx_jump.config import ENV_PRESETS
+    for name, env_cfg in ENV_PRESETS.items():  # off in every preset
+        assert env_cfg.accel.govern_speed == 0.0, name
