@@ -15,7 +15,8 @@ Tables: the fall probability by distance (0-0.33 / 0.33-0.66 / 0.66-1 m), direct
 diagonal-forward < 67.5, sideways < 112.5, diagonal-back < 157.5, back) and |yaw| (< 30 / 30-60 / > 60 deg), each
 alone and crossed, with counts and each bin's share of all falls. Prediction: the rank AUC of single features, and
 the held-out log-likelihood (folds by trial) of logistic models on the current target, the previous landing, and
-both, over the jumps that have a previous landing.
+both, over the jumps that have a previous landing. The falls' kinds (fall_kind) and the same crossed tables with
+each fall blamed on the jump that caused it ("caused": a landing fall on the jump that landed).
 
 Writes OUT/hazard_map.json (default runs/hazard_map) and prints the tables as markdown.
 """
@@ -55,19 +56,35 @@ def abs_direction(task: dict) -> float:
     return 0.0 if d is None else abs((d + 180.0) % 360.0 - 180.0)
 
 
+def fall_kind(fall: dict) -> str:
+    """"flight" (in the jump's own scheduled flight, an early touch-down's landing included), "push" (in the stance,
+    at rest on four feet late in it: the push crouch) or "landing" (in the stance, still moving after the previous
+    jump's touch-down)."""
+    if fall["scheduled_phase"] == "flight":
+        return "flight"
+    v = fall.get("v_along_at_fall")
+    if fall["cycle"] == 0 or (fall["feet_down"] == 4 and abs(v or 0.0) < 0.3 and fall["step_in_phase"] > 100):
+        return "push"
+    return "landing"
+
+
 def jump_rows(report: dict, seed) -> list[dict]:
-    """One row per attempted jump of a continuous_falls.json report (module docstring)."""
+    """One row per attempted jump of a continuous_falls.json report (module docstring). `caused` blames a landing
+    fall on the jump that landed (the previous one) and a push or flight fall on the jump itself."""
     rows = []
     for t in report["trials"]:
         tasks, fall = t["tasks"], t["fall"]
         n = len(tasks)
         fell_at = None if fall is None else min(int(fall["cycle"]), n - 1)
+        kind = None if fall is None else fall_kind(fall)
+        blamed = None if fall is None else (fell_at - 1 if kind == "landing" and fell_at > 0 else fell_at)
         last = n - 1 if fell_at is None else fell_at
         lands = {d["jump"]: d for d in t["landings"]}
         for j in range(last + 1):
             task, prev = tasks[j], tasks[j - 1] if j > 0 else None
             pl = lands.get(j - 1)
             row = {"seed": seed, "trial": t["trial"], "jump": j, "fell": fell_at == j,
+                   "fall_kind": kind if fell_at == j else None, "caused": blamed == j,
                    "distance": task["distance_m"], "direction": task["direction_deg"],
                    "abs_direction": abs_direction(task), "abs_yaw": abs(task["yaw_deg"]),
                    "prev_distance": None if prev is None else prev["distance_m"],
@@ -90,12 +107,13 @@ def jump_rows(report: dict, seed) -> list[dict]:
     return rows
 
 
-def table(rows: list[dict], keys: tuple[str, ...], names: tuple[tuple[str, ...], ...]) -> list[dict]:
-    falls = sum(r["fell"] for r in rows)
+def table(rows: list[dict], keys: tuple[str, ...], names: tuple[tuple[str, ...], ...], outcome: str = "fell"
+          ) -> list[dict]:
+    falls = sum(r[outcome] for r in rows)
     out = []
     for combo in itertools.product(*names):
         m = [r for r in rows if all(r[k] == c for k, c in zip(keys, combo))]
-        f = sum(r["fell"] for r in m)
+        f = sum(r[outcome] for r in m)
         out.append({"bin": combo, "jumps": len(m), "falls": f, "p_fall": f / len(m) if m else None,
                     "share_of_falls": f / falls if falls else None})
     return out
@@ -209,14 +227,18 @@ def main(argv=None) -> dict:
     for r in spd:
         r["speed_bin"] = _bin(r["prev_speed"], speed_edges, speed_names)
     tables["previous landing speed (m/s)"] = table(spd, ("speed_bin",), (speed_names,))
+    # the same blamed on the jump that caused it (a landing fall on the jump that landed)
+    tables["caused: distance x abs_yaw"] = table(rows, ("dist_bin", "yaw_bin"), (DIST_NAMES, YAW_NAMES), "caused")
+    tables["caused: distance x direction"] = table(rows, ("dist_bin", "dir_bin"), (DIST_NAMES, DIR_NAMES), "caused")
+    kinds = {k: sum(r["fall_kind"] == k for r in rows) for k in ("push", "landing", "flight")}
     first = [r for r in rows if r["jump"] == 0]
     report = {"command": T.command_line(SCRIPT, argv), "traces": args.traces, "jumps_attempted": len(rows),
               "falls": int(sum(r["fell"] for r in rows)), "first_jump": {"jumps": len(first),
                                                                          "falls": int(sum(r["fell"] for r in first))},
-              "tables": tables, "prediction": prediction(rows), "rows": rows}
+              "fall_kinds": kinds, "tables": tables, "prediction": prediction(rows), "rows": rows}
     os.makedirs(args.out, exist_ok=True)
     T.write_json(os.path.join(args.out, "hazard_map.json"), report)
-    print(f"{report['falls']} falls of {report['jumps_attempted']} attempted jumps")
+    print(f"{report['falls']} falls of {report['jumps_attempted']} attempted jumps; kinds {kinds}")
     for name, tb in tables.items():
         print(_md_table(name, tb, name), end="\n\n")
     pr = report["prediction"]
