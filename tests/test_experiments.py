@@ -394,3 +394,38 @@ def test_turn_phases_refuses_the_event_clock(capsys):
     with pytest.raises(SystemExit):
         turn_phases.main(["--set", "gait.touchdown_reset=True"])
     assert "touchdown_reset" in capsys.readouterr().err
+
+
+def test_hazard_map_rows_windows_and_blame(tmp_path):
+    """experiments/hazard_map.py: a trial that falls in the stance of its third jump, still moving after the second
+    jump's touch-down, has three attempted jumps, the fall in the third's window, blamed on the second (the one that
+    landed); a fall at rest late in the stance is a push fall blamed on the jump itself; a trial without a fall has
+    all its jumps attempted; bins and tables count them."""
+    mod = _load("hazard_map")
+    tasks = [{"direction_deg": 90.0, "distance_m": 0.9, "yaw_deg": -70.0},
+             {"direction_deg": 180.0, "distance_m": 0.8, "yaw_deg": 45.0},
+             {"direction_deg": 10.0, "distance_m": 0.2, "yaw_deg": 5.0}]
+    land = lambda j, speed: {"jump": j, "speed": speed, "v_heading": [0.0, speed], "margin": -0.1, "roll": 0.5}
+    landing_fall = {"cycle": 2, "scheduled_phase": "stance", "step_in_phase": 60, "feet_down": 2,
+                    "v_along_at_fall": 1.1}
+    push_fall = {"cycle": 1, "scheduled_phase": "stance", "step_in_phase": 150, "feet_down": 4,
+                 "v_along_at_fall": 0.02}
+    report = {"trials": [{"trial": 0, "tasks": tasks, "landings": [land(0, 1.2), land(1, 1.1)], "fall": landing_fall},
+                         {"trial": 1, "tasks": tasks, "landings": [land(0, 1.2)], "fall": push_fall},
+                         {"trial": 2, "tasks": tasks, "landings": [land(0, 1.2), land(1, 1.1)], "fall": None}]}
+    rows = mod.jump_rows(report, 0)
+    by = {(r["trial"], r["jump"]): r for r in rows}
+    assert len(rows) == 3 + 2 + 3
+    assert [by[0, j]["fell"] for j in range(3)] == [False, False, True]
+    assert [by[0, j]["caused"] for j in range(3)] == [False, True, False]
+    assert by[0, 2]["fall_kind"] == "landing" and by[1, 1]["fall_kind"] == "push"
+    assert by[1, 1]["caused"] and by[1, 1]["fell"] and not by[1, 0]["caused"]
+    assert not any(r["fell"] or r["caused"] for r in rows if r["trial"] == 2)
+    assert by[0, 2]["prev_speed"] == 1.1 and by[0, 0]["prev_speed"] is None
+    assert (by[0, 0]["dist_bin"], by[0, 0]["dir_bin"], by[0, 0]["yaw_bin"]) == ("0.66-1", "sideways", ">60")
+    assert (by[0, 1]["dir_bin"], by[0, 1]["yaw_bin"]) == ("back", "30-60")
+    assert (by[0, 2]["dist_bin"], by[0, 2]["dir_bin"], by[0, 2]["yaw_bin"]) == ("0-0.33", "forward", "<30")
+    tb = {r["bin"]: r for r in mod.table(rows, ("dist_bin",), (mod.DIST_NAMES,), "caused")}
+    assert tb[("0.66-1",)]["jumps"] == 6 and tb[("0.66-1",)]["falls"] == 2 and tb[("0-0.33",)]["falls"] == 0
+    assert tb[("0.66-1",)]["share_of_falls"] == 1.0
+    assert mod.auc(np.array([0.9, 0.1, 0.5]), np.array([True, False, False])) == 1.0
