@@ -53,11 +53,12 @@ FIELDS = ("P", "q", "A", "l", "u", "warm_x", "warm_y", "warm_rho", "x", "y", "rh
 
 # ---------------------------------------------------------------- recording
 
-def record(n_envs: int, steps: int | None, seed: int = 0):
-    """Run the controller-alone env for n_envs episodes, returning the stacked QP records (dict of arrays) with
-    env and step indices."""
+def record(n_envs: int, steps: int | None, seed: int = 0, preset: str = "controller_only", overrides=None):
+    """Run the controller-alone env (an env preset with zero actions, e.g. 'versatile'; `overrides`: dotted
+    EnvConfig fields) for n_envs episodes, returning the stacked QP records (dict of arrays) with env and step
+    indices."""
     from mjx_jump.env import make_env
-    env = make_env("controller_only")
+    env = make_env(preset, **(overrides or {}))
     n_steps = env.episode_steps if steps is None else min(steps, env.episode_steps)
     rows = []
     solve = qp.solve
@@ -296,6 +297,9 @@ def main(argv=None):
     r.add_argument("--steps", type=int, default=None, help="steps per episode (default: the size's; cpu/gpu: all)")
     r.add_argument("--window", type=int, default=25, help="steps around a flight phase tagged liftoff / touchdown")
     r.add_argument("--seed", type=int, default=0)
+    r.add_argument("--preset", default="controller_only", help="env preset, run with zero actions (controller alone)")
+    r.add_argument("--set", action="append", default=[], metavar="env.FIELD=VALUE",
+                   help="EnvConfig override, e.g. env.stack.wbc.qp_rho_carry=False (repeatable)")
     s = sub.add_parser("score")
     s.add_argument("npz")
     s.add_argument("--configs", nargs="+", default=["inloop", "admm20", "library20"],
@@ -308,9 +312,15 @@ def main(argv=None):
                 p.error(f"{name} must be >= 1, got {v}")
         if os.path.isdir(a.out):
             p.error(f"--out {a.out} is a folder; give a .npz file")
+        from mjx_jump.config import ConfigError, env_preset
+        from mjx_jump.fields import parse_overrides
+        try:
+            overrides = parse_overrides(a.set, {"env": env_preset(a.preset)}, bare="env")["env"]
+        except ConfigError as e:
+            p.error(str(e))
         size = SIZES[a.size]
         t0 = time.perf_counter()
-        rec = record(a.envs or size["envs"], a.steps or size["steps"], a.seed)
+        rec = record(a.envs or size["envs"], a.steps or size["steps"], a.seed, a.preset, overrides)
         t1 = time.perf_counter()
         rec["phase"] = phases(rec["u"], rec["env"], a.window)
         rec["x_ref"], rec["ref_solver"] = reference(*(rec[k].astype(np.float64) for k in ("P", "q", "A", "l", "u")))

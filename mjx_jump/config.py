@@ -103,6 +103,11 @@ class WBCConfig(Checked):
     # "active_set_fast" = the same finish with fewer solves, each single change a rank-one update of the
     # equality-QP inverse instead of a new factorisation (fewer kernel launches, the same accuracy bar).
     qp_polish: str = choice(QP_POLISH, "none")
+    # With qp_rho_carry, keep the carried penalty within a factor of the options' rho (qp.QPOptions.rho_carry_band):
+    # OSQP's rule applied across solves follows residuals near rounding level while the constrained rows are
+    # inactive and walks rho to its lower bound, so the next contact change starts with almost no constraint
+    # penalty. 0 = no band (the carried rho anywhere in ADMM's bounds); 1 = rho pinned to the options' value.
+    qp_rho_band: float = bounded(0.0, 0.0, 1e6)
     damping: float = bounded(1e-6, 0.0, 1.0)  # damped least squares for leg Jacobian inverses, m^2
     # Factors on the motors' position (kp) and velocity (kd) gains of the legs in contact (the WBC's stance mask),
     # on top of any randomised gain factor; swing legs keep their gains. The stance legs' joint targets are the
@@ -120,7 +125,9 @@ class WBCConfig(Checked):
     stance_attitude_horizon: float = bounded(0.02, 0.0, 0.2)
 
     def relations(self):
-        return ((self.f_min < self.f_max, f"f_min = {self.f_min} must be below WBCConfig.f_max = {self.f_max}"),)
+        return ((self.f_min < self.f_max, f"f_min = {self.f_min} must be below WBCConfig.f_max = {self.f_max}"),
+                (self.qp_rho_band == 0.0 or self.qp_rho_band >= 1.0,
+                 f"qp_rho_band = {self.qp_rho_band}: must be 0 (no band) or a factor >= 1"))
 
     @property
     def stance_gains(self) -> bool:

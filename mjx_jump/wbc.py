@@ -146,6 +146,8 @@ def wbc(cfg: WBCConfig, view: RobotView, cmd: BodyCommand, foot_pos_des, foot_ve
         options = dataclasses.replace(options, unroll=qp_unroll)
     if qp_matmul is not None:
         options = dataclasses.replace(options, matmul=qp_matmul)
+    if cfg.qp_rho_band:
+        options = dataclasses.replace(options, rho_carry_band=cfg.qp_rho_band)
     with jax.named_scope("qp_solve"):
         sol = qp.solve(p["P"], p["q"], p["A"], p["l"], p["u"], iters=cfg.qp_iterations, impl=cfg.qp_impl,
                        warm_start=warm_start, options=options)

@@ -132,17 +132,20 @@ def solve(P, q, A, l, u, *, iters: int = 20, warm_start: QPSolution | None = Non
         nrm = lambda v: jnp.max(jnp.abs(v))
         rp = nrm(Ax - z) / (jnp.maximum(nrm(Ax), nrm(z)) + 1e-30)
         rd = nrm(Px + qs + Aty) / (jnp.maximum(jnp.maximum(nrm(Px), nrm(Aty)), nrm(qs)) + 1e-30)
-        new = jnp.clip(rho * jnp.sqrt(rp / (rd + 1e-30)), _RHO_MIN, _RHO_MAX)
+        new = jnp.clip(rho * jnp.sqrt(rp / (rd + 1e-30)), *(carry_bounds if across_solves else (_RHO_MIN, _RHO_MAX)))
         keep = ~jnp.isfinite(new)
         if across_solves:
             keep = keep | (rp <= 0) | (rd <= 0)
         return jnp.where(keep, rho, new)
 
     rho = jnp.asarray(o.rho, dt)
+    # The range of a carried rho: ADMM's bounds, or the band around options.rho (a static float clip).
+    band = o.rho_carry_band
+    carry_bounds = ((max(_RHO_MIN, o.rho / band), min(_RHO_MAX, o.rho * band)) if band else (_RHO_MIN, _RHO_MAX))
     carry = warm_start is not None and warm_start.rho is not None
     if carry:  # the previous solve's penalty (unset or invalid: options.rho); no mid-solve refactorisation
         wr = jnp.asarray(warm_start.rho, dt)
-        rho = jnp.where(jnp.isfinite(wr) & (wr > 0) & ~bad, jnp.clip(wr, _RHO_MIN, _RHO_MAX), rho)
+        rho = jnp.where(jnp.isfinite(wr) & (wr > 0) & ~bad, jnp.clip(wr, *carry_bounds), rho)
     W, w0, rho_v = iteration_matrix(rho)
     n1 = iters // 2 if o.adapt_rho and not carry else iters
     x, z, y, y_prev = run(n1, W, w0, rho_v, x, z, y, y)

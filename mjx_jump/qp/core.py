@@ -42,7 +42,10 @@ class QPOptions:
     ADMM (impl="admm"):
       rho: penalty of inequality rows (scaled, preconditioned problem: cost curvature ~1); equality rows get
         rho_eq_factor * rho; adapt_rho: re-estimate rho once after iters // 2 iterations (unless a warm start
-        carries rho); sigma: proximal weight on x; alpha: over-relaxation; precondition: solve in w = L^T x with
+        carries rho); rho_carry_band: a rho carried in by a warm start, and the one handed on, clipped to
+        [rho / band, rho * band] (0: no band, only ADMM's bounds; across solves OSQP's rule follows residuals near
+        rounding level where no constrained row is active, and would hand a contact change a vanishing penalty);
+        sigma: proximal weight on x; alpha: over-relaxation; precondition: solve in w = L^T x with
         P + delta I = L L^T (P becomes ~I); cost_scale: with precondition, keep OSQP's cost scaling (off: c = 1);
         warm_pick: use a warm start only when its residual beats the cold start's; unroll: iterations, and the
         set-up's factorisations (the preconditioner's Cholesky, the iteration matrix's inverse), unrolled in Python
@@ -85,6 +88,7 @@ class QPOptions:
     polish_swaps: int = 0
     polish_rho: float = 1e2
     polish_update: str = "refactor"
+    rho_carry_band: float = 0.0
 
     def __post_init__(self):
         for name, allowed in (("matvec", MATVECS), ("matmul", MATMULS), ("linsolve", LINSOLVES),
@@ -95,6 +99,9 @@ class QPOptions:
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and not isinstance(v, bool) and 0.0 < v < float("inf")):
                 raise ValueError(f"QPOptions.{name} = {v!r}: must be a positive finite number")
+        b = self.rho_carry_band
+        if not (isinstance(b, (int, float)) and not isinstance(b, bool) and (b == 0.0 or 1.0 <= b < float("inf"))):
+            raise ValueError(f"QPOptions.rho_carry_band = {b!r}: must be 0 (no band) or a finite factor >= 1")
         if not (isinstance(self.alpha, (int, float)) and 0.0 < self.alpha < 2.0):
             raise ValueError(f"QPOptions.alpha = {self.alpha!r}: must lie in (0, 2) (ADMM over-relaxation)")
         for name in ("adapt_rho", "precondition", "cost_scale", "warm_pick", "unroll"):
