@@ -8,8 +8,8 @@ Usage:  python benchmarks/qp_inloop.py record --out benchmarks/results/qp_inloop
 record: the controller alone (make_env(--preset), default "controller_only", with the --set overrides: its jump
 sequence, or the task space's draws, and its WBC settings) for a few episodes (--envs, one reset key each),
 every 500 Hz step's QP (P, q, A, l, u), the warm start the WBC gave it (x, y, rho) and the in-loop solution,
-through a recording wrapper around qp.solve (host callback; recording only, the solve is unchanged). Each QP is tagged with its phase from the sequence of contact
-masks the WBC used (stance feet = finite normal-force rows):
+through a recording wrapper around qp.solve (host callback; recording only, the solve is unchanged). Each QP is
+tagged with its phase from the sequence of contact masks the WBC used (stance feet = finite normal-force rows):
   flight      no stance foot (every row free);
   liftoff     stance feet, within --window steps before a flight step;
   touchdown   stance feet, within --window steps after a flight step, all four feet down;
