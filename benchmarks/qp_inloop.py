@@ -317,6 +317,7 @@ def main(argv=None):
         from mjx_jump.fields import parse_overrides
         try:
             overrides = parse_overrides(a.set, {"env": env_preset(a.preset)}, bare="env")["env"]
+            env_preset(a.preset, **overrides)  # the cross-field rules too, before anything compiles
         except ConfigError as e:
             p.error(str(e))
         size = SIZES[a.size]

@@ -83,3 +83,14 @@ def test_score_reports_errors_violations_and_status(tiny_set):
     assert s["liftoff"]["max_iter_frac"] == 1.0 and s["flight"]["max_iter_frac"] == 0.5
     assert s["all"]["max_iter_frac"] == pytest.approx(2 / len(x))
     assert set(qp_inloop.table({"x": s}).splitlines()[1].split()[:2]) == {"x", "all"}
+
+
+def test_record_refuses_a_bad_override_before_running(tmp_path, capsys):
+    """record --set names an unknown field (or a bad preset) at once, before any episode is compiled."""
+    with pytest.raises(SystemExit):
+        qp_inloop.main(["record", "--out", str(tmp_path / "r.npz"), "--preset", "versatile",
+                        "--set", "env.stack.wbc.qp_rho_bandx=10"])
+    assert "qp_rho_bandx" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        qp_inloop.main(["record", "--out", str(tmp_path / "r.npz"), "--set", "env.stack.wbc.qp_rho_band=0.5"])
+    assert "qp_rho_band" in capsys.readouterr().err
