@@ -106,9 +106,8 @@ class WBCConfig(Checked):
     # With qp_rho_carry, keep the carried penalty within a factor of the options' rho (qp.QPOptions.rho_carry_band):
     # while no constrained row is active, OSQP's rule applied across solves reads a primal residual near rounding
     # level (in float64 far more than in float32) and walks rho toward its lower bound, so the next QP with active
-    # rows starts with almost no constraint penalty, and the carried value amplifies rounding differences between
-    # two otherwise identical runs (BENCHMARKS.md, "the carried ADMM penalty"). 0 = no band (the carried rho
-    # anywhere in ADMM's bounds); 1 = rho pinned to the options' value.
+    # rows starts with almost no constraint penalty (BENCHMARKS.md, "the carried ADMM penalty"). 0 = no band (the
+    # carried rho anywhere in ADMM's bounds); 1 = rho pinned to the options' value.
     qp_rho_band: float = bounded(0.0, 0.0, 1e6)
     damping: float = bounded(1e-6, 0.0, 1.0)  # damped least squares for leg Jacobian inverses, m^2
     # Factors on the motors' position (kp) and velocity (kd) gains of the legs in contact (the WBC's stance mask),
