@@ -8,7 +8,7 @@ read (float32: IMU quaternion, gyro, accelerometer, joints, foot contact), the m
 kp, kd), the torques applied, the filter state after the tick's update, the tick count (gait phase) and the jump's
 start and target as the controller holds them. `--compare` prints the first tick where each quantity differs and
 the landing errors of both. `--fresh-contact`: deploy with the plant's
-contact timing before the fix. Variants that change only rounding (for the noise floor): `--base-state` (deploy's
+contact read from the state it has just stepped to (a tick fresher than the env's contact sensor). Variants that change only rounding (for the noise floor): `--base-state` (deploy's
 internal model on the plant's base state), `--sim2sim-batch 2` (sim2sim's rollout vmapped over two copies of the
 trial), `--qp-env-form` (deploy's QP unrolled with multiply-sum products, as the env's), `--qp-env-products`
 (only its products as the env's), `--x64` (both
