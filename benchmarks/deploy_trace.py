@@ -131,27 +131,16 @@ def record_deploy(ctrl, plant, ticks: int, base_pos, base_state: bool = False, f
 
 
 def record_sim2sim(env, m, key, jumps, params, norm, hidden, ticks: int, batch: int = 1) -> dict:
-    """sim2sim.native_rollout's loop (the same jitted, vmapped functions), recording env 0 every tick."""
-    from mjx_jump import protocol
-    from mjx_jump.sim2sim import NativePlant, native_fns
+    """sim2sim.native_rollout of the trial (`batch` copies of it), recording env 0 every tick through its hook."""
+    from mjx_jump.sim2sim import native_rollout
 
-    flat, nrm = protocol.policy_or_zero(env, params, norm, hidden)
-    start, cycle, last = native_fns(env, hidden)
-    keys = np.repeat(np.asarray(key)[None], batch, 0)
-    tasks = np.repeat(np.asarray(jumps, np.float32)[None], batch, 0)
-    s0 = jax.jit(jax.vmap(env.reset))(jnp.asarray(keys), jnp.asarray(tasks))
-    plant = NativePlant(m, batch)
-    plant.reset(np.asarray(s0.stack.data.qpos), np.asarray(s0.stack.data.qvel))
     st = env.stack
-    rec = {k: [] for k in ("qpos", "qvel", "quat", "gyro", "accel", "q", "qd", "contact", "q_des", "qd_des",
-                           "tau_ff", "kp", "kd", "tau", "est_x", "step", "jump_start", "target", "qp_rho")}
+    rec = {k: [] for k in FIELDS}
     kp0 = np.tile(np.asarray(env.cfg.stack.motor.kp, np.float32), 4)
     kd0 = np.tile(np.asarray(env.cfg.stack.motor.kd, np.float32), 4)
-    s = s0
-    contact = np.asarray(jax.vmap(st.foot_contact)(s0.stack))[0]
-    p = None
-    active = np.ones(batch, bool)
-    for k in range(ticks):
+    contact = []  # the contact the env read at tick k: Stack.foot_contact of tick k-1's state (at 0: the reset's)
+
+    def on_step(k, p, plant):
         qpos, qvel, sd = plant.observed()
         rec["qpos"].append(plant.qpos[0].copy())
         rec["qvel"].append(plant.qvel[0].copy())
@@ -160,16 +149,10 @@ def record_sim2sim(env, m, key, jumps, params, norm, hidden, ticks: int, batch: 
         rec["accel"].append(sd[0, st.s_acc])
         rec["q"].append(qpos[0, 7:])
         rec["qd"].append(qvel[0, 6:])
-        if k == 0:
-            p = start(s0, jnp.asarray(sd), flat, nrm)
-        else:
-            p, _, done = cycle(p, jnp.asarray(qpos), jnp.asarray(qvel), jnp.asarray(sd), jnp.zeros(batch), flat, nrm)
-            active = np.asarray(done) == 0
+        feet = np.asarray(jax.vmap(st.foot_contact)(p.state.stack))[0]  # control leaves the state's data as it was
+        rec["contact"].append(contact[-1] if contact else feet)
+        contact.append(feet)
         w = p.act.wbc
-        # the contact the env read this tick (Stack.foot_contact: the feet of the previous tick's sense); the next
-        # tick reads this tick's
-        rec["contact"].append(contact)
-        contact = np.asarray(jax.vmap(st.foot_contact)(p.state.stack))[0]
         rec["q_des"].append(np.asarray(w.q_des)[0])
         rec["qd_des"].append(np.asarray(w.qd_des)[0])
         rec["tau_ff"].append(np.asarray(w.tau_ff)[0])
@@ -184,9 +167,10 @@ def record_sim2sim(env, m, key, jumps, params, norm, hidden, ticks: int, batch: 
         rec["target"].append(np.asarray(p.state.info.target_est)[0])
         rho = p.state.stack.qp_rho
         rec["qp_rho"].append(np.asarray(np.nan if rho is None else np.asarray(rho)[0]))
-        plant.step(np.asarray(p.tau), active)
-    qpos, qvel, _ = plant.observed()
-    s, _ = last(p, jnp.asarray(qpos), jnp.asarray(qvel), jnp.zeros(batch))
+
+    keys = np.repeat(np.asarray(key)[None], batch, 0)
+    tasks = np.repeat(np.asarray(jumps, np.float32)[None], batch, 0)
+    s, _, _ = native_rollout(env, m, keys, tasks, params, norm, hidden, steps=ticks, on_step=on_step)
     out = {k: np.stack([np.asarray(v) for v in vs]) for k, vs in rec.items()}
     out["landing"] = np.asarray(s.info.landing_error)[0]
     out["landing_all"] = np.asarray(s.info.landing_error)

@@ -198,9 +198,11 @@ def native_fns(env: JumpEnv, hidden: int):
 
 def native_rollout(env: JumpEnv, m: mujoco.MjModel, keys, tasks, params=None, normalizer=None,
                    hidden: int = policy.HIDDEN, steps: int | None = None, threads: int = 1, trace: bool = False,
-                   log: Callable[[str], None] | None = None):
+                   log: Callable[[str], None] | None = None, on_step: Callable | None = None):
     """Episodes of `env` (reset by keys (N, 2), tasks (N, J, 3)) on the C engine `m`. Returns (final State, returns
-    (N,), trace) where trace (trace=True) is the plant's qpos and qvel after each step, (steps, N, nq / nv)."""
+    (N,), trace) where trace (trace=True) is the plant's qpos and qvel after each step, (steps, N, nq / nv).
+    `on_step(k, pending, plant)`, if given, sees step k's control (pending) and the plant before it is stepped
+    (benchmarks/deploy_trace.py records the rollout through it)."""
     flat, norm = protocol.policy_or_zero(env, params, normalizer, hidden)
     start, cycle, last = native_fns(env, hidden)
     steps = env.episode_steps if steps is None else steps
@@ -214,6 +216,8 @@ def native_rollout(env: JumpEnv, m: mujoco.MjModel, keys, tasks, params=None, no
     qs, vs = [], []
     t0 = time.perf_counter()
     for k in range(steps):
+        if on_step is not None:
+            on_step(k, p, plant)
         plant.step(np.asarray(p.tau), active)
         qpos, qvel, sd = plant.observed()
         if trace:
