@@ -101,6 +101,7 @@ class SignalStop:
         self.signum: int | None = None
         self._deferred = False
         self._old: dict = {}
+        self._old_unraisable = None
 
     def _handle(self, signum, frame):
         if self.signum is None:
@@ -124,6 +125,13 @@ class SignalStop:
     def _again(self, signum, frame):
         raise Interrupted(self.signum)
 
+    def _unraisable(self, unraisable) -> None:
+        """Where Python drops a stop (a garbage-collection callback, a __del__) it would print it as "Exception
+        ignored" with a traceback; the retry raises it again anyway, so say nothing. Anything else is printed as
+        before."""
+        if not isinstance(unraisable.exc_value, Interrupted):
+            self._old_unraisable(unraisable)
+
     def caught(self) -> None:
         """The caller has the Interrupted in hand: stop raising it again."""
         self._retry(False)
@@ -142,6 +150,7 @@ class SignalStop:
             # a signal the parent set to be ignored (a background job's SIGINT) stays ignored, as Python does
             self._old = {s: signal.signal(s, self._handle) for s in self.SIGNALS
                          if signal.getsignal(s) is not signal.SIG_IGN}
+            self._old_unraisable, sys.unraisablehook = sys.unraisablehook, self._unraisable
         return self
 
     def __exit__(self, *exc) -> None:
@@ -149,6 +158,8 @@ class SignalStop:
         for s, h in self._old.items():
             signal.signal(s, h)
         self._old = {}
+        if self._old_unraisable is not None:
+            sys.unraisablehook, self._old_unraisable = self._old_unraisable, None
 
 
 def run_main(prog: str, main, argv=None):

@@ -101,22 +101,37 @@ def test_signal_stop_raises_then_defers_and_restores_handlers(interactive_sigint
     assert signal.getsignal(signal.SIGTERM) is before
 
 
-def test_a_dropped_signal_exception_is_raised_again():
+def test_a_dropped_signal_exception_is_raised_again(monkeypatch):
     """Python drops an exception raised in a garbage-collection callback or a __del__; a stop that landed there is
-    raised again until the caller catches it, and not after `caught()` or once the block is left."""
+    raised again until the caller catches it, and not after `caught()` or once the block is left. The drop prints
+    nothing, while any other dropped exception is still printed."""
     import time
-    before = signal.getsignal(signal.SIGALRM)
+    printed = []
+    monkeypatch.setattr(sys, "unraisablehook", lambda u: printed.append(u.exc_value))
+    before, hook = signal.getsignal(signal.SIGALRM), sys.unraisablehook
+
+    class Drops:
+        def __init__(self, exc):
+            self.exc = exc
+
+        def __del__(self):
+            raise self.exc
+
     with cli.SignalStop() as stop:
         try:
             signal.raise_signal(signal.SIGTERM)
-        except cli.Interrupted:
-            pass  # dropped, as a callback would
+        except cli.Interrupted as e:
+            Drops(e)  # dropped in a __del__, as in a garbage-collection callback
+        other = ValueError("not ours")
+        Drops(other)
+        assert printed == [other]
         with pytest.raises(cli.Interrupted) as e:
             time.sleep(5 * cli.SignalStop.RETRY_S)
         assert e.value.name == "SIGTERM"
         stop.caught()
         time.sleep(2 * cli.SignalStop.RETRY_S)  # nothing raised once caught
     assert signal.getsignal(signal.SIGALRM) is before and signal.getitimer(signal.ITIMER_REAL) == (0.0, 0.0)
+    assert sys.unraisablehook is hook
 
 
 def test_import_prints_no_missing_warp_notice():
