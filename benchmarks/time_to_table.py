@@ -51,7 +51,7 @@ import jax
 import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-from mjx_jump import checkpoint, evaluate, train  # noqa: E402
+from mjx_jump import checkpoint, evaluate, policy, train  # noqa: E402
 from mjx_jump.config import ENV_PRESETS, ConfigError  # noqa: E402
 from mjx_jump.env import JumpEnv, make_env  # noqa: E402
 
@@ -201,6 +201,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--preset", choices=RESIDUAL_PRESETS, default="residual",
                    help="a trainable preset with the controller (the table compares it with the controller alone)")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--hidden", type=int, default=policy.HIDDEN, help="hidden units of the residual MLP (train --hidden)")
     p.add_argument("--criterion", choices=sorted(CRITERIA), default="paper",
                    help=("what stops the run and gives time_to_table_s: "
                          + "; ".join(f"{k}: {v}" for k, v in CRITERIA.items())).replace("%", "%%"))
@@ -313,7 +314,7 @@ def main(argv=None) -> dict:
             # on the host, as the baseline's zeros: the training state's mesh sharding would compile the
             # evaluation a second time
             params, norm = jax.device_get((state.params, state.normalizer))
-            table = evaluate.success_table(eval_env, params, norm, eval_tasks, a.trials, a.seed)
+            table = evaluate.success_table(eval_env, params, norm, eval_tasks, a.trials, a.seed, hidden=a.hidden)
             ev = {"iteration": it, "elapsed_s": None, "call": call, "call_elapsed_s": None,
                   "eval_s": time.perf_counter() - t0, **totals, **rates(table),
                   "pooled_return": pooled_return({t: table[t] for t in a.tasks}), "controller_return": base_ret}
@@ -343,7 +344,7 @@ def main(argv=None) -> dict:
             remaining = a.max_minutes - (time.perf_counter() - t_start) / 60.0
             train_argv = ["--size", a.size, "--preset", a.preset, "--seed", str(a.seed), "--out", run_dir,
                           "--iterations", str(a.max_iterations), "--checkpoint-every", str(a.eval_every),
-                          "--time-limit", f"{max(remaining, 0.01):.3f}", "--no-progress"]
+                          "--time-limit", f"{max(remaining, 0.01):.3f}", "--no-progress", "--hidden", str(a.hidden)]
             if a.resume:
                 train_argv.append("--resume")
             if a.overrides:

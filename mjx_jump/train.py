@@ -116,6 +116,10 @@ def build_parser() -> argparse.ArgumentParser:
                         "env.init_yaw_range=0.5) or ars.FIELD=VALUE (ARSConfig: num_directions, top_directions, "
                         "step_size, noise_std, episodes_per_direction, normalize_observations, eval_center, "
                         "common_tasks, seed); values are Python literals")
+    p.add_argument("--hidden", type=int, default=policy.HIDDEN, metavar="H",
+                   help=f"hidden units of the residual MLP (default {policy.HIDDEN}, the paper's). A small layer "
+                        "(e.g. 8-16) has few enough parameters for the few directions of a CPU-sized run to "
+                        "carry a gradient; evaluate, export and deploy read it from the run")
     p.add_argument("--time-limit", type=float, default=None, metavar="MINUTES",
                    help="stop cleanly (checkpoint saved) before an iteration that would end past this many minutes "
                         "of wall-clock time from the start (compile included); --resume continues later")
@@ -158,8 +162,11 @@ def resolve(args) -> dict:
             raise ConfigError(f"{name} = {v}: must be >= 1")
     if args.time_limit is not None and not args.time_limit > 0:
         raise ConfigError(f"--time-limit = {args.time_limit}: must be > 0 minutes")
+    if not 1 <= args.hidden <= 4096:
+        raise ConfigError(f"--hidden = {args.hidden}: allowed range is 1 .. 4096")
     return {"preset": args.preset, "size": args.size, "env_cfg": env_cfg, "env_overrides": env_overrides,
-            "ars_cfg": ars_cfg, "seeds": seeds, "iterations": iterations, "checkpoint_every": every, "keep": args.keep}
+            "ars_cfg": ars_cfg, "seeds": seeds, "iterations": iterations, "checkpoint_every": every, "keep": args.keep,
+            "hidden": args.hidden}
 
 
 def _read_csv(path: str, upto: int) -> list[dict]:
@@ -203,17 +210,17 @@ def current_record(saved: dict) -> dict:
 
 def _open_run(out: str, run: dict, ars_cfg: ars.ARSConfig, env, resume: bool, fail) -> dict:
     """One seed's run directory: checkpoint manager, the compatibility record, and the initial or restored state."""
-    obs_size, act_size = env.observation_size, env.action_size
+    obs_size, act_size, hidden = env.observation_size, env.action_size, run["hidden"]
     compat = {"preset": run["preset"], "env": to_json(run["env_cfg"]), "ars": to_json(ars_cfg),
-              "obs_size": obs_size, "act_size": act_size, "hidden": policy.HIDDEN,
-              "param_count": policy.param_count(obs_size, act_size)}
+              "obs_size": obs_size, "act_size": act_size, "hidden": hidden,
+              "param_count": policy.param_count(obs_size, act_size, hidden)}
     found = [f for f in RUN_FILES if os.path.exists(os.path.join(out, f))]
     if found and not resume:
         fail(f"{out} already holds a training run ({', '.join(found)}); pass --resume to continue it, or choose "
              "a new or empty --out (nothing was written)")
     os.makedirs(out, exist_ok=True)
     mngr = checkpoint.make_manager(os.path.join(out, "checkpoints"), every=run["checkpoint_every"], keep=run["keep"])
-    params0 = policy.init_params(jax.random.fold_in(jax.random.PRNGKey(ars_cfg.seed), 1), obs_size, act_size)
+    params0 = policy.init_params(jax.random.fold_in(jax.random.PRNGKey(ars_cfg.seed), 1), obs_size, act_size, hidden)
     state = ars.init_state(ars_cfg, params0, obs_size)
     last = checkpoint.latest_step(mngr)
     if last is not None and not resume:
@@ -287,7 +294,7 @@ def _main(argv, on_iteration, stop: cli.SignalStop) -> ars.ARSState:
 
     mesh = ars.make_mesh()
     repl = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec())
-    it_fn = ars.make_iteration(ars_cfg, make_evaluate(env), mesh, batched=batched)
+    it_fn = ars.make_iteration(ars_cfg, make_evaluate(env, run["hidden"]), mesh, batched=batched)
     state = ars.stack_states([r["state"] for r in runs]) if batched else runs[0]["state"]
     state = jax.device_put(state, repl)
     seeds_txt = f"seeds {run['seeds']} batched" if batched else f"seed {ars_cfg.seed}"

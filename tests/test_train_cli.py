@@ -239,3 +239,25 @@ def test_seeds_bad_usage(tmp_path, capsys):
         assert e.value.code == 2 and msg in capsys.readouterr().err
     with pytest.raises(ValueError, match="single-seed"):
         train.main(TINY + ["--out", str(tmp_path / "y"), "--seeds", "0", "1"], on_iteration=lambda s, r: False)
+
+
+def test_hidden_sets_the_mlp_and_a_resume_must_match(tmp_path, capsys):
+    """--hidden H: the run's MLP has H hidden units (parameter count, config, checkpoint), the policy it saves
+    loads with that size, and a resume with another size is refused before training."""
+    from mjx_jump import policy
+    out = str(tmp_path / "h8")
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(train, "make_evaluate", _quadratic_evaluate)
+        state = train.main(TINY + ["--out", out, "--iterations", "1", "--hidden", "8"])
+        cfg = json.load(open(os.path.join(out, "config.json")))
+        n = policy.param_count(cfg["obs_size"], cfg["act_size"], 8)
+        assert cfg["hidden"] == 8 and cfg["param_count"] == n == state.params.shape[-1] < 9222
+        ck = checkpoint.load_checkpoint(out)
+        assert ck.config["hidden"] == 8 and ck.params.shape == (n,)
+        assert policy.apply(ck.params, ck.normalizer, np.zeros(cfg["obs_size"], np.float32), 8).shape == \
+            (cfg["act_size"],)
+        with pytest.raises(SystemExit, match="hidden"):
+            train.main(TINY + ["--out", out, "--iterations", "2", "--resume"])
+    with pytest.raises(SystemExit) as e:
+        train.main(TINY + ["--out", str(tmp_path / "h0"), "--hidden", "0"])
+    assert e.value.code == 2 and "--hidden = 0" in capsys.readouterr().err
