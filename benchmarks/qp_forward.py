@@ -47,8 +47,10 @@ DEFAULT_CONFIGS = ["admm20:", "active_set:env.stack.wbc.qp_polish='active_set'"]
 LANDING_S = 0.1  # the part of a stance counted as the landing
 RATIO_MIN_N = 5.0  # planned |F_t| / F_n only of feet planned to carry more than this (the ratio of a foot near
 # f_min says nothing about the push)
+PUSH_ACC = 4.0  # m/s^2 of commanded forward acceleration that marks the horizontal push's start
 BIN = 25  # steps per bin of the cycle's profile
-PROFILE = ("prof_fx_plan", "prof_fx_real", "prof_fz_plan", "prof_fz_real", "prof_viol", "prof_tau_clip")
+PROFILE = ("prof_fx_plan", "prof_fx_real", "prof_fz_plan", "prof_fz_real", "prof_viol", "prof_nviol", "prof_tau_clip",
+           "prof_ax_cmd", "prof_ax_plan", "prof_az_cmd", "prof_az_plan", "prof_vx", "prof_vz", "prof_vz_base", "prof_z_base")
 
 
 def parse_config(text: str) -> tuple[str, list[str]]:
@@ -84,6 +86,7 @@ def record(env, keys, tasks):
         return {"F_plan": w.forces, "mask": jnp.any(w.contact_jacobian.reshape(4, 3, -1) != 0, axis=(1, 2)),
                 "F_real": jnp.stack([realised(i) for i in range(4)]), "pos": d.qpos[0:3], "vel": d.qvel[0:3],
                 "com": d.subtree_com[1], "stance": ph.stance, "cycle": ph.cycle, "status": w.qp.status,
+                "a_cmd": w.base_acc_cmd[:3], "a_plan": w.base_acc[:3],
                 "tau_over": jnp.sum(jnp.abs(w.tau_ff_raw) > jnp.abs(w.tau_ff) + 1e-3),
                 "target": t.next.info.target, "start": t.next.info.jump_start}
 
@@ -96,7 +99,7 @@ def record(env, keys, tasks):
     return {k: np.asarray(v) for k, v in {**tr, **fin}.items()}
 
 
-def per_jump(r: dict, env) -> dict:
+def per_jump(r: dict, env, bin_steps: int = BIN) -> dict:
     """Per (trial, jump) quantities of `record`'s arrays: a dict of (B, J) arrays, and the per-bin profile
     arrays (B, J, n_bins) of the cycle (BIN steps each)."""
     dt = env.dt
@@ -109,8 +112,9 @@ def per_jump(r: dict, env) -> dict:
     com_vel = np.gradient(r["com"], dt, axis=1)
     out = {k: np.full((B, J), np.nan) for k in (
         "landing_error", "shortfall", "flight_time", "apex", "lo_vx", "lo_vz", "lo_step", "sched_lo_vx",
-        "distance", "dist_stance", "dist_flight", "dist_after")}
-    nb = nc // BIN
+        "distance", "dist_stance", "dist_flight", "dist_after", "push_start_s", "crouch_min_z", "crouch_unloaded_s",
+        "vz_at_push", "z_at_push")}
+    nb = nc // bin_steps
     for k in PROFILE:
         out[k] = np.full((B, J, nb), np.nan)
     phases = ("push1", "push2", "landing")
@@ -145,6 +149,17 @@ def per_jump(r: dict, env) -> dict:
             out["dist_stance"][b, j] = x[lo] - x[c0 - 1 if c0 else 0]
             out["dist_flight"][b, j] = x[td] - x[lo]
             out["dist_after"][b, j] = x[c1 - 1] - x[td]
+            # the horizontal push's start: the first stance step after the landing window whose commanded forward
+            # acceleration exceeds PUSH_ACC (the acceleration controller's feasibility test switching to the push)
+            a_fwd = r["a_cmd"][b, c0 + nl:c0 + ns, :2] @ u
+            k_push = np.flatnonzero(a_fwd > PUSH_ACC)
+            if k_push.size:
+                kp = c0 + nl + k_push[0]
+                out["push_start_s"][b, j] = (kp - c0) * dt
+                out["vz_at_push"][b, j] = com_vel[b, kp, 2]
+                out["z_at_push"][b, j] = r["pos"][b, kp, 2]
+            out["crouch_min_z"][b, j] = r["pos"][b, c0 + nl:c0 + ns, 2].min()
+            out["crouch_unloaded_s"][b, j] = np.sum(np.sum(r["F_real"][b, c0 + nl:c0 + ns, :, 2], -1) < 1.0) * dt
             # phase windows: push halves in the scheduled stance after the landing window, landing = the swing's
             # contact steps and the next stance's first LANDING_S
             sched = np.arange(c0, c0 + ns)
@@ -156,9 +171,14 @@ def per_jump(r: dict, env) -> dict:
             viol = np.where(m, np.max(np.abs(Fp[..., :2]), axis=-1) - mu * Fp[..., 2], 0.0).clip(0.0).max(-1)
             per_step = {"prof_fx_plan": np.sum((Fp[..., :2] @ u) * m, -1), "prof_fx_real": np.sum(Fr[..., :2] @ u, -1),
                         "prof_fz_plan": np.sum(Fp[..., 2] * m, -1), "prof_fz_real": np.sum(Fr[..., 2], -1),
-                        "prof_viol": viol, "prof_tau_clip": (r["tau_over"][b, cyc] > 0).astype(float)}
+                        "prof_viol": viol, "prof_tau_clip": (r["tau_over"][b, cyc] > 0).astype(float),
+                        "prof_nviol": np.where(m, f_min - Fp[..., 2], 0.0).clip(0.0).max(-1),
+                        "prof_ax_cmd": r["a_cmd"][b, cyc, :2] @ u, "prof_ax_plan": r["a_plan"][b, cyc, :2] @ u,
+                        "prof_az_cmd": r["a_cmd"][b, cyc, 2], "prof_az_plan": r["a_plan"][b, cyc, 2],
+                        "prof_vx": com_vel[b, cyc, :2] @ u, "prof_vz": com_vel[b, cyc, 2],
+                        "prof_vz_base": r["vel"][b, cyc, 2], "prof_z_base": r["pos"][b, cyc, 2]}
             for k, v in per_step.items():
-                out[k][b, j] = v[: nb * BIN].reshape(nb, BIN).mean(1)
+                out[k][b, j] = v[: nb * bin_steps].reshape(nb, bin_steps).mean(1)
             for ph, idx in win.items():
                 Fp, Fr, m = r["F_plan"][b, idx], r["F_real"][b, idx], r["mask"][b, idx]  # (n, 4, 3), (n, 4)
                 out[f"{ph}_imp_plan"][b, j] = float(np.sum((Fp[..., :2] @ u) * m) * dt)
@@ -201,6 +221,7 @@ def main(argv=None) -> dict:
     p.add_argument("--trials", type=int, default=16)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--config", nargs="+", default=DEFAULT_CONFIGS, metavar="NAME:FIELD=VALUE,...")
+    p.add_argument("--bin", type=int, default=BIN, help="steps per bin of the cycle's profile")
     p.add_argument("--json", default=None)
     a = p.parse_args(argv)
     keys = np.asarray(trial_keys(a.seed, a.trials))
@@ -213,7 +234,7 @@ def main(argv=None) -> dict:
         task = np.asarray(list(pl["tasks"].values())[0], np.float32)
         tasks = np.broadcast_to(task, (a.trials, env.n_jumps, 3))
         r = record(env, keys, tasks)
-        pj = per_jump(r, env)
+        pj = per_jump(r, env, a.bin)
         prof = {k: pj.pop(k) for k in PROFILE}
         s = summarize(pj)
         if base is None:
@@ -223,7 +244,7 @@ def main(argv=None) -> dict:
                          "profile_mean": {k: np.nanmean(v, (0, 1)).tolist() for k, v in prof.items()},
                          "profile_diff_to_first": {k: np.nanmean(v - base_prof[k], (0, 1)).tolist()
                                                    for k, v in prof.items()},
-                         "profile_bin_s": BIN * env.dt,
+                         "profile_bin_s": a.bin * env.dt,
                          "trial_landing_error": np.nanmean(pj["landing_error"], 1).tolist(),
                          "failed_trials": int(np.sum(r["done"] > 0)), "wall_s": round(time.perf_counter() - t0, 1)}
         line = lambda k: f"{s[k]['mean']:.4f} +- {s[k]['se']:.4f} (diff {diff[k]['mean']:+.4f} +- {diff[k]['se'] or 0:.4f})"
