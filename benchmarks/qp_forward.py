@@ -3,25 +3,36 @@ realised ground forces per phase of the jump, same initial states in every confi
 accurate QP makes the forward jump land shorter).
 
     python benchmarks/qp_forward.py [--preset versatile] [--task forward] [--trials 16]
-        [--config NAME:FIELD=VALUE,FIELD=VALUE ...] [--json out.json]
+        [--config NAME:FIELD=VALUE,FIELD=VALUE ...] [--bin STEPS] [--json out.json]
 
 Each configuration is evaluate's controller-alone column (`mjx_jump.evaluate.plan`: the preset, the task, the
 --set overrides of the configuration, 5 jumps per trial, trial i from trial_keys(seed)[i]), run once through
 `rollout.episode` with a collect function that keeps, per 500 Hz step, the WBC's planned foot forces and stance
 mask (feet whose contact-Jacobian rows are non-zero), the MJX contact forces of the four foot-floor pairs (world
-frame), the true base position and velocity, the whole-body centre of mass and the QP status. Per jump:
+frame), the true base position and velocity, the whole-body centre of mass and the commanded and planned
+base accelerations. Per jump:
 
   landing error     |landing - target| at the next cycle's start (the env's own number, from its info);
   shortfall         along the jump's direction, target - landing (positive = short);
   lift-off          the last step with a foot on the floor before the flight (MJX contact forces all zero):
                     centre-of-mass velocity along the jump and vertical;
   flight time       the env's (steps with every foot off the floor);
-  phases            push (scheduled stance, the WBC's stance feet) split into its first and second half,
-                    landing (steps of the scheduled swing with a stance foot, and the first 0.1 s of the next
-                    stance): per phase the planned and the realised forward impulse (sum of the feet's force along
-                    the jump's direction x dt, N s), the worst and mean planned |F_t| / F_n of a stance foot, the
-                    planned friction-pyramid violation max(|F_x|, |F_y|) - mu F_n (N) and the realised
-                    |F_t| / F_n of the contacts carrying more than 20 N.
+  distance parts    along the jump: cycle start -> lift-off (stance), lift-off -> touch-down (flight), touch-down
+                    -> next cycle start (after);
+  crouch and push   the horizontal push's start (first stance step after the landing window whose commanded
+                    forward acceleration exceeds PUSH_ACC), the centre of mass's vertical speed and the base height
+                    there, the crouch's lowest base height, and how long the feet carry less than 1 N in all;
+  phases            push (scheduled stance after its first 0.1 s) split into its first and second half,
+                    landing (steps of the scheduled swing, and the first 0.1 s of the next stance): per phase the
+                    planned and the realised forward impulse (sum of the feet's force along the jump's direction x
+                    dt, N s), the worst and mean planned |F_t| / F_n of a stance foot planned to carry more than
+                    RATIO_MIN_N, the worst planned friction-pyramid violation max(|F_x|, |F_y|) - mu F_n and
+                    normal-force violation (N), the realised |F_t| / F_n of the contacts carrying more than 20 N, and
+                    the steps whose feed-forward torque was clipped;
+  profile           per --bin steps of the cycle, averaged over trials and jumps: planned and realised forward and
+                    normal force (sums over the feet), the worst pyramid and normal-force violations, commanded and
+                    planned base acceleration (forward, vertical), centre-of-mass and base vertical speed, base
+                    height.
 
 Per configuration it prints mean +- standard error over the trials (jumps of a trial averaged first), and the
 paired difference to the first configuration (same trial, same jump).
@@ -85,7 +96,7 @@ def record(env, keys, tasks):
             return con.frame[i].T @ f  # world frame (the frame's rows are its axes)
         return {"F_plan": w.forces, "mask": jnp.any(w.contact_jacobian.reshape(4, 3, -1) != 0, axis=(1, 2)),
                 "F_real": jnp.stack([realised(i) for i in range(4)]), "pos": d.qpos[0:3], "vel": d.qvel[0:3],
-                "com": d.subtree_com[1], "stance": ph.stance, "cycle": ph.cycle, "status": w.qp.status,
+                "com": d.subtree_com[1], "stance": ph.stance, "cycle": ph.cycle,
                 "a_cmd": w.base_acc_cmd[:3], "a_plan": w.base_acc[:3],
                 "tau_over": jnp.sum(jnp.abs(w.tau_ff_raw) > jnp.abs(w.tau_ff) + 1e-3),
                 "target": t.next.info.target, "start": t.next.info.jump_start}
@@ -247,7 +258,8 @@ def main(argv=None) -> dict:
                          "profile_bin_s": a.bin * env.dt,
                          "trial_landing_error": np.nanmean(pj["landing_error"], 1).tolist(),
                          "failed_trials": int(np.sum(r["done"] > 0)), "wall_s": round(time.perf_counter() - t0, 1)}
-        line = lambda k: f"{s[k]['mean']:.4f} +- {s[k]['se']:.4f} (diff {diff[k]['mean']:+.4f} +- {diff[k]['se'] or 0:.4f})"
+        line = lambda k: (f"{s[k]['mean']:.4f} +- {s[k]['se'] or 0:.4f} (diff {diff[k]['mean']:+.4f} +- "
+                          f"{diff[k]['se'] or 0:.4f})")
         print(f"[qp_forward] {name} {sets} ({results[name]['wall_s']} s, {results[name]['failed_trials']} failed)",
               flush=True)
         for k in s:
