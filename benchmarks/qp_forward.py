@@ -1,6 +1,6 @@
 """The forward jump under several WBC QP configurations: landing error, lift-off velocity and the planned and
-realised ground forces per phase of the jump, same initial states in every configuration (issue 21: why the
-accurate QP makes the forward jump land shorter).
+realised ground forces per phase of the jump, same initial states in every configuration (where an accurate QP
+and an approximate one make the jump differ).
 
     python benchmarks/qp_forward.py [--preset versatile] [--task forward] [--trials 16]
         [--config NAME:FIELD=VALUE,FIELD=VALUE ...] [--bin STEPS] [--json out.json]
