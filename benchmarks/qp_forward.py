@@ -50,7 +50,7 @@ import jax.numpy as jnp
 import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-from mjx_jump import evaluate, gait  # noqa: E402
+from mjx_jump import cli, evaluate, gait  # noqa: E402
 from mjx_jump.rollout import episode, trial_keys, zero_actor  # noqa: E402
 from mjx_jump.stack import full_precision  # noqa: E402
 
@@ -65,18 +65,7 @@ PROFILE = ("prof_fx_plan", "prof_fx_real", "prof_fz_plan", "prof_fz_real", "prof
 
 
 def parse_config(text: str) -> tuple[str, list[str]]:
-    name, sep, rest = text.partition(":")
-    if not sep or not name:
-        raise SystemExit(f"--config {text!r}: expected NAME:FIELD=VALUE[,FIELD=VALUE...] (or NAME: for none)")
-    items, depth, cur = [], 0, ""
-    for ch in rest:  # split on commas outside parentheses
-        depth += (ch == "(") - (ch == ")")
-        if ch == "," and depth == 0:
-            items.append(cur)
-            cur = ""
-        else:
-            cur += ch
-    return name, [i for i in items + [cur] if i]
+    return cli.named_sets(text, "--config")
 
 
 def record(env, keys, tasks):

@@ -27,6 +27,7 @@ import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 from experiments import trajectories as T  # noqa: E402
+from mjx_jump import cli  # noqa: E402
 from mjx_jump.rollout import episode, zero_actor  # noqa: E402
 from mjx_jump.config import env_preset  # noqa: E402
 from mjx_jump.reports import git_revision as _git_revision  # noqa: E402
@@ -41,19 +42,7 @@ VARIANTS = ["default:", "wide_box_xy:accel.box_xy=(0.3,0.08)", "wide_box_z:accel
 
 
 def parse_variant(text: str, base) -> tuple[str, dict]:
-    name, sep, rest = text.partition(":")
-    if not sep or not name:
-        raise SystemExit(f"--variant {text!r}: expected NAME:FIELD=VALUE[,FIELD=VALUE...] (or NAME: for none)")
-    items, depth, cur = [], 0, ""
-    for ch in rest:  # split on commas outside parentheses
-        depth += (ch == "(") - (ch == ")")
-        if ch == "," and depth == 0:
-            items.append(cur)
-            cur = ""
-        else:
-            cur += ch
-    if cur:
-        items.append(cur)
+    name, items = cli.named_sets(text, "--variant")
     return name, T.parse_sets(items, base)
 
 

@@ -74,6 +74,23 @@ def finite_float(text: str) -> float:
     return x
 
 
+def named_sets(text: str, flag: str) -> tuple[str, list[str]]:
+    """'NAME:FIELD=VALUE,FIELD=VALUE' (a named variant of the --set overrides; 'NAME:' for none) -> (NAME, the
+    FIELD=VALUE items), split on commas outside parentheses so that tuple values stay whole."""
+    name, sep, rest = text.partition(":")
+    if not sep or not name:
+        raise SystemExit(f"{flag} {text!r}: expected NAME:FIELD=VALUE[,FIELD=VALUE...] (or NAME: for none)")
+    items, depth, cur = [], 0, ""
+    for ch in rest:
+        depth += (ch == "(") - (ch == ")")
+        if ch == "," and depth == 0:
+            items.append(cur)
+            cur = ""
+        else:
+            cur += ch
+    return name, [i for i in items + [cur] if i]
+
+
 # --------------------------------------------------------------------------------------------- signals
 class Interrupted(BaseException):
     """SIGINT or SIGTERM arrived; `exit_code` is the shell's convention for it (128 + signal number). A
