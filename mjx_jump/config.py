@@ -88,15 +88,16 @@ class WBCConfig(Checked):
     # ADMM, one factorisation, qp_iterations cheap iterations): 2.4x the stack's GPU throughput of the interior
     # point, the same Table 1 (BENCHMARKS.md), but only approximate on impact QPs. The interior point (accurate to
     # OSQP's tolerance on every WBC QP; stack preset "interior_point_qp"): "auto" = the library-call solver on CPU,
-    # the fused one on GPU; or "library" / "fused" explicitly.
-    qp_impl: str = choice(("auto", "library", "fused", "admm"), "admm")
+    # the fused one on GPU; or "library" / "fused" explicitly. "admm_kernel" = the same ADMM (and qp_polish) as one
+    # Pallas (Triton) kernel per batch of envs (mjx_jump.qp.kernel): for GPUs; on a CPU Pallas's interpreter runs it.
+    qp_impl: str = choice(("auto", "library", "fused", "admm", "admm_kernel"), "admm")
     # Warm-start each 500 Hz QP from the previous control step's solution (x, y), kept in StackState.qp_x/qp_y
     # (cold start at reset); meant for qp_impl="admm" (the interior-point impls gain little from it).
     qp_warm_start: bool = flag(True)
     # With the warm start, also carry ADMM's penalty rho from step to step (StackState.qp_rho; OSQP's rule applied
     # across solves) instead of re-estimating it mid-solve: one factorisation per QP instead of two.
     qp_rho_carry: bool = flag(True)
-    # ADMM's polish (qp_impl="admm" only; mjx_jump.wbc.QP_POLISH maps the name to qp.QPOptions): "none" = the
+    # ADMM's polish (qp_impl="admm" or "admm_kernel", which has no "active_set_fast"; mjx_jump.wbc.QP_POLISH maps the name to qp.QPOptions): "none" = the
     # ADMM iterate as it is; "active_set" = after the iterations, primal-dual active-set passes from ADMM's guess
     # and single-change active-set iterations (add the most violated row, drop the most wrong-signed multiplier),
     # each an equality-QP solve on its working set (BENCHMARKS.md: the in-loop QPs against float64 OSQP);

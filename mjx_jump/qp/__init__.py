@@ -4,14 +4,14 @@ from __future__ import annotations
 
 import jax
 
-from mjx_jump.qp import admm, interior, ops
+from mjx_jump.qp import admm, interior, kernel, ops
 from mjx_jump.qp.core import (MAX_ITER, NONFINITE_INPUT, PRIMAL_INFEASIBLE, SOLVED, QPOptions, QPSolution,
                               standardize)
 
 __all__ = ["solve", "IMPLS", "QPOptions", "QPSolution", "standardize", "SOLVED", "MAX_ITER", "PRIMAL_INFEASIBLE",
            "NONFINITE_INPUT"]
 
-IMPLS = ("auto", "library", "fused", "admm")
+IMPLS = ("auto", "library", "fused", "admm", "admm_kernel")
 
 
 def solve(P, q, A, l, u, *, iters: int = 20, warm_start: QPSolution | None = None, eps_abs: float = 1e-4,
@@ -32,6 +32,10 @@ def solve(P, q, A, l, u, *, iters: int = 20, warm_start: QPSolution | None = Non
       inverse, eigh-free polish; mjx_jump.qp.ops), which XLA fuses better on GPUs.
     - "admm": OSQP's ADMM (mjx_jump.qp.admm) with one factorisation and ``iters`` cheap iterations: no polish (an
       approximation whose accuracy depends on iters; benefits from ``warm_start``; ``polish`` is ignored).
+    - "admm_kernel": the same ADMM (and its polish) as ONE Pallas (Triton) kernel per vmapped batch
+      (mjx_jump.qp.kernel), for GPUs, where the XLA solver's many small kernels are launch-bound; on a CPU it runs
+      in Pallas's interpreter (correct, slow). Equal to "admm" to float32 round-off; options.kernel_block and
+      options.kernel_warps tile it; a few options are not supported (ValueError, see the module).
     - "auto" (default): "library" on CPU and "fused" elsewhere, at lowering time (jax.lax.platform_dependent).
 
     Both interior-point impls are tested against float64 OSQP; on the WBC-like test problems every one is SOLVED
@@ -53,6 +57,9 @@ def solve(P, q, A, l, u, *, iters: int = 20, warm_start: QPSolution | None = Non
         if impl == "admm":
             return admm.solve(P, q, A, l, u, iters=iters, warm_start=warm_start, eps_abs=eps_abs, eps_rel=eps_rel,
                               options=options)
+        if impl == "admm_kernel":
+            return kernel.solve(P, q, A, l, u, iters=iters, warm_start=warm_start, eps_abs=eps_abs, eps_rel=eps_rel,
+                                options=options)
         if impl == "library":
             return library(P, q, A, l, u)
         if impl == "fused":

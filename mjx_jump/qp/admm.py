@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import dataclasses
+from typing import Callable
+
 import jax
 import jax.numpy as jnp
 
@@ -14,8 +17,46 @@ _RHO_MIN, _RHO_MAX = 1e-6, 1e6
 _EPS_PINF = 1e-4     # primal-infeasibility certificate threshold (scaled problem, OSQP default)
 
 
+@dataclasses.dataclass(frozen=True)
+class Prims:
+    """The few operations `solve` runs whose fast XLA form is not expressible in a Pallas Triton kernel (which
+    allows only power-of-two arrays, no slicing, gathers or boolean reductions of values): XLA, the default,
+    slices, gathers and stacks x and z into one iteration vector; mjx_jump.qp.kernel supplies index-free forms
+    (iota masks and sums, the iteration matrix kept as blocks), so that both paths run this one solver."""
+    diag: Callable          # M -> its diagonal
+    all: Callable           # boolean array -> () all true
+    any: Callable           # boolean array -> () any true
+    chol_inv: Callable      # (K, unroll) -> (L, L^-1), K = L L^T (linalg.cholesky_and_inverse)
+    spd_inverse: Callable   # (K, unroll) -> K^-1 (linalg.spd_inverse)
+    iteration: Callable     # (Kinv, As, qs, sigma, mm) -> (W, w0): the iteration's matrix and offset, any form
+    apply: Callable         # (W, w0, x, v) -> (x~, z~) = W [x; v] + w0, split
+    res_mv: Callable        # the matvecs of the residuals in the original units: M v
+    res_tmv: Callable       # M^T v
+    polish_ops: Callable    # (matvec, linsolve) -> ops.Ops of the polish's equality-QP solves
+
+
+def _iteration_stacked(Kinv, As, qs, sigma, mm):
+    Mx = jnp.concatenate([sigma * Kinv, mm(Kinv, As.T)], 1)        # (n, n + m)
+    x0 = -_mv(Kinv, qs)
+    W = jnp.concatenate([Mx, mm(As, Mx)], 0)                       # (n + m, n + m)
+    return W, jnp.concatenate([x0, _mv(As, x0)])
+
+
+def _apply_stacked(W, w0, x, v):
+    n = x.shape[0]
+    t = _mv(W, jnp.concatenate([x, v])) + w0
+    return t[:n], t[n:]
+
+
+XLA = Prims(diag=jnp.diagonal, all=jnp.all, any=jnp.any,
+            chol_inv=lambda K, unroll: _chol_inv(K, unroll=unroll),
+            spd_inverse=lambda K, unroll: _spd_inverse(K, unroll=unroll),
+            iteration=_iteration_stacked, apply=_apply_stacked, res_mv=LIBRARY.mv, res_tmv=LIBRARY.tmv,
+            polish_ops=ops_fused)
+
+
 def solve(P, q, A, l, u, *, iters: int = 20, warm_start: QPSolution | None = None, eps_abs: float = 1e-4,
-          eps_rel: float = 1e-4, options: QPOptions = QPOptions()) -> QPSolution:
+          eps_rel: float = 1e-4, options: QPOptions = QPOptions(), prims: Prims = XLA) -> QPSolution:
     """min 1/2 x^T P x + q^T x  s.t.  l <= A x <= u, for ONE problem (batch with jax.vmap), by OSQP's ADMM
     (Stellato et al., "OSQP: an operator splitting solver for quadratic programs", 2020) with a fixed number
     ``iters`` (static) of iterations.  Call it through mjx_jump.qp.solve(impl="admm"), which sets the matmul
@@ -27,7 +68,8 @@ def solve(P, q, A, l, u, *, iters: int = 20, warm_start: QPSolution | None = Non
     clip and elementwise updates (over-relaxation ``options.alpha``).  ``options.adapt_rho`` re-estimates rho once,
     after iters // 2 iterations, from the ratio of the residuals (OSQP's rule) and refactors (a second inverse).
     Rows with both bounds infinite (|b| >= 1e20) are dropped (y = 0 there).  NaN input (or inf outside l, u) gives
-    status NONFINITE_INPUT and x = y = 0.
+    status NONFINITE_INPUT and x = y = 0.  ``prims``: the form of the operations that differ between XLA and a
+    Pallas kernel (Prims; XLA's by default).
 
     ``warm_start``: x and y of a previous solution (OSQP sign convention: y > 0 on an active upper bound);
     z starts at A x clipped to the bounds.  A non-finite warm start is ignored (cold start).  Cold start:
@@ -45,7 +87,7 @@ def solve(P, q, A, l, u, *, iters: int = 20, warm_start: QPSolution | None = Non
     o = resolve_unroll(options)
     _mm = _matmul(o)
     n, m = q.shape[0], l.shape[0]
-    P, q, A, l, u, bad, fl, fu, eq = standardize(P, q, A, l, u)
+    P, q, A, l, u, bad, fl, fu, eq = standardize(P, q, A, l, u, all_=prims.all, any_=prims.any)
     dt = P.dtype
     free = ~(fl | fu)
     A = jnp.where(free[:, None], 0.0, A)
@@ -54,7 +96,7 @@ def solve(P, q, A, l, u, *, iters: int = 20, warm_start: QPSolution | None = Non
         # Change of variables x = L^-T w with P + delta I = L L^T: the cost becomes ~1/2 |w|^2, so ADMM's rate no
         # longer depends on the spread of P's eigenvalues (WBC QPs: 2e-4 .. 40, mostly inactive bounds, where
         # the plain iteration converges at ~1 - lambda_min(P) / rho per step).  Dual y unchanged (same rows).
-        Lp, Li = _chol_inv(P + 1e-6 * jnp.max(jnp.abs(jnp.diagonal(P))) * jnp.eye(n, dtype=dt), unroll=o.unroll)
+        Lp, Li = prims.chol_inv(P + 1e-6 * jnp.max(jnp.abs(prims.diag(P))) * jnp.eye(n, dtype=dt), o.unroll)
         P, q, A = _mm(_mm(Li, P), Li.T), _mv(Li, q), _mm(A, Li.T)
         P = 0.5 * (P + P.T)
 
@@ -77,21 +119,19 @@ def solve(P, q, A, l, u, *, iters: int = 20, warm_start: QPSolution | None = Non
     def iteration_matrix(rho):
         """[x~; z~] = W [x; rho z - y] + w0 (the reduced KKT solve of one ADMM step, with z~ = A x~)."""
         rho_v = jnp.where(eq, o.rho_eq_factor * rho, rho)
-        Kinv = _spd_inverse(Ps + o.sigma * eye + _mm(As.T * rho_v[None, :], As), unroll=o.unroll)
-        Mx = jnp.concatenate([o.sigma * Kinv, _mm(Kinv, As.T)], 1)        # (n, n + m)
-        x0 = -_mv(Kinv, qs)
-        W = jnp.concatenate([Mx, _mm(As, Mx)], 0)                       # (n + m, n + m)
-        return W, jnp.concatenate([x0, _mv(As, x0)]), rho_v
+        Kinv = prims.spd_inverse(Ps + o.sigma * eye + _mm(As.T * rho_v[None, :], As), o.unroll)
+        W, w0 = prims.iteration(Kinv, As, qs, o.sigma, _mm)
+        return W, w0, rho_v
 
     # ---- start.  Cold: the minimiser of the cost alone (exact for P ~ I when preconditioned; without the
     # preconditioner x = 0), z = A x clipped, y = 0.  Warm: x, y of the previous solution (scaled), z = A x
     # clipped; a non-finite or all-zero warm start (a reset, a flight phase's QP) gives the cold start.
-    x = -qs / jnp.where(jnp.diagonal(Ps) > 0, jnp.diagonal(Ps), 1.0) if o.precondition else jnp.zeros((n,), dt)
+    x = -qs / jnp.where(prims.diag(Ps) > 0, prims.diag(Ps), 1.0) if o.precondition else jnp.zeros((n,), dt)
     y = jnp.zeros((m,), dt)
     if warm_start is not None:
         wx, wy = jnp.asarray(warm_start.x, dt), jnp.asarray(warm_start.y, dt)
-        use = (~bad & jnp.all(jnp.isfinite(wx)) & jnp.all(jnp.isfinite(wy))
-               & (jnp.any(wx != 0) | jnp.any(wy != 0)))
+        use = (~bad & prims.all(jnp.isfinite(wx)) & prims.all(jnp.isfinite(wy))
+               & (prims.any(wx != 0) | prims.any(wy != 0)))
         wx, wy = jnp.where(use, wx, 0.0), jnp.where(use, wy, 0.0)
         if o.precondition:
             wx = _tmv(Lp, wx)                             # w = L^T x
@@ -109,8 +149,7 @@ def solve(P, q, A, l, u, *, iters: int = 20, warm_start: QPSolution | None = Non
     z = jnp.clip(_mv(As, x), ls, us)
 
     def step(W, w0, rho_v, x, z, y):
-        t = _mv(W, jnp.concatenate([x, rho_v * z - y])) + w0
-        xt, zt = t[:n], t[n:]
+        xt, zt = prims.apply(W, w0, x, rho_v * z - y)
         x = o.alpha * xt + (1.0 - o.alpha) * x
         zr = o.alpha * zt + (1.0 - o.alpha) * z
         z_new = jnp.clip(zr + y * (1.0 / rho_v), ls, us)  # the same 1 / rho_v every iteration: XLA computes it once
@@ -161,13 +200,13 @@ def solve(P, q, A, l, u, *, iters: int = 20, warm_start: QPSolution | None = Non
         if o.precondition:
             xo = _tmv(Li, xo)                             # x = L^-T w
         xo = jnp.where(bad, 0.0, xo)
-        return (xo, yo, *osqp_residuals(P0, q0, A0, l, u, xo, yo, LIBRARY.mv, LIBRARY.tmv, eps_abs, eps_rel))
+        return (xo, yo, *osqp_residuals(P0, q0, A0, l, u, xo, yo, prims.res_mv, prims.res_tmv, eps_abs, eps_rel))
 
     xo, yo, prim_res, dual_res, eps_p, eps_d = unscale(x, y)
     if o.polish_passes or o.polish_swaps:
         polish = _polish if o.polish_update == "refactor" else _polish_rank1
         xo, yo, prim_res, dual_res, eps_p, eps_d = polish(o, Ps, qs, As, ls, us, eq, fl, fu, x, y, unscale,
-                                                          (xo, yo, prim_res, dual_res, eps_p, eps_d))
+                                                          (xo, yo, prim_res, dual_res, eps_p, eps_d), prims)
     solved = (prim_res <= eps_p) & (dual_res <= eps_d)
     # ---- primal infeasibility: the last dual step dy (projected onto the sign its bounds allow) is OSQP's
     # certificate.
@@ -183,15 +222,15 @@ def _matmul(o):
     return _mm_reduce if o.matmul == "reduce" else (lambda A, B: A @ B)
 
 
-def _polish(o, Ps, qs, As, ls, us, eq, fl, fu, x, y, unscale, sol):
+def _polish(o, Ps, qs, As, ls, us, eq, fl, fu, x, y, unscale, sol, prims=XLA):
     """Primal-dual active-set passes from ADMM's (x, y) (scaled problem): a row is taken as active at its upper
     bound where y + (A x - u) > 0, at its lower bound where y + (A x - l) < 0 (Hintermueller, Ito and Kunisch,
     "The primal-dual active set strategy as a semismooth Newton method", 2002), equality rows always; the
     equality QP on those rows gives the next (x, y).  Each pass's unscaled result replaces the incumbent `sol`
     (x, y, prim_res, dual_res, eps_p, eps_d) where it is closer to OSQP's termination test."""
     dt = x.dtype
-    fops = ops_fused(o.matvec, o.linsolve)  # the equality-QP solves factor with options.linsolve
-    reg = 1e-7 * (1.0 + jnp.max(jnp.abs(jnp.diag(Ps))))
+    fops = prims.polish_ops(o.matvec, o.linsolve)  # the equality-QP solves factor with options.linsolve
+    reg = 1e-7 * (1.0 + jnp.max(jnp.abs(prims.diag(Ps))))
     piv_tol = jnp.finfo(dt).eps ** 2
     lz, uz = jnp.where(fl, ls, 0.0), jnp.where(fu, us, 0.0)
     ratio = lambda s: jnp.maximum(s[2] / s[4], s[3] / s[5])
@@ -205,7 +244,7 @@ def _polish(o, Ps, qs, As, ls, us, eq, fl, fu, x, y, unscale, sol):
         x, y = active_set_qp(fops, Ps, qs, As, x, fa, bnd, reg, piv_tol, y=y, rho=o.polish_rho, steps=o.polish_steps)
         yp = jnp.where(act_u, jnp.maximum(y, 0.0), jnp.where(act_l, jnp.minimum(y, 0.0), y))
         new = unscale(x, yp)
-        take = (ratio(new) < ratio(sol)) & jnp.all(jnp.isfinite(new[0]))
+        take = (ratio(new) < ratio(sol)) & prims.all(jnp.isfinite(new[0]))
         return x, y, tuple(jnp.where(take, a, b) for a, b in zip(new, sol))
     act_u = fu & ~eq & (y > 0)
     act_l = fl & ~eq & (y < 0)
@@ -233,8 +272,8 @@ def _one_change(act_u, act_l, Ax, y, fu, fl, eq, lz, uz, tol):
     iv = jnp.argmax(v)
     wrong = jnp.where(act_u, -y, jnp.where(act_l, y, -jnp.inf))
     iw = jnp.argmax(wrong)
-    add = v[iv] > tol
-    drop = ~add & (wrong[iw] > tol)
+    add = jnp.max(v) > tol              # v[iv], without a gather (which a Pallas Triton kernel has not)
+    drop = ~add & (jnp.max(wrong) > tol)
     rows = jnp.arange(Ax.shape[0])
     act_u = jnp.where(add & (rows == iv) & (vu >= vl), True, act_u)
     act_l = jnp.where(add & (rows == iv) & (vl > vu), True, act_l)
@@ -243,7 +282,7 @@ def _one_change(act_u, act_l, Ax, y, fu, fl, eq, lz, uz, tol):
     return act_u, act_l, add, drop, jnp.where(add, iv, iw)
 
 
-def _polish_rank1(o, Ps, qs, As, ls, us, eq, fl, fu, x, y, unscale, sol):
+def _polish_rank1(o, Ps, qs, As, ls, us, eq, fl, fu, x, y, unscale, sol, prims=XLA):
     """The same finish as _polish (primal-dual active-set passes, then single-change iterations), cheaper per
     solve: the equality-QP matrix H = P + rho A_W^T A_W + reg I is inverted (sweeps) once per pass and updated by
     Sherman-Morrison for each single change of the working set (a rank-one change of H) instead of refactored;

@@ -69,6 +69,9 @@ class QPOptions:
         inverted by sweeps once per pass, and each single change updates the inverse by Sherman-Morrison; each
         refinement step is three matvecs on the equality QP's residuals; candidates are compared by a scaled merit and only
         the best is unscaled and tested against ADMM's iterate; linsolve is not used).
+    ADMM as one Pallas kernel (impl="admm_kernel", mjx_jump.qp.kernel; the options above, as far as it supports
+      them): kernel_block: problems per kernel program (a power of two); kernel_warps: warps per program
+      (Triton's num_warps).
     """
     matvec: str = "reduce"
     linsolve: str = "cinv"
@@ -89,6 +92,8 @@ class QPOptions:
     polish_rho: float = 1e2
     polish_update: str = "refactor"
     rho_carry_band: float = 0.0
+    kernel_block: int = 4
+    kernel_warps: int = 4
 
     def __post_init__(self):
         for name, allowed in (("matvec", MATVECS), ("matmul", MATMULS), ("linsolve", LINSOLVES),
@@ -108,6 +113,10 @@ class QPOptions:
             v = getattr(self, name)
             if not (isinstance(v, bool) or (name == "unroll" and v is None)):
                 raise ValueError(f"QPOptions.{name} = {v!r}: must be a bool" + (" or None" * (name == "unroll")))
+        for name in ("kernel_block", "kernel_warps"):
+            v = getattr(self, name)
+            if not (isinstance(v, int) and not isinstance(v, bool) and 1 <= v <= 256 and v & (v - 1) == 0):
+                raise ValueError(f"QPOptions.{name} = {v!r}: must be a power of two in [1, 256]")
         for name in ("ruiz_iters", "polish_passes", "polish_steps", "polish_swaps"):
             v = getattr(self, name)
             if not (isinstance(v, int) and not isinstance(v, bool) and v >= 0):
@@ -121,16 +130,17 @@ def resolve_unroll(options: QPOptions) -> QPOptions:
     return dataclasses.replace(options, unroll=jax.default_backend() != "cpu")
 
 
-def standardize(P, q, A, l, u):
+def standardize(P, q, A, l, u, all_=jnp.all, any_=jnp.any):
     """The input check and row classes every solver here starts with (OSQP conventions): float32 or wider, P
     symmetrised, |bound| >= 1e20 -> inf; NaN anywhere or inf outside l/u -> bad (then P = I, q = A = 0, bounds
-    free: a problem with the safe zero solution). Returns (P, q, A, l, u, bad, finite l, finite u, equality rows)."""
+    free: a problem with the safe zero solution). all_ / any_: the boolean reductions (a Pallas kernel's own forms).
+    Returns (P, q, A, l, u, bad, finite l, finite u, equality rows)."""
     n = q.shape[0]
     dt = jnp.result_type(P, q, A, l, u, jnp.float32)
     P, q, A, l, u = (jnp.asarray(v, dt) for v in (P, q, A, l, u))
     # ---- input check: NaN anywhere, or inf outside l/u -> NONFINITE_INPUT, safe zeros.
-    bad = ~(jnp.all(jnp.isfinite(P)) & jnp.all(jnp.isfinite(q)) & jnp.all(jnp.isfinite(A))
-            & ~jnp.any(jnp.isnan(l)) & ~jnp.any(jnp.isnan(u)))
+    bad = ~(all_(jnp.isfinite(P)) & all_(jnp.isfinite(q)) & all_(jnp.isfinite(A))
+            & ~any_(jnp.isnan(l)) & ~any_(jnp.isnan(u)))
     P = jnp.where(bad, jnp.eye(n, dtype=dt), 0.5 * (P + P.T))
     q, A = jnp.where(bad, 0.0, q), jnp.where(bad, 0.0, A)
     l = jnp.where(bad | (l <= -BIG), -jnp.inf, l)
