@@ -77,7 +77,7 @@ def any_(b):
 
 def _tril(M, k=0):
     i = _idx(M.shape[0])
-    return jnp.where(i[:, None] - k >= i[None, :], M, 0.0)
+    return jnp.where(i[:, None] + k >= i[None, :], M, 0.0)
 
 
 def _triu(M, k=0):
