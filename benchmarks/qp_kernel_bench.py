@@ -125,7 +125,8 @@ def main(argv=None):
                         row["speedup_vs_xla"] = xla_ms / r["ms"]
                         rows.append(row)
                         print(f"{n:>6} {polish:>10} {name:<26} {r['ms']:9.3f} ms  {1e3 * r['ms'] / n:8.3f} us/QP  "
-                              f"compile {r['compile_s']:6.1f} s  kernels {r['hlo_kernels']}  x{row['speedup_vs_xla']:.2f}"
+                              f"compile {r['compile_s']:6.1f} s  kernels {r['hlo_kernels']}  "
+                              f"x{row['speedup_vs_xla']:.2f}"
                               f"  max|dx| {dx:.3g} N  same status {same:.3f}", flush=True)
                         save()
 

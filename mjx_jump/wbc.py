@@ -31,11 +31,11 @@ from mjx_jump.robot import (GRAVITY, JOINT_LOWER, JOINT_UPPER, SPEED_LIMIT, TORQ
 # moment on the calf is < 0.3 N m at the forces seen.
 
 N_ROWS = 32  # 4 feet x (4 pyramid faces + 1 normal force) + 12 torque limits
-# WBCConfig.qp_polish -> the QP's options (read by qp_impl="admm" and "admm_kernel"). "active_set": two primal-dual active-set
-# passes from ADMM's guess, then six single-change iterations that repair the rows it got wrong at touch-down; a
-# penalty of 1e4 in their equality-QP solves, since in the preconditioned problem the working rows' singular
-# values are small where the force cost is weak and a smaller one leaves the multipliers unconverged; each solve
-# inverts its matrix by sweeps (linsolve "inv": half the sequential steps of Cholesky + triangular inverse).
+# WBCConfig.qp_polish -> the QP's options (read by qp_impl="admm" and "admm_kernel"). "active_set": two primal-dual
+# active-set passes from ADMM's guess, then six single-change iterations that repair the rows it got wrong at
+# touch-down; a penalty of 1e4 in their equality-QP solves, since in the preconditioned problem the working rows'
+# singular values are small where the force cost is weak and a smaller one leaves the multipliers unconverged; each
+# solve inverts its matrix by sweeps (linsolve "inv": half the sequential steps of Cholesky + triangular inverse).
 # "active_set_fast": see below.
 QP_POLISH = {
     "none": qp.QPOptions(),
