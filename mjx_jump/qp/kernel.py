@@ -1,5 +1,4 @@
-"""The ADMM QP (mjx_jump.qp.admm.solve, its polish included) as ONE Pallas kernel per block of problems.
-impl="admm_kernel".
+"""The ADMM QP (qp.admm.solve with its polish) as ONE Pallas kernel per block of problems: impl="admm_kernel".
 
 Meant for GPUs. Under vmap every step of the XLA solver is its own kernel launch or fusion (a few hundred per solve
 with the active-set polish), so a batch of tiny QPs is bound by launches, not arithmetic. Here the whole solve of
