@@ -182,9 +182,9 @@ def _pow2(k):
 
 def check_options(o: QPOptions):
     """The options the kernel can run (ValueError otherwise)."""
-    if o.matmul != "reduce" or o.matvec != "reduce":
-        raise ValueError(f"impl='admm_kernel' needs matmul='reduce' and matvec='reduce', got {o.matmul!r}, "
-                         f"{o.matvec!r}")
+    if o.matvec != "reduce" or (o.matmul != "reduce" and o.kernel_block != 1):
+        raise ValueError(f"impl='admm_kernel' needs matvec='reduce', and matmul='reduce' unless kernel_block=1, got "
+                         f"{o.matvec!r}, {o.matmul!r}, kernel_block={o.kernel_block}")
     if (o.polish_passes or o.polish_swaps) and (o.polish_update != "refactor" or o.linsolve != "inv"):
         raise ValueError("impl='admm_kernel': the polish runs only with polish_update='refactor' and "
                          f"linsolve='inv', got {o.polish_update!r}, {o.linsolve!r}")
@@ -249,6 +249,11 @@ def solve_batch(P, q, A, l, u, warm_x=None, warm_y=None, warm_rho=None, *, iters
 
     def kernel(*refs):
         ins, outs = refs[:8], refs[8:]
+        if B == 1:  # one problem per program: no batch axis, so matmul="dot" can lower to 2-D Triton dots
+            res = one(*(r[0] for r in ins))
+            for ref, v in zip(outs, res):
+                ref[0] = v.astype(ref.dtype)
+            return
         res = jax.vmap(one)(*(r[...] for r in ins))
         for ref, v in zip(outs, res):
             ref[...] = v.astype(ref.dtype)
