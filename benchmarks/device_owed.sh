@@ -55,7 +55,7 @@ for s in ${STEPS:-limit_forward limit_yaw}; do
                      --steps 200 --repeats 2 --set wbc.qp_polish=active_set_fast --out "$W/$s/throughput_active_set_fast.json" ;;
     qp_kernel)  # the QP alone: XLA ADMM (+ active_set polish) vs the one-kernel form (impl=admm_kernel), blocks x warps
                      run_step $s 200 python3 benchmarks/qp_kernel_bench.py --batch 4096 16384 --polish active_set none \
-                     --blocks 4 1 8 2 --warps 4 1 --repeats 5 --out "$W/$s/qp_kernel.json" ;;
+                     --blocks 4 1 8 2 --warps 4 1 --matmul reduce dot --repeats 5 --out "$W/$s/qp_kernel.json" ;;
     qp_kernel_stack)  # the stack and env with the one-kernel QP + active_set polish, beside the default (XLA ADMM)
                      run_step $s 360 bash -c "python3 benchmarks/throughput.py --envs 4096 --only all --steps 200 \
                      --repeats 2 --set wbc.qp_impl=admm_kernel wbc.qp_polish=active_set \

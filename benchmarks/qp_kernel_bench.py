@@ -73,6 +73,8 @@ def main(argv=None):
     p.add_argument("--polish", nargs="+", default=["active_set", "none"], choices=["none", "active_set"])
     p.add_argument("--blocks", type=int, nargs="+", default=[4], help="kernel_block values (powers of two)")
     p.add_argument("--warps", type=int, nargs="+", default=[4], help="kernel_warps values (Triton num_warps)")
+    p.add_argument("--matmul", nargs="+", default=["reduce"], choices=["reduce", "dot"],
+                   help="QPOptions.matmul of the kernel (dot: 2-D Triton dots, only with block 1; others skipped)")
     p.add_argument("--unroll", choices=["auto", "loops", "both"], default="auto",
                    help="QPOptions.unroll of the kernel: auto (None: unrolled on an accelerator), loops (False), both")
     p.add_argument("--repeats", type=int, default=5)
@@ -104,17 +106,20 @@ def main(argv=None):
             save()
             for unroll in unrolls:
                 for block in a.blocks:
-                    for warps in a.warps:
-                        o = dataclasses.replace(base, kernel_block=block, kernel_warps=warps, unroll=unroll)
-                        name = f"admm_kernel b{block} w{warps} u{'auto' if unroll is None else 'loops'}"
+                    for warps, matmul in ((w, mm) for w in a.warps for mm in a.matmul):
+                        if matmul == "dot" and block != 1:
+                            continue
+                        o = dataclasses.replace(base, kernel_block=block, kernel_warps=warps, unroll=unroll,
+                                                matmul=matmul)
+                        name = f"admm_kernel b{block} w{warps} u{'auto' if unroll is None else 'loops'} {matmul}"
                         row = {"batch": n, "polish": polish, "impl": "admm_kernel", "block": block, "warps": warps,
-                               "unroll": unroll}
+                               "unroll": unroll, "matmul": matmul}
                         try:
                             out, r = measure(solver("admm_kernel", o, iters), args, a.repeats)
                         except Exception as e:  # noqa: BLE001 (a Triton resource limit, say: record, go on)
                             row["error"] = f"{type(e).__name__}: {str(e)[:400]}"
                             rows.append(row)
-                            print(f"{n:>6} {polish:>10} {name:<26} FAILED {row['error'][:200]}", flush=True)
+                            print(f"{n:>6} {polish:>10} {name:<33} FAILED {row['error'][:200]}", flush=True)
                             save()
                             continue
                         dx = float(np.abs(np.asarray(out[0]) - np.asarray(ref[0])).max())
@@ -124,7 +129,7 @@ def main(argv=None):
                                       and x["impl"] == "admm")
                         row["speedup_vs_xla"] = xla_ms / r["ms"]
                         rows.append(row)
-                        print(f"{n:>6} {polish:>10} {name:<26} {r['ms']:9.3f} ms  {1e3 * r['ms'] / n:8.3f} us/QP  "
+                        print(f"{n:>6} {polish:>10} {name:<33} {r['ms']:9.3f} ms  {1e3 * r['ms'] / n:8.3f} us/QP  "
                               f"compile {r['compile_s']:6.1f} s  kernels {r['hlo_kernels']}  "
                               f"x{row['speedup_vs_xla']:.2f}"
                               f"  max|dx| {dx:.3g} N  same status {same:.3f}", flush=True)

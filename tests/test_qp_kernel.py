@@ -100,23 +100,26 @@ def test_one_launch_per_vmapped_batch_nested_vmap_and_scan(small):
 
 def test_nonfinite_input_and_padding(small):
     """A NaN problem in the batch gives NONFINITE_INPUT and x = y = 0 (the others unaffected); a batch that is not a
-    multiple of the block, and a block of one, give the same solutions."""
+    multiple of the block gives the same solutions; so does one problem per program with XLA dots."""
     P, q, A, l, u = (np.array(v) for v in small[:5])
     q[2, 0] = np.nan
     o = wbc.QP_POLISH["none"]
     f = lambda o: jax.jit(jax.vmap(lambda *a: qp.solve(*a, iters=20, impl="admm_kernel", options=o)))
-    s = f(o)(P[:7], q[:7], A[:7], l[:7], u[:7])          # 7 problems, blocks of 4
+    o = dataclasses.replace(o, kernel_block=4)
+    s = f(o)(P[:7], q[:7], A[:7], l[:7], u[:7])              # 7 problems, blocks of 4
     assert int(s.status[2]) == qp.NONFINITE_INPUT
     assert np.all(np.asarray(s.x[2]) == 0) and np.all(np.asarray(s.y[2]) == 0)
     r = jax.jit(jax.vmap(lambda *a: qp.solve(*a, iters=20, impl="admm", options=o)))(P[:7], q[:7], A[:7], l[:7],
                                                                                       u[:7])
     np.testing.assert_array_equal(np.asarray(s.status), np.asarray(r.status))
     np.testing.assert_allclose(np.asarray(s.x), np.asarray(r.x), rtol=0, atol=0.05)
-    # A block of one solves each problem without a batch axis, as the XLA solver does one problem at a time. On
+    # With XLA dots a block of one solves each problem without a batch axis, as the XLA solver does one problem
+    # at a time. On
     # these QPs float32 round-off grows through the iterations to tenths of a newton: the XLA solver itself,
     # vmapped and one problem at a time, differs by that much (measured; see experiments/RESULTS.md).
-    s1 = f(dataclasses.replace(o, kernel_block=1))(P[:7], q[:7], A[:7], l[:7], u[:7])
-    one = jax.jit(lambda *a: qp.solve(*a, iters=20, impl="admm", options=o))
+    o1 = dataclasses.replace(o, kernel_block=1, matmul="dot")
+    s1 = f(o1)(P[:7], q[:7], A[:7], l[:7], u[:7])
+    one = jax.jit(lambda *a: qp.solve(*a, iters=20, impl="admm", options=o1))
     r1 = np.stack([np.asarray(one(P[i], q[i], A[i], l[i], u[i]).x) for i in range(7)])
     np.testing.assert_allclose(np.asarray(s1.x), r1, rtol=0, atol=0.5)
 
@@ -130,7 +133,7 @@ def test_options_and_config():
     with pytest.raises(ValueError):
         qp.QPOptions(kernel_block=6)
     P, q, A, l, u = np.eye(2), np.ones(2), np.eye(2), -np.ones(2), np.ones(2)
-    for bad in (wbc.QP_POLISH["active_set_fast"], qp.QPOptions(matmul="dot"), qp.QPOptions(matvec="unroll")):
+    for bad in (wbc.QP_POLISH["active_set_fast"], qp.QPOptions(matmul="dot", kernel_block=2), qp.QPOptions(matvec="unroll")):
         with pytest.raises(ValueError):
             qp.solve(P, q, A, l, u, impl="admm_kernel", options=bad)
 

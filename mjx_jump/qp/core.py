@@ -70,8 +70,8 @@ class QPOptions:
         refinement step is three matvecs on the equality QP's residuals; candidates are compared by a scaled merit and only
         the best is unscaled and tested against ADMM's iterate; linsolve is not used).
     ADMM as one Pallas kernel (impl="admm_kernel", mjx_jump.qp.kernel; the options above, as far as it supports
-      them): kernel_block: problems per kernel program (a power of two); kernel_warps: warps per program
-      (Triton's num_warps).
+      them): kernel_block: problems per kernel program (a power of two; 1: the smallest register footprint, and the
+      only block that runs matmul="dot", as 2-D Triton dots); kernel_warps: warps per program (Triton's num_warps).
     """
     matvec: str = "reduce"
     linsolve: str = "cinv"
@@ -92,7 +92,7 @@ class QPOptions:
     polish_rho: float = 1e2
     polish_update: str = "refactor"
     rho_carry_band: float = 0.0
-    kernel_block: int = 4
+    kernel_block: int = 1
     kernel_warps: int = 4
 
     def __post_init__(self):

@@ -249,7 +249,7 @@ def solve_batch(P, q, A, l, u, warm_x=None, warm_y=None, warm_rho=None, *, iters
 
     def kernel(*refs):
         ins, outs = refs[:8], refs[8:]
-        if B == 1:  # one problem per program: no batch axis, so matmul="dot" can lower to 2-D Triton dots
+        if o.matmul == "dot":  # one problem per program, no batch axis: XLA dots lower to 2-D Triton dots
             res = one(*(r[0] for r in ins))
             for ref, v in zip(outs, res):
                 ref[0] = v.astype(ref.dtype)
