@@ -21,7 +21,11 @@ so nested vmaps still make one launch. Without vmap the one problem is a batch o
 differentiation rule: the QP is not differentiated through (the controller's training is derivative-free).
 
 Not supported in the kernel (ValueError): polish_update="rank1" (its stacked [P; A] matrix has n + m rows),
-linsolve other than "inv" with a polish, matvec="unroll" and matmul="dot" (column slices; batched dots).
+linsolve other than "inv" with a polish, matvec="unroll" (column slices), and matmul="dot" with kernel_block > 1
+(Triton dots are 2-D: with one problem per program the kernel runs without a batch axis, so XLA dots lower).
+
+What the CPU cannot check: that Triton compiles the lowered IR to PTX, its registers and spills (the set-up's
+broadcast products are the largest temporaries, which grow with kernel_block), compile time and speed.
 """
 
 from __future__ import annotations
