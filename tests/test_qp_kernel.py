@@ -114,9 +114,8 @@ def test_nonfinite_input_and_padding(small):
     np.testing.assert_array_equal(np.asarray(s.status), np.asarray(r.status))
     np.testing.assert_allclose(np.asarray(s.x), np.asarray(r.x), rtol=0, atol=0.05)
     # With XLA dots a block of one solves each problem without a batch axis, as the XLA solver does one problem
-    # at a time. On
-    # these QPs float32 round-off grows through the iterations to tenths of a newton: the XLA solver itself,
-    # vmapped and one problem at a time, differs by that much (measured; see experiments/RESULTS.md).
+    # at a time. On these QPs float32 round-off grows through the iterations: the XLA solver itself, vmapped
+    # and one problem at a time, differs by about as much as this tolerance (experiments/RESULTS.md).
     o1 = dataclasses.replace(o, kernel_block=1, matmul="dot")
     s1 = f(o1)(P[:7], q[:7], A[:7], l[:7], u[:7])
     one = jax.jit(lambda *a: qp.solve(*a, iters=20, impl="admm", options=o1))
@@ -130,8 +129,9 @@ def test_options_and_config():
     assert stack_preset("default", **{"wbc.qp_impl": "admm_kernel"}).wbc.qp_impl == "admm_kernel"
     with pytest.raises(ConfigError, match="qp_impl"):
         stack_preset("default", **{"wbc.qp_impl": "kernel"})
-    with pytest.raises(ValueError):
-        qp.QPOptions(kernel_block=6)
+    for bad in (dict(kernel_block=6), dict(kernel_warps=3), dict(kernel_block=0)):
+        with pytest.raises(ValueError, match="power of two"):
+            qp.QPOptions(**bad)
     P, q, A, l, u = np.eye(2), np.ones(2), np.eye(2), -np.ones(2), np.ones(2)
     for bad in (wbc.QP_POLISH["active_set_fast"], qp.QPOptions(matmul="dot", kernel_block=2), qp.QPOptions(matvec="unroll")):
         with pytest.raises(ValueError):

@@ -1,6 +1,6 @@
 """The ADMM QP (qp.admm.solve with its polish) as ONE Pallas kernel per block of problems: impl="admm_kernel".
 
-Meant for GPUs. Under vmap every step of the XLA solver is its own kernel launch or fusion (a few hundred per solve
+Meant for GPUs. Under vmap every step of the XLA solver is its own kernel launch or fusion (many per solve, most
 with the active-set polish), so a batch of tiny QPs is bound by launches, not arithmetic. Here the whole solve of
 `options.kernel_block` problems (set-up, iterations, polish, residuals, status) runs in one Triton program, and
 the batch is one `pallas_call` (one launch). On a CPU the kernel runs in Pallas's interpreter (interpret=None picks
