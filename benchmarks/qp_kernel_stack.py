@@ -29,6 +29,9 @@ def main(argv=None):
     p.add_argument("--steps", type=int, default=300)
     p.add_argument("--polish", default="active_set")
     p.add_argument("--lower-envs", type=int, default=4096)
+    p.add_argument("--rounding-reference", action="store_true",
+                   help="also run impl='admm' with XLA dots (QPOptions.matmul='dot'): how far other float32 rounding "
+                        "alone moves the closed loop")
     a = p.parse_args(argv)
     envs = {impl: make_env("residual", **{"stack.wbc.qp_impl": impl, "stack.wbc.qp_polish": a.polish})
             for impl in ("admm", "admm_kernel")}
@@ -40,6 +43,10 @@ def main(argv=None):
         txt = make_env_step(env, 1).trace(shapes).lower(lowering_platforms=("cuda",)).as_text()
     print(f"[lower] env step x{a.lower_envs} for cuda: {txt.count('__gpu$xla.gpu.triton')} Triton kernel(s), "
           f"{txt.count('custom_call')} custom calls in all", flush=True)
+
+    if a.rounding_reference:
+        envs["admm_dot"] = make_env("residual", **{"stack.wbc.qp_impl": "admm", "stack.wbc.qp_polish": a.polish})
+        envs["admm_dot"].stack.qp_matmul = "dot"
 
     # (2) the same steps on this CPU, both impls: the planned forces and the trunk position of every step.
     params = 0.01 * policy.init_params(jax.random.PRNGKey(1), env.observation_size, env.action_size)
@@ -53,12 +60,14 @@ def main(argv=None):
             return jax.lax.scan(body, s, None, length=a.steps)[1]
         out[impl] = [np.asarray(v) for v in jax.jit(jax.vmap(one))(env_states(env, a.envs))]
         print(f"[run] {impl}: {a.steps} steps x {a.envs} envs done", flush=True)
-    dF = np.abs(out["admm"][0] - out["admm_kernel"][0]).max(-1)  # (envs, steps)
-    dpos = np.abs(out["admm"][1] - out["admm_kernel"][1]).max()
     F = np.abs(out["admm"][0]).max(-1)
-    print(f"[compare] {a.steps} steps x {a.envs} envs: planned forces |dF| median {np.median(dF):.3g} N, p99 "
-          f"{np.quantile(dF, 0.99):.3g} N, max {dF.max():.3g} N (|F| median {np.median(F):.3g}, max {F.max():.3g} N); "
-          f"trunk position max |d| {dpos:.3g} m")
+    print(f"[forces] |F| median {np.median(F):.3g} N, max {F.max():.3g} N")
+    for other in [k for k in out if k != "admm"]:
+        dF = np.abs(out["admm"][0] - out[other][0]).max(-1)  # (envs, steps)
+        dpos = np.abs(out["admm"][1] - out[other][1]).max()
+        print(f"[compare] admm vs {other}, {a.steps} steps x {a.envs} envs: planned forces |dF| median "
+              f"{np.median(dF):.3g} N, p99 {np.quantile(dF, 0.99):.3g} N, max {dF.max():.3g} N; trunk position max "
+              f"|d| {dpos:.3g} m")
 
 
 if __name__ == "__main__":
