@@ -2,10 +2,14 @@
 # The owed GPU runs, by priority, in one call: any call that gets a machine does the most valuable work first.
 # Each step runs under its own timeout and writes its outputs to OUT as it finishes (at most 8 files come back, so
 # each step archives what it makes). Usage on the device, from the repo root, with the wheels carried in .whl/:
-#   STEPS="caps_capability qp_throughput_polish limit_forward qp_throughput_fast limit_yaw limit_lateral" \
+#   STEPS="qp_kernel caps_capability qp_throughput_polish qp_kernel_stack limit_forward" \
 #     LIMIT_S=90 BUDGET_S=540 bash benchmarks/device_owed.sh "$OUT"
 # BENCHMARKS.md, "Owed GPU runs", gives the priority over calls; `train` takes what is left of BUDGET_S.
-# The wheel list (mujoco, mujoco-mjx, glfw, pyopengl, websockets, trimesh, tensorboardX) is in BENCHMARKS.md.
+# The wheels (git-ignored .whl/), fetched once per checkout on a machine with pip:
+#   python3 -m pip download --no-deps --only-binary=:all: --python-version 3.12 --implementation cp \
+#     --platform manylinux_2_28_x86_64 --platform manylinux_2_27_x86_64 --platform manylinux_2_17_x86_64 \
+#     --platform manylinux2014_x86_64 --platform any -d .whl mujoco==3.17.0 mujoco-mjx==3.17.0 glfw pyopengl \
+#     websockets trimesh tensorboardX
 set -uo pipefail
 OUT=${1:?output folder}
 source "$(dirname "${BASH_SOURCE[0]}")/device_env.sh"
