@@ -127,11 +127,12 @@ def load_policy(path: str) -> ExportedPolicy:
 
 
 # --------------------------------------------------------------------------------------------- exporter
-def export_policy(path: str, params, normalizer, env_cfg_dict: dict, meta: dict | None = None) -> str:
-    """Write the policy `params` (flat, as trained) with `normalizer` (policy.Normalizer) and the training env's
-    config (`config.to_json(EnvConfig)`, as stored in checkpoints) to ONE file `path` (.npz; written to a
-    temporary name, then renamed). `meta`: training info stored under header['training'] (JSON-serialisable).
-    Returns `path`."""
+def export_policy(path: str, params, normalizer, env_cfg_dict: dict, meta: dict | None = None,
+                  hidden: int | None = None) -> str:
+    """Write the policy `params` (flat, as trained: an MLP of `hidden` units, None: policy.HIDDEN) with `normalizer`
+    (policy.Normalizer) and the training env's config (`config.to_json(EnvConfig)`, as stored in checkpoints) to
+    ONE file `path` (.npz; written to a temporary name, then renamed). `meta`: training info stored under
+    header['training'] (JSON-serialisable). Returns `path`."""
     from mjx_jump import policy  # the exporter needs the training code; the loader above does not
     from mjx_jump.env import obs_layout
 
@@ -140,8 +141,8 @@ def export_policy(path: str, params, normalizer, env_cfg_dict: dict, meta: dict 
     params = np.asarray(params, np.float32)
     mean = np.asarray(normalizer.mean, np.float32)
     D = mean.shape[-1]
-    A = policy.act_size_of(params.shape[-1], D)
-    H = policy.HIDDEN
+    H = policy.HIDDEN if hidden is None else int(hidden)
+    A = policy.act_size_of(params.shape[-1], D, H)
     tree = policy.unflatten(params, D, A, H)["params"]
     arrays = {"w1": tree["Dense_0"]["kernel"], "b1": tree["Dense_0"]["bias"],
               "w2": tree["Dense_1"]["kernel"], "b2": tree["Dense_1"]["bias"],
@@ -200,7 +201,7 @@ def export_checkpoint(run_dir: str, out: str, step: int | None = None) -> str:
     it = int(state.iteration)
     meta = {"preset": cfg.get("preset"), "seed": (cfg.get("ars") or {}).get("seed"), "iteration": it,
             "ars": cfg.get("ars"), "source": os.path.join(os.path.abspath(ck), str(it))}
-    return export_policy(out, state.params, state.normalizer, cfg["env"], meta)
+    return export_policy(out, state.params, state.normalizer, cfg["env"], meta, cfg.get("hidden", policy.HIDDEN))
 
 
 # ------------------------------------------------------------------------------------------- deployment bundle
@@ -296,7 +297,7 @@ def export_bundle(out: str, env_cfg, params=None, normalizer=None, hidden: int |
                 from mjx_jump.env import OBS_SIZE
 
                 normalizer = policy.init_normalizer(OBS_SIZE)
-            export_policy(os.path.join(tmp, "policy.npz"), params, normalizer, env_json, source)
+            export_policy(os.path.join(tmp, "policy.npz"), params, normalizer, env_json, source, hidden)
             np.savez(os.path.join(tmp, "policy_state.npz"), params=params,
                      norm_count=np.asarray(normalizer.count, np.float32),
                      norm_mean=np.asarray(normalizer.mean, np.float32), norm_m2=np.asarray(normalizer.m2, np.float32))

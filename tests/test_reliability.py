@@ -353,9 +353,9 @@ def test_env_step_checks_the_action_shape(preset, size):
 
 
 # ------------------------------------------------------------------------------------------- policy export
-def _random_policy(key=0, count=True):
+def _random_policy(key=0, count=True, hidden=policy.HIDDEN):
     k1, k2, k3 = jax.random.split(jax.random.PRNGKey(key), 3)
-    flat = policy.init_params(k1, 29, 6)
+    flat = policy.init_params(k1, 29, 6, hidden)
     n_out = 7 * 6
     flat = flat.at[-n_out:].set(0.05 * jax.random.normal(k2, (n_out,)))  # non-zero output layer
     norm = policy.init_normalizer(29)
@@ -367,19 +367,21 @@ def _random_policy(key=0, count=True):
     return flat, norm, env_cfg
 
 
-@pytest.mark.parametrize("count", [True, False])
-def test_export_load_identical_actions(tmp_path, count):
-    flat, norm, env_cfg = _random_policy(count=count)
-    path = export.export_policy(str(tmp_path / "p.npz"), flat, norm, env_cfg, {"preset": "residual", "seed": 0})
+@pytest.mark.parametrize("count,hidden", [(True, policy.HIDDEN), (False, policy.HIDDEN), (True, 8)])
+def test_export_load_identical_actions(tmp_path, count, hidden):
+    """The exported file acts as policy.apply, for the paper's width and a small one (train --hidden)."""
+    flat, norm, env_cfg = _random_policy(count=count, hidden=hidden)
+    path = export.export_policy(str(tmp_path / "p.npz"), flat, norm, env_cfg, {"preset": "residual", "seed": 0},
+                                hidden)
     assert sorted(os.listdir(tmp_path)) == ["p.npz"]
     pol = export.load_policy(path)
     obs = np.asarray(jax.random.normal(jax.random.PRNGKey(5), (256, 29))) * 4.0
-    want = np.asarray(policy.apply(flat, norm, jnp.asarray(obs)))
+    want = np.asarray(policy.apply(flat, norm, jnp.asarray(obs), hidden))
     got = pol(obs)
     assert got.shape == (256, 6) and got.dtype == np.float32 and np.max(np.abs(got - want)) <= 1e-6
     assert np.max(np.abs(pol(obs[0]) - want[0])) <= 1e-6  # unbatched
     h = pol.header
-    assert h["format"] == export.FORMAT and h["version"] == export.VERSION and h["hidden"] == policy.HIDDEN
+    assert h["format"] == export.FORMAT and h["version"] == export.VERSION and h["hidden"] == hidden
     assert h["obs_names"][:3] == ["rel_x", "rel_y", "height"] and len(h["obs_names"]) == 29
     assert h["action_names"] == ["acc_x", "acc_y", "acc_z", "yaw_acc", "roll", "pitch"]
     assert h["action"]["scale"] == list(env_cfg["action_scale"]) and pol.env_config == env_cfg
