@@ -1,3 +1,4 @@
+"""brk.py rec.npz sol.npz osqpst.npy floor.npy CONFIG out_idx.npy: the QPs where CONFIG violates a bound by > 0.01 or misses by more than max(1 N, 3 x floor); their phase, cycle step, kind and active rows."""
 import sys, numpy as np
 sys.path.insert(0, 'benchmarks')
 from qp_inloop import PHASES, PYRAMID, NORMAL, TORQUE

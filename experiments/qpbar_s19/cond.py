@@ -1,3 +1,4 @@
+"""cond.py rec.npz sol.npz osqpst.npy: conditioning of the stance QPs and the objective gap of the misses."""
 import sys, numpy as np
 r = dict(np.load(sys.argv[1])); d = np.load(sys.argv[2]); ost = np.load(sys.argv[3])
 P, q = r['P'].astype(np.float64), r['q'].astype(np.float64); xr = r['x_ref']

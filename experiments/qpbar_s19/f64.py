@@ -1,3 +1,4 @@
+"""f64.py rec.npz idx.npy floor.npy 64|32 CONFIG...: the subset idx solved by qp.solve in float64 (jax_enable_x64) or float32, from the recorded warm starts."""
 import sys, numpy as np, jax
 jax.config.update("jax_enable_x64", True)
 import jax.numpy as jnp

@@ -1,3 +1,4 @@
+"""osqpstat.py rec.npz out.npy: float64 OSQP's status per recorded QP (eps 1e-9): solved / primal infeasible / max iterations."""
 import sys, numpy as np, osqp, scipy.sparse as sp
 sys.path.insert(0, 'benchmarks')
 from qp_bench import _quiet_fd1

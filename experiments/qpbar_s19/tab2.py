@@ -1,3 +1,4 @@
+"""tab2.py rec.npz osqpst.npy floor.npy sol.npz out.json: per phase over feasible non-flight QPs: worst/p99 error, violations, and the counts violating / above the floor / breaking the strict bar."""
 import sys, json, numpy as np
 sys.path.insert(0, 'benchmarks')
 from qp_inloop import PHASES, PYRAMID, NORMAL, TORQUE

@@ -1,3 +1,4 @@
+"""trace.py rec.npz idx.npy N SWAPS sol.npz: numpy float64 emulation of the polish (2 primal-dual passes, then SWAPS single changes, exact KKT by lstsq) on the first N violating QPs, printing each working set."""
 import sys, numpy as np, jax
 jax.config.update("jax_enable_x64", True)
 import jax.numpy as jnp

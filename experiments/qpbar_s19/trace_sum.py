@@ -1,3 +1,4 @@
+"""trace_sum.py rec.npz idx.npy N SWAPS sol.npz: trace.py summarised (rank-deficient working sets, repeated working sets, final violation)."""
 import sys, numpy as np, jax
 jax.config.update("jax_enable_x64", True)
 import jax.numpy as jnp
