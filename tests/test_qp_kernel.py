@@ -2,6 +2,7 @@
 Pallas's interpreter (CPU), against the XLA solver (impl="admm") on the 66 hard in-loop WBC QPs of
 tests/data/qp_inloop_hard.npz (warm starts as the loop gave them), and lowered for CUDA (Triton) without a GPU."""
 import dataclasses
+import inspect
 import os
 
 import jax
@@ -153,10 +154,10 @@ def test_kernel_lowers_for_cuda_triton(polish, block, matmul):
     args = (jnp.ones((N, n, n)), jnp.ones((N, n)), jnp.ones((N, m, n)), jnp.ones((N, m)), jnp.ones((N, m)),
             jnp.ones((N, n)), jnp.ones((N, m)), jnp.ones((N,)))
     f = jax.jit(lambda *a: kernel.solve_batch(*a, iters=20, options=o, interpret=False)[0])
-    try:
-        traced = f.trace(*args)
-        lowered = traced.lower(lowering_platforms=("cuda",))
-    except (AttributeError, TypeError) as e:  # a JAX without jit(...).trace or lowering_platforms
-        pytest.skip(f"cross-platform lowering unavailable: {e}")
+    traced = f.trace(*args)
+    # the API check alone: an error raised while lowering the kernel must fail the test, not skip it
+    if "lowering_platforms" not in inspect.signature(traced.lower).parameters:
+        pytest.skip("this JAX's Traced.lower takes no lowering_platforms (cross-platform lowering)")
+    lowered = traced.lower(lowering_platforms=("cuda",))
     txt = lowered.as_text()
     assert txt.count("__gpu$xla.gpu.triton") == 1
