@@ -9,6 +9,7 @@ import jax
 import jax.numpy as jnp
 
 from mjx_jump.linalg import cholesky_and_inverse as _chol_inv, spd_inverse as _spd_inverse
+from mjx_jump.qp import dual
 from mjx_jump.qp.core import (QPOptions, QPSolution, active_set_qp, resolve_unroll, cost_scale, infeasibility_certificate, osqp_residuals, ruiz,
                               solution, standardize, status_code)
 from mjx_jump.qp.ops import LIBRARY, fused as ops_fused, mm as _mm_reduce, mv as _mv, sweep_inverse, tmv as _tmv
@@ -207,12 +208,26 @@ def solve(P, q, A, l, u, *, iters: int = 20, warm_start: QPSolution | None = Non
         polish = _polish if o.polish_update == "refactor" else _polish_rank1
         xo, yo, prim_res, dual_res, eps_p, eps_d = polish(o, Ps, qs, As, ls, us, eq, fl, fu, x, y, unscale,
                                                           (xo, yo, prim_res, dual_res, eps_p, eps_d), prims)
+    dual_infeasible = jnp.zeros((), bool)
+    if o.dual_iters:
+        # The dual active-set finish from the cost's minimiser (ADMM's iterate is not a dual-feasible start); kept
+        # where it converged, else where it beats the incumbent by OSQP's termination test.
+        xd, yd, conv, dual_infeasible, _ = dual.finish(P0, q0, A0, l, u, eq, fl, fu, iters=o.dual_iters,
+                                                       unroll=o.unroll, mm=_mm, chol_inv=prims.chol_inv,
+                                                       diag=prims.diag)
+        new = (xd, yd, *osqp_residuals(P0, q0, A0, l, u, xd, yd, prims.res_mv, prims.res_tmv, eps_abs, eps_rel))
+        ratio = lambda s: jnp.maximum(s[2] / s[4], s[3] / s[5])
+        take = (conv | (ratio(new) < ratio((xo, yo, prim_res, dual_res, eps_p, eps_d)))) & prims.all(jnp.isfinite(xd))
+        xo, yo, prim_res, dual_res, eps_p, eps_d = (jnp.where(take, a, b) for a, b in zip(
+            new, (xo, yo, prim_res, dual_res, eps_p, eps_d)))
+        dual_infeasible = dual_infeasible & ~bad
     solved = (prim_res <= eps_p) & (dual_res <= eps_d)
     # ---- primal infeasibility: the last dual step dy (projected onto the sign its bounds allow) is OSQP's
     # certificate.
     dy = jnp.where(fu, y - y_prev, jnp.minimum(y - y_prev, 0.0))
     dy = jnp.where(fl, dy, jnp.maximum(dy, 0.0))
     pinf = infeasibility_certificate(dy, As, jnp.where(fl, ls, 0.0), jnp.where(fu, us, 0.0), _tmv, _EPS_PINF)
+    pinf = pinf | dual_infeasible
     return solution(xo, yo, prim_res, dual_res, status_code(bad, solved, pinf), bad, iters,
                     rho=jnp.where(bad, jnp.asarray(o.rho, dt), rho_out))
 

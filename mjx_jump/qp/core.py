@@ -68,7 +68,11 @@ class QPOptions:
         polish_update: "refactor" (each solve forms and factors its equality-QP matrix) or "rank1" (the matrix is
         inverted by sweeps once per pass, and each single change updates the inverse by Sherman-Morrison; each
         refinement step is three matvecs on the equality QP's residuals; candidates are compared by a scaled merit and only
-        the best is unscaled and tested against ADMM's iterate; linsolve is not used).
+        the best is unscaled and tested against ADMM's iterate; linsolve is not used); dual_iters: after ADMM
+        (and any polish above), this many iterations of a dual active-set method (mjx_jump.qp.dual, Goldfarb and
+        Idnani) from the cost's minimiser, each adding or dropping one row (P must be positive definite); its
+        result replaces ADMM's where it converged, else where it is closer to OSQP's termination test; it
+        also certifies infeasibility (status PRIMAL_INFEASIBLE); 0: off.
     ADMM as one Pallas kernel (impl="admm_kernel", mjx_jump.qp.kernel; the options above, as far as it supports
       them): kernel_block: problems per kernel program (a power of two; 1: the smallest register footprint, and the
       only block that runs matmul="dot", as 2-D Triton dots); kernel_warps: warps per program (Triton's num_warps).
@@ -92,6 +96,7 @@ class QPOptions:
     polish_rho: float = 1e2
     polish_update: str = "refactor"
     rho_carry_band: float = 0.0
+    dual_iters: int = 0
     kernel_block: int = 1
     kernel_warps: int = 4
 
@@ -117,7 +122,7 @@ class QPOptions:
             v = getattr(self, name)
             if not (isinstance(v, int) and not isinstance(v, bool) and 1 <= v <= 256 and v & (v - 1) == 0):
                 raise ValueError(f"QPOptions.{name} = {v!r}: must be a power of two in [1, 256]")
-        for name in ("ruiz_iters", "polish_passes", "polish_steps", "polish_swaps"):
+        for name in ("ruiz_iters", "polish_passes", "polish_steps", "polish_swaps", "dual_iters"):
             v = getattr(self, name)
             if not (isinstance(v, int) and not isinstance(v, bool) and v >= 0):
                 raise ValueError(f"QPOptions.{name} = {v!r}: must be an int >= 0")
