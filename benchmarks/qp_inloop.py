@@ -154,6 +154,7 @@ CONFIGS = {
     # the WBC's qp_polish options (mjx_jump.wbc.QP_POLISH) on ADMM 20, warm
     "active_set": dict(impl="admm", iters=20, warm=True, polish="active_set"),
     "active_set_fast": dict(impl="admm", iters=20, warm=True, polish="active_set_fast"),
+    "dual": dict(impl="admm", iters=20, warm=True, polish="dual"),
     "library20": dict(impl="library", iters=20, warm=False),
     "library15": dict(impl="library", iters=15, warm=False),
     "library12": dict(impl="library", iters=12, warm=False),

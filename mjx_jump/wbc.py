@@ -37,6 +37,7 @@ N_ROWS = 32  # 4 feet x (4 pyramid faces + 1 normal force) + 12 torque limits
 # singular values are small where the force cost is weak and a smaller one leaves the multipliers unconverged; each
 # solve inverts its matrix by sweeps (linsolve "inv": half the sequential steps of Cholesky + triangular inverse).
 # "active_set_fast": see below.
+DUAL_ITERS = 32
 QP_POLISH = {
     "none": qp.QPOptions(),
     "active_set": qp.QPOptions(polish_passes=2, polish_steps=4, polish_swaps=6, polish_rho=1e4, linsolve="inv"),
@@ -46,6 +47,10 @@ QP_POLISH = {
     # it meets decides whether the bar holds.
     "active_set_fast": qp.QPOptions(polish_passes=2, polish_steps=4, polish_swaps=6, polish_rho=1e4,
                                     polish_update="rank1"),
+    # A dual active-set finish (mjx_jump.qp.dual) from the cost's minimiser after ADMM's iterations: its working
+    # sets stay linearly independent, so it cannot cycle where the primal finish above does; the count covers one
+    # add per active row at the solution plus the drops on the way (12 forces: at most 12 independent rows).
+    "dual": qp.QPOptions(dual_iters=DUAL_ITERS),
 }
 
 

@@ -56,11 +56,12 @@ def finish(P, q, A, l, u, eq, fl, fu, *, iters: int, unroll: bool, mm, chol_inv,
     rn = jnp.sqrt(jnp.sum(Aw * Aw, 1))
     E = jnp.where(rn > 1e-12, 1.0 / jnp.where(rn > 1e-12, rn, 1.0), 0.0)   # zero rows (free): excluded
     Aw = E[:, None] * Aw
-    G = mm(Aw, Aw.T)
     w0 = -_mv(Li, d * q)
     lz, uz = jnp.where(fl, l, 0.0), jnp.where(fu, u, 0.0)
     has = (fl | fu) & (E > 0)
     upper_ok, lower_ok = fu & has, fl & has
+    cols = jnp.arange(n)
+    eye = jnp.eye(n, dtype=dt)
 
     def violations(w):
         """Scaled violations of the upper and lower bounds, measured on x (the original variables)."""
@@ -70,7 +71,7 @@ def finish(P, q, A, l, u, eq, fl, fu, *, iters: int, unroll: bool, mm, chol_inv,
         return vu, vl
 
     def step(_, s):
-        w, y, act, side, T, p, pd, done, infeas, used = s
+        w, y, act, side, J, R, S, nk, p, pd, done, infeas, used = s
         vu, vl = violations(w)
         # A new row only when none is being added: the most violated inactive one, either side.
         vu_i, vl_i = jnp.where(act, -jnp.inf, vu), jnp.where(act, -jnp.inf, vl)
@@ -83,16 +84,17 @@ def finish(P, q, A, l, u, eq, fl, fu, *, iters: int, unroll: bool, mm, chol_inv,
         go = ~done & ~stop
         p = jnp.where(new, cand, p).astype(jnp.int32)
         pd = jnp.where(new, jnp.where(cand_up, 1.0, -1.0), pd).astype(dt)
-        ep = (rows == p).astype(dt)
-        # The step direction: z moves x in the null space of W, r is the working multipliers' rate.
-        fa = act.astype(dt)
-        g = _mv(G, ep)
-        r = _mv(T, g)
-        r = r + _mv(T, fa * (g - _mv(G, r)))          # one refinement step: T carries round-off
-        ap = _tmv(Aw, ep)
-        z = ap - _tmv(Aw, r)
-        kappa = jnp.sum(z * z)                        # = ap . z exactly; never negative in round-off
         on_p = rows == p
+        ep = on_p.astype(dt)
+        # The step direction from the factorisation: d = J^T a_p splits into the working rows' span (first nk
+        # entries: r = R^-1 d1, the working multipliers' rate) and the null space (z = J2 d2, the primal step).
+        ap = _tmv(Aw, ep)
+        dv = _tmv(J, ap)
+        in1 = cols < nk
+        d1, d2 = jnp.where(in1, dv, 0.0), jnp.where(in1, 0.0, dv)
+        z = _mv(J, d2)
+        kappa = jnp.sum(d2 * d2)
+        r = _tmv(S, _upper_solve(R, d1, in1))       # per row (zero off the working set)
         vp = jnp.maximum(jnp.sum(jnp.where(on_p, jnp.where(pd > 0, vu, vl), 0.0)), 0.0) + _VIOL_TOL * (
             1.0 + jnp.abs(jnp.sum(ep * E * jnp.where(pd > 0, uz, lz))))
         dep = kappa <= _DEP_TOL
@@ -111,48 +113,93 @@ def finish(P, q, A, l, u, eq, fl, fu, *, iters: int, unroll: bool, mm, chol_inv,
         y = y - ts * r + ts * ep
         full = go_step & (t_full <= t_part)
         drop = go_step & ~full
-        # T = (G_WW)^-1: bordering by row p (c = r - e_p), or removing row k.
-        c = r - ep
-        T_add = T + (c[:, None] * c[None, :]) / jnp.where(full, kappa, 1.0)
-        ek = (rows == k).astype(dt)
-        tk = _mv(T, ek)
-        tkk = jnp.sum(tk * ek)
-        keep = 1.0 - ek
-        T_drop = (T - tk[:, None] * tk[None, :] / jnp.where(drop & (tkk > 0), tkk, 1.0)) * keep[:, None] * keep[None, :]
-        T = jnp.where(full, T_add, jnp.where(drop, T_drop, T))
-        act = jnp.where(full & (rows == p), True, jnp.where(drop & (rows == k), False, act))
-        # One Newton-Schulz step T <- 2 T - T G_WW T: removes the drift of the rank-one updates quadratically.
-        fa = act.astype(dt)
-        T = 2.0 * T - mm(mm(T, fa[:, None] * G * fa[None, :]), T)
-        side = jnp.where(full & (rows == p), pd, side)
+        # Add p at column nk: a Householder reflection of J's columns nk.. maps d2 onto e_nk.
+        at_k = cols == nk
+        dk = jnp.sum(jnp.where(at_k, dv, 0.0))
+        sgn = jnp.where(dk >= 0, 1.0, -1.0)
+        delta = jnp.sqrt(kappa)
+        hv = d2 + jnp.where(at_k, sgn * delta, 0.0)
+        hh = jnp.sum(hv * hv)
+        J_add = J - (2.0 / jnp.where(hh > 0, hh, 1.0)) * jnp.outer(_mv(J, hv), hv)
+        R_add = jnp.where(at_k[None, :], (d1 - jnp.where(at_k, sgn * delta, 0.0))[:, None], R)
+        S_add = jnp.where(at_k[:, None], ep[None, :], S)
+        # Drop row k: remove its column from R (and its row of S), shifting the later ones left; R is then upper
+        # Hessenberg from that column on, and Givens rotations of adjacent rows (applied to J's columns too)
+        # make it triangular again.
+        jpos = jnp.argmax(_mv(S, (rows == k).astype(dt)))
+        shift = jnp.where(cols[None, :] < jpos, eye, (cols[:, None] == cols[None, :] + 1).astype(dt))
+        R_d, S_d, J_d = mm(R, shift), mm(shift.T, S), J
+        for c in range(n - 1):
+            a, b = R_d[c, c], R_d[c + 1, c]
+            hyp = jnp.sqrt(a * a + b * b)
+            rot = (c >= jpos) & (c < nk - 1) & (hyp > 0)
+            cs = jnp.where(rot, a / jnp.where(hyp > 0, hyp, 1.0), 1.0)
+            sn = jnp.where(rot, b / jnp.where(hyp > 0, hyp, 1.0), 0.0)
+            r0, r1 = R_d[c], R_d[c + 1]
+            R_d = R_d.at[c].set(cs * r0 + sn * r1).at[c + 1].set(-sn * r0 + cs * r1)
+            j0, j1 = J_d[:, c], J_d[:, c + 1]
+            J_d = J_d.at[:, c].set(cs * j0 + sn * j1).at[:, c + 1].set(-sn * j0 + cs * j1)
+        R_d = jnp.triu(R_d)
+        J = jnp.where(full, J_add, jnp.where(drop, J_d, J))
+        R = jnp.where(full, R_add, jnp.where(drop, R_d, R))
+        S = jnp.where(full, S_add, jnp.where(drop, S_d, S))
+        nk = nk + full.astype(jnp.int32) - drop.astype(jnp.int32)
+        act = jnp.where(full & on_p, True, jnp.where(drop & (rows == k), False, act))
+        side = jnp.where(full & on_p, pd, side)
         y = jnp.where(drop & (rows == k), 0.0, y)
         p = jnp.where(full, -1, p).astype(jnp.int32)
         infeas = infeas | (go & unbounded)
         done = done | stop | (go & unbounded)
         used = used + go_step.astype(jnp.int32)
-        return w, y, act, side, T, p, pd, done, infeas, used
+        return w, y, act, side, J, R, S, nk, p, pd, done, infeas, used
 
-    s = (w0, jnp.zeros((m,), dt), jnp.zeros((m,), bool), jnp.zeros((m,), dt), jnp.zeros((m, m), dt),
-         jnp.asarray(-1, jnp.int32), jnp.ones((), dt), jnp.zeros((), bool), jnp.zeros((), bool),
-         jnp.zeros((), jnp.int32))
+    s = (w0, jnp.zeros((m,), dt), jnp.zeros((m,), bool), jnp.zeros((m,), dt), eye, jnp.zeros((n, n), dt),
+         jnp.zeros((n, m), dt), jnp.zeros((), jnp.int32), jnp.asarray(-1, jnp.int32), jnp.ones((), dt),
+         jnp.zeros((), bool), jnp.zeros((), bool), jnp.zeros((), jnp.int32))
     if unroll:
         for i in range(iters):
             s = step(i, s)
     else:
         s = jax.lax.fori_loop(0, iters, step, s)
-    w, y, act, side, T, p, pd, done, infeas, used = s
-    # ---- the solution of the final working set, from scratch (no drift of the incremental updates), then
-    # refined on the working rows' residuals in the original variables.
+    w, y, act, side, J, R, S, nk, p, pd, done, infeas, used = s
+    # ---- the solution of the final working set from the factorisation (no drift of the incremental steps):
+    # w = w0 + J1 s with R^T s = b - A_W w0, multipliers -R^-1 s; then refined on the working rows' residuals in
+    # the original variables.
+    in1 = cols < nk
+    bnd = _mv(S, E * jnp.where(side > 0, uz, lz))     # per column of R
+    AwS = mm(S, Aw)                                   # the working rows, in column order
+    w, yc = w0, jnp.zeros((n,), dt)
+    for i in range(1 + refine):
+        res = jnp.where(in1, bnd - (_mv(AwS, w) if i == 0 else _mv(S, E * _mv(A, to_x(w)))), 0.0)
+        sv = _lower_solve(R.T, res, in1)
+        w, yc = w + _mv(J, sv), yc - _upper_solve(R, sv, in1)
+    y = _tmv(S, yc)
     fa = act.astype(dt)
-    bnd = E * jnp.where(side > 0, uz, lz) * fa
-    y = fa * _mv(T, fa * (_mv(Aw, w0) - bnd))
-    w = w0 - _tmv(Aw, y)
-    for _ in range(refine):
-        res = fa * (E * _mv(A, to_x(w)) - bnd)
-        dy = fa * _mv(T, res)
-        y, w = y + dy, w - _tmv(Aw, dy)
     vu, vl = violations(w)
     converged = jnp.max(jnp.maximum(jnp.where(act, -jnp.inf, jnp.maximum(vu, vl)), -1.0)) <= 0.0
     x = to_x(w)
     y = jnp.where(eq, y, jnp.where(side > 0, jnp.maximum(y, 0.0), jnp.minimum(y, 0.0))) * fa * E
     return x, y, converged & ~infeas, infeas, used
+
+
+def _upper_solve(R, b, on):
+    """R^-1 b on the leading block (entries `on`) of an upper-triangular R; zero elsewhere. Back substitution."""
+    n = b.shape[0]
+    x = jnp.zeros_like(b)
+    for i in reversed(range(n)):
+        piv = jnp.where(on[i], R[i, i], 1.0)
+        xi = (b[i] - jnp.sum(R[i] * x)) / jnp.where(piv != 0, piv, 1.0)
+        x = x.at[i].set(jnp.where(on[i], xi, 0.0))
+    return x
+
+
+def _lower_solve(Lt, b, on):
+    """Lt^-1 b on the leading block (entries `on`) of a lower-triangular Lt; zero elsewhere. Forward
+    substitution."""
+    n = b.shape[0]
+    x = jnp.zeros_like(b)
+    for i in range(n):
+        piv = jnp.where(on[i], Lt[i, i], 1.0)
+        xi = (b[i] - jnp.sum(Lt[i] * x)) / jnp.where(piv != 0, piv, 1.0)
+        x = x.at[i].set(jnp.where(on[i], xi, 0.0))
+    return x
