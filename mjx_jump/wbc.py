@@ -37,7 +37,7 @@ N_ROWS = 32  # 4 feet x (4 pyramid faces + 1 normal force) + 12 torque limits
 # singular values are small where the force cost is weak and a smaller one leaves the multipliers unconverged; each
 # solve inverts its matrix by sweeps (linsolve "inv": half the sequential steps of Cholesky + triangular inverse).
 # "active_set_fast": see below.
-DUAL_ITERS = 32
+DUAL_ITERS = 48
 QP_POLISH = {
     "none": qp.QPOptions(),
     "active_set": qp.QPOptions(polish_passes=2, polish_steps=4, polish_swaps=6, polish_rho=1e4, linsolve="inv"),

@@ -28,7 +28,7 @@ from mjx_jump.qp.ops import mv as _mv, tmv as _tmv
 
 # Thresholds (scaled problem: unit-norm rows in w, where the cost has unit curvature).
 _VIOL_TOL = 1e-6     # a row counts as violated beyond this (relative to 1 + |its scaled bound|)
-_DEP_TOL = 1e-5      # |z|^2 of an added row below this: linearly dependent on the working set (no primal step)
+_DEP_TOL = 1e-10    # |d2|^2 of an added row below this: linearly dependent on the working set (no primal step)
 
 
 def finish(P, q, A, l, u, eq, fl, fu, *, iters: int, unroll: bool, mm, chol_inv, diag=jnp.diagonal,
