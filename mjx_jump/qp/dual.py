@@ -32,7 +32,7 @@ _DEP_TOL = 1e-10    # |d2|^2 of an added row below this: linearly dependent on t
 
 
 def finish(P, q, A, l, u, eq, fl, fu, *, iters: int, unroll: bool, mm, chol_inv, diag=jnp.diagonal,
-           refine: int = 2):
+           refine: int = 2, prefer_u=None, prefer_l=None):
     """Solve min 1/2 x^T P x + q^T x s.t. l <= A x <= u (P symmetric positive definite; rows with no finite
     bound have A = 0 there, as admm.solve leaves them) by at most ``iters`` (static) dual active-set iterations
     from the cost's unconstrained minimiser; each iteration adds or drops one row.
@@ -43,6 +43,9 @@ def finish(P, q, A, l, u, eq, fl, fu, *, iters: int, unroll: bool, mm, chol_inv,
     There (and where the iterations run out) x is the cost's minimiser on the final working set, whose rows are
     linearly independent: finite and bounded by the data; the admm caller keeps it only where it beats ADMM's
     iterate by OSQP's termination test. used: the iterations that changed the working set.
+    prefer_u / prefer_l (m,) bool: rows guessed active at their upper / lower bound (e.g. from an approximate
+    solver's multipliers); a violated preferred row is added before any other (the method may add any violated
+    row, so a guess changes the order and the count of changes, never the answer).
     mm / chol_inv / diag: the caller's matrix product, (K, unroll) -> (L, L^-1) and diagonal (admm.Prims)."""
     n, m, dt = q.shape[0], l.shape[0], q.dtype
     rows = jnp.arange(m)
@@ -78,6 +81,13 @@ def finish(P, q, A, l, u, eq, fl, fu, *, iters: int, unroll: bool, mm, chol_inv,
         v = jnp.maximum(vu_i, vl_i)
         new = p < 0
         cand = jnp.argmax(v)
+        if prefer_u is not None:
+            pu, pl = jnp.where(prefer_u, vu_i, -jnp.inf), jnp.where(prefer_l, vl_i, -jnp.inf)
+            vp_ = jnp.maximum(pu, pl)
+            use_pref = jnp.max(vp_) > 0.0
+            cand = jnp.where(use_pref, jnp.argmax(vp_), cand)
+            vu_i = jnp.where(use_pref, pu, vu_i)
+            vl_i = jnp.where(use_pref, pl, vl_i)
         on_c = rows == cand
         cand_up = jnp.sum(jnp.where(on_c, (vu_i >= vl_i).astype(dt), 0.0)) > 0
         stop = new & (jnp.max(v) <= 0.0)
@@ -162,17 +172,23 @@ def finish(P, q, A, l, u, eq, fl, fu, *, iters: int, unroll: bool, mm, chol_inv,
     else:
         s = jax.lax.fori_loop(0, iters, step, s)
     w, y, act, side, J, R, S, nk, p, pd, done, infeas, used = s
-    # ---- the solution of the final working set from the factorisation (no drift of the incremental steps):
-    # w = w0 + J1 s with R^T s = b - A_W w0, multipliers -R^-1 s; then refined on the working rows' residuals in
-    # the original variables.
+    # ---- the solution of the final working set from the factorisation (no drift of the incremental steps),
+    # then refined on the residuals in the original variables: each step moves w in the working rows' span only,
+    # dw = J1 (-R^-T e) (e: the working rows' residual), and fits the multipliers to the stationarity residual g
+    # (in w) by -R^-1 (J1^T g - R^-T e). The first step from the cost's minimiser gives the equality QP's
+    # solution; the later ones remove what the transformed data's round-off left in the original units. The
+    # null-space part of g is left alone: in float32 it lies in the cost's weak directions, and moving x
+    # along it would push rows outside the working set over their bounds.
     in1 = cols < nk
     bnd = _mv(S, E * jnp.where(side > 0, uz, lz))     # per column of R
-    AwS = mm(S, Aw)                                   # the working rows, in column order
     w, yc = w0, jnp.zeros((n,), dt)
-    for i in range(1 + refine):
-        res = jnp.where(in1, bnd - (_mv(AwS, w) if i == 0 else _mv(S, E * _mv(A, to_x(w)))), 0.0)
-        sv = _lower_solve(R.T, res, in1)
-        w, yc = w + _mv(J, sv), yc - _upper_solve(R, sv, in1)
+    for _ in range(1 + refine):
+        x = to_x(w)
+        yx = E * _tmv(S, yc)
+        g = _mv(Li, d * (_mv(P, x) + q + _tmv(A, yx)))
+        e = jnp.where(in1, _mv(S, E * _mv(A, x)) - bnd, 0.0)
+        sv = jnp.where(in1, _tmv(J, g), 0.0) - _lower_solve(R.T, e, in1)
+        w, yc = w + _mv(J, sv - jnp.where(in1, _tmv(J, g), 0.0)), yc - _upper_solve(R, sv, in1)
     y = _tmv(S, yc)
     fa = act.astype(dt)
     vu, vl = violations(w)
