@@ -61,7 +61,8 @@ class EstimatorConfig(Checked):
 
 
 
-QP_POLISH = ("none", "active_set", "active_set_fast", "dual")  # WBCConfig.qp_polish values (their QPOptions: mjx_jump.wbc.QP_POLISH)
+# WBCConfig.qp_polish values (their QPOptions: mjx_jump.wbc.QP_POLISH)
+QP_POLISH = ("none", "active_set", "active_set_fast", "dual")
 
 
 @dataclasses.dataclass(frozen=True)

@@ -130,8 +130,9 @@ def test_recorded_qps_where_the_primal_finish_breaks_a_bound(hard):
     v = _viol(hard["A"].astype(np.float64), hard["l"], hard["u"], x)
     err = np.abs(x - hard["x_ref"]).max(1)
     print(f"\n[dual] {feas.sum()} recorded QPs where active_set broke a bound by up to "
-          f"{hard['viol_active_set'][feas].max():.3g}: worst viol {v[feas].max():.2g}, worst err {err[feas].max():.3g} N "
-          f"(floor {hard['floor'][feas].max():.3g}); infeasible: status {st[~feas]}, max |x| {np.abs(x[~feas]).max():.3g}")
+          f"{hard['viol_active_set'][feas].max():.3g}: worst viol {v[feas].max():.2g}, worst err "
+          f"{err[feas].max():.3g} N (floor {hard['floor'][feas].max():.3g}); infeasible: status {st[~feas]}, "
+          f"max |x| {np.abs(x[~feas]).max():.3g}")
     assert np.all(np.isfinite(x))
     assert v[feas].max() <= 0.01
     assert np.all(err[feas] <= np.maximum(1.0, 3.0 * hard["floor"][feas]))

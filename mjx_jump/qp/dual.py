@@ -9,14 +9,18 @@ the same row's addition goes on), and a row linearly dependent on the working se
 multipliers move, until a row drops). The working set so stays linearly independent (at most n rows) and the
 cost rises strictly with every full step, so no set repeats.
 
-Form: with P = D L L^T D (D the Jacobi scaling), w = L^T D^-1 x makes the cost 1/2 |w|^2 + c^T w; the rows
-become A_w = E A D L^-T with unit row norms (E). G = A_w A_w^T is formed once; the working set W is a mask with
-the inverse T = (G_WW)^-1 kept as an m x m matrix that is zero outside W, updated by one rank-one term per added
-or dropped row (bordering, and the inverse of a principal submatrix). Each iteration is then a few matvecs and
-one elementwise m x m update, with no gather (one-hot masks and sums) and no control flow on values: an
-iteration after convergence or a certificate of infeasibility changes nothing. Violations are measured on x in
-the original variables, and the final multipliers are recomputed from W and refined there, so the working rows'
-residuals do not carry the round-off of the transformed rows.
+Form: with P = S^-1 L L^T S^-1 (S = diag(P)^-1/2, L L^T the Cholesky factor of the scaled S P S),
+w = L^T S^-1 x makes the cost 1/2 |w - w0|^2 + const; the rows become A_w = E A S L^-T with unit row norms (E).
+The working set is kept as Goldfarb and Idnani keep it, in orthogonal form: J (n x n, orthogonal) whose first k
+columns span the k working rows, with A_W^T = J_1 R (R upper triangular, k x k, in an n x n array) and a one-hot
+map from R's columns to the rows. For a row p, d = J^T a_p gives the primal step J_2 d_2 (null space) and the
+multipliers' rate R^-1 d_1; an add is one Householder reflection of J's last n - k columns, a drop removes a
+column of R and restores it to triangular form by Givens rotations of adjacent rows (fixed count, masked). The
+Schur complement A_W A_W^T would square the working rows' condition number, which the WBC's weakly weighted
+force directions make too large for float32; the orthogonal form does not. No gathers of traced indices (one-hot
+masks and sums), no control flow on values: an iteration after convergence or a certificate of infeasibility
+changes nothing. Violations are measured on x in the original variables, and the final point and multipliers are
+recomputed from the factorisation and refined there.
 """
 
 from __future__ import annotations
@@ -32,7 +36,7 @@ _DEP_TOL = 1e-10    # |d2|^2 of an added row below this: linearly dependent on t
 
 
 def finish(P, q, A, l, u, eq, fl, fu, *, iters: int, unroll: bool, mm, chol_inv, diag=jnp.diagonal,
-           refine: int = 2, prefer_u=None, prefer_l=None):
+           refine: int = 2):
     """Solve min 1/2 x^T P x + q^T x s.t. l <= A x <= u (P symmetric positive definite; rows with no finite
     bound have A = 0 there, as admm.solve leaves them) by at most ``iters`` (static) dual active-set iterations
     from the cost's unconstrained minimiser; each iteration adds or drops one row.
@@ -43,18 +47,15 @@ def finish(P, q, A, l, u, eq, fl, fu, *, iters: int, unroll: bool, mm, chol_inv,
     There (and where the iterations run out) x is the cost's minimiser on the final working set, whose rows are
     linearly independent: finite and bounded by the data; the admm caller keeps it only where it beats ADMM's
     iterate by OSQP's termination test. used: the iterations that changed the working set.
-    prefer_u / prefer_l (m,) bool: rows guessed active at their upper / lower bound (e.g. from an approximate
-    solver's multipliers); a violated preferred row is added before any other (the method may add any violated
-    row, so a guess changes the order and the count of changes, never the answer).
     mm / chol_inv / diag: the caller's matrix product, (K, unroll) -> (L, L^-1) and diagonal (admm.Prims)."""
     n, m, dt = q.shape[0], l.shape[0], q.dtype
     rows = jnp.arange(m)
-    # ---- transform: x = D Li^T w (P = D L L^T D), cost 1/2 |w|^2 + c^T w, rows Aw = E A D Li^T.
+    # ---- transform: x = S Li^T w (S = diag(d), P = S^-1 L L^T S^-1), cost 1/2 |w - w0|^2, rows Aw = E A S Li^T.
     dP = diag(P)
     d = jnp.where(dP > 0, 1.0 / jnp.sqrt(jnp.where(dP > 0, dP, 1.0)), 1.0)
     Pd = d[:, None] * P * d[None, :]
     _, Li = chol_inv(Pd + jnp.finfo(dt).eps * jnp.eye(n, dtype=dt), unroll)
-    to_x = lambda w: d * _tmv(Li, w)                  # x = D Li^T w
+    to_x = lambda w: d * _tmv(Li, w)                  # x = S Li^T w
     Aw = mm(A * d[None, :], Li.T)
     rn = jnp.sqrt(jnp.sum(Aw * Aw, 1))
     E = jnp.where(rn > 1e-12, 1.0 / jnp.where(rn > 1e-12, rn, 1.0), 0.0)   # zero rows (free): excluded
@@ -81,13 +82,6 @@ def finish(P, q, A, l, u, eq, fl, fu, *, iters: int, unroll: bool, mm, chol_inv,
         v = jnp.maximum(vu_i, vl_i)
         new = p < 0
         cand = jnp.argmax(v)
-        if prefer_u is not None:
-            pu, pl = jnp.where(prefer_u, vu_i, -jnp.inf), jnp.where(prefer_l, vl_i, -jnp.inf)
-            vp_ = jnp.maximum(pu, pl)
-            use_pref = jnp.max(vp_) > 0.0
-            cand = jnp.where(use_pref, jnp.argmax(vp_), cand)
-            vu_i = jnp.where(use_pref, pu, vu_i)
-            vl_i = jnp.where(use_pref, pl, vl_i)
         on_c = rows == cand
         cand_up = jnp.sum(jnp.where(on_c, (vu_i >= vl_i).astype(dt), 0.0)) > 0
         stop = new & (jnp.max(v) <= 0.0)
@@ -140,15 +134,18 @@ def finish(P, q, A, l, u, eq, fl, fu, *, iters: int, unroll: bool, mm, chol_inv,
         shift = jnp.where(cols[None, :] < jpos, eye, (cols[:, None] == cols[None, :] + 1).astype(dt))
         R_d, S_d, J_d = mm(R, shift), mm(shift.T, S), J
         for c in range(n - 1):
-            a, b = R_d[c, c], R_d[c + 1, c]
+            # (masked whole-array updates rather than .at[].set: elementwise, so XLA fuses them)
+            r0, r1 = R_d[c], R_d[c + 1]
+            a, b = r0[c], r1[c]
             hyp = jnp.sqrt(a * a + b * b)
             rot = (c >= jpos) & (c < nk - 1) & (hyp > 0)
             cs = jnp.where(rot, a / jnp.where(hyp > 0, hyp, 1.0), 1.0)
             sn = jnp.where(rot, b / jnp.where(hyp > 0, hyp, 1.0), 0.0)
-            r0, r1 = R_d[c], R_d[c + 1]
-            R_d = R_d.at[c].set(cs * r0 + sn * r1).at[c + 1].set(-sn * r0 + cs * r1)
+            R_d = jnp.where((cols == c)[:, None], (cs * r0 + sn * r1)[None, :],
+                            jnp.where((cols == c + 1)[:, None], (cs * r1 - sn * r0)[None, :], R_d))
             j0, j1 = J_d[:, c], J_d[:, c + 1]
-            J_d = J_d.at[:, c].set(cs * j0 + sn * j1).at[:, c + 1].set(-sn * j0 + cs * j1)
+            J_d = jnp.where((cols == c)[None, :], (cs * j0 + sn * j1)[:, None],
+                            jnp.where((cols == c + 1)[None, :], (cs * j1 - sn * j0)[:, None], J_d))
         R_d = jnp.triu(R_d)
         J = jnp.where(full, J_add, jnp.where(drop, J_d, J))
         R = jnp.where(full, R_add, jnp.where(drop, R_d, R))
@@ -201,11 +198,12 @@ def finish(P, q, A, l, u, eq, fl, fu, *, iters: int, unroll: bool, mm, chol_inv,
 def _upper_solve(R, b, on):
     """R^-1 b on the leading block (entries `on`) of an upper-triangular R; zero elsewhere. Back substitution."""
     n = b.shape[0]
+    idx = jnp.arange(n)
     x = jnp.zeros_like(b)
     for i in reversed(range(n)):
         piv = jnp.where(on[i], R[i, i], 1.0)
         xi = (b[i] - jnp.sum(R[i] * x)) / jnp.where(piv != 0, piv, 1.0)
-        x = x.at[i].set(jnp.where(on[i], xi, 0.0))
+        x = jnp.where((idx == i) & on[i], xi, x)
     return x
 
 
@@ -213,9 +211,10 @@ def _lower_solve(Lt, b, on):
     """Lt^-1 b on the leading block (entries `on`) of a lower-triangular Lt; zero elsewhere. Forward
     substitution."""
     n = b.shape[0]
+    idx = jnp.arange(n)
     x = jnp.zeros_like(b)
     for i in range(n):
         piv = jnp.where(on[i], Lt[i, i], 1.0)
         xi = (b[i] - jnp.sum(Lt[i] * x)) / jnp.where(piv != 0, piv, 1.0)
-        x = x.at[i].set(jnp.where(on[i], xi, 0.0))
+        x = jnp.where((idx == i) & on[i], xi, x)
     return x

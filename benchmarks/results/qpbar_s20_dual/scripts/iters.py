@@ -29,7 +29,7 @@ for K in map(int, sys.argv[3:]):
         v = np.nan_to_num(np.maximum(np.maximum(Ax - r['u'][sel], r['l'][sel] - Ax), 0)).max(1)
     err = np.abs(x - r['x_ref'][sel]).max(1)
     print(f'K={K}: {sel.sum()} non-flight QPs ({feas.sum()} feasible): converged {int(conv[feas].sum())}/{feas.sum()}, '
-          f'infeasible flagged on feasible {int(inf[feas].sum())}, on OSQP-infeasible {int(inf[~feas].sum())}/{(~feas).sum()}; '
+          f'infeasible flagged on feasible {int(inf[feas].sum())}, on QPs OSQP did not solve (infeasible or max-iter) {int(inf[~feas].sum())}/{(~feas).sum()}; '
           f'feasible: viol>0.01 {int((v[feas] > 0.01).sum())}, worst viol {v[feas].max():.3g}, worst err {err[feas].max():.3g}; '
           f'non-finite {int((~np.isfinite(x).all(1)).sum())}; infeasible QPs: worst |x| {np.abs(x[~feas]).max() if (~feas).any() else 0:.3g}')
     q = lambda a: f'median {np.median(a):.0f} p99 {np.quantile(a, .99):.0f} max {a.max()}'

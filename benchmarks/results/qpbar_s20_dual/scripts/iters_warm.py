@@ -1,6 +1,7 @@
 """iters_warm.py rec.npz ost.npy K THRESH...: the dual finish with ADMM 20's guess (from the recorded warm start, as
 the WBC runs it) as the preferred order of adds: rows with |y| > THRESH x max|y| at their side; iterations used on
-the feasible non-flight QPs, and whether it converged (against the cold order)."""
+the feasible non-flight QPs, and whether it converged (against the cold order). Needs qp.dual.finish's
+prefer_u / prefer_l arguments, which were removed after this measurement: run it at commit dda14f5."""
 import sys, functools, numpy as np, jax, jax.numpy as jnp
 sys.path.insert(0, 'benchmarks')
 import qp_inloop as Q
