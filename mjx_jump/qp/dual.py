@@ -39,7 +39,7 @@ def finish(P, q, A, l, u, eq, fl, fu, *, iters: int, unroll: bool, mm, chol_inv,
            refine: int = 2):
     """Solve min 1/2 x^T P x + q^T x s.t. l <= A x <= u (P symmetric positive definite; rows with no finite
     bound have A = 0 there, as admm.solve leaves them) by at most ``iters`` (static) dual active-set iterations
-    from the cost's unconstrained minimiser; each iteration adds or drops one row.
+    from the cost's unconstrained minimiser; each iteration adds or drops one row. unroll: the Cholesky's form.
 
     Returns (x, y, converged, infeasible, used): y in OSQP's convention (y > 0 on an active upper bound);
     converged: no row violated beyond the tolerance at the end; infeasible: a violated row that the working set
@@ -163,11 +163,9 @@ def finish(P, q, A, l, u, eq, fl, fu, *, iters: int, unroll: bool, mm, chol_inv,
     s = (w0, jnp.zeros((m,), dt), jnp.zeros((m,), bool), jnp.zeros((m,), dt), eye, jnp.zeros((n, n), dt),
          jnp.zeros((n, m), dt), jnp.zeros((), jnp.int32), jnp.asarray(-1, jnp.int32), jnp.ones((), dt),
          jnp.zeros((), bool), jnp.zeros((), bool), jnp.zeros((), jnp.int32))
-    if unroll:
-        for i in range(iters):
-            s = step(i, s)
-    else:
-        s = jax.lax.fori_loop(0, iters, step, s)
+    # Always a loop, whatever `unroll` says (it applies to the Cholesky): the body is a few hundred ops, and tens of
+    # unrolled copies of it take XLA minutes to compile.
+    s = jax.lax.fori_loop(0, iters, step, s)
     w, y, act, side, J, R, S, nk, p, pd, done, infeas, used = s
     # ---- the solution of the final working set from the factorisation (no drift of the incremental steps),
     # then refined on the residuals in the original variables: each step moves w in the working rows' span only,
