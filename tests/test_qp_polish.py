@@ -44,7 +44,7 @@ def _solve(rec, name):
     return x, np.asarray(sol.status), viol.max(1), viol[:, PYRAMID].max(1)
 
 
-@pytest.mark.parametrize("name", ["active_set", "active_set_fast"])
+@pytest.mark.parametrize("name", ["active_set", "active_set_fast", "dual"])
 def test_active_set_polish_meets_the_in_loop_bar(hard, name):
     """The WBC's ADMM with qp_polish="active_set" (or its rank-one-update form "active_set_fast"): worst force
     error <= 1 N against float64 OSQP, worst bound violation <= 0.01 N (Nm), nothing non-finite, and OSQP's
