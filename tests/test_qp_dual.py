@@ -83,14 +83,18 @@ def test_degenerate_vertex_with_more_active_rows_than_unknowns():
 
 
 def test_infeasible_qp_is_finite_and_certified():
-    """x1 >= 1 and x1 + x2 <= 0 and x2 >= 0: no feasible point. The finish adds two rows, finds the third
-    spanned by them with no multiplier to give way (the dual is unbounded), and says PRIMAL_INFEASIBLE with a
-    finite x."""
-    A = np.array([[1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])
+    """v1 >= 1, 0.3 v1 + 0.7 v2 <= 0.1 and v2 >= 0 for v = Q x (x in R^3, Q a rotation): no feasible point. The
+    finish adds two rows, then finds the third spanned by them (up to float32 round-off: the rotated rows are
+    inexact, and a third direction is free) with no multiplier left to give way, and says PRIMAL_INFEASIBLE with
+    a finite x of the data's size (taking the round-off remainder for an independent row would step by about
+    violation / remainder^2)."""
+    Q = np.linalg.qr(np.random.default_rng(0).normal(size=(3, 3)))[0]
+    A = np.array([[1.0, 0.0, 0.0], [0.3, 0.7, 0.0], [0.0, 1.0, 0.0]]) @ Q
     l = np.array([1.0, -np.inf, 0.0])
-    u = np.array([np.inf, 0.0, np.inf])
-    sol = qp.solve(*_f32((np.eye(2), np.zeros(2), A, l, u)), iters=1, impl="admm", options=qp.QPOptions(dual_iters=8))
+    u = np.array([np.inf, 0.1, np.inf])
+    sol = qp.solve(*_f32((np.eye(3), np.zeros(3), A, l, u)), iters=1, impl="admm", options=qp.QPOptions(dual_iters=8))
     assert np.all(np.isfinite(np.asarray(sol.x))) and np.all(np.isfinite(np.asarray(sol.y)))
+    assert np.abs(np.asarray(sol.x)).max() < 10.0
     assert int(sol.status) == qp.PRIMAL_INFEASIBLE
 
 
