@@ -46,7 +46,8 @@ def _solve(rec, name):
 
 @pytest.mark.parametrize("name", ["active_set", "active_set_fast", "dual"])
 def test_active_set_polish_meets_the_in_loop_bar(hard, name):
-    """The WBC's ADMM with qp_polish="active_set" (or its rank-one-update form "active_set_fast"): worst force
+    """The WBC's ADMM with qp_polish="active_set" (or its rank-one-update form "active_set_fast", or the dual
+    active-set finish "dual"): worst force
     error <= 1 N against float64 OSQP, worst bound violation <= 0.01 N (Nm), nothing non-finite, and OSQP's
     termination test met on every QP."""
     assert WBCConfig().qp_impl == "admm"

@@ -79,10 +79,12 @@ def solve(P, q, A, l, u, *, iters: int = 20, warm_start: QPSolution | None = Non
     from that penalty and does not re-estimate it mid-solve: one factorisation per solve instead of two.  Like
     OSQP between solves of an updated problem, the penalty then adapts across solves: every solve returns in
     ``rho`` OSQP's rule applied to its final residuals (the current penalty where the rule is undefined, e.g. no
-    constrained rows).  Unlike the interior point this has no polish: after a fixed count the iterate is an
-    approximation whose accuracy depends on iters (and, warm, on how close the start was);
+    constrained rows).  Without a finish (options.polish_*, options.dual_iters), unlike the interior point: after
+    a fixed count the iterate is an approximation whose accuracy depends on iters (and, warm, on how close the
+    start was); options.dual_iters > 0 runs the dual active-set method of mjx_jump.qp.dual after it;
     status is SOLVED when OSQP's termination test (eps_abs, eps_rel) holds at the end, PRIMAL_INFEASIBLE
-    when the last dual step is OSQP's infeasibility certificate, else MAX_ITER (measured: a two-row
+    when the last dual step is OSQP's infeasibility certificate (or the dual finish's test finds the QP
+    infeasible), else MAX_ITER (measured: a two-row
     contradiction is certified at 20 iterations, infeasible friction pyramids are not: MAX_ITER).
     """
     o = resolve_unroll(options)
