@@ -96,6 +96,9 @@ def test_infeasible_qp_is_finite_and_certified():
     assert np.all(np.isfinite(np.asarray(sol.x))) and np.all(np.isfinite(np.asarray(sol.y)))
     assert np.abs(np.asarray(sol.x)).max() < 10.0
     assert int(sol.status) == qp.PRIMAL_INFEASIBLE
+    bad = qp.solve(*_f32((np.eye(3), np.full(3, np.nan), A, l, u)), iters=1, impl="admm",
+                   options=qp.QPOptions(dual_iters=8))
+    assert int(bad.status) == qp.NONFINITE_INPUT and np.all(np.asarray(bad.x) == 0.0)
 
 
 def test_dual_iters_is_validated():
