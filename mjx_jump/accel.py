@@ -18,6 +18,8 @@ class AccelOutput:
     v_liftoff: jnp.ndarray  # (4,) desired lift-off velocity (vx, vy, vz, v_yaw)
     liftoff_pos: jnp.ndarray  # (3,) predicted lift-off position under a_des
     use_prep: jnp.ndarray  # () bool: the prediction was judged infeasible (box or reach), preparation pose used
+    # () bool: the stance's yaw spin-up is held back (AccelConfig.yaw_spin_time); None with the option off
+    yaw_held: jnp.ndarray | None = None
 
 
 def liftoff_velocity(displacement, t_swing: float):
@@ -114,6 +116,12 @@ def governed_liftoff(v_lo, cap: float, yaw_from: float, yaw_full: float):
     target = speed - w * jnp.maximum(speed - cap, 0.0)
     governed = v_lo.at[0:2].multiply(target / jnp.maximum(speed, 1e-9))
     return jnp.where((w > 0.0) & (speed > cap), governed, v_lo)
+
+
+def yaw_spin_held(spin_time: float, spin_from: float, v_yaw, t_left):
+    """Whether the stance's yaw spin-up is still held back (AccelConfig.yaw_spin_time): more than spin_time left to
+    lift-off and a lift-off yaw rate v_yaw beyond spin_from."""
+    return (t_left > spin_time) & (jnp.abs(v_yaw) > spin_from)
 
 
 def zmp_limited(acc_xy, pos, feet, yaw):
@@ -223,6 +231,10 @@ def accel_controller(cfg: AccelConfig, pos, vel, yaw_rate, feet_center, displace
     if cfg.lean_roll != 0.0 or cfg.lean_pitch_backward != 0.0:  # static config (off: the paper's level command)
         lean = liftoff_lean(cfg.lean_roll, cfg.lean_pitch_backward, cfg.lean_time, v_lo[0:2], _heading(yaw, "lean_roll"),
                             t_left)
+    yaw_held = None
+    if cfg.yaw_spin_time > 0.0:  # static config (off: the yaw spin-up acts over the whole stance)
+        yaw_held = stance & yaw_spin_held(cfg.yaw_spin_time, cfg.yaw_spin_from, v_lo[3], t_left)
+        ay = jnp.where(yaw_held, 0.0, ay)
     action = jnp.concatenate([a, ay[None], lean])
     action = jnp.where(stance, action, 0.0)
-    return AccelOutput(action=action, v_liftoff=v_lo, liftoff_pos=p_lo, use_prep=~inside & stance)
+    return AccelOutput(action=action, v_liftoff=v_lo, liftoff_pos=p_lo, use_prep=~inside & stance, yaw_held=yaw_held)

@@ -429,6 +429,18 @@ class AccelConfig(Checked):
     govern_speed: float = bounded(0.0, 0.0, 10.0)
     govern_yaw_from: float = bounded(1.0, 0.0, 100.0)  # rad/s
     govern_yaw_full: float = bounded(2.0, 0.0, 100.0)  # rad/s
+    # The stance's yaw spin-up held back to its last yaw_spin_time seconds before lift-off (s; 0: off, the yaw
+    # acceleration and, with desired_yaw_rate "liftoff", the commanded yaw rate act over the whole stance). The feet
+    # stay planted through the stance, so every radian the trunk turns before lift-off twists the legs about their
+    # feet: a jump-turn that spins up from the stance's start enters its push crouch with the trunk yawed far over
+    # its feet, the front leg on the turn's side abducted with its foot forward and under the body, and the crouch
+    # lays that leg's calf or thigh on the floor (experiments/RESULTS.md, "push falls"). Held, the stance
+    # commands no yaw acceleration and a zero yaw rate (the WBC's damping holds the heading) until yaw_spin_time
+    # before lift-off, then tracks the lift-off yaw rate as before; the remaining yaw, and so the lift-off yaw rate,
+    # is recomputed every step, so the spin-up asks for what the held heading left. Only a jump whose lift-off yaw
+    # rate exceeds yaw_spin_from (rad/s) is held: a straight jump's heading correction is left exactly as it was.
+    yaw_spin_time: float = bounded(0.0, 0.0, 2.0)
+    yaw_spin_from: float = bounded(0.5, 0.0, 100.0)  # rad/s
 
     def validate(self) -> "AccelConfig":
         n = type(self).__name__

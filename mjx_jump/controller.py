@@ -199,8 +199,11 @@ class Controller:
         a = jnp.clip(jnp.asarray(action, jnp.float32), -1.0, 1.0) * jnp.asarray(cfg.action_scale)
         a = jnp.where(jnp.isfinite(a), a, 0.0)
         act6 = ctrl.action + a if cfg.use_controller else a
+        w_liftoff = ctrl.v_liftoff[3]
+        if ctrl.yaw_held is not None:  # static config (accel.yaw_spin_time): hold the heading until the spin-up
+            w_liftoff = jnp.where(ctrl.yaw_held, 0.0, w_liftoff)
         cmd = stance_command(cfg.desired_yaw_rate, view.base_pos, view.base_vel, rpy, act6, yaw_rate,
-                             ctrl.v_liftoff[3], ph.stance | early)
+                             w_liftoff, ph.stance | early)
         if cfg.landing_yaw_hold and cfg.landing_yaw_hold_feedforward:  # static config
             kp = cfg.landing_yaw_hold_kp or cfg.stack.wbc.kp_base_ang[2]
             ff = landing_yaw_hold_feedforward(cmd, target[2], early, kp, cfg.landing_yaw_hold_max,

@@ -1,0 +1,217 @@
+"""What ends a continuous trial in a push fall (hazard_map.fall_kind "push": in the stance, at rest on four feet late
+in it), step by step: the geom that reaches the floor, the crouch, the legs against their joint and torque limits,
+the feet's slip and friction use, the whole-body QP's status, and the commanded against the realised acceleration.
+
+    python experiments/push_falls.py --trials 48 --seed 0 --out /tmp/pf_s0 [--set FIELD=VALUE ...]
+
+The trials are continuous_falls.py's (the same seeds, drawn targets and per-fall classification), recorded with more
+per-step quantities. For each push fall, over its stance (the cycle's start to the termination) and at the fall:
+  geom       the lowest non-foot geom at the fall and its clearance (< 0: touching, the body-contact test), the
+             termination reason (height / upright / body contact)
+  trunk      height, roll and pitch; the crouch: the height drop from the stance's highest point after step 80
+  legs       per leg: the foot's offset from its hip pitch joint in the trunk frame (x forward, y left, z up), the
+             hip-foot distance against thigh + calf, the knee angle against its folded limit, the joints within
+             0.05 rad of a limit
+  torque     the applied torque over the limit per joint (|tau| / limit), the share of the stance's crouch steps
+             with a knee at >= 98 % of its limit; the QP's unclipped feed-forward over the limit
+  feet       the feet's planar speed while in contact (slip), the planned forces' |F_t| / F_n against the WBC's
+             friction coefficient, the planned normal forces (their sum against m g)
+  QP         its status counts (0 SOLVED, 1 MAX_ITER, 2 PRIMAL_INFEASIBLE, 3 NONFINITE_INPUT) and max primal residual
+  accel      the WBC's commanded base linear acceleration (feed-forward + PD, world z), the QP's planned one and the
+             realised one (finite difference of the base velocity), each at the fall and over the crouch
+
+Writes OUT/push_falls.json and OUT/push_traces.npz (the push-fall trials' per-step arrays over their fall's
+stance).
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import sys
+import time
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+from experiments import continuous_falls as CF  # noqa: E402
+from experiments import trajectories as T  # noqa: E402
+from experiments.hazard_map import fall_kind  # noqa: E402
+from mjx_jump import evaluate as E  # noqa: E402
+from mjx_jump import kinematics  # noqa: E402
+from mjx_jump import tasks as TS  # noqa: E402
+from mjx_jump.config import DEFAULT_CONTROLLER_PRESET, ENV_PRESETS, TaskSpaceConfig, replace  # noqa: E402
+from mjx_jump.env import JumpEnv  # noqa: E402
+from mjx_jump.reports import git_revision  # noqa: E402
+from mjx_jump.robot import (CALF_LENGTH, GRAVITY, JOINT_LOWER, JOINT_UPPER, THIGH_LENGTH, TORQUE_LIMIT, TOTAL_MASS,
+                            quat_to_rot, rot_to_rpy)  # noqa: E402
+from mjx_jump.rollout import episode, zero_actor  # noqa: E402
+from mjx_jump.stack import full_precision  # noqa: E402
+
+SCRIPT = "push_falls.py"
+LEGS = ("FR", "FL", "RR", "RL")
+
+
+def record(env: JumpEnv, keys, tasks) -> dict[str, np.ndarray]:
+    """continuous_falls.record's arrays plus the legs, torques, planned forces, QP status and accelerations."""
+
+    @full_precision
+    def collect(t):
+        p, s2 = t.pending, t.next
+        d0, d = p.state.stack.data, s2.stack.data
+        R = quat_to_rot(d.qpos[3:7])
+        feet = d.qpos[0:3] + kinematics.foot_positions(d.qpos[7:]) @ R.T
+        clearance = env.stack.ground.clearance(d.geom_xpos, d.geom_xmat)
+        w = p.act.wbc
+        return {"lowest_geom": jnp.argmin(clearance), "lowest_clearance": jnp.min(clearance),
+                "clearance": clearance, "pos": d.qpos[0:3], "vel": d.qvel[0:3], "rpy": rot_to_rpy(R),
+                "feet": feet, "contact": env.stack.foot_contact(p.state.stack), "a_cmd": w.base_acc_cmd[:3],
+                "done": s2.done, "clock": p.state.info.clock,
+                "q": d0.qpos[7:], "qd": d0.qvel[6:], "tau": p.act.tau, "tau_ff_raw": w.tau_ff_raw,
+                "forces": w.forces, "a_plan": w.base_acc[:3], "a_real": (d.qvel[0:3] - d0.qvel[0:3]) / env.dt,
+                "qp_status": w.qp.status, "qp_prim": w.qp.prim_res, "cmd_ok": w.command_ok}
+
+    def one(key, tk):
+        s, _, tr = episode(env, zero_actor(env), key, tk, collect=collect)
+        return tr, {"term_reason": s.info.term_reason, "term_step": s.info.term_step,
+                    "jump_completed": s.info.jump_completed, "landing_error": s.info.landing_error,
+                    "yaw_change": s.info.yaw_change}
+
+    tr, fin = jax.device_get(jax.jit(jax.vmap(one))(jnp.asarray(keys), jnp.asarray(tasks)))
+    return {k: np.asarray(v) for k, v in {**tr, **fin}.items()}
+
+
+def _r(x, n=3):
+    return round(float(x), n)
+
+
+def push_detail(tr: dict, i: int, lo: int, step: int, dt: float, mu: float, geom_names: list[str]) -> dict:
+    """The module docstring's quantities for trial i's push fall at `step`, its stance starting at `lo`."""
+    seg = slice(lo, step + 1)
+    q, tau = tr["q"][i, seg], tr["tau"][i, seg]
+    lim = np.asarray(TORQUE_LIMIT)
+    z = tr["pos"][i, seg, 2]
+    k_hi = lo + 80 + int(np.argmax(z[80:])) if z.size > 80 else lo
+    crouch = slice(k_hi, step + 1)
+    hips = np.asarray(kinematics.hip_points())
+    feet_trunk = np.asarray(kinematics.foot_positions(jnp.asarray(tr["q"][i, step])))
+    rel = feet_trunk - hips
+    reach = np.linalg.norm(rel, axis=1) / (THIGH_LENGTH + CALF_LENGTH)
+    qf = tr["q"][i, step]
+    near = [f"{LEGS[j // 3]}.{('abd', 'hip', 'knee')[j % 3]}{'-' if qf[j] - JOINT_LOWER[j] < 0.05 else '+'}"
+            for j in range(12) if min(qf[j] - JOINT_LOWER[j], JOINT_UPPER[j] - qf[j]) < 0.05]
+    sat = np.abs(tau) / lim  # (T, 12)
+    knees = [2, 5, 8, 11]
+    F = tr["forces"][i, seg]  # (T, 4, 3) planned
+    fn = F[..., 2]
+    ft = np.linalg.norm(F[..., 0:2], axis=-1)
+    cont = tr["contact"][i, seg].astype(bool)
+    ratio = np.where(cont & (fn > 1.0), ft / np.maximum(fn, 1e-6), 0.0)
+    xy = tr["feet"][i, max(lo - 1, 0):step + 1, :, 0:2]
+    fv = (np.diff(xy, axis=0, prepend=xy[:1]) if lo == 0 else np.diff(xy, axis=0)) / dt  # (T, 4, 2)
+    slip = np.where(cont, np.linalg.norm(fv, axis=-1), 0.0)
+    st = tr["qp_status"][i, seg]
+    cl = tr["clearance"][i, step]
+    order = np.argsort(cl)[:3]
+    a_cmd, a_plan, a_real = tr["a_cmd"][i, seg], tr["a_plan"][i, seg], tr["a_real"][i, seg]
+    c0 = k_hi - lo
+    return {
+        "lowest_geoms": [[geom_names[int(g)], _r(cl[g], 4)] for g in order],
+        "height_at_fall": _r(tr["pos"][i, step, 2]), "roll_pitch_at_fall": [_r(v) for v in tr["rpy"][i, step, 0:2]],
+        "crouch_start_step_in_stance": int(c0), "height_at_crouch_start": _r(tr["pos"][i, k_hi, 2]),
+        "height_min_in_stance": _r(z.min()), "vz_at_fall": _r(tr["vel"][i, step, 2]),
+        "vz_min_in_crouch": _r(tr["vel"][i, crouch, 2].min()),
+        "planar_speed_at_fall": _r(np.linalg.norm(tr["vel"][i, step, 0:2])),
+        "feet_from_hips_trunk": {LEGS[j]: [_r(v) for v in rel[j]] for j in range(4)},
+        "reach_share": {LEGS[j]: _r(reach[j]) for j in range(4)},
+        "knee_angle": {LEGS[j]: _r(qf[3 * j + 2]) for j in range(4)}, "knee_lower_limit": _r(JOINT_LOWER[2]),
+        "hip_angle": {LEGS[j]: _r(qf[3 * j + 1]) for j in range(4)},
+        "abd_angle": {LEGS[j]: _r(qf[3 * j]) for j in range(4)},
+        "joints_near_limit": near,
+        "tau_over_limit_at_fall": {LEGS[j]: [_r(v, 2) for v in sat[-1, 3 * j:3 * j + 3]] for j in range(4)},
+        "knee_saturated_share_crouch": _r(np.mean(sat[c0:, knees] >= 0.98), 2),
+        "any_joint_saturated_share_crouch": _r(np.mean(np.any(sat[c0:] >= 0.98, axis=1)), 2),
+        "tau_ff_raw_over_limit_max_crouch": _r((np.abs(tr["tau_ff_raw"][i, seg][c0:]) / lim).max(), 2),
+        "slip_max_crouch": _r(slip[c0:].max()), "slip_at_fall": [_r(v) for v in slip[-1]],
+        "friction_use_max_crouch": _r(ratio[c0:].max()), "friction_coef": mu,
+        "normal_sum_over_mg_at_fall": _r(fn[-1].sum() / (TOTAL_MASS * GRAVITY)),
+        "normal_sum_over_mg_min_crouch": _r(fn[c0:].sum(axis=1).min() / (TOTAL_MASS * GRAVITY)),
+        "qp_status_counts_stance": {str(s): int(np.sum(st == s)) for s in np.unique(st)},
+        "qp_prim_res_max_crouch": _r(tr["qp_prim"][i, seg][c0:].max(), 4),
+        "a_cmd_z_at_fall": _r(a_cmd[-1, 2], 2), "a_plan_z_at_fall": _r(a_plan[-1, 2], 2),
+        "a_real_z_at_fall": _r(a_real[-1, 2], 2),
+        "a_cmd_z_min_crouch": _r(a_cmd[c0:, 2].min(), 2), "a_plan_z_min_crouch": _r(a_plan[c0:, 2].min(), 2),
+        "a_real_z_min_crouch": _r(a_real[c0:, 2].min(), 2),
+        "a_cmd_xy_max_crouch": _r(np.linalg.norm(a_cmd[c0:, 0:2], axis=1).max(), 2),
+        "a_plan_xy_max_crouch": _r(np.linalg.norm(a_plan[c0:, 0:2], axis=1).max(), 2),
+        "a_cmd_z_below_minus_g_steps": int(np.sum(a_cmd[c0:, 2] < -GRAVITY)),
+    }
+
+
+TRACE_KEYS = ("pos", "vel", "rpy", "feet", "contact", "a_cmd", "a_plan", "a_real", "q", "qd", "tau", "tau_ff_raw",
+              "forces", "qp_status", "qp_prim", "clearance", "lowest_geom", "clock")
+
+
+def main(argv=None) -> dict:
+    p = argparse.ArgumentParser(prog=f"python experiments/{SCRIPT}", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--preset", default=DEFAULT_CONTROLLER_PRESET)
+    p.add_argument("--trials", type=int, default=48)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--continuous-jumps", type=int, default=TS.CONTINUOUS_JUMPS)
+    p.add_argument("--max-distance", type=float, default=1.0)
+    p.add_argument("--max-yaw-deg", type=float, default=90.0)
+    p.add_argument("--set", nargs="*", default=[], metavar="FIELD=VALUE")
+    p.add_argument("--out", default=os.path.join("runs", "push_falls"))
+    args = p.parse_args(argv)
+    t0 = time.perf_counter()
+    base = ENV_PRESETS[args.preset]
+    cfg = replace(base, **T.parse_sets(args.set, base))
+    cfg = replace(cfg, task_space=TaskSpaceConfig()).validate()
+    space = TS.continuous_space(args.max_distance, math.radians(args.max_yaw_deg))
+    draw = JumpEnv(TS.continuous_config(cfg, space, args.continuous_jumps))
+    env = JumpEnv(E.trial_env_config(cfg, args.continuous_jumps))
+    keys = np.asarray(E.trial_keys(args.seed, args.trials))
+    tasks = np.asarray(jax.jit(jax.vmap(draw.draw_tasks))(jnp.asarray(keys)))
+    tr = record(env, keys, tasks)
+    n_stance = int(round(cfg.gait.stance / env.dt))
+    n_cycle = n_stance + int(round(cfg.gait.swing / env.dt))
+    m = env.stack.mj_model
+    names = [mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, int(g)) for g in env.stack.ground.geom_ids]
+    trials, traces = [], {}
+    for i in range(args.trials):
+        lands = CF.landings(tr, i, n_stance, n_cycle, env.n_jumps)
+        f = CF.fall(tr, i, tasks, lands, n_stance, n_cycle, env.dt, names)
+        row = {"trial": i, "fall": f, "kind": None if f is None else fall_kind(f)}
+        if row["kind"] == "push":
+            lo = CF._clock_steps(tr, i)(f["cycle"] * n_cycle)
+            row["push"] = push_detail(tr, i, lo, f["step"], env.dt, cfg.stack.wbc.friction_coef, names)
+            traces.update({f"t{i}_{k}": tr[k][i, lo:f["step"] + 1] for k in TRACE_KEYS})
+        trials.append(row)
+    report = {"command": T.command_line(SCRIPT, argv), "preset": args.preset, "sets": args.set,
+              "git_revision": git_revision(), "geom_names": names, "trials": trials,
+              "falls": sum(t["fall"] is not None for t in trials),
+              "attempted": sum(env.n_jumps if t["fall"] is None else min(t["fall"]["jumps_succeeded"] + 1, env.n_jumps)
+                               for t in trials),
+              "kinds": {k: sum(t["kind"] == k for t in trials) for k in ("push", "landing", "flight")},
+              "wall_s": round(time.perf_counter() - t0, 1)}
+    os.makedirs(args.out, exist_ok=True)
+    T.write_json(os.path.join(args.out, "push_falls.json"), report)
+    np.savez_compressed(os.path.join(args.out, "push_traces.npz"), **traces)
+    print(f"falls {report['falls']} of {report['attempted']} attempted, kinds {report['kinds']}, wall {report['wall_s']} s")
+    for t in trials:
+        if t["kind"] == "push":
+            f, d = t["fall"], t["push"]
+            print(f"trial {t['trial']}: {f['reason']} step {f['step']} stance +{f['step_in_phase']} prepared "
+                  f"{f['jump_prepared']} | {d['lowest_geoms'][0]} h {d['height_at_fall']} rp "
+                  f"{d['roll_pitch_at_fall']} knees {d['knee_angle']} near {d['joints_near_limit']} kneesat "
+                  f"{d['knee_saturated_share_crouch']} qp {d['qp_status_counts_stance']} a_cmd_z_min "
+                  f"{d['a_cmd_z_min_crouch']} a_real_z_min {d['a_real_z_min_crouch']}")
+    return report
+
+
+if __name__ == "__main__":
+    main()
