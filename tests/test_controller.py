@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from mjx_jump import accel, gait, kinematics, swing
-from mjx_jump.config import ConfigError, env_preset, replace
+from mjx_jump.config import AccelConfig, ConfigError, env_preset, replace
 from mjx_jump.controller import Controller
 from mjx_jump.robot import STAND_JOINTS, quat_to_rot, rot_to_rpy, rot_z
 from mjx_jump.wbc import RobotView
@@ -245,3 +245,54 @@ def test_flight_timing_validation():
         env_preset("versatile", **{"swing.min_flight": 0.01})
     with pytest.raises(ConfigError, match="SwingConfig.flight_timing"):
         env_preset("versatile", **{"swing.flight_timing": 1.0})
+
+
+def test_yaw_spin_time_holds_a_turns_stance_heading_until_the_push_end():
+    """accel.yaw_spin_time in the controller: in the scheduled stance of a jump-turn, more than yaw_spin_time before
+    lift-off, the body command asks for no yaw acceleration and a zero yaw rate (the versatile preset commands the
+    lift-off yaw rate, which spins the trunk over its planted feet from the stance's start); within yaw_spin_time
+    of lift-off, and for a jump turning less than yaw_spin_from x the flight at any time, the command is the
+    option-off one bit for bit; off in every preset."""
+    base = env_preset("versatile")
+    held = replace(base, accel=replace(base.accel, yaw_spin_time=0.15))
+    c0, c1 = Controller(base, DT, STAND_JOINTS), Controller(held, DT, STAND_JOINTS)
+    view = _view(3)
+    yaw = float(rot_to_rpy(quat_to_rot(view.base_quat))[2])
+
+    def cmd(ctrl, k, dyaw):
+        ph = gait.phase(k, DT, base.gait)
+        target = jnp.array([0.9, 0.3, yaw + dyaw])
+        start = jnp.array([0.3, -0.1, yaw])
+        return ctrl.step(ctrl.init(), view, ph, ctrl.contact(ph, jnp.ones(4, bool)), target, jnp.zeros(6),
+                         jump_start=start)[1].command
+
+    turn = 1.2  # rad: 2.4 rad/s at lift-off, beyond yaw_spin_from
+    for k in (20, 150, N_STANCE - 76):  # 0.46, 0.2 and 0.152 s to lift-off: held
+        a, b = cmd(c1, k, turn), cmd(c0, k, turn)
+        assert float(a.ang_vel[2]) == 0.0 and float(a.ang_acc[2]) == 0.0, k
+        assert abs(float(b.ang_vel[2])) > 1.0, k  # off: the lift-off yaw rate from the stance's start
+        np.testing.assert_array_equal(np.asarray(a.lin_acc), np.asarray(b.lin_acc))  # the push itself untouched
+    # the acceleration controller's own yaw acceleration, where its planar push is feasible (per-axis fallback)
+    on_cfg = AccelConfig(per_axis_fallback=True, yaw_spin_time=0.15)
+    off_cfg = replace(on_cfg, yaw_spin_time=0.0)
+
+    def acc(cfg, t_left, dyaw):
+        return accel.accel_controller(cfg, jnp.array([0.0, 0.0, 0.27]), jnp.zeros(3), 0.0, jnp.array([0.0, 0.0, 0.023]),
+                                      jnp.array([0.02, 0.0, dyaw]), t_left, 0.5, jnp.asarray(True))
+
+    for t_left, dyaw, held_now in ((0.3, turn, True), (0.2, turn, True), (0.1, turn, False), (0.3, 0.2, False)):
+        a, b = acc(on_cfg, t_left, dyaw), acc(off_cfg, t_left, dyaw)
+        assert bool(a.yaw_held) == held_now and b.yaw_held is None
+        assert abs(float(b.action[3])) > 1.0
+        if held_now:
+            assert float(a.action[3]) == 0.0
+            np.testing.assert_array_equal(np.asarray(a.action[0:3]), np.asarray(b.action[0:3]))
+        else:
+            np.testing.assert_array_equal(np.asarray(a.action), np.asarray(b.action))
+    for k, dyaw in ((N_STANCE - 75, turn), (N_STANCE - 10, turn), (20, 0.2), (150, -0.2)):  # the window; small turns
+        np.testing.assert_array_equal(cmd(c1, k, dyaw).to_vector(), cmd(c0, k, dyaw).to_vector(), err_msg=str(k))
+    with pytest.raises(ConfigError, match="yaw_spin_time"):
+        replace(base.accel, yaw_spin_time=-0.1).validate()
+    from mjx_jump.config import ENV_PRESETS
+    for name, env_cfg in ENV_PRESETS.items():  # off in every preset
+        assert env_cfg.accel.yaw_spin_time == 0.0, name
