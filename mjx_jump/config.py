@@ -434,7 +434,7 @@ class AccelConfig(Checked):
     # stay planted through the stance, so every radian the trunk turns before lift-off twists the legs about their
     # feet: a jump-turn that spins up from the stance's start enters its push crouch with the trunk yawed far over
     # its feet, the front leg on the turn's side abducted with its foot forward and under the body, and the crouch
-    # lays that leg's calf or thigh on the floor (experiments/RESULTS.md, "push falls"). Held, the stance
+    # lays that leg's calf or thigh on the floor (experiments/RESULTS.md, "a held yaw spin-up"). Held, the stance
     # commands no yaw acceleration and a zero yaw rate (the WBC's damping holds the heading) until yaw_spin_time
     # before lift-off, then tracks the lift-off yaw rate as before; the remaining yaw, and so the lift-off yaw rate,
     # is recomputed every step, so the spin-up asks for what the held heading left. Only a jump whose lift-off yaw
