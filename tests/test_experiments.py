@@ -429,3 +429,44 @@ def test_hazard_map_rows_windows_and_blame(tmp_path):
     assert tb[("0.66-1",)]["jumps"] == 6 and tb[("0.66-1",)]["falls"] == 2 and tb[("0-0.33",)]["falls"] == 0
     assert tb[("0.66-1",)]["share_of_falls"] == 1.0
     assert mod.auc(np.array([0.9, 0.1, 0.5]), np.array([True, False, False])) == 1.0
+
+
+def test_push_falls_detail_on_a_hand_built_stance():
+    """experiments/push_falls.py: over a hand-built stance of 150 steps whose crouch starts at step 100 (the highest
+    point after step 80), the fall's geoms by clearance, a knee at its torque limit on half the crouch's steps, a
+    planned pull (negative normal force), a commanded drop beyond -g on 5 steps, the QP's MAX_ITER steps, and the
+    feet's offsets from the hips at the stand pose."""
+    mod = _load("push_falls")
+    from mjx_jump import kinematics
+    from mjx_jump.robot import STAND_JOINTS, TORQUE_LIMIT
+    T, lo = 150, 0
+    z = np.concatenate([np.linspace(0.20, 0.21, 100), np.linspace(0.21, 0.15, 50)])
+    pos = np.zeros((1, T, 3))
+    pos[0, :, 2] = z
+    q = np.tile(STAND_JOINTS, (1, T, 1))
+    tau = np.zeros((1, T, 12))
+    tau[0, 125:, 2] = TORQUE_LIMIT[2]  # FR knee at its limit for the crouch's second half
+    forces = np.zeros((1, T, 4, 3))
+    forces[..., 2] = 30.0
+    forces[0, 110, 0, 2] = -12.0
+    a_cmd = np.zeros((1, T, 3))
+    a_cmd[0, 100:105, 2] = -15.0
+    status = np.zeros((1, T), int)
+    status[0, 100:110] = 1
+    clearance = np.full((1, T, 3), 0.05)
+    clearance[0, -1] = [0.01, -0.0005, 0.002]
+    feet = np.zeros((1, T, 4, 3))
+    tr = {"q": q, "tau": tau, "tau_ff_raw": tau, "pos": pos, "vel": np.zeros((1, T, 3)), "rpy": np.zeros((1, T, 3)),
+          "forces": forces, "contact": np.ones((1, T, 4)), "feet": feet, "qp_status": status, "qp_prim": np.zeros((1, T)),
+          "clearance": clearance, "a_cmd": a_cmd, "a_plan": a_cmd, "a_real": a_cmd}
+    d = mod.push_detail(tr, 0, lo, T - 1, 0.002, 0.7, ["FR_calf", "FL_calf", "FR_thigh"])
+    assert [g for g, _ in d["lowest_geoms"]] == ["FL_calf", "FR_thigh", "FR_calf"]
+    assert d["crouch_start_step_in_stance"] == 99 and d["height_at_fall"] == pytest.approx(0.15)
+    assert d["knee_saturated_share_crouch"] == pytest.approx(25 / 51 / 4, abs=0.01)  # one knee of four, 25 of 51 steps
+    assert d["any_joint_saturated_share_crouch"] == pytest.approx(25 / 51, abs=0.01)
+    assert d["a_cmd_z_below_minus_g_steps"] == 5 and d["a_cmd_z_min_crouch"] == -15.0
+    assert d["qp_status_counts_stance"] == {"0": 140, "1": 10}
+    assert d["normal_sum_over_mg_min_crouch"] < d["normal_sum_over_mg_at_fall"]
+    rel = np.asarray(kinematics.foot_positions(jnp.asarray(STAND_JOINTS))) - np.asarray(kinematics.hip_points())
+    np.testing.assert_allclose(d["feet_from_hips_trunk"]["FR"], rel[0], atol=1e-3)
+    assert d["joints_near_limit"] == []
