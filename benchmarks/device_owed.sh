@@ -57,6 +57,8 @@ for s in ${STEPS:-limit_forward limit_yaw}; do
                      --steps 200 --repeats 2 --preset admm_active_set --out "$W/$s/throughput_active_set.json" ;;
     qp_throughput_fast) run_step $s 240 python3 benchmarks/throughput.py --envs 4096 16384 --only both \
                      --steps 200 --repeats 2 --set wbc.qp_polish=active_set_fast --out "$W/$s/throughput_active_set_fast.json" ;;
+    qp_throughput_dual) run_step $s 240 python3 benchmarks/throughput.py --envs 4096 16384 --only both \
+                     --steps 200 --repeats 2 --set wbc.qp_polish=dual --out "$W/$s/throughput_dual.json" ;;
     qp_kernel)  # the QP alone: XLA ADMM (+ active_set polish) vs the one-kernel form (impl=admm_kernel), blocks x warps
                      run_step $s 200 python3 benchmarks/qp_kernel_bench.py --batch 4096 16384 --polish active_set none \
                      --blocks 4 1 8 2 --warps 4 1 --matmul reduce dot --repeats 5 --out "$W/$s/qp_kernel.json" ;;

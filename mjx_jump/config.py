@@ -432,6 +432,18 @@ class AccelConfig(Checked):
     govern_speed: float = bounded(0.0, 0.0, 10.0)
     govern_yaw_from: float = bounded(1.0, 0.0, 100.0)  # rad/s
     govern_yaw_full: float = bounded(2.0, 0.0, 100.0)  # rad/s
+    # The stance's yaw spin-up held back to its last yaw_spin_time seconds before lift-off (s; 0: off, the yaw
+    # acceleration and, with desired_yaw_rate "liftoff", the commanded yaw rate act over the whole stance). The feet
+    # stay planted through the stance, so every radian the trunk turns before lift-off twists the legs about their
+    # feet: a jump-turn that spins up from the stance's start enters its push crouch with the trunk yawed far over
+    # its feet, the front leg on the turn's side abducted with its foot forward and under the body, and the crouch
+    # lays that leg's calf or thigh on the floor (experiments/RESULTS.md, "a held yaw spin-up"). Held, the stance
+    # commands no yaw acceleration and a zero yaw rate (the WBC's damping holds the heading) until yaw_spin_time
+    # before lift-off, then tracks the lift-off yaw rate as before; the remaining yaw, and so the lift-off yaw rate,
+    # is recomputed every step, so the spin-up asks for what the held heading left. Only a jump whose lift-off yaw
+    # rate exceeds yaw_spin_from (rad/s) is held: a straight jump's heading correction is left exactly as it was.
+    yaw_spin_time: float = bounded(0.0, 0.0, 2.0)
+    yaw_spin_from: float = bounded(0.5, 0.0, 100.0)  # rad/s
 
     def validate(self) -> "AccelConfig":
         n = type(self).__name__
@@ -715,13 +727,16 @@ ENV_PRESETS: dict[str, EnvConfig] = {
     # it costs the medium sideways ones their yaw accuracy (RESULTS, "the two session-12 proposals together"), so
     # it holds only jumps asked to turn by more than 0.8 rad (landing_yaw_hold_feedforward_from; RESULTS, "the
     # feed-forward landing hold for large turns only"): jumps asked to turn less land as before. The reward
-    # adds a heading term (w_yaw), since the task space asks for turns the paper's reward does not score.
+    # adds a heading term (w_yaw), since the task space asks for turns the paper's reward does not score. A
+    # jump-turn's yaw spin-up waits for the push's last 0.15 s (yaw_spin_time): turning the trunk over four planted
+    # feet through the whole stance swings the turn side's front foot forward and under the body, and that leg's
+    # calf then touches the floor in the crouch (RESULTS, "why the versatile controller falls while pushing").
     "versatile": EnvConfig(desired_yaw_rate="liftoff", landing_yaw_hold=True, landing_yaw_hold_feedforward=True,
                            landing_yaw_hold_feedforward_from=0.8, w_yaw=1.0,
                            accel=AccelConfig(feasibility="reach", per_axis_fallback=True, reach=0.88,
                                              box_z=(0.05, 0.32), crouch_height=0.06, crouch_time=0.3,
                                              crouch_speed=2.0, crouch_backward=0.0, push_acc_z=12.0, prep_kp=200.0,
-                                             prep_kd=28.0),
+                                             prep_kd=28.0, yaw_spin_time=0.15),
                            swing=SwingConfig(raibert_time=0.05),
                            stack=StackConfig(wbc=WBCConfig(friction_coef=0.7, w_base_ang=10.0)),
                            task_space=TaskSpaceConfig(enabled=True, fixed_sequence_prob=0.2, in_place_fraction=0.1,
