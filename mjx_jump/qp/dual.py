@@ -66,6 +66,8 @@ def finish(P, q, A, l, u, eq, fl, fu, *, iters: int, unroll: bool, mm, chol_inv,
     upper_ok, lower_ok = fu & has, fl & has
     cols = jnp.arange(n)
     eye = jnp.eye(n, dtype=dt)
+    lower1 = (cols[None, :] <= cols[:, None]).astype(dt)       # prefix sums as one matvec
+    next1 = (cols[None, :] == cols[:, None] + 1).astype(dt)    # v -> v shifted up by one entry
 
     def violations(w):
         """Scaled violations of the upper and lower bounds, measured on x (the original variables)."""
@@ -75,7 +77,7 @@ def finish(P, q, A, l, u, eq, fl, fu, *, iters: int, unroll: bool, mm, chol_inv,
         return vu, vl
 
     def step(_, s):
-        w, y, act, side, J, R, S, nk, p, pd, done, infeas, used = s
+        w, y, act, side, J, R, Ri, S, nk, p, pd, done, infeas, used = s
         vu, vl = violations(w)
         # A new row only when none is being added: the most violated inactive one, either side.
         vu_i, vl_i = jnp.where(act, -jnp.inf, vu), jnp.where(act, -jnp.inf, vl)
@@ -98,7 +100,8 @@ def finish(P, q, A, l, u, eq, fl, fu, *, iters: int, unroll: bool, mm, chol_inv,
         d1, d2 = jnp.where(in1, dv, 0.0), jnp.where(in1, 0.0, dv)
         z = _mv(J, d2)
         kappa = jnp.sum(d2 * d2)
-        r = _tmv(S, _upper_solve(R, d1, in1))       # per row (zero off the working set)
+        u1 = _mv(Ri, d1)                             # R^-1 d1 (R^-1 kept with R)
+        r = _tmv(S, u1)                              # per row (zero off the working set)
         vp = jnp.maximum(jnp.sum(jnp.where(on_p, jnp.where(pd > 0, vu, vl), 0.0)), 0.0) + _VIOL_TOL * (
             1.0 + jnp.abs(jnp.sum(ep * E * jnp.where(pd > 0, uz, lz))))
         dep = kappa <= _DEP_TOL
@@ -127,28 +130,40 @@ def finish(P, q, A, l, u, eq, fl, fu, *, iters: int, unroll: bool, mm, chol_inv,
         J_add = J - (2.0 / jnp.where(hh > 0, hh, 1.0)) * jnp.outer(_mv(J, hv), hv)
         R_add = jnp.where(at_k[None, :], (d1 - jnp.where(at_k, sgn * delta, 0.0))[:, None], R)
         S_add = jnp.where(at_k[:, None], ep[None, :], S)
-        # Drop row k: remove its column from R (and its row of S), shifting the later ones left; R is then upper
-        # Hessenberg from that column on, and Givens rotations of adjacent rows (applied to J's columns too)
-        # make it triangular again.
+        # R^-1 of the bordered R: column nk = [-R^-1 d1; 1] / R[nk, nk].
+        rkk = -sgn * delta
+        rkk = jnp.where(rkk != 0, rkk, 1.0)
+        Ri_add = jnp.where(at_k[None, :], (jnp.where(at_k, 1.0, -u1) / rkk)[:, None], Ri)
+        # Drop row k: remove its column from R (and its row of S, and the row of R^-1), shifting the later ones
+        # left; R is then upper Hessenberg from that column on. The Givens rotations of adjacent rows that make it
+        # triangular again have a closed form, so no serial chain: after the rotations of rows jpos..c the row
+        # carried on is the unit vector of rows jpos..c orthogonal to the kept columns there, which is row jpos
+        # of R^-1 (rho) on those entries, normalised (R^-1's leading blocks invert R's). With the prefix norms
+        # N_c = |rho_{jpos..c}| the rotations' product G (n x n) has column c = rho_{jpos..c} rho_{c+1} /
+        # (N_c N_{c+1}) - (N_c / N_{c+1}) e_{c+1} for jpos <= c < nk - 1, column nk - 1 = rho / N_{nk-1} (the
+        # dropped direction, now in the null space), the identity elsewhere; R <- G^T R shift, J <- J G,
+        # R^-1 <- shift^T R^-1 G on the new leading block.
         jpos = jnp.argmax(_mv(S, (rows == k).astype(dt)))
         shift = jnp.where(cols[None, :] < jpos, eye, (cols[:, None] == cols[None, :] + 1).astype(dt))
-        R_d, S_d, J_d = mm(R, shift), mm(shift.T, S), J
-        for c in range(n - 1):
-            # (masked whole-array updates rather than .at[].set: elementwise, so XLA fuses them)
-            r0, r1 = R_d[c], R_d[c + 1]
-            a, b = r0[c], r1[c]
-            hyp = jnp.sqrt(a * a + b * b)
-            rot = (c >= jpos) & (c < nk - 1) & (hyp > 0)
-            cs = jnp.where(rot, a / jnp.where(hyp > 0, hyp, 1.0), 1.0)
-            sn = jnp.where(rot, b / jnp.where(hyp > 0, hyp, 1.0), 0.0)
-            R_d = jnp.where((cols == c)[:, None], (cs * r0 + sn * r1)[None, :],
-                            jnp.where((cols == c + 1)[:, None], (cs * r1 - sn * r0)[None, :], R_d))
-            j0, j1 = J_d[:, c], J_d[:, c + 1]
-            J_d = jnp.where((cols == c)[None, :], (cs * j0 + sn * j1)[:, None],
-                            jnp.where((cols == c + 1)[None, :], (cs * j1 - sn * j0)[:, None], J_d))
-        R_d = jnp.triu(R_d)
+        rho = jnp.where((cols >= jpos) & in1, _tmv(Ri, (cols == jpos).astype(dt)), 0.0)
+        Nc = jnp.sqrt(_mv(lower1, rho * rho))                   # N_c: prefix norms
+        Nn, rn_ = _mv(next1, Nc), _mv(next1, rho)               # N_{c+1}, rho_{c+1}
+        safe = lambda v: jnp.where(v > 0, v, 1.0)
+        mid = (cols >= jpos) & (cols < nk - 1)
+        last = cols == nk - 1
+        ii, cc = cols[:, None], cols[None, :]
+        G = jnp.where(mid[None, :],
+                      jnp.where((ii >= jpos) & (ii <= cc), rho[:, None] * (rn_ / safe(Nc * Nn))[None, :],
+                                jnp.where(ii == cc + 1, (-Nc / safe(Nn))[None, :], 0.0)),
+                      jnp.where(last[None, :], jnp.where((ii >= jpos) & (ii < nk), rho[:, None] / safe(Nc)[None, :],
+                                                         0.0), eye))
+        R_d = jnp.triu(mm(G.T, mm(R, shift)))
+        keep = (cols < nk - 1)
+        Ri_d = jnp.triu(jnp.where(keep[:, None] & keep[None, :], mm(shift.T, mm(Ri, G)), 0.0))
+        S_d, J_d = mm(shift.T, S), mm(J, G)
         J = jnp.where(full, J_add, jnp.where(drop, J_d, J))
         R = jnp.where(full, R_add, jnp.where(drop, R_d, R))
+        Ri = jnp.where(full, Ri_add, jnp.where(drop, Ri_d, Ri))
         S = jnp.where(full, S_add, jnp.where(drop, S_d, S))
         nk = nk + full.astype(jnp.int32) - drop.astype(jnp.int32)
         act = jnp.where(full & on_p, True, jnp.where(drop & (rows == k), False, act))
@@ -158,15 +173,15 @@ def finish(P, q, A, l, u, eq, fl, fu, *, iters: int, unroll: bool, mm, chol_inv,
         infeas = infeas | (go & unbounded)
         done = done | stop | (go & unbounded)
         used = used + go_step.astype(jnp.int32)
-        return w, y, act, side, J, R, S, nk, p, pd, done, infeas, used
+        return w, y, act, side, J, R, Ri, S, nk, p, pd, done, infeas, used
 
     s = (w0, jnp.zeros((m,), dt), jnp.zeros((m,), bool), jnp.zeros((m,), dt), eye, jnp.zeros((n, n), dt),
-         jnp.zeros((n, m), dt), jnp.zeros((), jnp.int32), jnp.asarray(-1, jnp.int32), jnp.ones((), dt),
+         jnp.zeros((n, n), dt), jnp.zeros((n, m), dt), jnp.zeros((), jnp.int32), jnp.asarray(-1, jnp.int32), jnp.ones((), dt),
          jnp.zeros((), bool), jnp.zeros((), bool), jnp.zeros((), jnp.int32))
     # Always a loop, whatever `unroll` says (it applies to the Cholesky): the body is a few hundred ops, and tens of
     # unrolled copies of it take XLA minutes to compile.
     s = jax.lax.fori_loop(0, iters, step, s)
-    w, y, act, side, J, R, S, nk, p, pd, done, infeas, used = s
+    w, y, act, side, J, R, Ri, S, nk, p, pd, done, infeas, used = s
     # ---- the solution of the final working set from the factorisation (no drift of the incremental steps),
     # then refined on the residuals in the original variables: each step moves w in the working rows' span only,
     # dw = J1 (-R^-T e) (e: the working rows' residual), and fits the multipliers to the stationarity residual g
