@@ -105,8 +105,7 @@ def test_dual_iters_is_validated():
     for v in (-1, 1.5, True):
         with pytest.raises(ValueError, match="dual_iters"):
             qp.QPOptions(dual_iters=v)
-    with pytest.raises(ValueError, match="dual_iters"):
-        kernel.check_options(DUAL)
+    kernel.check_options(DUAL)      # the one-kernel form runs it too
     assert WBCConfig(qp_polish="dual").validate().qp_polish == "dual"
     assert wbc.QP_POLISH["dual"].dual_iters == wbc.DUAL_ITERS > 0
     assert WBCConfig().qp_polish == "none"
@@ -145,3 +144,41 @@ def test_recorded_qps_where_the_primal_finish_breaks_a_bound(hard):
     assert np.all(err[feas] <= np.maximum(1.0, 3.0 * hard["floor"][feas]))
     assert np.all(st[feas] == qp.SOLVED)
     assert np.all(st[~feas] == qp.PRIMAL_INFEASIBLE)
+
+
+def test_dual_finish_in_the_one_kernel_form(hard):
+    """impl="admm_kernel" with the dual finish runs the same dual.finish inside the kernel (here Pallas's
+    interpreter) and matches the XLA solver to float32 round-off on a few recorded QPs (one infeasible), same
+    status; and it lowers for CUDA to exactly one Triton kernel."""
+    import dataclasses
+    import inspect
+    sel = np.concatenate([np.flatnonzero(hard["feasible"])[:2], np.flatnonzero(~hard["feasible"])[:1]])
+    keys = ("P", "q", "A", "l", "u", "warm_x", "warm_y", "warm_rho")
+    args = [jnp.asarray(hard[k][sel]) for k in keys]
+    o = wbc.QP_POLISH["dual"]
+
+    def run(impl):
+        def one(P, q, A, l, u, wx, wy, wr):
+            z = jnp.zeros((), P.dtype)
+            ws = qp.QPSolution(x=wx, y=wy, prim_res=z, dual_res=z, status=jnp.zeros((), jnp.int32),
+                               iterations=jnp.zeros((), jnp.int32), rho=wr)
+            return qp.solve(P, q, A, l, u, iters=WBCConfig().qp_iterations, impl=impl, warm_start=ws, options=o)
+        return jax.jit(jax.vmap(one))(*args)
+    a, b = run("admm"), run("admm_kernel")
+    xa, xb = np.asarray(a.x, np.float64), np.asarray(b.x, np.float64)
+    rel = np.abs(xa - xb).max(1) / (1.0 + np.abs(xa).max(1))
+    print(f"\n[dual kernel] |x_kernel - x_xla| / (1 + |x|): {rel}; status {np.asarray(b.status)}")
+    np.testing.assert_array_equal(np.asarray(b.status), np.asarray(a.status))
+    assert np.all(np.isfinite(xb)) and rel.max() <= 1e-4
+    try:
+        from jax.experimental.pallas import triton  # noqa: F401
+    except ImportError as e:
+        pytest.skip(f"no Pallas Triton backend: {e}")
+    N, n, m = 8, 12, 32
+    ok = dataclasses.replace(o, unroll=True, kernel_block=4)
+    ones = (jnp.ones((N, n, n)), jnp.ones((N, n)), jnp.ones((N, m, n)), jnp.ones((N, m)), jnp.ones((N, m)),
+            jnp.ones((N, n)), jnp.ones((N, m)), jnp.ones((N,)))
+    traced = jax.jit(lambda *z: kernel.solve_batch(*z, iters=20, options=ok, interpret=False)[0]).trace(*ones)
+    if "lowering_platforms" not in inspect.signature(traced.lower).parameters:
+        pytest.skip("this JAX's Traced.lower takes no lowering_platforms (cross-platform lowering)")
+    assert traced.lower(lowering_platforms=("cuda",)).as_text().count("__gpu$xla.gpu.triton") == 1

@@ -65,7 +65,7 @@ def finish(P, q, A, l, u, eq, fl, fu, *, iters: int, unroll: bool, mm, chol_inv,
     has = (fl | fu) & (E > 0)
     upper_ok, lower_ok = fu & has, fl & has
     cols = jnp.arange(n)
-    eye = jnp.eye(n, dtype=dt)
+    eye = (cols[:, None] == cols[None, :]).astype(dt)
     lower1 = (cols[None, :] <= cols[:, None]).astype(dt)       # prefix sums as one matvec
     next1 = (cols[None, :] == cols[:, None] + 1).astype(dt)    # v -> v shifted up by one entry
 
@@ -83,7 +83,7 @@ def finish(P, q, A, l, u, eq, fl, fu, *, iters: int, unroll: bool, mm, chol_inv,
         vu_i, vl_i = jnp.where(act, -jnp.inf, vu), jnp.where(act, -jnp.inf, vl)
         v = jnp.maximum(vu_i, vl_i)
         new = p < 0
-        cand = jnp.argmax(v)
+        cand = _argmax(v)
         on_c = rows == cand
         cand_up = jnp.sum(jnp.where(on_c, (vu_i >= vl_i).astype(dt), 0.0)) > 0
         stop = new & (jnp.max(v) <= 0.0)
@@ -111,7 +111,7 @@ def finish(P, q, A, l, u, eq, fl, fu, *, iters: int, unroll: bool, mm, chol_inv,
         blocks = act & ~eq & (rate > 0)
         tj = jnp.where(blocks, jnp.maximum(side * y, 0.0) / jnp.where(blocks, rate, 1.0), jnp.inf)
         t_part = jnp.min(tj)
-        k = jnp.argmin(tj)
+        k = _argmax(-tj)
         t = jnp.minimum(t_full, t_part)
         unbounded = ~jnp.isfinite(t)
         go_step = go & ~unbounded
@@ -143,7 +143,7 @@ def finish(P, q, A, l, u, eq, fl, fu, *, iters: int, unroll: bool, mm, chol_inv,
         # (N_c N_{c+1}) - (N_c / N_{c+1}) e_{c+1} for jpos <= c < nk - 1, column nk - 1 = rho / N_{nk-1} (the
         # dropped direction, now in the null space), the identity elsewhere; R <- G^T R shift, J <- J G,
         # R^-1 <- shift^T R^-1 G on the new leading block.
-        jpos = jnp.argmax(_mv(S, (rows == k).astype(dt)))
+        jpos = _argmax(_mv(S, (rows == k).astype(dt)))
         shift = jnp.where(cols[None, :] < jpos, eye, (cols[:, None] == cols[None, :] + 1).astype(dt))
         rho = jnp.where((cols >= jpos) & in1, _tmv(Ri, (cols == jpos).astype(dt)), 0.0)
         Nc = jnp.sqrt(_mv(lower1, rho * rho))                   # N_c: prefix norms
@@ -157,9 +157,9 @@ def finish(P, q, A, l, u, eq, fl, fu, *, iters: int, unroll: bool, mm, chol_inv,
                                 jnp.where(ii == cc + 1, (-Nc / safe(Nn))[None, :], 0.0)),
                       jnp.where(last[None, :], jnp.where((ii >= jpos) & (ii < nk), rho[:, None] / safe(Nc)[None, :],
                                                          0.0), eye))
-        R_d = jnp.triu(mm(G.T, mm(R, shift)))
+        R_d = _triu(mm(G.T, mm(R, shift)))
         keep = (cols < nk - 1)
-        Ri_d = jnp.triu(jnp.where(keep[:, None] & keep[None, :], mm(shift.T, mm(Ri, G)), 0.0))
+        Ri_d = _triu(jnp.where(keep[:, None] & keep[None, :], mm(shift.T, mm(Ri, G)), 0.0))
         S_d, J_d = mm(shift.T, S), mm(J, G)
         J = jnp.where(full, J_add, jnp.where(drop, J_d, J))
         R = jnp.where(full, R_add, jnp.where(drop, R_d, R))
@@ -208,26 +208,45 @@ def finish(P, q, A, l, u, eq, fl, fu, *, iters: int, unroll: bool, mm, chol_inv,
     return x, y, converged & ~infeas, infeas, used
 
 
+def _argmax(v):
+    """The first index of v's maximum, by a max and an int min over iota (no argmax: the Triton lowering of the
+    one-kernel form has none); jnp.argmax's value for finite v or all -inf."""
+    i = jnp.arange(v.shape[0])
+    return jnp.min(jnp.where(v == jnp.max(v), i, v.shape[0] - 1)).astype(jnp.int32)
+
+
+def _triu(M):
+    i = jnp.arange(M.shape[0])
+    return jnp.where(i[:, None] <= i[None, :], M, 0.0)
+
+
 def _upper_solve(R, b, on):
-    """R^-1 b on the leading block (entries `on`) of an upper-triangular R; zero elsewhere. Back substitution."""
+    """R^-1 b on the leading block (entries `on`) of an upper-triangular R; zero elsewhere. Back substitution, with
+    entries and rows taken by iota masks (the one-kernel form has no value slicing)."""
     n = b.shape[0]
     idx = jnp.arange(n)
     x = jnp.zeros_like(b)
     for i in reversed(range(n)):
-        piv = jnp.where(on[i], R[i, i], 1.0)
-        xi = (b[i] - jnp.sum(R[i] * x)) / jnp.where(piv != 0, piv, 1.0)
-        x = jnp.where((idx == i) & on[i], xi, x)
+        sel = idx == i
+        on_i = jnp.sum(jnp.where(sel, on.astype(b.dtype), 0.0)) > 0
+        Ri = jnp.sum(jnp.where(sel[:, None], R, 0.0), 0)
+        piv = jnp.where(on_i, jnp.sum(jnp.where(sel, Ri, 0.0)), 1.0)
+        xi = (jnp.sum(jnp.where(sel, b, 0.0)) - jnp.sum(Ri * x)) / jnp.where(piv != 0, piv, 1.0)
+        x = jnp.where(sel & on_i, xi, x)
     return x
 
 
 def _lower_solve(Lt, b, on):
     """Lt^-1 b on the leading block (entries `on`) of a lower-triangular Lt; zero elsewhere. Forward
-    substitution."""
+    substitution (iota masks, as _upper_solve)."""
     n = b.shape[0]
     idx = jnp.arange(n)
     x = jnp.zeros_like(b)
     for i in range(n):
-        piv = jnp.where(on[i], Lt[i, i], 1.0)
-        xi = (b[i] - jnp.sum(Lt[i] * x)) / jnp.where(piv != 0, piv, 1.0)
-        x = jnp.where((idx == i) & on[i], xi, x)
+        sel = idx == i
+        on_i = jnp.sum(jnp.where(sel, on.astype(b.dtype), 0.0)) > 0
+        Li = jnp.sum(jnp.where(sel[:, None], Lt, 0.0), 0)
+        piv = jnp.where(on_i, jnp.sum(jnp.where(sel, Li, 0.0)), 1.0)
+        xi = (jnp.sum(jnp.where(sel, b, 0.0)) - jnp.sum(Li * x)) / jnp.where(piv != 0, piv, 1.0)
+        x = jnp.where(sel & on_i, xi, x)
     return x

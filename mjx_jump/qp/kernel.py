@@ -189,9 +189,6 @@ def check_options(o: QPOptions):
     if o.matvec != "reduce" or (o.matmul != "reduce" and o.kernel_block != 1):
         raise ValueError(f"impl='admm_kernel' needs matvec='reduce', and matmul='reduce' unless kernel_block=1, got "
                          f"{o.matvec!r}, {o.matmul!r}, kernel_block={o.kernel_block}")
-    if o.dual_iters:
-        raise ValueError(f"impl='admm_kernel': dual_iters = {o.dual_iters} is not supported (the dual finish runs "
-                         "only in the XLA solver, impl='admm')")
     if (o.polish_passes or o.polish_swaps) and (o.polish_update != "refactor" or o.linsolve != "inv"):
         raise ValueError("impl='admm_kernel': the polish runs only with polish_update='refactor' and "
                          f"linsolve='inv', got {o.polish_update!r}, {o.linsolve!r}")
