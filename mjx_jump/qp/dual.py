@@ -66,8 +66,6 @@ def finish(P, q, A, l, u, eq, fl, fu, *, iters: int, unroll: bool, mm, chol_inv,
     upper_ok, lower_ok = fu & has, fl & has
     cols = jnp.arange(n)
     eye = (cols[:, None] == cols[None, :]).astype(dt)
-    lower1 = (cols[None, :] <= cols[:, None]).astype(dt)       # prefix sums as one matvec
-    next1 = (cols[None, :] == cols[:, None] + 1).astype(dt)    # v -> v shifted up by one entry
 
     def violations(w):
         """Scaled violations of the upper and lower bounds, measured on x (the original variables)."""
@@ -83,7 +81,7 @@ def finish(P, q, A, l, u, eq, fl, fu, *, iters: int, unroll: bool, mm, chol_inv,
         vu_i, vl_i = jnp.where(act, -jnp.inf, vu), jnp.where(act, -jnp.inf, vl)
         v = jnp.maximum(vu_i, vl_i)
         new = p < 0
-        cand = _argmax(v)
+        cand = jnp.argmax(v)
         on_c = rows == cand
         cand_up = jnp.sum(jnp.where(on_c, (vu_i >= vl_i).astype(dt), 0.0)) > 0
         stop = new & (jnp.max(v) <= 0.0)
@@ -100,7 +98,7 @@ def finish(P, q, A, l, u, eq, fl, fu, *, iters: int, unroll: bool, mm, chol_inv,
         d1, d2 = jnp.where(in1, dv, 0.0), jnp.where(in1, 0.0, dv)
         z = _mv(J, d2)
         kappa = jnp.sum(d2 * d2)
-        u1 = _mv(Ri, d1)                             # R^-1 d1 (R^-1 kept with R)
+        u1 = _mv(Ri, d1)                             # R^-1 d1: R^-1 is kept with R (no substitution)
         r = _tmv(S, u1)                              # per row (zero off the working set)
         vp = jnp.maximum(jnp.sum(jnp.where(on_p, jnp.where(pd > 0, vu, vl), 0.0)), 0.0) + _VIOL_TOL * (
             1.0 + jnp.abs(jnp.sum(ep * E * jnp.where(pd > 0, uz, lz))))
@@ -111,7 +109,7 @@ def finish(P, q, A, l, u, eq, fl, fu, *, iters: int, unroll: bool, mm, chol_inv,
         blocks = act & ~eq & (rate > 0)
         tj = jnp.where(blocks, jnp.maximum(side * y, 0.0) / jnp.where(blocks, rate, 1.0), jnp.inf)
         t_part = jnp.min(tj)
-        k = _argmax(-tj)
+        k = jnp.argmin(tj)
         t = jnp.minimum(t_full, t_part)
         unbounded = ~jnp.isfinite(t)
         go_step = go & ~unbounded
@@ -135,32 +133,14 @@ def finish(P, q, A, l, u, eq, fl, fu, *, iters: int, unroll: bool, mm, chol_inv,
         rkk = jnp.where(rkk != 0, rkk, 1.0)
         Ri_add = jnp.where(at_k[None, :], (jnp.where(at_k, 1.0, -u1) / rkk)[:, None], Ri)
         # Drop row k: remove its column from R (and its row of S, and the row of R^-1), shifting the later ones
-        # left; R is then upper Hessenberg from that column on. The Givens rotations of adjacent rows that make it
-        # triangular again have a closed form, so no serial chain: after the rotations of rows jpos..c the row
-        # carried on is the unit vector of rows jpos..c orthogonal to the kept columns there, which is row jpos
-        # of R^-1 (rho) on those entries, normalised (R^-1's leading blocks invert R's). With the prefix norms
-        # N_c = |rho_{jpos..c}| the rotations' product G (n x n) has column c = rho_{jpos..c} rho_{c+1} /
-        # (N_c N_{c+1}) - (N_c / N_{c+1}) e_{c+1} for jpos <= c < nk - 1, column nk - 1 = rho / N_{nk-1} (the
-        # dropped direction, now in the null space), the identity elsewhere; R <- G^T R shift, J <- J G,
-        # R^-1 <- shift^T R^-1 G on the new leading block.
-        jpos = _argmax(_mv(S, (rows == k).astype(dt)))
+        # left; R is then upper Hessenberg from that column on, and Givens rotations of adjacent rows (applied to
+        # J's columns, and to R^-1's, whose leading block then inverts the new R) make it triangular again.
+        jpos = jnp.argmax(_mv(S, (rows == k).astype(dt)))
         shift = jnp.where(cols[None, :] < jpos, eye, (cols[:, None] == cols[None, :] + 1).astype(dt))
-        rho = jnp.where((cols >= jpos) & in1, _tmv(Ri, (cols == jpos).astype(dt)), 0.0)
-        Nc = jnp.sqrt(_mv(lower1, rho * rho))                   # N_c: prefix norms
-        Nn, rn_ = _mv(next1, Nc), _mv(next1, rho)               # N_{c+1}, rho_{c+1}
-        safe = lambda v: jnp.where(v > 0, v, 1.0)
-        mid = (cols >= jpos) & (cols < nk - 1)
-        last = cols == nk - 1
-        ii, cc = cols[:, None], cols[None, :]
-        G = jnp.where(mid[None, :],
-                      jnp.where((ii >= jpos) & (ii <= cc), rho[:, None] * (rn_ / safe(Nc * Nn))[None, :],
-                                jnp.where(ii == cc + 1, (-Nc / safe(Nn))[None, :], 0.0)),
-                      jnp.where(last[None, :], jnp.where((ii >= jpos) & (ii < nk), rho[:, None] / safe(Nc)[None, :],
-                                                         0.0), eye))
-        R_d = _triu(mm(G.T, mm(R, shift)))
-        keep = (cols < nk - 1)
-        Ri_d = _triu(jnp.where(keep[:, None] & keep[None, :], mm(shift.T, mm(Ri, G)), 0.0))
-        S_d, J_d = mm(shift.T, S), mm(J, G)
+        R_d, J_d, RiG = _givens(mm(R, shift), J, Ri, jpos, nk)
+        keep = cols < nk - 1
+        Ri_d = _triu(jnp.where(keep[:, None] & keep[None, :], mm(shift.T, RiG), 0.0))
+        S_d = mm(shift.T, S)
         J = jnp.where(full, J_add, jnp.where(drop, J_d, J))
         R = jnp.where(full, R_add, jnp.where(drop, R_d, R))
         Ri = jnp.where(full, Ri_add, jnp.where(drop, Ri_d, Ri))
@@ -208,11 +188,30 @@ def finish(P, q, A, l, u, eq, fl, fu, *, iters: int, unroll: bool, mm, chol_inv,
     return x, y, converged & ~infeas, infeas, used
 
 
-def _argmax(v):
-    """The first index of v's maximum, by a max and an int min over iota (no argmax: the Triton lowering of the
-    one-kernel form has none); jnp.argmax's value for finite v or all -inf."""
-    i = jnp.arange(v.shape[0])
-    return jnp.min(jnp.where(v == jnp.max(v), i, v.shape[0] - 1)).astype(jnp.int32)
+def _givens(H, J, Ri, jpos, nk):
+    """Givens rotations of adjacent rows c, c + 1 (jpos <= c < nk - 1) that make the upper Hessenberg H triangular,
+    applied to J's and Ri's columns too: a chain of n - 1 steps, each a few fused elementwise updates (rows and
+    columns taken by iota masks)."""
+    n = H.shape[0]
+    idx = jnp.arange(n)
+    for c in range(n - 1):
+        s0, s1 = idx == c, idx == c + 1
+        r0 = jnp.sum(jnp.where(s0[:, None], H, 0.0), 0)
+        r1 = jnp.sum(jnp.where(s1[:, None], H, 0.0), 0)
+        a, b = jnp.sum(jnp.where(s0, r0, 0.0)), jnp.sum(jnp.where(s0, r1, 0.0))
+        hyp = jnp.sqrt(a * a + b * b)
+        rot = (c >= jpos) & (c < nk - 1) & (hyp > 0)
+        cs = jnp.where(rot, a / jnp.where(hyp > 0, hyp, 1.0), 1.0)
+        sn = jnp.where(rot, b / jnp.where(hyp > 0, hyp, 1.0), 0.0)
+        H = jnp.where(s0[:, None], (cs * r0 + sn * r1)[None, :], jnp.where(s1[:, None], (cs * r1 - sn * r0)[None, :], H))
+        out = []
+        for M in (J, Ri):
+            j0 = jnp.sum(jnp.where(s0[None, :], M, 0.0), 1)
+            j1 = jnp.sum(jnp.where(s1[None, :], M, 0.0), 1)
+            out.append(jnp.where(s0[None, :], (cs * j0 + sn * j1)[:, None],
+                                 jnp.where(s1[None, :], (cs * j1 - sn * j0)[:, None], M)))
+        J, Ri = out
+    return _triu(H), J, Ri
 
 
 def _triu(M):
