@@ -34,6 +34,9 @@ class Prims:
     res_mv: Callable        # the matvecs of the residuals in the original units: M v
     res_tmv: Callable       # M^T v
     polish_ops: Callable    # (matvec, linsolve) -> ops.Ops of the polish's equality-QP solves
+    row: Callable = lambda M, i: M[i]          # (M, static i) -> M[i] (the dual finish's sequential sweeps)
+    col: Callable = lambda M, i: M[:, i]       # (M, static i) -> M[:, i]
+    at: Callable = lambda v, i: v[i]           # (v, static i) -> v[i]
 
 
 def _iteration_stacked(Kinv, As, qs, sigma, mm):
@@ -216,7 +219,7 @@ def solve(P, q, A, l, u, *, iters: int = 20, warm_start: QPSolution | None = Non
         # where it converged, else where it beats the incumbent by OSQP's termination test.
         xd, yd, conv, dual_infeasible, _ = dual.finish(P0, q0, A0, l, u, eq, fl, fu, iters=o.dual_iters,
                                                        unroll=o.unroll, mm=_mm, chol_inv=prims.chol_inv,
-                                                       diag=prims.diag)
+                                                       diag=prims.diag, row=prims.row, col=prims.col, at=prims.at)
         new = (xd, yd, *osqp_residuals(P0, q0, A0, l, u, xd, yd, prims.res_mv, prims.res_tmv, eps_abs, eps_rel))
         ratio = lambda s: jnp.maximum(s[2] / s[4], s[3] / s[5])
         take = (conv | (ratio(new) < ratio((xo, yo, prim_res, dual_res, eps_p, eps_d)))) & prims.all(jnp.isfinite(xd))

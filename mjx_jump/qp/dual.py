@@ -36,7 +36,7 @@ _DEP_TOL = 1e-10    # |d2|^2 of an added row below this: linearly dependent on t
 
 
 def finish(P, q, A, l, u, eq, fl, fu, *, iters: int, unroll: bool, mm, chol_inv, diag=jnp.diagonal,
-           refine: int = 2):
+           row=lambda M, i: M[i], col=lambda M, i: M[:, i], at=lambda v, i: v[i], refine: int = 2):
     """Solve min 1/2 x^T P x + q^T x s.t. l <= A x <= u (P symmetric positive definite; rows with no finite
     bound have A = 0 there, as admm.solve leaves them) by at most ``iters`` (static) dual active-set iterations
     from the cost's unconstrained minimiser; each iteration adds or drops one row. unroll: the Cholesky's form.
@@ -47,7 +47,9 @@ def finish(P, q, A, l, u, eq, fl, fu, *, iters: int, unroll: bool, mm, chol_inv,
     There (and where the iterations run out) x is the cost's minimiser on the final working set, whose rows are
     linearly independent: finite and bounded by the data; the admm caller keeps it only where it beats ADMM's
     iterate by OSQP's termination test. used: the iterations that changed the working set.
-    mm / chol_inv / diag: the caller's matrix product, (K, unroll) -> (L, L^-1) and diagonal (admm.Prims)."""
+    mm / chol_inv / diag / row / col / at: the caller's matrix product, (K, unroll) -> (L, L^-1), diagonal and
+    static-index row, column and entry (admm.Prims: slices in XLA, iota masks in the one-kernel form)."""
+    sl = (row, col, at)
     n, m, dt = q.shape[0], l.shape[0], q.dtype
     rows = jnp.arange(m)
     # ---- transform: x = S Li^T w (S = diag(d), P = S^-1 L L^T S^-1), cost 1/2 |w - w0|^2, rows Aw = E A S Li^T.
@@ -137,7 +139,7 @@ def finish(P, q, A, l, u, eq, fl, fu, *, iters: int, unroll: bool, mm, chol_inv,
         # J's columns, and to R^-1's, whose leading block then inverts the new R) make it triangular again.
         jpos = jnp.argmax(_mv(S, (rows == k).astype(dt)))
         shift = jnp.where(cols[None, :] < jpos, eye, (cols[:, None] == cols[None, :] + 1).astype(dt))
-        R_d, J_d, RiG = _givens(mm(R, shift), J, Ri, jpos, nk)
+        R_d, J_d, RiG = _givens(mm(R, shift), J, Ri, jpos, nk, *sl)
         keep = cols < nk - 1
         Ri_d = _triu(jnp.where(keep[:, None] & keep[None, :], mm(shift.T, RiG), 0.0))
         S_d = mm(shift.T, S)
@@ -177,8 +179,8 @@ def finish(P, q, A, l, u, eq, fl, fu, *, iters: int, unroll: bool, mm, chol_inv,
         yx = E * _tmv(S, yc)
         g = _mv(Li, d * (_mv(P, x) + q + _tmv(A, yx)))
         e = jnp.where(in1, _mv(S, E * _mv(A, x)) - bnd, 0.0)
-        sv = jnp.where(in1, _tmv(J, g), 0.0) - _lower_solve(R.T, e, in1)
-        w, yc = w + _mv(J, sv - jnp.where(in1, _tmv(J, g), 0.0)), yc - _upper_solve(R, sv, in1)
+        sv = jnp.where(in1, _tmv(J, g), 0.0) - _lower_solve(R.T, e, in1, *sl)
+        w, yc = w + _mv(J, sv - jnp.where(in1, _tmv(J, g), 0.0)), yc - _upper_solve(R, sv, in1, *sl)
     y = _tmv(S, yc)
     fa = act.astype(dt)
     vu, vl = violations(w)
@@ -188,26 +190,26 @@ def finish(P, q, A, l, u, eq, fl, fu, *, iters: int, unroll: bool, mm, chol_inv,
     return x, y, converged & ~infeas, infeas, used
 
 
-def _givens(H, J, Ri, jpos, nk):
+def _givens(H, J, Ri, jpos, nk, row, col, at):
     """Givens rotations of adjacent rows c, c + 1 (jpos <= c < nk - 1) that make the upper Hessenberg H triangular,
-    applied to J's and Ri's columns too: a chain of n - 1 steps, each a few fused elementwise updates (rows and
-    columns taken by iota masks)."""
+    applied to J's and Ri's columns too: a chain of n - 1 steps (a closed form of the rotations' product from a
+    row of R^-1 needs no chain, but in float32 it loses the small components that the WBC's weakly weighted
+    directions leave there, and broke bounds), each a few fused elementwise updates."""
     n = H.shape[0]
     idx = jnp.arange(n)
     for c in range(n - 1):
         s0, s1 = idx == c, idx == c + 1
-        r0 = jnp.sum(jnp.where(s0[:, None], H, 0.0), 0)
-        r1 = jnp.sum(jnp.where(s1[:, None], H, 0.0), 0)
-        a, b = jnp.sum(jnp.where(s0, r0, 0.0)), jnp.sum(jnp.where(s0, r1, 0.0))
+        r0, r1 = row(H, c), row(H, c + 1)
+        a, b = at(r0, c), at(r1, c)
         hyp = jnp.sqrt(a * a + b * b)
         rot = (c >= jpos) & (c < nk - 1) & (hyp > 0)
         cs = jnp.where(rot, a / jnp.where(hyp > 0, hyp, 1.0), 1.0)
         sn = jnp.where(rot, b / jnp.where(hyp > 0, hyp, 1.0), 0.0)
+        # (masked whole-array updates rather than .at[].set: elementwise, so XLA fuses them)
         H = jnp.where(s0[:, None], (cs * r0 + sn * r1)[None, :], jnp.where(s1[:, None], (cs * r1 - sn * r0)[None, :], H))
         out = []
         for M in (J, Ri):
-            j0 = jnp.sum(jnp.where(s0[None, :], M, 0.0), 1)
-            j1 = jnp.sum(jnp.where(s1[None, :], M, 0.0), 1)
+            j0, j1 = col(M, c), col(M, c + 1)
             out.append(jnp.where(s0[None, :], (cs * j0 + sn * j1)[:, None],
                                  jnp.where(s1[None, :], (cs * j1 - sn * j0)[:, None], M)))
         J, Ri = out
@@ -219,33 +221,30 @@ def _triu(M):
     return jnp.where(i[:, None] <= i[None, :], M, 0.0)
 
 
-def _upper_solve(R, b, on):
-    """R^-1 b on the leading block (entries `on`) of an upper-triangular R; zero elsewhere. Back substitution, with
-    entries and rows taken by iota masks (the one-kernel form has no value slicing)."""
+def _upper_solve(R, b, on, row, col, at):
+    """R^-1 b on the leading block (entries `on`) of an upper-triangular R; zero elsewhere. Back substitution."""
     n = b.shape[0]
     idx = jnp.arange(n)
     x = jnp.zeros_like(b)
     for i in reversed(range(n)):
-        sel = idx == i
-        on_i = jnp.sum(jnp.where(sel, on.astype(b.dtype), 0.0)) > 0
-        Ri = jnp.sum(jnp.where(sel[:, None], R, 0.0), 0)
-        piv = jnp.where(on_i, jnp.sum(jnp.where(sel, Ri, 0.0)), 1.0)
-        xi = (jnp.sum(jnp.where(sel, b, 0.0)) - jnp.sum(Ri * x)) / jnp.where(piv != 0, piv, 1.0)
-        x = jnp.where(sel & on_i, xi, x)
+        on_i = at(on.astype(b.dtype), i) > 0
+        Ri = row(R, i)
+        piv = jnp.where(on_i, at(Ri, i), 1.0)
+        xi = (at(b, i) - jnp.sum(Ri * x)) / jnp.where(piv != 0, piv, 1.0)
+        x = jnp.where((idx == i) & on_i, xi, x)
     return x
 
 
-def _lower_solve(Lt, b, on):
+def _lower_solve(Lt, b, on, row, col, at):
     """Lt^-1 b on the leading block (entries `on`) of a lower-triangular Lt; zero elsewhere. Forward
-    substitution (iota masks, as _upper_solve)."""
+    substitution."""
     n = b.shape[0]
     idx = jnp.arange(n)
     x = jnp.zeros_like(b)
     for i in range(n):
-        sel = idx == i
-        on_i = jnp.sum(jnp.where(sel, on.astype(b.dtype), 0.0)) > 0
-        Li = jnp.sum(jnp.where(sel[:, None], Lt, 0.0), 0)
-        piv = jnp.where(on_i, jnp.sum(jnp.where(sel, Li, 0.0)), 1.0)
-        xi = (jnp.sum(jnp.where(sel, b, 0.0)) - jnp.sum(Li * x)) / jnp.where(piv != 0, piv, 1.0)
-        x = jnp.where(sel & on_i, xi, x)
+        on_i = at(on.astype(b.dtype), i) > 0
+        Li = row(Lt, i)
+        piv = jnp.where(on_i, at(Li, i), 1.0)
+        xi = (at(b, i) - jnp.sum(Li * x)) / jnp.where(piv != 0, piv, 1.0)
+        x = jnp.where((idx == i) & on_i, xi, x)
     return x

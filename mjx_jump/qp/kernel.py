@@ -173,7 +173,7 @@ def _polish_ops(matvec, linsolve):
 
 KERNEL = admm.Prims(diag=diag, all=all_, any=any_, chol_inv=chol_inv, spd_inverse=spd_inverse,
                     iteration=_iteration_blocks, apply=_apply_blocks, res_mv=ops.mv, res_tmv=ops.tmv,
-                    polish_ops=_polish_ops)
+                    polish_ops=_polish_ops, row=row, col=col, at=at)
 
 # ---- the kernel and its batched entry.
 
