@@ -15,10 +15,13 @@ The working set is kept as Goldfarb and Idnani keep it, in orthogonal form: J (n
 columns span the k working rows, with A_W^T = J_1 R (R upper triangular, k x k, in an n x n array) and a one-hot
 map from R's columns to the rows. For a row p, d = J^T a_p gives the primal step J_2 d_2 (null space) and the
 multipliers' rate R^-1 d_1; an add is one Householder reflection of J's last n - k columns, a drop removes a
-column of R and restores it to triangular form by Givens rotations of adjacent rows (fixed count, masked). The
+column of R and restores it to triangular form by Givens rotations of adjacent rows (fixed count, masked). R^-1
+is kept beside R (a bordered inverse on an add, the same rotations on a drop), so the rate and the final
+solves are matvecs instead of chains of n substitution steps. The
 Schur complement A_W A_W^T would square the working rows' condition number, which the WBC's weakly weighted
 force directions make too large for float32; the orthogonal form does not. No gathers of traced indices (one-hot
-masks and sums), no control flow on values: an iteration after convergence or a certificate of infeasibility
+masks and sums; static rows, columns and entries through the caller's row / col / at, slices in XLA and iota
+masks in the one-kernel form), no control flow on values: an iteration after convergence or a certificate of infeasibility
 changes nothing. Violations are measured on x in the original variables, and the final point and multipliers are
 recomputed from the factorisation and refined there.
 """
@@ -49,7 +52,6 @@ def finish(P, q, A, l, u, eq, fl, fu, *, iters: int, unroll: bool, mm, chol_inv,
     iterate by OSQP's termination test. used: the iterations that changed the working set.
     mm / chol_inv / diag / row / col / at: the caller's matrix product, (K, unroll) -> (L, L^-1), diagonal and
     static-index row, column and entry (admm.Prims: slices in XLA, iota masks in the one-kernel form)."""
-    sl = (row, col, at)
     n, m, dt = q.shape[0], l.shape[0], q.dtype
     rows = jnp.arange(m)
     # ---- transform: x = S Li^T w (S = diag(d), P = S^-1 L L^T S^-1), cost 1/2 |w - w0|^2, rows Aw = E A S Li^T.
@@ -139,7 +141,7 @@ def finish(P, q, A, l, u, eq, fl, fu, *, iters: int, unroll: bool, mm, chol_inv,
         # J's columns, and to R^-1's, whose leading block then inverts the new R) make it triangular again.
         jpos = jnp.argmax(_mv(S, (rows == k).astype(dt)))
         shift = jnp.where(cols[None, :] < jpos, eye, (cols[:, None] == cols[None, :] + 1).astype(dt))
-        R_d, J_d, RiG = _givens(mm(R, shift), J, Ri, jpos, nk, *sl)
+        R_d, J_d, RiG = _givens(mm(R, shift), J, Ri, jpos, nk, row, col, at)
         keep = cols < nk - 1
         Ri_d = _triu(jnp.where(keep[:, None] & keep[None, :], mm(shift.T, RiG), 0.0))
         S_d = mm(shift.T, S)
@@ -179,8 +181,8 @@ def finish(P, q, A, l, u, eq, fl, fu, *, iters: int, unroll: bool, mm, chol_inv,
         yx = E * _tmv(S, yc)
         g = _mv(Li, d * (_mv(P, x) + q + _tmv(A, yx)))
         e = jnp.where(in1, _mv(S, E * _mv(A, x)) - bnd, 0.0)
-        sv = jnp.where(in1, _tmv(J, g), 0.0) - _lower_solve(R.T, e, in1, *sl)
-        w, yc = w + _mv(J, sv - jnp.where(in1, _tmv(J, g), 0.0)), yc - _upper_solve(R, sv, in1, *sl)
+        sv = jnp.where(in1, _tmv(J, g), 0.0) - _tmv(Ri, e)
+        w, yc = w + _mv(J, sv - jnp.where(in1, _tmv(J, g), 0.0)), yc - _mv(Ri, sv)
     y = _tmv(S, yc)
     fa = act.astype(dt)
     vu, vl = violations(w)
@@ -219,32 +221,3 @@ def _givens(H, J, Ri, jpos, nk, row, col, at):
 def _triu(M):
     i = jnp.arange(M.shape[0])
     return jnp.where(i[:, None] <= i[None, :], M, 0.0)
-
-
-def _upper_solve(R, b, on, row, col, at):
-    """R^-1 b on the leading block (entries `on`) of an upper-triangular R; zero elsewhere. Back substitution."""
-    n = b.shape[0]
-    idx = jnp.arange(n)
-    x = jnp.zeros_like(b)
-    for i in reversed(range(n)):
-        on_i = at(on.astype(b.dtype), i) > 0
-        Ri = row(R, i)
-        piv = jnp.where(on_i, at(Ri, i), 1.0)
-        xi = (at(b, i) - jnp.sum(Ri * x)) / jnp.where(piv != 0, piv, 1.0)
-        x = jnp.where((idx == i) & on_i, xi, x)
-    return x
-
-
-def _lower_solve(Lt, b, on, row, col, at):
-    """Lt^-1 b on the leading block (entries `on`) of a lower-triangular Lt; zero elsewhere. Forward
-    substitution."""
-    n = b.shape[0]
-    idx = jnp.arange(n)
-    x = jnp.zeros_like(b)
-    for i in range(n):
-        on_i = at(on.astype(b.dtype), i) > 0
-        Li = row(Lt, i)
-        piv = jnp.where(on_i, at(Li, i), 1.0)
-        xi = (at(b, i) - jnp.sum(Li * x)) / jnp.where(piv != 0, piv, 1.0)
-        x = jnp.where((idx == i) & on_i, xi, x)
-    return x
