@@ -68,6 +68,15 @@ for s in ${STEPS:-limit_forward limit_yaw}; do
                      --out $W/$s/throughput_kernel_active_set.json; \
                      python3 benchmarks/throughput.py --envs 4096 --only all --steps 200 --repeats 2 \
                      --out $W/$s/throughput_default.json" ;;
+    qp_dual_stack)  # the stack with the dual finish both ways (XLA ADMM, then the one-kernel form), beside the
+                    # default in the same run; the kernel last, since its Triton compile is the unknown (each its
+                    # own timeout inside the step's, so a slow one leaves the others' json)
+                     run_step $s 480 bash -c "timeout 120 python3 benchmarks/throughput.py --envs 4096 --only both \
+                     --steps 200 --repeats 2 --out $W/$s/throughput_default.json; \
+                     timeout 150 python3 benchmarks/throughput.py --envs 4096 --only both --steps 200 --repeats 2 \
+                     --set wbc.qp_polish=dual --out $W/$s/throughput_dual_xla.json; \
+                     timeout 200 python3 benchmarks/throughput.py --envs 4096 --only both --steps 200 --repeats 2 \
+                     --set wbc.qp_impl=admm_kernel wbc.qp_polish=dual --out $W/$s/throughput_dual_kernel.json" ;;
     deploy_bench)  # the single-robot deploy latency on a second CPU (the device host's cores; JAX on CPU, one robot)
       run_step $s 240 bash -c "export JAX_PLATFORMS=cpu; python3 -m mjx_jump.deploy bundle --checkpoint \
         experiments/results/residual_plus --out $W/$s/B && python3 -m mjx_jump.deploy bench --bundle $W/$s/B \
