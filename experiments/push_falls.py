@@ -20,8 +20,15 @@ per-step quantities. For each push fall, over its stance (the cycle's start to t
   accel      the WBC's commanded base linear acceleration (feed-forward + PD, world z), the QP's planned one and the
              realised one (finite difference of the base velocity), each at the fall and over the crouch
 
-Writes OUT/push_falls.json and OUT/push_traces.npz (the push-fall trials' per-step arrays over their fall's
-stance).
+For each landing and flight fall (`landing_detail`): the jump that landed or is in flight, its lift-off and the
+touch-down before the fall (height, planar speed and its direction against the heading, vertical speed, roll /
+pitch, body rates and the world yaw rate, the feet down), the push end's body rates (its last 0.15 s: the yaw
+spin-up's window), the feet in the order they touch and each one's offset along the touch-down velocity at its
+first contact against the capture point, the QP's status, lowest planned normal force and commanded acceleration
+over the push's last 0.3 s and over the stance from touch-down to the fall, and the roll / pitch extremes.
+
+Writes OUT/push_falls.json and OUT/push_traces.npz (the fall trials' per-step arrays: over the push fall's stance,
+or from the previous cycle's start to a landing or flight fall).
 """
 from __future__ import annotations
 
@@ -72,7 +79,8 @@ def record(env: JumpEnv, keys, tasks) -> dict[str, np.ndarray]:
                 "done": s2.done, "clock": p.state.info.clock,
                 "q": d0.qpos[7:], "qd": d0.qvel[6:], "tau": p.act.tau, "tau_ff_raw": w.tau_ff_raw,
                 "forces": w.forces, "a_plan": w.base_acc[:3], "a_real": (d.qvel[0:3] - d0.qvel[0:3]) / env.dt,
-                "qp_status": w.qp.status, "qp_prim": w.qp.prim_res, "cmd_ok": w.command_ok}
+                "qp_status": w.qp.status, "qp_prim": w.qp.prim_res, "cmd_ok": w.command_ok,
+                "w_body": d.qvel[3:6]}
 
     def one(key, tk):
         s, _, tr = episode(env, zero_actor(env), key, tk, collect=collect)
@@ -152,7 +160,99 @@ def push_detail(tr: dict, i: int, lo: int, step: int, dt: float, mu: float, geom
 
 
 TRACE_KEYS = ("pos", "vel", "rpy", "feet", "contact", "a_cmd", "a_plan", "a_real", "q", "qd", "tau", "tau_ff_raw",
-              "forces", "qp_status", "qp_prim", "clearance", "lowest_geom", "clock")
+              "forces", "qp_status", "qp_prim", "clearance", "lowest_geom", "clock", "w_body")
+
+
+def _state_at(tr: dict, i: int, k: int) -> dict:
+    """The base's state at step k: height, planar speed and its direction against the heading (deg, 0 forward,
+    90 left), vertical speed, roll / pitch, the body rates (trunk frame) and the world yaw rate, the feet down."""
+    yaw = float(tr["rpy"][i, k, 2])
+    v = CF._heading(tr["vel"][i, k, 0:2], yaw)
+    w = tr["w_body"][i, k]
+    rp = tr["rpy"][i, k]
+    # world yaw rate from the body rates: the third row of R w (R from roll / pitch / yaw)
+    cr, sr, cp, sp = math.cos(rp[0]), math.sin(rp[0]), math.cos(rp[1]), math.sin(rp[1])
+    yaw_rate = -sp * w[0] + sr * cp * w[1] + cr * cp * w[2]
+    return {"step": int(k), "height": _r(tr["pos"][i, k, 2]), "speed": _r(np.hypot(*v)),
+            "v_dir_vs_heading_deg": _r(math.degrees(math.atan2(v[1], v[0])), 1), "vz": _r(tr["vel"][i, k, 2]),
+            "roll": _r(rp[0]), "pitch": _r(rp[1]), "w_body": [_r(x) for x in w], "yaw_rate_world": _r(yaw_rate),
+            "feet_down": [LEGS[j] for j in range(4) if tr["contact"][i, k, j] > 0.5]}
+
+
+def _liftoff_step(tr: dict, i: int, lo: int, hi: int) -> int | None:
+    """The first step in [lo, hi) with no foot down (the lift-off), None if the feet never leave."""
+    off = np.flatnonzero(~tr["contact"][i, lo:hi].astype(bool).any(axis=1))
+    return None if off.size == 0 else lo + int(off[0])
+
+
+def _qp_window(tr: dict, i: int, lo: int, hi: int) -> dict:
+    st = tr["qp_status"][i, lo:hi + 1]
+    cont = tr["contact"][i, lo:hi + 1].astype(bool)
+    fn = np.where(cont, tr["forces"][i, lo:hi + 1, :, 2], np.inf)
+    a_cmd = tr["a_cmd"][i, lo:hi + 1]
+    return {"qp_status_counts": {str(s): int(np.sum(st == s)) for s in np.unique(st)},
+            "qp_max_iter_share": _r(np.mean(st == 1), 2),
+            "planned_fn_min_in_contact": _r(np.min(fn)) if np.isfinite(np.min(fn)) else None,
+            "a_cmd_z_min": _r(a_cmd[:, 2].min(), 2), "a_cmd_z_below_minus_g_steps": int(np.sum(a_cmd[:, 2] < -GRAVITY)),
+            "a_cmd_xy_max": _r(np.linalg.norm(a_cmd[:, 0:2], axis=1).max(), 2)}
+
+
+def _touch_order(tr: dict, i: int, k: int, span: int = 40) -> list[list]:
+    """The feet in the order they first touch from step k on (each with its delay in steps)."""
+    c = tr["contact"][i, k:k + span].astype(bool)
+    first = [(int(np.flatnonzero(c[:, j])[0]), LEGS[j]) for j in range(4) if c[:, j].any()]
+    return [[leg, d] for d, leg in sorted(first)]
+
+
+def landing_detail(tr: dict, i: int, f: dict, lands: list[dict], n_stance: int, n_cycle: int, dt: float,
+                   geom_names: list[str]) -> dict:
+    """For a landing or flight fall: the flight that ended (or is under way) from its lift-off to the fall, the
+    touch-down that preceded the fall (landing falls, and flight falls after an early touch-down), and what ended
+    the trial. Landing falls: the jump that landed is cycle - 1 (or the cycle's own, after an early touch-down);
+    flight falls: the cycle's jump, in flight."""
+    at = CF._clock_steps(tr, i)
+    step = f["step"]
+    cycle = f["cycle"]
+    jump = f["jump_landed"]["index"] if f["jump_landed"] is not None else cycle
+    lo = at(jump * n_cycle + n_stance - 40)
+    k_lo = _liftoff_step(tr, i, lo, step + 1)
+    td = [d for d in lands if d["jump"] == jump and d["step"] <= step]
+    out = {"jump": jump, "reason": f["reason"], "lowest_geoms": [[geom_names[int(g)], _r(tr["clearance"][i, step, g], 4)]
+                                                             for g in np.argsort(tr["clearance"][i, step])[:2]],
+           "at_fall": _state_at(tr, i, step)}
+    if k_lo is not None:
+        out["liftoff"] = _state_at(tr, i, k_lo)
+        out["steps_liftoff_to_fall"] = int(step - k_lo)
+        seg = slice(k_lo, step + 1)
+        rp = tr["rpy"][i, seg, 0:2]
+        out["flight_roll_pitch_absmax"] = [_r(np.abs(rp[:, 0]).max()), _r(np.abs(rp[:, 1]).max())]
+        # the stance before lift-off: its last 0.15 s (the yaw spin-up's window) -- roll / pitch rates built there
+        w = tr["w_body"][i, max(k_lo - 75, 0):k_lo + 1]
+        out["push_end_w_body_absmax"] = [_r(x) for x in np.abs(w).max(axis=0)]
+        out["push_qp"] = _qp_window(tr, i, max(k_lo - 150, 0), k_lo)
+    if td:
+        k = td[-1]["step"]
+        land = td[-1]
+        out["touchdown"] = {**_state_at(tr, i, k), "touch_order": _touch_order(tr, i, k), "margin": land["margin"],
+                            "capture": land["capture"], "edge_along_v": land["edge_along_v"],
+                            "feet_mean_along_v": land["feet_mean_along_v"],
+                            "scheduled_touchdown_step": land["scheduled_touchdown_step"],
+                            "early_steps": int(land["scheduled_touchdown_step"] - k)}
+        out["steps_touchdown_to_fall"] = int(step - k)
+        out["stance_qp"] = _qp_window(tr, i, k, step)
+        seg = slice(k, step + 1)
+        out["stance_roll_pitch_absmax"] = [_r(np.abs(tr["rpy"][i, seg, 0]).max()), _r(np.abs(tr["rpy"][i, seg, 1]).max())]
+        # feet placement against the capture point along the touch-down velocity, each foot at its first contact
+        yaw = float(tr["rpy"][i, k, 2])
+        v = np.asarray(land["v_heading"])
+        u = v / max(np.linalg.norm(v), 1e-6)
+        along = {}
+        for leg, d in _touch_order(tr, i, k):
+            j = LEGS.index(leg)
+            rel = CF._heading(tr["feet"][i, k + d, j, 0:2] - tr["pos"][i, k + d, 0:2], yaw)
+            along[leg] = _r(float(rel @ u))
+        out["touchdown"]["feet_along_v_at_contact"] = along
+    return out
 
 
 def main(argv=None) -> dict:
@@ -186,9 +286,15 @@ def main(argv=None) -> dict:
         lands = CF.landings(tr, i, n_stance, n_cycle, env.n_jumps)
         f = CF.fall(tr, i, tasks, lands, n_stance, n_cycle, env.dt, names)
         row = {"trial": i, "fall": f, "kind": None if f is None else fall_kind(f)}
+        row["landings"] = lands
+        row["tasks"] = [CF.task_label(t) for t in tasks[i]]
         if row["kind"] == "push":
             lo = CF._clock_steps(tr, i)(f["cycle"] * n_cycle)
             row["push"] = push_detail(tr, i, lo, f["step"], env.dt, cfg.stack.wbc.friction_coef, names)
+            traces.update({f"t{i}_{k}": tr[k][i, lo:f["step"] + 1] for k in TRACE_KEYS})
+        elif row["kind"] in ("landing", "flight"):
+            row["detail"] = landing_detail(tr, i, f, lands, n_stance, n_cycle, env.dt, names)
+            lo = CF._clock_steps(tr, i)(max(f["cycle"] - 1, 0) * n_cycle)
             traces.update({f"t{i}_{k}": tr[k][i, lo:f["step"] + 1] for k in TRACE_KEYS})
         trials.append(row)
     report = {"command": T.command_line(SCRIPT, argv), "preset": args.preset, "sets": args.set,
@@ -203,6 +309,11 @@ def main(argv=None) -> dict:
     np.savez_compressed(os.path.join(args.out, "push_traces.npz"), **traces)
     print(f"falls {report['falls']} of {report['attempted']} attempted, kinds {report['kinds']}, wall {report['wall_s']} s")
     for t in trials:
+        if t["kind"] in ("landing", "flight"):
+            f, d = t["fall"], t["detail"]
+            print(f"trial {t['trial']}: {t['kind']} {f['reason']} step {f['step']} jump {d['jump']} "
+                  f"{f['jump_landed']} | lo {d.get('liftoff')} | td {d.get('touchdown')} | fall {d['at_fall']} "
+                  f"geoms {d['lowest_geoms']} sqp {d.get('stance_qp')}")
         if t["kind"] == "push":
             f, d = t["fall"], t["push"]
             print(f"trial {t['trial']}: {f['reason']} step {f['step']} stance +{f['step_in_phase']} prepared "

@@ -296,3 +296,32 @@ def test_yaw_spin_time_holds_a_turns_stance_heading_until_the_push_end():
     from mjx_jump.config import ENV_PRESETS
     for name, env_cfg in ENV_PRESETS.items():  # the paper's presets keep the spin-up over the whole stance
         assert env_cfg.accel.yaw_spin_time == (0.15 if name == "versatile" else 0.0), name
+
+
+def test_crouch_descent_max_keeps_the_crouch_command_above_free_fall():
+    """accel.crouch_descent_max: in the push crouch's window a trunk high above its crouch target is commanded no
+    faster a descent than crouch_descent_max (the versatile preset's stiff crouch PD asks for more than g, which
+    only pulling feet can give); outside the window, and where the command sinks slower, bit for bit the preset's;
+    off in every preset."""
+    from mjx_jump.config import ENV_PRESETS
+    base = env_preset("versatile").accel
+    on = replace(base, crouch_descent_max=8.0)
+
+    def acc(cfg, t_left, z, vz=0.0):
+        feet = jnp.array([[0.19, -0.05, 0.02], [0.19, 0.05, 0.02], [-0.19, -0.05, 0.02], [-0.19, 0.05, 0.02]])
+        return accel.accel_controller(cfg, jnp.array([0.0, 0.0, z]), jnp.array([0.0, 0.0, vz]), 0.0,
+                                      jnp.array([0.0, 0.0, 0.02]), jnp.array([0.9, 0.0, 0.0]), t_left, 0.5,
+                                      jnp.asarray(True), feet=feet, yaw=0.0).action
+
+    a_off, a_on = acc(base, 0.29, 0.21), acc(on, 0.29, 0.21)
+    assert float(a_off[2]) < -9.81  # the preset: beyond free fall at the crouch's start
+    assert float(a_on[2]) == pytest.approx(-8.0)
+    np.testing.assert_array_equal(np.delete(np.asarray(a_on), 2), np.delete(np.asarray(a_off), 2))
+    for t_left, z, vz in ((0.35, 0.21, 0.0), (0.29, 0.09, -0.3), (0.1, 0.08, 0.5)):  # before the window; slower
+        np.testing.assert_array_equal(np.asarray(acc(on, t_left, z, vz)), np.asarray(acc(base, t_left, z, vz)))
+    with pytest.raises(ConfigError, match="crouch_descent_max"):
+        replace(base, crouch_descent_max=10.0).validate()
+    with pytest.raises(ConfigError, match="crouch_descent_max"):
+        AccelConfig(crouch_descent_max=8.0).validate()
+    for name, env_cfg in ENV_PRESETS.items():
+        assert env_cfg.accel.crouch_descent_max == 0.0, name
