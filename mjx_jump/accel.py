@@ -227,8 +227,9 @@ def accel_controller(cfg: AccelConfig, pos, vel, yaw_rate, feet_center, displace
     else:
         a = jnp.where(inside, a_lin, a_prep)
         ay = jnp.where(inside, a_yaw, 0.0)
-    if cfg.crouch_descent_max > 0.0:  # static config (off: the crouch's PD as it is)
-        a = a.at[2].set(jnp.where(t_left <= cfg.crouch_time, jnp.maximum(a[2], -cfg.crouch_descent_max), a[2]))
+    if cfg.descent_max > 0.0:  # static config (off: the command as it is); outside stance the action is zeroed below
+        where = (t_left <= cfg.crouch_time) if cfg.descent_where == "crouch" else True
+        a = a.at[2].set(jnp.where(where, jnp.maximum(a[2], -cfg.descent_max), a[2]))
     lean = jnp.zeros(2)
     if cfg.lean_roll != 0.0 or cfg.lean_pitch_backward != 0.0:  # static config (off: the paper's level command)
         lean = liftoff_lean(cfg.lean_roll, cfg.lean_pitch_backward, cfg.lean_time, v_lo[0:2], _heading(yaw, "lean_roll"),

@@ -444,13 +444,16 @@ class AccelConfig(Checked):
     # rate exceeds yaw_spin_from (rad/s) is held: a straight jump's heading correction is left exactly as it was.
     yaw_spin_time: float = bounded(0.0, 0.0, 2.0)
     yaw_spin_from: float = bounded(0.5, 0.0, 100.0)  # rad/s
-    # The push crouch's commanded downward acceleration held to at most crouch_descent_max (m/s^2; 0: off, the
-    # preparation pose's PD with max_lin_acc's clip alone). A stiff PD toward a crouch far below the trunk asks for
-    # more than free fall at the crouch's start, which the stance legs can give only by pulling on the ground: the
-    # WBC's QP then trades the commanded acceleration against normal forces below f_min and runs out of iterations.
-    # A value below g (e.g. g - 1.8) keeps the command one the feet can give by pushing less; within the crouch's
-    # window (crouch_time before lift-off, in stance) only, and only where the command would sink faster.
-    crouch_descent_max: float = bounded(0.0, 0.0, 9.81)
+    # The stance's commanded downward acceleration held to at most descent_max (m/s^2; 0: off, the acceleration
+    # controller's command with max_lin_acc's clip alone), where descent_where says: "crouch" = the push crouch's
+    # window only (crouch_time before the scheduled lift-off), "stance" = all of the stance, the landing included. A
+    # stiff PD toward a pose far below the trunk (the crouch's start; an early touch-down's landing, whose trunk is
+    # still high above a pose taken over feet half-way through their swing) asks for more than free fall, which the
+    # stance legs can give only by pulling on the ground: the WBC's QP then trades the commanded acceleration
+    # against normal forces below f_min and runs out of iterations. A value below g (e.g. g - 1.8) keeps the command
+    # one the feet can give by pushing less; only where the command would sink faster is it changed.
+    descent_max: float = bounded(0.0, 0.0, 9.81)
+    descent_where: str = choice(("crouch", "stance"), "crouch")
 
     def validate(self) -> "AccelConfig":
         n = type(self).__name__
@@ -481,9 +484,9 @@ class AccelConfig(Checked):
         if self.govern_speed > 0.0 and self.govern_yaw_full <= self.govern_yaw_from:
             raise ConfigError(f"{n}.govern_yaw_full = {self.govern_yaw_full}: must be above govern_yaw_from = "
                               f"{self.govern_yaw_from}")
-        if self.crouch_descent_max > 0.0 and self.crouch_height <= 0.0:
-            raise ConfigError(f"{n}.crouch_descent_max = {self.crouch_descent_max}: needs crouch_height > 0 (the "
-                              f"crouch it limits)")
+        if self.descent_max > 0.0 and self.descent_where == "crouch" and self.crouch_height <= 0.0:
+            raise ConfigError(f"{n}.descent_max = {self.descent_max} with descent_where = \"crouch\": needs "
+                              f"crouch_height > 0 (the crouch it limits)")
         if self.push_acc_z_slope > 0.0 and self.push_acc_z <= 0.0:
             raise ConfigError(f"{n}.push_acc_z_slope = {self.push_acc_z_slope}: needs push_acc_z > 0 (the clip at rest)")
         return self

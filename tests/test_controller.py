@@ -298,14 +298,15 @@ def test_yaw_spin_time_holds_a_turns_stance_heading_until_the_push_end():
         assert env_cfg.accel.yaw_spin_time == (0.15 if name == "versatile" else 0.0), name
 
 
-def test_crouch_descent_max_keeps_the_crouch_command_above_free_fall():
-    """accel.crouch_descent_max: in the push crouch's window a trunk high above its crouch target is commanded no
-    faster a descent than crouch_descent_max (the versatile preset's stiff crouch PD asks for more than g, which
-    only pulling feet can give); outside the window, and where the command sinks slower, bit for bit the preset's;
-    off in every preset."""
+def test_descent_max_keeps_the_stance_command_above_free_fall():
+    """accel.descent_max: in the push crouch's window ("crouch") or anywhere in the stance ("stance", the landing
+    included) a trunk high above its preparation pose is commanded no faster a descent than descent_max (the
+    versatile preset's stiff pose PD asks for more than g, which only pulling feet can give); elsewhere, and where
+    the command sinks slower, bit for bit the preset's; off in every preset."""
     from mjx_jump.config import ENV_PRESETS
     base = env_preset("versatile").accel
-    on = replace(base, crouch_descent_max=8.0)
+    crouch = replace(base, descent_max=8.0)
+    stance = replace(crouch, descent_where="stance")
 
     def acc(cfg, t_left, z, vz=0.0):
         feet = jnp.array([[0.19, -0.05, 0.02], [0.19, 0.05, 0.02], [-0.19, -0.05, 0.02], [-0.19, 0.05, 0.02]])
@@ -313,15 +314,26 @@ def test_crouch_descent_max_keeps_the_crouch_command_above_free_fall():
                                       jnp.array([0.0, 0.0, 0.02]), jnp.array([0.9, 0.0, 0.0]), t_left, 0.5,
                                       jnp.asarray(True), feet=feet, yaw=0.0).action
 
-    a_off, a_on = acc(base, 0.29, 0.21), acc(on, 0.29, 0.21)
+    a_off, a_on = acc(base, 0.29, 0.21), acc(crouch, 0.29, 0.21)
     assert float(a_off[2]) < -9.81  # the preset: beyond free fall at the crouch's start
     assert float(a_on[2]) == pytest.approx(-8.0)
     np.testing.assert_array_equal(np.delete(np.asarray(a_on), 2), np.delete(np.asarray(a_off), 2))
-    for t_left, z, vz in ((0.35, 0.21, 0.0), (0.29, 0.09, -0.3), (0.1, 0.08, 0.5)):  # before the window; slower
-        np.testing.assert_array_equal(np.asarray(acc(on, t_left, z, vz)), np.asarray(acc(base, t_left, z, vz)))
-    with pytest.raises(ConfigError, match="crouch_descent_max"):
-        replace(base, crouch_descent_max=10.0).validate()
-    with pytest.raises(ConfigError, match="crouch_descent_max"):
-        AccelConfig(crouch_descent_max=8.0).validate()
+    np.testing.assert_array_equal(np.asarray(acc(stance, 0.29, 0.21)), np.asarray(a_on))
+    # a landing: the trunk high above the pose, 0.6 s before lift-off
+    l_off, l_crouch, l_stance = acc(base, 0.6, 0.36), acc(crouch, 0.6, 0.36), acc(stance, 0.6, 0.36)
+    assert float(l_off[2]) < -9.81
+    np.testing.assert_array_equal(np.asarray(l_crouch), np.asarray(l_off))  # "crouch" leaves the landing alone
+    assert float(l_stance[2]) == pytest.approx(-8.0)
+    np.testing.assert_array_equal(np.delete(np.asarray(l_stance), 2), np.delete(np.asarray(l_off), 2))
+    for cfg in (crouch, stance):
+        for t_left, z, vz in ((0.29, 0.09, -0.3), (0.1, 0.08, 0.5), (0.6, 0.2, -1.0)):  # sinking slower
+            np.testing.assert_array_equal(np.asarray(acc(cfg, t_left, z, vz)), np.asarray(acc(base, t_left, z, vz)))
+    with pytest.raises(ConfigError, match="descent_max"):
+        replace(base, descent_max=10.0).validate()
+    with pytest.raises(ConfigError, match="descent_max"):
+        AccelConfig(descent_max=8.0).validate()
+    AccelConfig(descent_max=8.0, descent_where="stance").validate()
+    with pytest.raises(ConfigError, match="descent_where"):
+        replace(base, descent_where="flight").validate()
     for name, env_cfg in ENV_PRESETS.items():
-        assert env_cfg.accel.crouch_descent_max == 0.0, name
+        assert env_cfg.accel.descent_max == 0.0, name
