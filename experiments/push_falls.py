@@ -33,6 +33,7 @@ or from the previous cycle's start to a landing or flight fall).
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import os
 import sys
@@ -159,6 +160,54 @@ def push_detail(tr: dict, i: int, lo: int, step: int, dt: float, mu: float, geom
     }
 
 
+def mechanism(row: dict) -> str | None:
+    """A fall's mechanism from its `landing_detail` (None without a fall; "push" for push falls):
+    "rolled touch-down" = the touch-down before it rolled more than 0.3 rad toward the side it travels to, one foot
+    (a rear one) alone on the ground for its first 10 steps; a flight fall is "unrecovered landing" where it left the
+    ground from a stance that had not come back from its landing (|roll| >= 0.1 rad or vertical speed <= 0.3 m/s at
+    the lift-off), else "clean lift-off, rolled touch-down" or "clean lift-off, other"."""
+    kind = row.get("kind")
+    if kind is None or kind == "push":
+        return kind
+    d = row["detail"]
+    td, lo = d.get("touchdown"), d.get("liftoff")
+    rolled = (td is not None and abs(td["roll"]) > 0.3 and (td["roll"] < 0) == (td["v_dir_vs_heading_deg"] > 0)
+              and sum(k <= 10 for _, k in td["touch_order"]) == 1 and td["touch_order"][0][0][0] == "R")
+    if kind == "landing":
+        return "landing: rolled touch-down" if rolled else "landing: other"
+    if lo is None or abs(lo["roll"]) >= 0.1 or lo["vz"] <= 0.3:
+        return "flight: unrecovered landing"
+    return "flight: clean lift-off, rolled touch-down" if rolled else "flight: clean lift-off, other"
+
+
+def summarize(reports: list[dict]) -> dict:
+    """Mechanism counts over push_falls.json reports, and every landing's fall risk by its touch-down roll and
+    capture margin (a landing is fatal where it is the last touch-down before a landing or flight fall)."""
+    rows = [t for r in reports for t in r["trials"]]
+    counts: dict[str, int] = {}
+    for t in rows:
+        m = mechanism(t)
+        if m is not None:
+            counts[m] = counts.get(m, 0) + 1
+    lands = []
+    for t in rows:
+        fatal = None
+        if t["kind"] in ("landing", "flight") and t["landings"] and t["landings"][-1]["step"] <= t["fall"]["step"]:
+            fatal = t["landings"][-1]["step"]
+        lands += [(abs(x["roll"]), x["margin"], x["step"] == fatal) for x in t["landings"]]
+    x = np.asarray(lands, float).reshape(-1, 3)
+
+    def bins(col, edges):
+        out = []
+        for a, b in zip(edges[:-1], edges[1:]):
+            m = (x[:, col] >= a) & (x[:, col] < b)
+            out.append({"bin": [a, b], "landings": int(m.sum()), "fatal": int(x[m, 2].sum())})
+        return out
+    return {"falls": sum(t["fall"] is not None for t in rows), "mechanisms": counts, "landings": int(len(x)),
+            "by_touchdown_roll": bins(0, [0.0, 0.2, 0.3, 0.4, 0.5, 0.6, 9.0]),
+            "by_capture_margin": bins(1, [-9.0, -0.15, -0.1, -0.05, 0.0, 9.0])}
+
+
 TRACE_KEYS = ("pos", "vel", "rpy", "feet", "contact", "a_cmd", "a_plan", "a_real", "q", "qd", "tau", "tau_ff_raw",
               "forces", "qp_status", "qp_prim", "clearance", "lowest_geom", "clock", "w_body")
 
@@ -266,7 +315,17 @@ def main(argv=None) -> dict:
     p.add_argument("--max-yaw-deg", type=float, default=90.0)
     p.add_argument("--set", nargs="*", default=[], metavar="FIELD=VALUE")
     p.add_argument("--out", default=os.path.join("runs", "push_falls"))
+    p.add_argument("--summarize", nargs="+", default=None, metavar="DIR",
+                   help="only summarize earlier runs' OUT/push_falls.json (mechanisms, landing risk); no simulation")
     args = p.parse_args(argv)
+    if args.summarize:
+        reports = []
+        for d in args.summarize:
+            with open(os.path.join(d, "push_falls.json")) as f:
+                reports.append(json.load(f))
+        rep = summarize(reports)
+        print(json.dumps(rep, indent=1))
+        return rep
     t0 = time.perf_counter()
     base = ENV_PRESETS[args.preset]
     cfg = replace(base, **T.parse_sets(args.set, base))

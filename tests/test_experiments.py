@@ -470,3 +470,34 @@ def test_push_falls_detail_on_a_hand_built_stance():
     rel = np.asarray(kinematics.foot_positions(jnp.asarray(STAND_JOINTS))) - np.asarray(kinematics.hip_points())
     np.testing.assert_allclose(d["feet_from_hips_trunk"]["FR"], rel[0], atol=1e-3)
     assert d["joints_near_limit"] == []
+
+
+def test_push_falls_mechanism_and_summary_on_hand_built_rows():
+    """experiments/push_falls.py's grouping of landing and flight falls: a touch-down rolled toward its travel on one
+    rear foot is "rolled touch-down" (rolled away from the travel, or on two feet, it is not); a flight fall that
+    left the ground rolled is an unrecovered landing; the summary counts the last touch-down before such a fall as
+    fatal, in its roll and margin bins."""
+    mod = _load("push_falls")
+
+    def td(roll, v_dir, order):
+        return {"roll": roll, "v_dir_vs_heading_deg": v_dir, "touch_order": order}
+
+    rolled = {"kind": "landing", "detail": {"touchdown": td(-0.5, 90.0, [["RL", 0], ["FL", 20]])}}
+    away = {"kind": "landing", "detail": {"touchdown": td(0.5, 90.0, [["RL", 0]])}}
+    two = {"kind": "landing", "detail": {"touchdown": td(-0.5, 90.0, [["RL", 0], ["FL", 3]])}}
+    rough = {"kind": "flight", "detail": {"liftoff": {"roll": 0.35, "vz": -0.4}, "touchdown": None}}
+    clean = {"kind": "flight", "detail": {"liftoff": {"roll": 0.0, "vz": 1.3},
+                                          "touchdown": td(0.6, -80.0, [["RR", 0], ["FR", 14]])}}
+    assert mod.mechanism(rolled) == "landing: rolled touch-down"
+    assert mod.mechanism(away) == mod.mechanism(two) == "landing: other"
+    assert mod.mechanism(rough) == "flight: unrecovered landing"
+    assert mod.mechanism(clean) == "flight: clean lift-off, rolled touch-down"
+    assert mod.mechanism({"kind": None}) is None and mod.mechanism({"kind": "push"}) == "push"
+    lands = [{"roll": 0.1, "margin": 0.05, "step": 100}, {"roll": -0.55, "margin": -0.12, "step": 600}]
+    rows = [dict(rolled, fall={"step": 700}, landings=lands), {"kind": None, "fall": None, "landings": lands[:1]}]
+    s = mod.summarize([{"trials": rows}])
+    assert s["falls"] == 1 and s["mechanisms"] == {"landing: rolled touch-down": 1} and s["landings"] == 3
+    by_roll = {tuple(b["bin"]): (b["landings"], b["fatal"]) for b in s["by_touchdown_roll"]}
+    assert by_roll[(0.0, 0.2)] == (2, 0) and by_roll[(0.5, 0.6)] == (1, 1)
+    by_m = {tuple(b["bin"]): (b["landings"], b["fatal"]) for b in s["by_capture_margin"]}
+    assert by_m[(-0.15, -0.1)] == (1, 1) and by_m[(0.0, 9.0)] == (2, 0)
