@@ -356,7 +356,19 @@ def main(argv=None) -> dict:
             lo = CF._clock_steps(tr, i)(max(f["cycle"] - 1, 0) * n_cycle)
             traces.update({f"t{i}_{k}": tr[k][i, lo:f["step"] + 1] for k in TRACE_KEYS})
         trials.append(row)
+    # the QP's MAX_ITER share over every trial's live steps: the push crouch's window (scheduled stance), the other
+    # steps with a foot down (the landing, early touch-downs included), and the steps with no foot down
+    k = tr["clock"] % n_cycle
+    live = np.cumsum(tr["done"] > 0.5, axis=1) == 0
+    crouch_steps = int(round(cfg.accel.crouch_time / env.dt))
+    down = tr["contact"].astype(bool).any(axis=-1)
+    crouch = (k < n_stance) & (k >= n_stance - crouch_steps)
+    phases = {"crouch": crouch, "other_feet_down": down & ~crouch, "airborne": ~down & ~crouch}
+    qp_share = {name: _r(np.mean(tr["qp_status"][live & m] == 1), 3) for name, m in phases.items()}
+    a_z = tr["a_cmd"][..., 2]
+    below_g = {name: _r(np.mean(a_z[live & m] < -GRAVITY), 4) for name, m in phases.items()}
     report = {"command": T.command_line(SCRIPT, argv), "preset": args.preset, "sets": args.set,
+              "qp_max_iter_share": qp_share, "a_cmd_z_below_minus_g_share": below_g,
               "git_revision": git_revision(), "geom_names": names, "trials": trials,
               "falls": sum(t["fall"] is not None for t in trials),
               "attempted": sum(env.n_jumps if t["fall"] is None else min(t["fall"]["jumps_succeeded"] + 1, env.n_jumps)
@@ -367,6 +379,7 @@ def main(argv=None) -> dict:
     T.write_json(os.path.join(args.out, "push_falls.json"), report)
     np.savez_compressed(os.path.join(args.out, "push_traces.npz"), **traces)
     print(f"falls {report['falls']} of {report['attempted']} attempted, kinds {report['kinds']}, wall {report['wall_s']} s")
+    print(f"QP MAX_ITER share {qp_share}; commanded a_z below -g {below_g}")
     for t in trials:
         if t["kind"] in ("landing", "flight"):
             f, d = t["fall"], t["detail"]
