@@ -2,8 +2,7 @@
 # The owed GPU runs, by priority, in one call: any call that gets a machine does the most valuable work first.
 # Each step runs under its own timeout and writes its outputs to OUT as it finishes (at most 8 files come back, so
 # each step archives what it makes). Usage on the device, from the repo root, with the wheels carried in .whl/:
-#   STEPS="qp_kernel caps_capability qp_throughput_polish qp_kernel_stack limit_forward" \
-#     LIMIT_S=90 BUDGET_S=540 bash benchmarks/device_owed.sh "$OUT"
+#   STEPS="caps_capability train" BUDGET_S=560 bash benchmarks/device_owed.sh "$OUT"
 # BENCHMARKS.md, "Owed GPU runs", gives the priority over calls; `train` takes what is left of BUDGET_S.
 # The wheels (git-ignored .whl/), fetched once per checkout on a machine with pip:
 #   python3 -m pip download --no-deps --only-binary=:all: --python-version 3.12 --implementation cp \
