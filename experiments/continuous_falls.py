@@ -51,9 +51,10 @@ from mjx_jump.stack import full_precision  # noqa: E402
 SCRIPT = "continuous_falls.py"
 
 
-def record(env: JumpEnv, keys, tasks) -> dict[str, np.ndarray]:
+def record(env: JumpEnv, keys, tasks, extra=None) -> dict[str, np.ndarray]:
     """Per-step arrays (B, T, ...) of the controller alone: base pose and velocity, feet (world), foot contact,
-    the WBC's commanded base acceleration, the gait clock each step ran on."""
+    the WBC's commanded base acceleration, the gait clock each step ran on; extra(t, clearance) -> dict adds a
+    caller's per-step arrays of the same transition t."""
 
     @full_precision
     def collect(t):
@@ -62,9 +63,11 @@ def record(env: JumpEnv, keys, tasks) -> dict[str, np.ndarray]:
         R = quat_to_rot(d.qpos[3:7])
         feet = d.qpos[0:3] + kinematics.foot_positions(d.qpos[7:]) @ R.T
         clearance = env.stack.ground.clearance(d.geom_xpos, d.geom_xmat)
-        return {"lowest_geom": jnp.argmin(clearance), "lowest_clearance": jnp.min(clearance), "pos": d.qpos[0:3], "vel": d.qvel[0:3], "rpy": rot_to_rpy(R), "feet": feet,
-                "contact": env.stack.foot_contact(p.state.stack), "a_cmd": p.act.wbc.base_acc_cmd[:3],
-                "done": s2.done, "clock": p.state.info.clock}
+        out = {"lowest_geom": jnp.argmin(clearance), "lowest_clearance": jnp.min(clearance), "pos": d.qpos[0:3],
+               "vel": d.qvel[0:3], "rpy": rot_to_rpy(R), "feet": feet,
+               "contact": env.stack.foot_contact(p.state.stack), "a_cmd": p.act.wbc.base_acc_cmd[:3],
+               "done": s2.done, "clock": p.state.info.clock}
+        return out if extra is None else {**out, **extra(t, clearance)}
 
     def one(key, tk):
         s, _, tr = episode(env, zero_actor(env), key, tk, collect=collect)
@@ -173,19 +176,20 @@ def fall(tr: dict, i: int, tasks: np.ndarray, lands: list[dict], n_stance: int, 
     return out
 
 
-def main(argv=None) -> dict:
-    p = argparse.ArgumentParser(prog=f"python experiments/{SCRIPT}", description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
+def trial_arguments(p: argparse.ArgumentParser, trials: int) -> None:
+    """The continuous protocol's trials (versatility.py's): preset, --set, trials, seed, jumps and the task space."""
     p.add_argument("--preset", default=DEFAULT_CONTROLLER_PRESET)
-    p.add_argument("--trials", type=int, default=6)
+    p.add_argument("--trials", type=int, default=trials)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--continuous-jumps", type=int, default=TS.CONTINUOUS_JUMPS)
     p.add_argument("--max-distance", type=float, default=1.0)
     p.add_argument("--max-yaw-deg", type=float, default=90.0)
     p.add_argument("--set", nargs="*", default=[], metavar="FIELD=VALUE")
-    p.add_argument("--out", default=os.path.join("runs", "continuous_falls"))
-    args = p.parse_args(argv)
-    t0 = time.perf_counter()
+
+
+def trials_of(args):
+    """(cfg, trial env, trial keys, drawn tasks) of trial_arguments' args: the same trials and targets as
+    versatility.py's continuous protocol."""
     base = ENV_PRESETS[args.preset]
     cfg = replace(base, **T.parse_sets(args.set, base))
     cfg = replace(cfg, task_space=TaskSpaceConfig()).validate()
@@ -194,6 +198,17 @@ def main(argv=None) -> dict:
     env = JumpEnv(E.trial_env_config(cfg, args.continuous_jumps))
     keys = np.asarray(E.trial_keys(args.seed, args.trials))
     tasks = np.asarray(jax.jit(jax.vmap(draw.draw_tasks))(jnp.asarray(keys)))
+    return cfg, env, keys, tasks
+
+
+def main(argv=None) -> dict:
+    p = argparse.ArgumentParser(prog=f"python experiments/{SCRIPT}", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    trial_arguments(p, trials=6)
+    p.add_argument("--out", default=os.path.join("runs", "continuous_falls"))
+    args = p.parse_args(argv)
+    t0 = time.perf_counter()
+    cfg, env, keys, tasks = trials_of(args)
     tr = record(env, keys, tasks)
     n_stance = int(round(cfg.gait.stance / env.dt))
     n_cycle = n_stance + int(round(cfg.gait.swing / env.dt))

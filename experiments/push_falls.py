@@ -39,7 +39,6 @@ import os
 import sys
 import time
 
-import jax
 import jax.numpy as jnp
 import mujoco
 import numpy as np
@@ -48,16 +47,10 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 from experiments import continuous_falls as CF  # noqa: E402
 from experiments import trajectories as T  # noqa: E402
 from experiments.hazard_map import fall_kind  # noqa: E402
-from mjx_jump import evaluate as E  # noqa: E402
 from mjx_jump import kinematics  # noqa: E402
-from mjx_jump import tasks as TS  # noqa: E402
-from mjx_jump.config import DEFAULT_CONTROLLER_PRESET, ENV_PRESETS, TaskSpaceConfig, replace  # noqa: E402
 from mjx_jump.env import JumpEnv  # noqa: E402
 from mjx_jump.reports import git_revision  # noqa: E402
-from mjx_jump.robot import (CALF_LENGTH, GRAVITY, JOINT_LOWER, JOINT_UPPER, THIGH_LENGTH, TORQUE_LIMIT, TOTAL_MASS,
-                            quat_to_rot, rot_to_rpy)  # noqa: E402
-from mjx_jump.rollout import episode, zero_actor  # noqa: E402
-from mjx_jump.stack import full_precision  # noqa: E402
+from mjx_jump.robot import (CALF_LENGTH, GRAVITY, JOINT_LOWER, JOINT_UPPER, THIGH_LENGTH, TORQUE_LIMIT, TOTAL_MASS)  # noqa: E402
 
 SCRIPT = "push_falls.py"
 LEGS = ("FR", "FL", "RR", "RL")
@@ -66,31 +59,15 @@ LEGS = ("FR", "FL", "RR", "RL")
 def record(env: JumpEnv, keys, tasks) -> dict[str, np.ndarray]:
     """continuous_falls.record's arrays plus the legs, torques, planned forces, QP status and accelerations."""
 
-    @full_precision
-    def collect(t):
-        p, s2 = t.pending, t.next
-        d0, d = p.state.stack.data, s2.stack.data
-        R = quat_to_rot(d.qpos[3:7])
-        feet = d.qpos[0:3] + kinematics.foot_positions(d.qpos[7:]) @ R.T
-        clearance = env.stack.ground.clearance(d.geom_xpos, d.geom_xmat)
+    def legs(t, clearance):
+        p, d0, d = t.pending, t.pending.state.stack.data, t.next.stack.data
         w = p.act.wbc
-        return {"lowest_geom": jnp.argmin(clearance), "lowest_clearance": jnp.min(clearance),
-                "clearance": clearance, "pos": d.qpos[0:3], "vel": d.qvel[0:3], "rpy": rot_to_rpy(R),
-                "feet": feet, "contact": env.stack.foot_contact(p.state.stack), "a_cmd": w.base_acc_cmd[:3],
-                "done": s2.done, "clock": p.state.info.clock,
-                "q": d0.qpos[7:], "qd": d0.qvel[6:], "tau": p.act.tau, "tau_ff_raw": w.tau_ff_raw,
-                "forces": w.forces, "a_plan": w.base_acc[:3], "a_real": (d.qvel[0:3] - d0.qvel[0:3]) / env.dt,
-                "qp_status": w.qp.status, "qp_prim": w.qp.prim_res, "cmd_ok": w.command_ok,
-                "w_body": d.qvel[3:6]}
+        return {"clearance": clearance, "q": d0.qpos[7:], "qd": d0.qvel[6:], "tau": p.act.tau,
+                "tau_ff_raw": w.tau_ff_raw, "forces": w.forces, "a_plan": w.base_acc[:3],
+                "a_real": (d.qvel[0:3] - d0.qvel[0:3]) / env.dt, "qp_status": w.qp.status, "qp_prim": w.qp.prim_res,
+                "cmd_ok": w.command_ok, "w_body": d.qvel[3:6]}
 
-    def one(key, tk):
-        s, _, tr = episode(env, zero_actor(env), key, tk, collect=collect)
-        return tr, {"term_reason": s.info.term_reason, "term_step": s.info.term_step,
-                    "jump_completed": s.info.jump_completed, "landing_error": s.info.landing_error,
-                    "yaw_change": s.info.yaw_change}
-
-    tr, fin = jax.device_get(jax.jit(jax.vmap(one))(jnp.asarray(keys), jnp.asarray(tasks)))
-    return {k: np.asarray(v) for k, v in {**tr, **fin}.items()}
+    return CF.record(env, keys, tasks, extra=legs)
 
 
 def _r(x, n=3):
@@ -100,7 +77,7 @@ def _r(x, n=3):
 def push_detail(tr: dict, i: int, lo: int, step: int, dt: float, mu: float, geom_names: list[str]) -> dict:
     """The module docstring's quantities for trial i's push fall at `step`, its stance starting at `lo`."""
     seg = slice(lo, step + 1)
-    q, tau = tr["q"][i, seg], tr["tau"][i, seg]
+    tau = tr["tau"][i, seg]
     lim = np.asarray(TORQUE_LIMIT)
     z = tr["pos"][i, seg, 2]
     k_hi = lo + 80 + int(np.argmax(z[80:])) if z.size > 80 else lo
@@ -307,13 +284,7 @@ def landing_detail(tr: dict, i: int, f: dict, lands: list[dict], n_stance: int, 
 def main(argv=None) -> dict:
     p = argparse.ArgumentParser(prog=f"python experiments/{SCRIPT}", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--preset", default=DEFAULT_CONTROLLER_PRESET)
-    p.add_argument("--trials", type=int, default=48)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--continuous-jumps", type=int, default=TS.CONTINUOUS_JUMPS)
-    p.add_argument("--max-distance", type=float, default=1.0)
-    p.add_argument("--max-yaw-deg", type=float, default=90.0)
-    p.add_argument("--set", nargs="*", default=[], metavar="FIELD=VALUE")
+    CF.trial_arguments(p, trials=48)
     p.add_argument("--out", default=os.path.join("runs", "push_falls"))
     p.add_argument("--summarize", nargs="+", default=None, metavar="DIR",
                    help="only summarize earlier runs' OUT/push_falls.json (mechanisms, landing risk); no simulation")
@@ -327,14 +298,7 @@ def main(argv=None) -> dict:
         print(json.dumps(rep, indent=1))
         return rep
     t0 = time.perf_counter()
-    base = ENV_PRESETS[args.preset]
-    cfg = replace(base, **T.parse_sets(args.set, base))
-    cfg = replace(cfg, task_space=TaskSpaceConfig()).validate()
-    space = TS.continuous_space(args.max_distance, math.radians(args.max_yaw_deg))
-    draw = JumpEnv(TS.continuous_config(cfg, space, args.continuous_jumps))
-    env = JumpEnv(E.trial_env_config(cfg, args.continuous_jumps))
-    keys = np.asarray(E.trial_keys(args.seed, args.trials))
-    tasks = np.asarray(jax.jit(jax.vmap(draw.draw_tasks))(jnp.asarray(keys)))
+    cfg, env, keys, tasks = CF.trials_of(args)
     tr = record(env, keys, tasks)
     n_stance = int(round(cfg.gait.stance / env.dt))
     n_cycle = n_stance + int(round(cfg.gait.swing / env.dt))

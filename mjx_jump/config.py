@@ -98,14 +98,14 @@ class WBCConfig(Checked):
     # With the warm start, also carry ADMM's penalty rho from step to step (StackState.qp_rho; OSQP's rule applied
     # across solves) instead of re-estimating it mid-solve: one factorisation per QP instead of two.
     qp_rho_carry: bool = flag(True)
-    # ADMM's polish (qp_impl="admm", or "admm_kernel" but for "active_set_fast" and "dual"; wbc.QP_POLISH maps the name
+    # ADMM's polish (qp_impl="admm", or "admm_kernel" but for "active_set_fast"; wbc.QP_POLISH maps the name
     # to qp.QPOptions): "none" = the ADMM iterate as it is; "active_set" = after the iterations, primal-dual
     # active-set passes from ADMM's guess and single-change active-set iterations (add the most violated row, drop the
     # most wrong-signed multiplier), each an equality-QP solve on its working set (BENCHMARKS.md: the in-loop QPs
     # against float64 OSQP); "active_set_fast" = the same finish with fewer solves, each single change a rank-one
     # update of the equality-QP inverse instead of a new factorisation (fewer kernel launches, the same accuracy bar);
     # "dual" = after the iterations, a dual active-set method (Goldfarb-Idnani, mjx_jump.qp.dual) from the cost's
-    # minimiser, whose working sets stay linearly independent (qp_impl="admm" only).
+    # minimiser, whose working sets stay linearly independent.
     qp_polish: str = choice(QP_POLISH, "none")
     # With qp_rho_carry, keep the carried penalty within a factor of the options' rho (qp.QPOptions.rho_carry_band):
     # while no constrained row is active, OSQP's rule applied across solves reads a primal residual near rounding

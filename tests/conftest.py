@@ -100,3 +100,21 @@ def shared_train_iteration():
         mp.setattr(train, "make_evaluate", make_evaluate)
         mp.setattr(train.ars, "make_iteration", make_iteration)
         yield
+
+
+@pytest.fixture(scope="session")
+def solve_recorded():
+    """solve(rec, options, impl, iters, sel=None) -> QPSolution: recorded in-loop QPs (tests/data/qp_*.npz: P, q, A,
+    l, u and the loop's warm start warm_x, warm_y, warm_rho) solved as the WBC solves them, from that warm start."""
+    import jax.numpy as jnp
+    from mjx_jump import qp
+
+    def solve(rec, options, impl, iters, sel=None):
+        def one(P, q, A, l, u, wx, wy, wr):
+            z = jnp.zeros((), P.dtype)
+            ws = qp.QPSolution(x=wx, y=wy, prim_res=z, dual_res=z, status=jnp.zeros((), jnp.int32),
+                               iterations=jnp.zeros((), jnp.int32), rho=wr)
+            return qp.solve(P, q, A, l, u, iters=iters, impl=impl, warm_start=ws, options=options)
+        keys = ("P", "q", "A", "l", "u", "warm_x", "warm_y", "warm_rho")
+        return jax.jit(jax.vmap(one))(*(jnp.asarray(rec[k] if sel is None else rec[k][sel]) for k in keys))
+    return solve

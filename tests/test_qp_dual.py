@@ -116,21 +116,13 @@ def hard():
     return dict(np.load(DATA))
 
 
-def test_recorded_qps_where_the_primal_finish_breaks_a_bound(hard):
+def test_recorded_qps_where_the_primal_finish_breaks_a_bound(hard, solve_recorded):
     """Versatile in-loop QPs (stance, lift-off, touch-down) on which qp_polish="active_set" violates a bound by
     more than 0.01: the WBC's "dual" finish, from the loop's warm start as the WBC runs it, violates none by more
     than 0.01 N (Nm), stays within max(1 N, 3 x the float32 data floor) of float64 OSQP, all SOLVED; on the
     infeasible ones it is finite and certifies infeasibility."""
     cfg = WBCConfig(qp_polish="dual")
-
-    def one(P, q, A, l, u, wx, wy, wr):
-        z = jnp.zeros((), P.dtype)
-        ws = qp.QPSolution(x=wx, y=wy, prim_res=z, dual_res=z, status=jnp.zeros((), jnp.int32),
-                           iterations=jnp.zeros((), jnp.int32), rho=wr)
-        return qp.solve(P, q, A, l, u, iters=cfg.qp_iterations, impl=cfg.qp_impl, warm_start=ws,
-                        options=wbc.QP_POLISH[cfg.qp_polish])
-    keys = ("P", "q", "A", "l", "u", "warm_x", "warm_y", "warm_rho")
-    sol = jax.jit(jax.vmap(one))(*(jnp.asarray(hard[k]) for k in keys))
+    sol = solve_recorded(hard, wbc.QP_POLISH[cfg.qp_polish], cfg.qp_impl, cfg.qp_iterations)
     x, st = np.asarray(sol.x, np.float64), np.asarray(sol.status)
     feas = hard["feasible"]
     v = _viol(hard["A"].astype(np.float64), hard["l"], hard["u"], x)
@@ -146,24 +138,17 @@ def test_recorded_qps_where_the_primal_finish_breaks_a_bound(hard):
     assert np.all(st[~feas] == qp.PRIMAL_INFEASIBLE)
 
 
-def test_dual_finish_in_the_one_kernel_form(hard):
+def test_dual_finish_in_the_one_kernel_form(hard, solve_recorded):
     """impl="admm_kernel" with the dual finish runs the same dual.finish inside the kernel (here Pallas's
     interpreter) and matches the XLA solver to float32 round-off on a few recorded QPs (one infeasible), same
     status; and it lowers for CUDA to exactly one Triton kernel."""
     import dataclasses
     import inspect
     sel = np.concatenate([np.flatnonzero(hard["feasible"])[:2], np.flatnonzero(~hard["feasible"])[:1]])
-    keys = ("P", "q", "A", "l", "u", "warm_x", "warm_y", "warm_rho")
-    args = [jnp.asarray(hard[k][sel]) for k in keys]
     o = wbc.QP_POLISH["dual"]
 
     def run(impl):
-        def one(P, q, A, l, u, wx, wy, wr):
-            z = jnp.zeros((), P.dtype)
-            ws = qp.QPSolution(x=wx, y=wy, prim_res=z, dual_res=z, status=jnp.zeros((), jnp.int32),
-                               iterations=jnp.zeros((), jnp.int32), rho=wr)
-            return qp.solve(P, q, A, l, u, iters=WBCConfig().qp_iterations, impl=impl, warm_start=ws, options=o)
-        return jax.jit(jax.vmap(one))(*args)
+        return solve_recorded(hard, o, impl, WBCConfig().qp_iterations, sel)
     a, b = run("admm"), run("admm_kernel")
     xa, xb = np.asarray(a.x, np.float64), np.asarray(b.x, np.float64)
     rel = np.abs(xa - xb).max(1) / (1.0 + np.abs(xa).max(1))

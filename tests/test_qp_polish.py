@@ -6,7 +6,6 @@ import dataclasses
 import functools
 import os
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -24,19 +23,11 @@ def hard():
     return dict(np.load(DATA))
 
 
-def _solve(rec, name):
+def _solve(solve_recorded, rec, name):
     """Each recorded QP solved as the WBC solves it in the loop (its impl, iterations and options), from the
     recorded warm start: (x float64, status, worst bound violation per QP (float64), pyramid violation)."""
     cfg = WBCConfig(qp_polish=name)
-
-    def one(P, q, A, l, u, wx, wy, wr):
-        z = jnp.zeros((), P.dtype)
-        ws = qp.QPSolution(x=wx, y=wy, prim_res=z, dual_res=z, status=jnp.zeros((), jnp.int32),
-                           iterations=jnp.zeros((), jnp.int32), rho=wr)
-        return qp.solve(P, q, A, l, u, iters=cfg.qp_iterations, impl=cfg.qp_impl, warm_start=ws,
-                        options=wbc.QP_POLISH[cfg.qp_polish])
-    keys = ("P", "q", "A", "l", "u", "warm_x", "warm_y", "warm_rho")
-    sol = jax.jit(jax.vmap(one))(*(jnp.asarray(rec[k]) for k in keys))
+    sol = solve_recorded(rec, wbc.QP_POLISH[cfg.qp_polish], cfg.qp_impl, cfg.qp_iterations)
     x = np.asarray(sol.x, np.float64)
     Ax = np.einsum("bij,bj->bi", rec["A"].astype(np.float64), x)
     with np.errstate(invalid="ignore"):
@@ -45,13 +36,13 @@ def _solve(rec, name):
 
 
 @pytest.mark.parametrize("name", ["active_set", "active_set_fast", "dual"])
-def test_active_set_polish_meets_the_in_loop_bar(hard, name):
+def test_active_set_polish_meets_the_in_loop_bar(hard, name, solve_recorded):
     """The WBC's ADMM with qp_polish="active_set" (or its rank-one-update form "active_set_fast", or the dual
     active-set finish "dual"): worst force
     error <= 1 N against float64 OSQP, worst bound violation <= 0.01 N (Nm), nothing non-finite, and OSQP's
     termination test met on every QP."""
     assert WBCConfig().qp_impl == "admm"
-    x, status, viol, _ = _solve(hard, name)
+    x, status, viol, _ = _solve(solve_recorded, hard, name)
     err = np.abs(x - hard["x_ref"]).max(1)
     print(f"\n[{name} polish] {len(err)} hard in-loop QPs: worst |x - x_osqp| {err.max():.3g} N, worst "
           f"violation {viol.max():.2g}, status {np.bincount(status, minlength=4)}")
@@ -61,10 +52,10 @@ def test_active_set_polish_meets_the_in_loop_bar(hard, name):
     assert np.all(status == qp.SOLVED)
 
 
-def test_plain_admm_misses_the_bar_on_these_qps(hard):
+def test_plain_admm_misses_the_bar_on_these_qps(hard, solve_recorded):
     """The same QPs without the polish (what the polish repairs): touch-down with some feet down breaks the
     friction pyramid by more than 1 N and misses the solution by more than 5 N."""
-    x, status, viol, pyr = _solve(hard, "none")
+    x, status, viol, pyr = _solve(solve_recorded, hard, "none")
     sel = hard["phase"] == TOUCHDOWN_PARTIAL
     err = np.abs(x - hard["x_ref"]).max(1)
     assert err[sel].max() > 5.0 and pyr[sel].max() > 1.0

@@ -2,7 +2,6 @@
 MAX_ITER: their primal residual and |P x + q + A^T y| against OSQP's eps_d (eps 1e-4)."""
 import numpy as np, sys, jax, jax.numpy as jnp
 sys.path.insert(0,'benchmarks')
-import qp_inloop as Q
 from mjx_jump import qp, wbc
 r=dict(np.load(sys.argv[1])); d=np.load(sys.argv[2]); ost=np.load(sys.argv[3])
 idx=np.flatnonzero((d['dual|st']==1)&(ost=='solved'))
