@@ -50,6 +50,10 @@ for s in ${STEPS:-limit_forward limit_yaw}; do
                      run_step $s 240 python3 experiments/versatility.py --preset versatile --trials 100 \
                      --batch 4096 --protocols continuous --set accel.govern_speed=0.7 accel.govern_yaw_from=0.5 \
                      accel.govern_yaw_full=1.5 --out "$W/$s/versatility_gd" ;;
+    caps_versatility_cg)  # a candidate variant on the continuous protocol (the swing's lateral capture gain; RESULTS.md)
+                     run_step $s 240 python3 experiments/versatility.py --preset versatile --trials 100 \
+                     --batch 4096 --protocols continuous --set "swing.capture_gain=(0.0,0.5)" \
+                     --out "$W/$s/versatility_cg" ;;
     qp_throughput) run_step $s 240 python3 benchmarks/throughput.py --envs 4096 16384 --only both --steps 200 \
                      --repeats 2 --out "$W/$s/throughput_default.json" ;;
     qp_throughput_polish) run_step $s 240 python3 benchmarks/throughput.py --envs 4096 16384 --only both \
