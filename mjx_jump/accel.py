@@ -82,12 +82,12 @@ def lateral_lean(lean: float, v_xy, yaw):
     return -lean * left * jnp.array([-jnp.sin(yaw), jnp.cos(yaw)])
 
 
-def crouch_speed_of(backward: float, v_xy, yaw):
-    """The planar speed the crouch depth follows (AccelConfig.crouch_backward): the norm of v_xy with its
-    heading-frame backward part scaled by `backward`."""
+def crouch_speed_of(backward: float, v_xy, yaw, lateral: float = 1.0):
+    """The planar speed the crouch depth follows (AccelConfig.crouch_backward, crouch_lateral): the norm of v_xy
+    with its heading-frame backward part scaled by `backward` and its sideways part by `lateral`."""
     fwd, left = heading_parts(v_xy, yaw)
     fwd = jnp.where(fwd < 0.0, backward * fwd, fwd)
-    return jnp.sqrt(fwd**2 + left**2)
+    return jnp.sqrt(fwd**2 + (lateral * left) ** 2)
 
 
 def turn_crouch_scale(crouch_yaw: float, crouch_yaw_from: float, v_yaw):
@@ -152,8 +152,8 @@ def accel_controller(cfg: AccelConfig, pos, vel, yaw_rate, feet_center, displace
     position (world); displacement: (dx, dy, dyaw) from the current pose to the landing target, world frame;
     t_left: time left in stance; stance: whether the schedule is in stance (in flight the output is zero, since
     the whole-body controller has no contact to act through). feet (4, 3, world) and yaw (trunk heading): needed
-    with cfg.feasibility = "reach" (both), zmp_limit (both), prep_lean_lateral, crouch_backward != 1 or a lift-off
-    lean (yaw).
+    with cfg.feasibility = "reach" (both), zmp_limit (both), prep_lean_lateral, crouch_backward or crouch_lateral
+    != 1 or a lift-off lean (yaw).
     """
     v_lo = liftoff_velocity(displacement, t_swing)
     if cfg.govern_speed > 0.0:  # static config (off: every jump planned at p / t_swing)
@@ -200,8 +200,9 @@ def accel_controller(cfg: AccelConfig, pos, vel, yaw_rate, feet_center, displace
         crouch = cfg.crouch_height
         if cfg.crouch_speed > 0.0:  # static config: the depth follows the planar speed the jump asks for
             speed = jnp.linalg.norm(v_lo[0:2])
-            if cfg.crouch_backward != 1.0:  # static config: a backward jump's own part counts less
-                speed = crouch_speed_of(cfg.crouch_backward, v_lo[0:2], _heading(yaw, "crouch_backward"))
+            if cfg.crouch_backward != 1.0 or cfg.crouch_lateral != 1.0:  # static config: those parts count less
+                speed = crouch_speed_of(cfg.crouch_backward, v_lo[0:2], _heading(yaw, "crouch_backward or crouch_lateral"),
+                                        cfg.crouch_lateral)
             depth = jnp.minimum(speed / cfg.crouch_speed, 1.0)
             if cfg.crouch_yaw > 0.0:  # static config: a turning jump crouches less
                 depth = depth * turn_crouch_scale(cfg.crouch_yaw, cfg.crouch_yaw_from, v_lo[3])

@@ -351,6 +351,10 @@ class AccelConfig(Checked):
     # part). The knees point backward, so a low trunk that moves backward over its feet brings the front calves to
     # the floor (a body contact) before the push ends.
     crouch_backward: float = bounded(1.0, 0.0, 1.0)
+    # With crouch_speed > 0: the same for the sideways part (1: all of it; 0: a sideways jump crouches only for its
+    # forward or backward part). A sideways push leans the legs over toward the push side, and in a deep crouch the
+    # calf or thigh of a leg abducted under the trunk reaches the floor before the push ends.
+    crouch_lateral: float = bounded(1.0, 0.0, 1.0)
     # rad/s; with crouch_speed > 0, the crouch's depth scales down linearly with the desired lift-off yaw rate, from
     # the full depth at crouch_yaw_from to none at crouch_yaw (0: off, the depth ignores the turn). A long jump that
     # also turns yaws its trunk over the planted feet while it sinks into the deep crouch, and a calf or thigh

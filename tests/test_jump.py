@@ -408,6 +408,30 @@ def test_crouch_backward_discounts_the_backward_part_of_the_crouch_speed():
         dataclasses.replace(full, crouch_backward=1.5).validate()
 
 
+def test_crouch_lateral_discounts_the_sideways_part_of_the_crouch_speed():
+    """accel.crouch_lateral: the same discount on the lift-off speed's sideways part (heading frame): 0.5 halves a
+    straight sideways jump's depth below prep_height, 0 leaves it at prep_height, a jump along the heading keeps its
+    full crouch whatever the world axis; with both discounts at 1 the planar speed is used as before."""
+    import dataclasses
+    full = dataclasses.replace(AccelConfig(), crouch_height=0.10, crouch_time=0.3, crouch_speed=2.0).validate()
+    half = dataclasses.replace(full, crouch_lateral=0.5).validate()
+    none = dataclasses.replace(full, crouch_lateral=0.0).validate()
+    pos, vel, feet_z, kp = [0.0, 0.0, 0.25], [0.0, 0.0, 0.0], 0.023, full.prep_kp
+    az = lambda h: np.clip(kp * (feet_z + h - 0.25), -25.0, 25.0)
+    # heading yaw = pi / 2: world +y is forward, world +x is the heading's right
+    for cfg, disp, yaw, h in ((full, [0.0, 1.0, 0.0], 0.0, 0.10), (half, [0.0, 1.0, 0.0], 0.0, 0.135),
+                              (none, [0.0, -1.0, 0.0], 0.0, full.prep_height), (none, [0.0, 1.0, 0.0], np.pi / 2, 0.10),
+                              (half, [1.0, 0.0, 0.0], np.pi / 2, 0.135), (none, [1.0, 0.0, 0.0], 0.0, 0.10)):
+        out = _ctrl_yaw(cfg, pos, vel, disp, 0.25, yaw)
+        assert bool(out.use_prep)
+        np.testing.assert_allclose(out.action[2], az(h), rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(accel.crouch_speed_of(1.0, jnp.array([0.0, 2.0]), 0.0, 0.25), 0.5, rtol=1e-6)
+    with pytest.raises(ValueError, match="crouch_backward"):  # the heading is needed, as for crouch_backward
+        _ctrl(half, pos, vel, [0.0, 1.0, 0.0], 0.25)
+    with pytest.raises(ConfigError, match="crouch_lateral"):
+        dataclasses.replace(full, crouch_lateral=-0.1).validate()
+
+
 def test_landing_yaw_hold_holds_the_target_heading_in_an_early_touch_down():
     """env.landing_yaw_hold: in an early touch-down the stance command's yaw is the landing target's and its yaw
     rate 0 (the WBC's yaw PD then holds the heading); elsewhere the command is unchanged."""
