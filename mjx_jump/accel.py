@@ -201,8 +201,8 @@ def accel_controller(cfg: AccelConfig, pos, vel, yaw_rate, feet_center, displace
         if cfg.crouch_speed > 0.0:  # static config: the depth follows the planar speed the jump asks for
             speed = jnp.linalg.norm(v_lo[0:2])
             if cfg.crouch_backward != 1.0 or cfg.crouch_lateral != 1.0:  # static config: those parts count less
-                speed = crouch_speed_of(cfg.crouch_backward, v_lo[0:2], _heading(yaw, "crouch_backward or crouch_lateral"),
-                                        cfg.crouch_lateral)
+                heading = _heading(yaw, "crouch_backward or crouch_lateral")
+                speed = crouch_speed_of(cfg.crouch_backward, v_lo[0:2], heading, cfg.crouch_lateral)
             depth = jnp.minimum(speed / cfg.crouch_speed, 1.0)
             if cfg.crouch_yaw > 0.0:  # static config: a turning jump crouches less
                 depth = depth * turn_crouch_scale(cfg.crouch_yaw, cfg.crouch_yaw_from, v_lo[3])
