@@ -76,3 +76,19 @@ def liftoff_target(lateral: float, forward: float, v_xy, yaw):
     heading = rot_z(yaw)[0:2, 0:2]
     fwd, left = heading.T @ v_xy
     return heading @ jnp.stack([lateral * left, -forward * fwd])
+
+
+def pitch_forward_share(share: float, acc_xy, v_xy, yaw):
+    """The horizontal feedback acc_xy (world, (2,)) with its part about the heading's pitch (left) axis scaled by
+    1 - (1 - share) x c, c = fwd^2 / |v_xy|^2 for the heading-frame forward part fwd > 0 of the desired lift-off
+    velocity (0 for backward, sideways and in-place jumps): a straight forward jump keeps `share` of the pitch
+    feedback, a sideways or backward one all of it; the roll part is unchanged.
+
+    Why: a forward push builds the nose-up momentum that forward jumps land with, and feedback against it costs the
+    push (the longest forward jumps); the sideways and backward jumps are the ones whose nose-up touch-down puts a
+    rear foot on the floor first."""
+    heading = rot_z(yaw)[0:2, 0:2]
+    fwd, left = heading.T @ v_xy
+    c = jnp.maximum(fwd, 0.0) ** 2 / jnp.maximum(fwd**2 + left**2, 1e-9)
+    roll, pitch = heading.T @ acc_xy
+    return heading @ jnp.stack([roll, (1.0 - (1.0 - share) * c) * pitch])

@@ -405,6 +405,11 @@ class AccelConfig(Checked):
     # roll axis alone (the locked pitch rate is left to the push): a forward push builds nose-up momentum that forward
     # jumps land with, and feedback against it costs the push.
     angmom_roll_only: bool = flag(False)
+    # With angmom_gain > 0: the share of the pitch feedback a straight forward jump keeps (1: all of it, the feedback
+    # as above; 0: none), blended by the forward part's share of the desired lift-off speed, so that sideways and
+    # backward jumps keep all of it (centroidal.pitch_forward_share). A forward push's nose-up momentum is what the
+    # longest forward jumps push with; the sideways and backward jumps are the ones a nose-up touch-down topples.
+    angmom_pitch_forward: float = bounded(1.0, 0.0, 1.0)
     # Anticipatory lean at lift-off (rad per m/s; 0: off, the paper's level stance command). In flight the whole
     # robot's angular momentum is conserved, so the swing that moves the feet sideways from behind the hips to their
     # landing points on the jump's side turns the light trunk the other way, roughly in proportion to that sweep:
@@ -475,6 +480,8 @@ class AccelConfig(Checked):
                                   f"feedback it sets the target of)")
         if self.angmom_roll_only and self.angmom_gain <= 0.0:
             raise ConfigError(f"{n}.angmom_roll_only = True: needs angmom_gain > 0")
+        if self.angmom_pitch_forward != 1.0 and self.angmom_gain <= 0.0:
+            raise ConfigError(f"{n}.angmom_pitch_forward = {self.angmom_pitch_forward}: needs angmom_gain > 0")
         if self.angmom_free_attitude and self.angmom_gain <= 0.0:
             raise ConfigError(f"{n}.angmom_free_attitude = True: needs angmom_gain > 0")
         if self.angmom_ramp and self.angmom_lateral == 0.0 and self.angmom_forward == 0.0:

@@ -107,8 +107,9 @@ def momentum_command(cfg: AccelConfig, cmd: BodyCommand, view: RobotView, active
     acceleration (AccelConfig.angmom_gain, angmom_gain_yaw): gain x (target - the whole robot's locked rate,
     centroidal.locked_rate), the target on yaw the command's own yaw rate, on roll and pitch 0 or, with
     cfg.angmom_lateral / angmom_forward, `centroidal.liftoff_target` of the desired lift-off velocity v_xy (world,
-    (2,)) times `ramp` (the window's ramp, cfg.angmom_ramp). With cfg.angmom_roll_only the horizontal feedback is
-    kept on the heading's roll axis alone; with cfg.angmom_damping, on the axes with a gain, the command's angular
+    (2,)) times `ramp` (the window's ramp, cfg.angmom_ramp). With cfg.angmom_pitch_forward < 1 the pitch part of
+    the horizontal feedback is scaled down on forward jumps (centroidal.pitch_forward_share); with
+    cfg.angmom_roll_only it is kept on the heading's roll axis alone; with cfg.angmom_damping, on the axes with a gain, the command's angular
     velocity is the trunk's rate minus the locked rate's error (the WBC's rate damping then acts on the locked rate);
     with cfg.angmom_free_attitude the command's roll and pitch are the trunk's current ones. The locked rate is
     computed from the controller's view alone: the WBC's mass matrix and the estimated base and joint velocity."""
@@ -124,6 +125,10 @@ def momentum_command(cfg: AccelConfig, cmd: BodyCommand, view: RobotView, active
         target = target.at[0:2].set(ramp * centroidal.liftoff_target(cfg.angmom_lateral, cfg.angmom_forward,
                                                                        v_xy, heading))
     acc = centroidal.momentum_feedback(gain, rate, target)
+    if cfg.angmom_pitch_forward != 1.0:  # static config: a forward jump keeps that share of the pitch feedback
+        if v_xy is None:
+            raise ValueError("AccelConfig.angmom_pitch_forward needs the desired lift-off velocity (v_xy)")
+        acc = acc.at[0:2].set(centroidal.pitch_forward_share(cfg.angmom_pitch_forward, acc[0:2], v_xy, heading))
     if cfg.angmom_roll_only:  # static config: the horizontal part projected on the heading's forward (roll) axis
         fwd = jnp.stack([jnp.cos(heading), jnp.sin(heading)])
         acc = acc.at[0:2].set(fwd * jnp.dot(fwd, acc[0:2]))

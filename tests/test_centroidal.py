@@ -204,17 +204,26 @@ def test_angmom_free_attitude_takes_the_trunks_roll_and_pitch_in_the_window(mj_m
 def test_angmom_roll_only_keeps_the_feedback_on_the_headings_roll_axis(mj_model):
     base = env_preset("versatile")
     ctrls = [Controller(c, DT, STAND_JOINTS) for c in
-             (base, _accel(base, angmom_gain=20.0), _accel(base, angmom_gain=20.0, angmom_roll_only=True))]
-    view, target = _view(mj_model), jnp.array([0.8, 0.2, 0.5])
+             (base, _accel(base, angmom_gain=20.0), _accel(base, angmom_gain=20.0, angmom_roll_only=True),
+              _accel(base, angmom_gain=20.0, angmom_pitch_forward=0.0))]
+    view = _view(mj_model)
     R = np.asarray(quat_to_rot(view.base_quat))
     fwd = np.array([R[0, 0], R[1, 0]]) / np.hypot(R[0, 0], R[1, 0])
+    left = np.array([-fwd[1], fwd[0]])
+    # a jump ahead and to the left of the heading: its forward share of the planar speed is 0.8^2 / (0.8^2 + 0.6^2)
+    target = jnp.asarray(np.append(np.asarray(view.base_pos[:2]) + 0.8 * fwd + 0.6 * left, 0.5))
     ph = gait.phase(230, DT, base.gait)
     contact = ctrls[0].contact(ph, jnp.zeros(4, bool))
-    o, a, r = (np.asarray(c.step(c.init(), view, ph, contact, target, jnp.zeros(6), jnp.zeros(3))[1].command.ang_acc) for c in ctrls)
-    full, roll = a - o, r - o
+    o, a, r, p = (np.asarray(c.step(c.init(), view, ph, contact, target, jnp.zeros(6), jnp.zeros(3))[1].command.ang_acc)
+                  for c in ctrls)
+    full, roll, pitch_cut = a - o, r - o, p - o
     assert np.abs(full[:2] - fwd * (fwd @ full[:2])).max() > 1.0  # the full feedback has a pitch part here
     np.testing.assert_allclose(roll[:2], fwd * (fwd @ full[:2]), rtol=1e-4, atol=1e-4)
     np.testing.assert_array_equal(roll[2], 0.0)
+    # angmom_pitch_forward = 0: the pitch part (about the heading's left axis) scaled by 1 - 0.64, the roll part kept
+    np.testing.assert_allclose(pitch_cut[:2], fwd * (fwd @ full[:2]) + 0.36 * left * (left @ full[:2]), rtol=1e-4,
+                               atol=1e-4)
+    np.testing.assert_array_equal(pitch_cut[2], full[2])
 
 
 def test_liftoff_momentum_options_are_validated_and_off_in_every_preset():
@@ -235,3 +244,24 @@ def test_liftoff_momentum_options_are_validated_and_off_in_every_preset():
         a = cfg.accel
         assert (a.angmom_lateral, a.angmom_forward, a.angmom_ramp, a.angmom_free_attitude, a.angmom_roll_only) == \
             (0.0, 0.0, False, False, False)
+
+
+def test_angmom_pitch_forward_scales_the_pitch_feedback_of_forward_jumps_only():
+    """centroidal.pitch_forward_share: the heading frame's pitch part of the horizontal feedback is scaled by
+    1 - (1 - share) fwd^2 / |v|^2 (fwd > 0), the roll part never; sideways, backward and in-place jumps keep all of
+    it. accel.angmom_pitch_forward needs angmom_gain > 0 and lies in [0, 1]."""
+    acc = jnp.array([0.3, 0.7])
+    share = lambda s, v, yaw: np.asarray(centroidal.pitch_forward_share(s, acc, jnp.asarray(v), yaw))
+    np.testing.assert_allclose(share(0.0, [1.0, 0.0], 0.0), [0.3, 0.0], atol=1e-7)  # forward: roll kept, no pitch
+    np.testing.assert_allclose(share(0.25, [2.0, 0.0], 0.0), [0.3, 0.175], atol=1e-7)
+    for v in ([0.0, 1.0], [-1.0, 0.0], [0.0, 0.0], [-0.5, -0.5]):  # sideways, backward, in place, back-diagonal
+        np.testing.assert_allclose(share(0.0, v, 0.0), acc, atol=1e-7)
+    np.testing.assert_allclose(share(0.0, [1.0, 1.0], 0.0), [0.3, 0.35], atol=1e-7)  # diagonal: half of the cut
+    # heading pi/2: world +y is forward, the heading's pitch axis is world -x
+    np.testing.assert_allclose(share(0.0, [0.0, 1.0], np.pi / 2), [0.0, 0.7], atol=1e-6)
+    np.testing.assert_allclose(share(1.0, [0.0, 1.0], np.pi / 2), acc, atol=1e-6)
+    base = env_preset("versatile").accel
+    with pytest.raises(ConfigError, match="angmom_pitch_forward"):
+        dataclasses.replace(base, angmom_gain=0.0, angmom_lateral=0.0, angmom_pitch_forward=0.5).validate()
+    with pytest.raises(ConfigError, match="angmom_pitch_forward"):
+        dataclasses.replace(base, angmom_gain=10.0, angmom_pitch_forward=1.5).validate()
