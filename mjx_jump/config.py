@@ -369,7 +369,8 @@ class AccelConfig(Checked):
     # the planted feet, carry angular momentum; in flight the total is conserved and the trunk takes it once the swing
     # stops the legs (experiments/RESULTS.md, "whole-robot angular momentum at lift-off"). The feedback aims the total,
     # not the trunk's rate, at zero by lift-off, so that the flight has less to hand to the trunk; the WBC realises only
-    # part of it, at a cost to the push (same section), so it stays off in every preset.
+    # part of it, at a cost to the push (same section); alone it stays off. The `versatile` preset uses it with the
+    # lift-off roll target below (angmom_lateral) and without the pitch part on forward jumps (angmom_pitch_forward).
     angmom_gain: float = bounded(0.0, 0.0, 1e3)
     # 1/s; the same on the vertical axis, the target the stance command's yaw rate (desired_yaw_rate), so a
     # jump-turn keeps the yaw momentum its turn needs (0: off).
@@ -755,13 +756,21 @@ ENV_PRESETS: dict[str, EnvConfig] = {
     # jump-turn's yaw spin-up waits for the push's last 0.15 s (yaw_spin_time): turning the trunk over four planted
     # feet through the whole stance swings the turn side's front foot forward and under the body, and that leg's
     # calf then touches the floor in the crouch (RESULTS, "why the versatile controller falls while pushing").
+    # The push's end steers the whole robot's angular momentum (angmom_gain): level on pitch except for forward jumps
+    # (angmom_pitch_forward 0), whose nose-up momentum is part of their push, and on roll toward the jump's side
+    # (angmom_lateral), so that the legs, below the centre of mass, leave the ground swinging toward the landing and
+    # the flight's sideways sweep no longer rolls the trunk onto its travel side's rear foot; the swing places the
+    # feet halfway from Raibert's point to the landing velocity's capture point sideways (capture_gain), so the
+    # stance that follows can brake the landing without tipping over its feet (RESULTS, "a lift-off roll target
+    # and a capture-point landing").
     "versatile": EnvConfig(desired_yaw_rate="liftoff", landing_yaw_hold=True, landing_yaw_hold_feedforward=True,
                            landing_yaw_hold_feedforward_from=0.8, w_yaw=1.0,
                            accel=AccelConfig(feasibility="reach", per_axis_fallback=True, reach=0.88,
                                              box_z=(0.05, 0.32), crouch_height=0.06, crouch_time=0.3,
                                              crouch_speed=2.0, crouch_backward=0.0, push_acc_z=12.0, prep_kp=200.0,
-                                             prep_kd=28.0, yaw_spin_time=0.15),
-                           swing=SwingConfig(raibert_time=0.05),
+                                             prep_kd=28.0, yaw_spin_time=0.15, angmom_gain=50.0,
+                                             angmom_lateral=3.0, angmom_pitch_forward=0.0),
+                           swing=SwingConfig(raibert_time=0.05, capture_gain=(0.0, 0.5)),
                            stack=StackConfig(wbc=WBCConfig(friction_coef=0.7, w_base_ang=10.0)),
                            task_space=TaskSpaceConfig(enabled=True, fixed_sequence_prob=0.2, in_place_fraction=0.1,
                                                       turn_fraction=0.2)),

@@ -79,7 +79,7 @@ def _view(mj_model):
 
 
 def test_angmom_gain_changes_the_stance_command_at_the_push_end(mj_model):
-    base = env_preset("versatile")
+    base = _accel(env_preset("versatile"))  # its centroidal options off
     cfg = dataclasses.replace(base, accel=dataclasses.replace(base.accel, angmom_gain=20.0, angmom_gain_yaw=5.0,
                                                               angmom_time=0.1)).validate()
     off, on = Controller(base, DT, STAND_JOINTS), Controller(cfg, DT, STAND_JOINTS)
@@ -102,7 +102,7 @@ def test_angmom_gain_changes_the_stance_command_at_the_push_end(mj_model):
 
 
 def test_angmom_damping_moves_the_rate_reference_to_the_locked_rate(mj_model):
-    base = env_preset("versatile")
+    base = _accel(env_preset("versatile"))  # its centroidal options off
     cfg = dataclasses.replace(base, accel=dataclasses.replace(base.accel, angmom_gain=20.0,
                                                               angmom_damping=True)).validate()
     off, on = Controller(base, DT, STAND_JOINTS), Controller(cfg, DT, STAND_JOINTS)
@@ -121,7 +121,7 @@ def test_angmom_damping_moves_the_rate_reference_to_the_locked_rate(mj_model):
 
 
 def test_angmom_config_is_validated():
-    base = env_preset("versatile")
+    base = _accel(env_preset("versatile"))  # its centroidal options off
     for field, value in (("angmom_gain", -1.0), ("angmom_gain_yaw", -0.5), ("angmom_time", 0.0)):
         with pytest.raises(ConfigError, match=field):
             dataclasses.replace(base.accel, **{field: value}).validate()
@@ -145,15 +145,19 @@ def test_liftoff_target_swings_the_feet_along_the_velocity(yaw):
     np.testing.assert_allclose(feet_vel, 0.6 * np.append(v, 0.0), atol=1e-6)
 
 
+# the centroidal options the `versatile` preset sets, at their defaults: each test names the ones it turns on
+_ANGMOM_OFF = {"angmom_gain": 0.0, "angmom_lateral": 0.0, "angmom_pitch_forward": 1.0}
+
+
 def _accel(base, **kw):
-    return dataclasses.replace(base, accel=dataclasses.replace(base.accel, **kw)).validate()
+    return dataclasses.replace(base, accel=dataclasses.replace(base.accel, **{**_ANGMOM_OFF, **kw})).validate()
 
 
 def test_angmom_lateral_sets_the_roll_target_toward_the_jumps_side(mj_model):
     """A target to the trunk's left: the roll/pitch feedback's target is angmom_lateral x the desired lift-off
     velocity's leftward part about the heading's forward axis (positive: left side up); ramped, a fraction of it;
     outside the window nothing changes."""
-    base = env_preset("versatile")
+    base = _accel(env_preset("versatile"))  # its centroidal options off
     gain_only = _accel(base, angmom_gain=20.0, angmom_time=0.2)
     lateral = _accel(base, angmom_gain=20.0, angmom_time=0.2, angmom_lateral=0.5)
     ramped = _accel(base, angmom_gain=20.0, angmom_time=0.2, angmom_lateral=0.5, angmom_ramp=True)
@@ -183,7 +187,7 @@ def test_angmom_lateral_sets_the_roll_target_toward_the_jumps_side(mj_model):
 
 
 def test_angmom_free_attitude_takes_the_trunks_roll_and_pitch_in_the_window(mj_model):
-    base = env_preset("versatile")
+    base = _accel(env_preset("versatile"))  # its centroidal options off
     off, on = (Controller(_accel(base, angmom_gain=20.0, angmom_free_attitude=f), DT, STAND_JOINTS)
                for f in (False, True))
     view, target = _view(mj_model), jnp.array([0.8, 0.2, 0.5])
@@ -202,7 +206,7 @@ def test_angmom_free_attitude_takes_the_trunks_roll_and_pitch_in_the_window(mj_m
 
 
 def test_angmom_roll_only_keeps_the_feedback_on_the_headings_roll_axis(mj_model):
-    base = env_preset("versatile")
+    base = _accel(env_preset("versatile"))  # its centroidal options off
     ctrls = [Controller(c, DT, STAND_JOINTS) for c in
              (base, _accel(base, angmom_gain=20.0), _accel(base, angmom_gain=20.0, angmom_roll_only=True),
               _accel(base, angmom_gain=20.0, angmom_pitch_forward=0.0))]
@@ -226,10 +230,10 @@ def test_angmom_roll_only_keeps_the_feedback_on_the_headings_roll_axis(mj_model)
     np.testing.assert_array_equal(pitch_cut[2], full[2])
 
 
-def test_liftoff_momentum_options_are_validated_and_off_in_every_preset():
+def test_liftoff_momentum_options_are_validated_and_set_only_in_the_versatile_preset():
     from mjx_jump.config import ENV_PRESETS
 
-    base = env_preset("versatile").accel
+    base = dataclasses.replace(env_preset("versatile").accel, **_ANGMOM_OFF)
     for kw, field in (({"angmom_lateral": 0.5}, "angmom_lateral"), ({"angmom_forward": 0.5}, "angmom_forward"),
                       ({"angmom_gain": 10.0, "angmom_ramp": True}, "angmom_ramp"),
                       ({"angmom_free_attitude": True}, "angmom_free_attitude"),
@@ -240,10 +244,13 @@ def test_liftoff_momentum_options_are_validated_and_off_in_every_preset():
             dataclasses.replace(base, **kw).validate()
     dataclasses.replace(base, angmom_gain=10.0, angmom_lateral=-0.5, angmom_forward=0.3, angmom_ramp=True,
                         angmom_free_attitude=True, angmom_roll_only=True).validate()
-    for cfg in ENV_PRESETS.values():
+    for name, cfg in ENV_PRESETS.items():
         a = cfg.accel
-        assert (a.angmom_lateral, a.angmom_forward, a.angmom_ramp, a.angmom_free_attitude, a.angmom_roll_only) == \
-            (0.0, 0.0, False, False, False)
+        assert (a.angmom_forward, a.angmom_ramp, a.angmom_free_attitude, a.angmom_roll_only) == \
+            (0.0, False, False, False), name
+        on = name == "versatile"  # the lift-off roll target toward the jump's side, no pitch part on forward jumps
+        assert (a.angmom_gain > 0.0, a.angmom_lateral > 0.0, a.angmom_pitch_forward == 0.0) == (on, on, on), name
+        assert a.angmom_gain_yaw == 0.0, name
 
 
 def test_angmom_pitch_forward_scales_the_pitch_feedback_of_forward_jumps_only():

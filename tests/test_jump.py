@@ -772,7 +772,8 @@ def test_versatile_preset_leaves_the_paper_presets_alone():
     assert v.stack.wbc.friction_coef < v.stack.sim.floor_friction  # the plan stays inside the floor's cone
     assert v.accel.crouch_height > 0.0 and v.accel.crouch_height >= v.accel.box_z[0]  # the deeper push crouch
     assert 0.0 < v.accel.push_acc_z < v.accel.max_lin_acc[2]  # the push planned at a sustainable acceleration
-    assert v.swing == replace(SwingConfig(), raibert_time=v.swing.raibert_time)  # only the landing placement
+    # only the landing placement
+    assert v.swing == replace(SwingConfig(), raibert_time=v.swing.raibert_time, capture_gain=v.swing.capture_gain)
     expected = replace(EnvConfig(), desired_yaw_rate=v.desired_yaw_rate, accel=v.accel, task_space=v.task_space,
                        swing=v.swing, landing_yaw_hold=v.landing_yaw_hold,
                        landing_yaw_hold_feedforward=v.landing_yaw_hold_feedforward,
@@ -950,8 +951,9 @@ def test_capture_gain_blends_the_landing_offset_toward_the_capture_point():
         with pytest.raises(ConfigError, match=field):
             dataclasses.replace(base, **{field: value}).validate()
     from mjx_jump.config import ENV_PRESETS
-    for name, env_cfg in ENV_PRESETS.items():  # off in every preset
-        assert env_cfg.swing.capture_gain == (0.0, 0.0) and env_cfg.accel.zmp_limit == "off", name
+    for name, env_cfg in ENV_PRESETS.items():  # sideways, halfway to the capture point, in the versatile preset only
+        assert env_cfg.swing.capture_gain == ((0.0, 0.5) if name == "versatile" else (0.0, 0.0)), name
+        assert env_cfg.accel.zmp_limit == "off", name
         assert env_cfg.accel.crouch_yaw == 0.0, name
 
 
