@@ -39,21 +39,10 @@ for s in ${STEPS:-limit_forward limit_yaw}; do
                      --out "$W/$s/controller_only_versatile" ;;
     caps_versatility) run_step $s 240 python3 experiments/versatility.py --preset versatile --trials 100 \
                      --batch 4096 --out "$W/$s/versatility" ;;
-    caps_versatility_g0l)  # a candidate variant (centroidal feedback toward zero + the lift-off lean; BENCHMARKS.md, owed runs)
-                     run_step $s 240 python3 experiments/versatility.py --preset versatile --trials 100 \
-                     --batch 4096 --set accel.angmom_gain=50 accel.lean_roll=0.15 --out "$W/$s/versatility_g0l" ;;
-    caps_versatility_g)  # a candidate variant on the continuous protocol (the lift-off roll target; BENCHMARKS.md, owed runs)
-                     run_step $s 240 python3 experiments/versatility.py --preset versatile --trials 100 \
-                     --batch 4096 --protocols continuous --set accel.angmom_gain=50 accel.angmom_lateral=1.5 \
-                     --out "$W/$s/versatility_g" ;;
     caps_versatility_gd)  # a candidate variant on the continuous protocol (the long jump-turn governor; RESULTS.md, "hazard map")
                      run_step $s 240 python3 experiments/versatility.py --preset versatile --trials 100 \
                      --batch 4096 --protocols continuous --set accel.govern_speed=0.7 accel.govern_yaw_from=0.5 \
                      accel.govern_yaw_full=1.5 --out "$W/$s/versatility_gd" ;;
-    caps_versatility_cg)  # a candidate variant on the continuous protocol (the swing's lateral capture gain; RESULTS.md)
-                     run_step $s 240 python3 experiments/versatility.py --preset versatile --trials 100 \
-                     --batch 4096 --protocols continuous --set "swing.capture_gain=(0.0,0.5)" \
-                     --out "$W/$s/versatility_cg" ;;
     qp_throughput) run_step $s 240 python3 benchmarks/throughput.py --envs 4096 16384 --only both --steps 200 \
                      --repeats 2 --out "$W/$s/throughput_default.json" ;;
     qp_throughput_polish) run_step $s 240 python3 benchmarks/throughput.py --envs 4096 16384 --only both \
