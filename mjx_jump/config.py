@@ -558,6 +558,10 @@ class SwingConfig(Checked):
     # with Raibert's short offset lands them even behind their hips (the flight's roll).
     capture_gain: tuple[float, float] = bounded((0.0, 0.0), 0.0, 1.0, length=2)
     capture_max: float = bounded(0.15, 0.0, 0.25)
+    # m; the farthest a foot's landing point may move past its own hip toward the body's midline (1: off, every foot
+    # takes the same sideways offset). A sideways landing's offset carries the far side's feet under the rolled
+    # trunk, and their steep legs put a calf on the floor (swing.inward_clip).
+    inward_max: float = bounded(1.0, 0.0, 1.0)
 
 
 

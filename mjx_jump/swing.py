@@ -29,10 +29,24 @@ def raibert_landing(cfg: SwingConfig, vel_yaw, vel_des_yaw, R_rp=None):
     if any(c > 0.0 for c in cfg.capture_gain):  # static config (off: Raibert's offset alone)
         offset = capture_offset(cfg, offset, vel_yaw)
     hips = kinematics.hip_points()
+    per_leg = jnp.broadcast_to(offset, (4, 2))
+    if cfg.inward_max < 1.0:  # static config (1: off, every foot takes the same offset)
+        per_leg = per_leg.at[:, 1].set(inward_clip(cfg.inward_max, offset[1], hips[:, 1]))
     if R_rp is not None:
         hips = hips @ R_rp.T
     feet = hips.at[:, 2].add(-cfg.landing_height + FOOT_RADIUS)
-    return feet.at[:, 0:2].add(offset[None, :])
+    return feet.at[:, 0:2].add(per_leg)
+
+
+def inward_clip(inward_max: float, offset_y, hip_y):
+    """Each foot's sideways landing offset (4,) from the shared one: a foot moved toward the body's midline, past
+    its own hip, by at most inward_max (m); outward offsets are kept. hip_y: the hips' sideways positions (4,).
+
+    Why: a sideways landing's offset moves the far side's feet under the trunk. That side lands last and high, on a
+    steeply inclined leg, and its calf follows the foot onto the floor (a body contact) when the trunk comes down
+    over it."""
+    side = jnp.sign(hip_y)
+    return side * jnp.maximum(side * offset_y, -inward_max)
 
 
 def capture_offset(cfg: SwingConfig, raibert_offset, vel_yaw):

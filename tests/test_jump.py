@@ -1023,3 +1023,26 @@ def test_govern_speed_plans_long_jump_turns_slower_and_leaves_the_rest():
     from mjx_jump.config import ENV_PRESETS
     for name, env_cfg in ENV_PRESETS.items():  # off in every preset
         assert env_cfg.accel.govern_speed == 0.0, name
+
+
+def test_inward_max_keeps_the_far_sides_feet_from_crossing_under_the_trunk():
+    """swing.inward_max: a sideways landing offset toward the body's midline moves each foot past its own hip by
+    at most inward_max; outward offsets and the forward offset are kept, and the default (1: off) leaves the
+    landing points exactly as they were."""
+    import dataclasses
+    base = SwingConfig(raibert_time=0.05, capture_gain=(0.0, 0.5))
+    clipped = dataclasses.replace(base, inward_max=0.03).validate()
+    v, v_des = jnp.array([0.3, -1.2, 0.0]), jnp.array([0.3, -1.0, 0.0])  # a jump to the right
+    hips = np.asarray(kinematics.hip_points())
+    free = np.asarray(swing.raibert_landing(base, v, v_des))
+    out = np.asarray(swing.raibert_landing(clipped, v, v_des))
+    shift = free[:, 1] - hips[:, 1]
+    assert np.all(shift < -0.05)  # every foot moves right, the left ones past their hips toward the midline
+    right, left = hips[:, 1] < 0, hips[:, 1] > 0
+    np.testing.assert_array_equal(out[right], free[right])  # outward: kept
+    np.testing.assert_allclose(out[left, 1] - hips[left, 1], -0.03, atol=1e-6)  # inward: clipped
+    np.testing.assert_array_equal(out[:, [0, 2]], free[:, [0, 2]])
+    np.testing.assert_allclose(np.asarray(swing.inward_clip(0.0, jnp.float32(0.1), jnp.asarray(hips[:, 1]))),
+                               np.where(hips[:, 1] > 0, 0.1, 0.0), atol=1e-7)  # a left offset: the right feet held
+    with pytest.raises(ConfigError, match="inward_max"):
+        dataclasses.replace(base, inward_max=-0.1).validate()
