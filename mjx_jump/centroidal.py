@@ -73,7 +73,7 @@ def liftoff_target(lateral: float, forward: float, v_xy, yaw):
     below the centre of mass, along the planar velocity v_xy (world). In the heading frame of `yaw` the roll
     target is lateral x v_xy's leftward part (a left jump: left side up, the feet swinging left) and the pitch target
     -forward x its forward part (a forward jump: nose-up, the feet swinging forward); rotated back to the world."""
-    heading = rot_z(yaw)[0:2, 0:2]
+    heading = _heading(yaw)
     fwd, left = heading.T @ v_xy
     return heading @ jnp.stack([lateral * left, -forward * fwd])
 
@@ -87,8 +87,13 @@ def pitch_forward_share(share: float, acc_xy, v_xy, yaw):
     Why: a forward push builds the nose-up momentum that forward jumps land with, and feedback against it costs the
     push (the longest forward jumps); the sideways and backward jumps are the ones whose nose-up touch-down puts a
     rear foot on the floor first."""
-    heading = rot_z(yaw)[0:2, 0:2]
+    heading = _heading(yaw)
     fwd, left = heading.T @ v_xy
     c = jnp.maximum(fwd, 0.0) ** 2 / jnp.maximum(fwd**2 + left**2, 1e-9)
     roll, pitch = heading.T @ acc_xy
     return heading @ jnp.stack([roll, (1.0 - (1.0 - share) * c) * pitch])
+
+
+def _heading(yaw):
+    """The heading frame's planar axes (2, 2): columns forward and left, world frame."""
+    return rot_z(yaw)[0:2, 0:2]

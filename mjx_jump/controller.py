@@ -111,8 +111,8 @@ def momentum_command(cfg: AccelConfig, cmd: BodyCommand, view: RobotView, active
     the horizontal feedback is scaled down on forward jumps (centroidal.pitch_forward_share); with
     cfg.angmom_roll_only it is kept on the heading's roll axis alone; with cfg.angmom_damping, on the axes with a
     gain, the command's angular velocity is the trunk's rate minus the locked rate's error (the WBC's rate damping
-    then acts on the locked rate); with cfg.angmom_free_attitude the command's roll and pitch are the trunk's current ones. The locked rate is
-    computed from the controller's view alone: the WBC's mass matrix and the estimated base and joint velocity."""
+    then acts on the locked rate); with cfg.angmom_free_attitude the command's roll and pitch are the trunk's current
+    ones. The locked rate is computed from the controller's view alone: the WBC's mass matrix and the estimated base and joint velocity."""
     qvel = jnp.concatenate([view.base_vel, view.gyro, view.qd])
     rate = centroidal.locked_rate(view.mass_matrix, view.base_quat, qvel)
     gain = jnp.array([cfg.angmom_gain, cfg.angmom_gain, cfg.angmom_gain_yaw])

@@ -22,6 +22,7 @@ def raibert_landing(cfg: SwingConfig, vel_yaw, vel_des_yaw, R_rp=None):
     further ahead when the body flies faster than planned, which brakes it in the next stance).
     R_rp: trunk roll/pitch relative to the frame the landing points are expressed in (3, 3). Each foot is placed `landing_height` below its
     own hip as the hip is now (not below the trunk origin), so a pitched body still lands on straight legs.
+    With cfg.inward_max < 1 each foot's sideways offset is clipped toward the midline (`inward_clip`).
     """
     offset = vel_yaw[0:2] * cfg.raibert_time + cfg.raibert_gain * (vel_yaw[0:2] - vel_des_yaw[0:2])
     if cfg.raibert_lateral_scale != 1.0:  # static config: the sideways sweep's extent (SwingConfig)
