@@ -5,7 +5,7 @@ import jax.numpy as jnp
 from flax import struct
 
 from mjx_jump.config import AccelConfig
-from mjx_jump.kinematics import hip_points
+from mjx_jump.kinematics import hip_points, inverse_kinematics, knee_positions
 from mjx_jump.robot import CALF_LENGTH, GRAVITY, THIGH_LENGTH, rot_z
 
 # The paper's 6-D stance action: linear acceleration (3, world frame), yaw acceleration (1), roll, pitch (2).
@@ -67,6 +67,30 @@ def reachable(reach: float, trunk_pos, yaw, feet):
     rz = jnp.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
     hips = trunk_pos + hip_points() @ rz.T
     return jnp.all(jnp.linalg.norm(hips - feet, axis=1) <= reach * (THIGH_LENGTH + CALF_LENGTH))
+
+
+def lowest_knee(trunk_pos, yaw, feet):
+    """Height of the lowest knee joint (world z) with the trunk origin at trunk_pos, heading yaw, no roll or pitch,
+    and the feet (world, (4, 3) foot-sphere centres) where they are, by the legs' inverse kinematics."""
+    rz = rot_z(yaw)
+    q = inverse_kinematics((feet - trunk_pos) @ rz)
+    return trunk_pos[2] + jnp.min(knee_positions(q)[:, 2])
+
+
+def knee_safe_height(clearance: float, xy, yaw, feet, lo, hi, iters: int = 10):
+    """The lowest trunk height in [lo, hi] (world z) at which `lowest_knee` is at least `clearance`, with the trunk
+    at xy (2,): lo itself where it already clears; hi where nothing in the range does; otherwise bisection to
+    (hi - lo) / 2^iters. The lowest knee rises with the trunk over planted feet, so the set that clears is an
+    interval that ends at hi."""
+    def clears(z):
+        return lowest_knee(jnp.array([xy[0], xy[1], z]), yaw, feet) >= clearance
+
+    a, b = lo, hi
+    for _ in range(iters):  # fixed iterations: the same program for every robot of the batch
+        m = 0.5 * (a + b)
+        ok = clears(m)
+        a, b = jnp.where(ok, a, m), jnp.where(ok, m, b)
+    return jnp.where(clears(lo), lo, b)
 
 
 def heading_parts(v_xy, yaw):
@@ -152,8 +176,8 @@ def accel_controller(cfg: AccelConfig, pos, vel, yaw_rate, feet_center, displace
     position (world); displacement: (dx, dy, dyaw) from the current pose to the landing target, world frame;
     t_left: time left in stance; stance: whether the schedule is in stance (in flight the output is zero, since
     the whole-body controller has no contact to act through). feet (4, 3, world) and yaw (trunk heading): needed
-    with cfg.feasibility = "reach" (both), zmp_limit (both), prep_lean_lateral, crouch_backward or crouch_lateral
-    != 1 or a lift-off lean (yaw).
+    with cfg.feasibility = "reach" (both), zmp_limit or knee_clearance (both), prep_lean_lateral, crouch_backward
+    or crouch_lateral != 1 or a lift-off lean (yaw).
     """
     v_lo = liftoff_velocity(displacement, t_swing)
     if cfg.govern_speed > 0.0:  # static config (off: every jump planned at p / t_swing)
@@ -208,6 +232,12 @@ def accel_controller(cfg: AccelConfig, pos, vel, yaw_rate, feet_center, displace
                 depth = depth * turn_crouch_scale(cfg.crouch_yaw, cfg.crouch_yaw_from, v_lo[3])
             crouch = cfg.prep_height - depth * (cfg.prep_height - cfg.crouch_height)
         prep_h = jnp.where(t_left <= cfg.crouch_time, crouch, cfg.prep_height)
+    if cfg.knee_clearance > 0.0:  # static config: keep the knees off the floor (off: the heights as configured)
+        if feet is None or yaw is None:
+            raise ValueError("AccelConfig.knee_clearance needs the stance feet and the trunk heading")
+        safe = knee_safe_height(cfg.knee_clearance, pos[0:2], yaw, feet, feet_center[2] + prep_h,
+                                feet_center[2] + cfg.box_z[1])
+        prep_h = safe - feet_center[2]
     prep = jnp.array([feet_center[0], feet_center[1], feet_center[2] + prep_h])
     if cfg.prep_lean != 0.0:  # static config (the paper's pose is left exactly as it was)
         prep = prep.at[0:2].add(-cfg.prep_lean * v_lo[0:2])

@@ -361,6 +361,13 @@ class AccelConfig(Checked):
     # reaches the floor before the push ends.
     crouch_yaw: float = bounded(0.0, 0.0, 100.0)
     crouch_yaw_from: float = bounded(0.5, 0.0, 100.0)
+    # m; the knee joints' least height above the floor the preparation pose and the crouch keep (0: off). > 0: the
+    # pose's height is raised, where it must be, to the lowest level trunk height over the current stance feet at
+    # which every knee (by the legs' inverse kinematics) is at least this high. The knees point backward, so a
+    # stance foot ahead of its hip folds that leg's knee toward the floor as the trunk sinks: after a landing that
+    # leaves the front feet ahead of their hips, a deep crouch puts a front calf on the floor (experiments/RESULTS.md,
+    # "knee clearance").
+    knee_clearance: float = bounded(0.0, 0.0, 0.2)
     # Centroidal angular momentum feedback (1/s; 0: off, the paper, whose stance command regulates the trunk's attitude
     # and rate alone). > 0: in the last angmom_time seconds of the scheduled stance the body command's angular
     # acceleration gets angmom_gain x (target - the whole robot's locked rate about its centre of mass, I_G^-1 L_G;

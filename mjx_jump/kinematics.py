@@ -35,6 +35,20 @@ def leg_fk_hip(q, offset_y):
     return jnp.array([x, c * y - s * z, s * y + c * z])
 
 
+def leg_knee_hip(q, offset_y):
+    """Knee position (the calf body's origin) in the hip frame for one leg's joint angles q (3,)."""
+    q0, q1 = q[0], q[1]
+    x, y, z = -THIGH_LENGTH * jnp.sin(q1), offset_y, -THIGH_LENGTH * jnp.cos(q1)
+    c, s = jnp.cos(q0), jnp.sin(q0)
+    return jnp.array([x, c * y - s * z, s * y + c * z])
+
+
+def knee_positions(q):
+    """Knee positions in the trunk frame, (4, 3), for the 12 joint angles."""
+    q = q.reshape(4, 3)
+    return jax.vmap(leg_knee_hip)(q, jnp.asarray(THIGH_OFFSET_Y)) + jnp.asarray(HIP_OFFSETS)
+
+
 def foot_positions(q):
     """Foot positions in the trunk frame, (4, 3), for the 12 joint angles."""
     q = q.reshape(4, 3)

@@ -1046,3 +1046,39 @@ def test_inward_max_keeps_the_far_sides_feet_from_crossing_under_the_trunk():
                                np.where(hips[:, 1] > 0, 0.1, 0.0), atol=1e-7)  # a left offset: the right feet held
     with pytest.raises(ConfigError, match="inward_max"):
         dataclasses.replace(base, inward_max=-0.1).validate()
+
+
+def test_knee_clearance_raises_the_crouch_only_where_a_knee_would_reach_the_floor():
+    """accel.knee_clearance: with the feet under the hips a deep crouch keeps its knees high and is left as it was;
+    with the front feet 0.10 m ahead of their hips the same crouch would put the front knees on the floor, so the
+    preparation pose is raised to the lowest height at which every knee (by inverse kinematics) is the clearance
+    above the floor, and no further; accel.lowest_knee rises with the trunk."""
+    import dataclasses
+    crouch = dataclasses.replace(AccelConfig(), feasibility="reach", crouch_height=0.06, crouch_time=0.3).validate()
+    guard = dataclasses.replace(crouch, knee_clearance=0.04).validate()
+    pos, vel, disp, t_left, kp = [0.0, 0.0, 0.25], [0.0, 0.0, 0.0], [1.0, 0.0, 0.0], 0.25, crouch.prep_kp
+
+    def target(cfg, feet):
+        out = accel.accel_controller(cfg, jnp.asarray(pos), jnp.asarray(vel), 0.0, FEET_CENTER, jnp.asarray(disp),
+                                     t_left, 0.5, jnp.asarray(True), feet=jnp.asarray(feet), yaw=0.0)
+        assert bool(out.use_prep)
+        return pos[2] + float(out.action[2]) / kp  # the pose's height, from the PD at rest (below the clip)
+
+    under = FEET.copy()
+    ahead = FEET.copy()
+    ahead[0:2, 0] += 0.10
+    zs = np.linspace(0.10, 0.30, 9)
+    knees = [float(accel.lowest_knee(jnp.array([0.0, 0.0, z]), 0.0, jnp.asarray(ahead))) for z in zs]
+    assert np.all(np.diff(knees) > 0.0)
+    np.testing.assert_allclose(target(crouch, under), 0.023 + 0.06, atol=1e-5)
+    np.testing.assert_allclose(target(guard, under), 0.023 + 0.06, atol=1e-5)  # the knees already clear
+    np.testing.assert_allclose(target(crouch, ahead), 0.023 + 0.06, atol=1e-5)
+    z = target(guard, ahead)
+    assert z > 0.15
+    lowest = lambda h: float(accel.lowest_knee(jnp.array([0.0, 0.0, h]), 0.0, jnp.asarray(ahead)))
+    assert lowest(0.023 + 0.06) < 0.0 < 0.04 - 1e-3 <= lowest(z) < 0.04 + 2e-3  # on the floor; raised just enough
+    with pytest.raises(ValueError, match="knee_clearance"):
+        accel.accel_controller(dataclasses.replace(AccelConfig(), knee_clearance=0.04).validate(), jnp.asarray(pos),
+                               jnp.asarray(vel), 0.0, FEET_CENTER, jnp.asarray(disp), t_left, 0.5, jnp.asarray(True))
+    with pytest.raises(ConfigError, match="knee_clearance"):
+        dataclasses.replace(AccelConfig(), knee_clearance=-0.01).validate()
