@@ -773,14 +773,16 @@ ENV_PRESETS: dict[str, EnvConfig] = {
     # the flight's sideways sweep no longer rolls the trunk onto its travel side's rear foot; the swing places the
     # feet halfway from Raibert's point to the landing velocity's capture point sideways (capture_gain), so the
     # stance that follows can brake the landing without tipping over its feet (RESULTS, "a lift-off roll target
-    # and a capture-point landing").
+    # and a capture-point landing"). The crouch stops where a stance knee would come within 2 cm of the floor
+    # (knee_clearance): a landing that leaves the front feet ahead of their hips otherwise kneels on a front calf in
+    # the deep crouch of the next push (RESULTS, "knee clearance").
     "versatile": EnvConfig(desired_yaw_rate="liftoff", landing_yaw_hold=True, landing_yaw_hold_feedforward=True,
                            landing_yaw_hold_feedforward_from=0.8, w_yaw=1.0,
                            accel=AccelConfig(feasibility="reach", per_axis_fallback=True, reach=0.88,
                                              box_z=(0.05, 0.32), crouch_height=0.06, crouch_time=0.3,
                                              crouch_speed=2.0, crouch_backward=0.0, push_acc_z=12.0, prep_kp=200.0,
                                              prep_kd=28.0, yaw_spin_time=0.15, angmom_gain=50.0,
-                                             angmom_lateral=3.0, angmom_pitch_forward=0.0),
+                                             angmom_lateral=3.0, angmom_pitch_forward=0.0, knee_clearance=0.02),
                            swing=SwingConfig(raibert_time=0.05, capture_gain=(0.0, 0.5)),
                            stack=StackConfig(wbc=WBCConfig(friction_coef=0.7, w_base_ang=10.0)),
                            task_space=TaskSpaceConfig(enabled=True, fixed_sequence_prob=0.2, in_place_fraction=0.1,
