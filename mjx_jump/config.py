@@ -671,6 +671,14 @@ class EnvConfig(Checked):
     # heading costs what 0.1 m costs on a 1 m jump, as in the accuracy definition's tolerances.
     w_yaw: float = bounded(0.0, 0.0, 100.0)
     min_jump_distance: float = bounded(0.2, 0.01, 2.0)  # m; normaliser of the position term for short (in-place) jumps
+    # Ours beyond the paper: a landing term, paid once per jump at the step that scores it (the next cycle's start),
+    # w_landing * -(landing error^2 / D + yaw error^2), D as in the position term (`env.landing_term`). The position
+    # term scores the trunk against the current jump's target, which moves on to the next jump's at that same step,
+    # so a jump's landing error enters the paper's return only through the end of its own flight, a small share of
+    # a return made mostly of the alive bonus: a residual trained on it lands the long jumps short to fall less, and
+    # a larger w_position trades the other way, falling more (experiments/RESULTS.md, "a five-times position
+    # weight"). This term scores the landing itself.
+    w_landing: float = bounded(0.0, 0.0, 1e5)
     # Early termination (paper).
     min_height: float = bounded(0.08, 0.0, 0.3)
     min_upright: float = bounded(0.6, -1.0, 1.0)

@@ -15,7 +15,7 @@ from mjx_jump.tasks import sample as sample_tasks
 
 TERM_REASONS = ("none", "height", "upright", "body_contact", "nonfinite")
 METRICS = ("contact_mismatch", "flight", "height", "landing_error", "yaw_change", "r_position", "r_orientation",
-           "r_contact", "nonfinite")
+           "r_contact", "r_landing", "nonfinite")
 
 
 def obs_layout() -> tuple[tuple[str, tuple[str, ...]], ...]:
@@ -191,6 +191,12 @@ class JumpEnv:
         stack, si = self.stack.finish(s.stack, pending.act, next_data)
         r = reward_terms(cfg, si.true_pos[:2], info.target, self._task(info, ph)[:2], si.true_rpy,
                          si.foot_contact, ph.contact)
+        has_prev, prev = self._scored(ph)
+        r_landing = jnp.zeros(())
+        if cfg.w_landing > 0.0:  # static config (off: the paper's reward)
+            scored = landing_term(cfg, info.landing_error[prev], info.yaw_change[prev], info.tasks[prev])
+            r_landing = jnp.where(has_prev, scored, 0.0)
+            r = {**r, "reward": r["reward"] + cfg.w_landing * r_landing}
         z, upright = si.true_pos[2], quat_to_rot(stack.data.qpos[3:7])[2, 2]
         fell = terminated(cfg, z, upright, si.body_clearance)
         est_finite = jnp.all(jnp.isfinite(stack.est.x)) & jnp.all(jnp.isfinite(stack.est.P))
@@ -204,7 +210,6 @@ class JumpEnv:
         flight = jnp.all(~si.foot_contact)
         live = (done_before == 0) & (ph.cycle < self.n_jumps)
         jump = self._jump(ph)
-        has_prev, prev = self._scored(ph)
         info = info.replace(
             nonfinite_resets=info.nonfinite_resets + nonfinite.astype(jnp.int32),
             term_reason=jnp.where(first, reason, info.term_reason), term_step=jnp.where(first, info.step, info.term_step),
@@ -215,7 +220,7 @@ class JumpEnv:
                    "height": z, "landing_error": jnp.where(has_prev, info.landing_error[prev], jnp.nan),
                    "yaw_change": jnp.where(has_prev, info.yaw_change[prev], jnp.nan),
                    "r_position": r["r_position"], "r_orientation": r["r_orientation"],
-                   "r_contact": r["r_contact"], "nonfinite": nonfinite}
+                   "r_contact": r["r_contact"], "r_landing": r_landing, "nonfinite": nonfinite}
         # one fixed type per metric, reset's included: a state whose leaf types change after the first step makes
         # every jitted function of it (a Python loop over jit(step), a control/physics split) compile twice
         metrics = {k: jnp.asarray(v, jnp.float32) for k, v in metrics.items()}
@@ -295,6 +300,13 @@ def reward_terms(cfg: EnvConfig, pos_xy, target, jump_xy, rpy, foot_contact, des
     reward = cfg.alive_bonus + cfg.w_position * r_pos + cfg.w_orientation * r_ori + cfg.w_contact * r_contact
     reward = reward + cfg.w_yaw * r_yaw
     return {"reward": reward, "r_position": r_pos, "r_orientation": r_ori, "r_contact": r_contact, "r_yaw": r_yaw}
+
+
+def landing_term(cfg: EnvConfig, landing_error, yaw_change, task):
+    """r_landing = -(landing_error^2 / D + wrap(yaw_change - task yaw)^2) for a scored jump of `task` (dx, dy, dyaw),
+    D = max(|(dx, dy)|, min_jump_distance) as in the position term (weight `w_landing`, 0 in the paper's reward)."""
+    dist = jnp.maximum(jnp.linalg.norm(task[:2]), cfg.min_jump_distance)
+    return -(landing_error**2 / dist + wrap_angle(yaw_change - task[2]) ** 2)
 
 
 def terminated(cfg: EnvConfig, height, upright_cos, body_clearance):

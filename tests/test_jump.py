@@ -673,6 +673,38 @@ def test_reward_terms_on_hand_made_states():
                               jnp.ones(4))["reward"]) == pytest.approx(4.0)
 
 
+def test_landing_term_scores_each_jump_once_at_the_step_that_scores_it():
+    """env.landing_term on hand-made values (normalised like the position term, the yaw error through the wrap); in
+    the env, w_landing adds w_landing x r_landing to the reward on the step that scores a jump (the next cycle's
+    first) and nothing on other steps, and r_landing is the scored jump's term; 0 keeps the paper's reward."""
+    from mjx_jump.env import landing_term
+    cfg = env_preset("residual")
+    np.testing.assert_allclose(landing_term(cfg, 0.2, 0.0, jnp.array([1.0, 0.0, 0.0])), -0.04, rtol=1e-6)
+    np.testing.assert_allclose(landing_term(cfg, 0.1, 3.0, jnp.array([0.0, 0.0, -3.0])),
+                               -(0.01 / cfg.min_jump_distance + (2.0 * np.pi - 6.0) ** 2), rtol=1e-5)
+    assert dataclasses.replace(cfg, w_landing=0.0).w_landing == 0.0 == cfg.w_landing  # the paper's reward
+    with pytest.raises(ConfigError, match="w_landing"):
+        env_preset("residual", w_landing=-1.0)
+
+    w = 50.0
+    env = make_env("controller_only", tasks=((0.3, 0.0, 0.0), (0.0, 0.0, 0.0)), init_yaw_range=0.0, w_landing=w)
+    s0 = env.reset(jax.random.PRNGKey(0))
+    step = jax.jit(lambda s: env.step(s, jnp.zeros(6)))
+    for clock, scores in ((500, True), (300, False)):
+        s = jax.tree.map(np.asarray, step(s0.replace(info=s0.info.replace(clock=jnp.int32(clock)))))
+        m = s.metrics
+        paper = (cfg.alive_bonus + cfg.w_position * m["r_position"] + cfg.w_orientation * m["r_orientation"]
+                 + cfg.w_contact * m["r_contact"])
+        if scores:  # standing where the 0.3 m jump started: 0.3 m short, no turn
+            assert np.isfinite(s.info.landing_error[0])
+            expect = landing_term(cfg, s.info.landing_error[0], s.info.yaw_change[0], jnp.array([0.3, 0.0, 0.0]))
+            np.testing.assert_allclose(m["r_landing"], expect, rtol=1e-5)
+            assert float(m["r_landing"]) < -0.2
+        else:
+            assert float(m["r_landing"]) == 0.0 and np.isnan(s.info.landing_error[0])
+        np.testing.assert_allclose(s.reward, paper + w * m["r_landing"], rtol=1e-5)
+
+
 def test_each_termination_condition():
     cfg = env_preset("residual")
     assert not bool(terminated(cfg, 0.27, 1.0, 0.02))
