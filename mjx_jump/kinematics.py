@@ -24,23 +24,26 @@ def feet_under_hips(height):
     return hip_points().at[:, 2].set(-height + FOOT_RADIUS)
 
 
+def _abducted(q0, x, y, z):
+    """A point (x, y, z) of the leg's sagittal plane (at the thigh offset y) rotated by the abduction angle q0 about
+    the hip frame's x axis."""
+    c, s = jnp.cos(q0), jnp.sin(q0)
+    return jnp.array([x, c * y - s * z, s * y + c * z])
+
+
 def leg_fk_hip(q, offset_y):
     """Foot position in the hip frame for one leg's joint angles q (3,)."""
     q0, q1, q2 = q[0], q[1], q[2]
     l1, l2 = THIGH_LENGTH, CALF_LENGTH
     x = -l1 * jnp.sin(q1) - l2 * jnp.sin(q1 + q2)
     z = -l1 * jnp.cos(q1) - l2 * jnp.cos(q1 + q2)
-    y = offset_y
-    c, s = jnp.cos(q0), jnp.sin(q0)
-    return jnp.array([x, c * y - s * z, s * y + c * z])
+    return _abducted(q0, x, offset_y, z)
 
 
 def leg_knee_hip(q, offset_y):
     """Knee position (the calf body's origin) in the hip frame for one leg's joint angles q (3,)."""
     q0, q1 = q[0], q[1]
-    x, y, z = -THIGH_LENGTH * jnp.sin(q1), offset_y, -THIGH_LENGTH * jnp.cos(q1)
-    c, s = jnp.cos(q0), jnp.sin(q0)
-    return jnp.array([x, c * y - s * z, s * y + c * z])
+    return _abducted(q0, -THIGH_LENGTH * jnp.sin(q1), offset_y, -THIGH_LENGTH * jnp.cos(q1))
 
 
 def knee_positions(q):
