@@ -39,9 +39,6 @@ for s in ${STEPS:-limit_forward limit_yaw}; do
                      --out "$W/$s/controller_only_versatile" ;;
     caps_versatility) run_step $s 240 python3 experiments/versatility.py --preset versatile --trials 100 \
                      --batch 4096 --out "$W/$s/versatility" ;;
-    caps_versatility_im)  # a candidate variant on the continuous protocol (the swing's inward clip; RESULTS.md)
-                     run_step $s 240 python3 experiments/versatility.py --preset versatile --trials 100 \
-                     --batch 4096 --protocols continuous --set swing.inward_max=0.05 --out "$W/$s/versatility_im" ;;
     caps_versatility_gd)  # a candidate variant on the continuous protocol (the long jump-turn governor; RESULTS.md, "hazard map")
                      run_step $s 240 python3 experiments/versatility.py --preset versatile --trials 100 \
                      --batch 4096 --protocols continuous --set accel.govern_speed=0.7 accel.govern_yaw_from=0.5 \

@@ -783,7 +783,10 @@ ENV_PRESETS: dict[str, EnvConfig] = {
     # stance that follows can brake the landing without tipping over its feet (RESULTS, "a lift-off roll target
     # and a capture-point landing"). The crouch stops where a stance knee would come within 2 cm of the floor
     # (knee_clearance): a landing that leaves the front feet ahead of their hips otherwise kneels on a front calf in
-    # the deep crouch of the next push (RESULTS, "knee clearance").
+    # the deep crouch of the next push (RESULTS, "knee clearance"). A sideways landing's offset stops 2 cm past
+    # each foot's own hip toward the midline (inward_max): with the capture offset the far side's feet otherwise
+    # cross under the rolled trunk, land last on steep legs and put a calf on the floor as the trunk rolls back
+    # over them (RESULTS, "the inward clip on the preset with the knee clearance").
     "versatile": EnvConfig(desired_yaw_rate="liftoff", landing_yaw_hold=True, landing_yaw_hold_feedforward=True,
                            landing_yaw_hold_feedforward_from=0.8, w_yaw=1.0,
                            accel=AccelConfig(feasibility="reach", per_axis_fallback=True, reach=0.88,
@@ -791,7 +794,7 @@ ENV_PRESETS: dict[str, EnvConfig] = {
                                              crouch_speed=2.0, crouch_backward=0.0, push_acc_z=12.0, prep_kp=200.0,
                                              prep_kd=28.0, yaw_spin_time=0.15, angmom_gain=50.0,
                                              angmom_lateral=3.0, angmom_pitch_forward=0.0, knee_clearance=0.02),
-                           swing=SwingConfig(raibert_time=0.05, capture_gain=(0.0, 0.5)),
+                           swing=SwingConfig(raibert_time=0.05, capture_gain=(0.0, 0.5), inward_max=0.02),
                            stack=StackConfig(wbc=WBCConfig(friction_coef=0.7, w_base_ang=10.0)),
                            task_space=TaskSpaceConfig(enabled=True, fixed_sequence_prob=0.2, in_place_fraction=0.1,
                                                       turn_fraction=0.2)),
