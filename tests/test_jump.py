@@ -804,8 +804,10 @@ def test_versatile_preset_leaves_the_paper_presets_alone():
     assert v.stack.wbc.friction_coef < v.stack.sim.floor_friction  # the plan stays inside the floor's cone
     assert v.accel.crouch_height > 0.0 and v.accel.crouch_height >= v.accel.box_z[0]  # the deeper push crouch
     assert 0.0 < v.accel.push_acc_z < v.accel.max_lin_acc[2]  # the push planned at a sustainable acceleration
-    # only the landing placement
-    assert v.swing == replace(SwingConfig(), raibert_time=v.swing.raibert_time, capture_gain=v.swing.capture_gain)
+    # only the landing placement: closer under the hips, toward the capture point, the far side's feet clipped
+    assert 0.0 <= v.swing.inward_max < SwingConfig().inward_max
+    assert v.swing == replace(SwingConfig(), raibert_time=v.swing.raibert_time, capture_gain=v.swing.capture_gain,
+                              inward_max=v.swing.inward_max)
     expected = replace(EnvConfig(), desired_yaw_rate=v.desired_yaw_rate, accel=v.accel, task_space=v.task_space,
                        swing=v.swing, landing_yaw_hold=v.landing_yaw_hold,
                        landing_yaw_hold_feedforward=v.landing_yaw_hold_feedforward,
