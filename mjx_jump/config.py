@@ -785,8 +785,9 @@ ENV_PRESETS: dict[str, EnvConfig] = {
     # (knee_clearance): a landing that leaves the front feet ahead of their hips otherwise kneels on a front calf in
     # the deep crouch of the next push (RESULTS, "knee clearance"). A sideways landing's offset stops 2 cm past
     # each foot's own hip toward the midline (inward_max): with the capture offset the far side's feet otherwise
-    # cross under the rolled trunk, land last on steep legs and put a calf on the floor as the trunk rolls back
-    # over them (RESULTS, "the inward clip on the preset with the knee clearance").
+    # sweep across under the body, which rolls the trunk toward the travel in flight, and land last on steep legs
+    # that put a calf on the floor as the trunk rolls back over them (RESULTS, "the inward clip on the preset with
+    # the knee clearance").
     "versatile": EnvConfig(desired_yaw_rate="liftoff", landing_yaw_hold=True, landing_yaw_hold_feedforward=True,
                            landing_yaw_hold_feedforward_from=0.8, w_yaw=1.0,
                            accel=AccelConfig(feasibility="reach", per_axis_fallback=True, reach=0.88,
