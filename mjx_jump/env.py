@@ -284,6 +284,12 @@ class JumpEnv:
         return jnp.concatenate([parts[name] for name, _ in obs_layout()])
 
 
+def jump_normaliser(cfg: EnvConfig, jump_xy):
+    """D of the position and landing terms: the jump's desired distance, at least `min_jump_distance` (so the
+    in-place jump has a finite normaliser)."""
+    return jnp.maximum(jnp.linalg.norm(jump_xy), cfg.min_jump_distance)
+
+
 def reward_terms(cfg: EnvConfig, pos_xy, target, jump_xy, rpy, foot_contact, desired_contact) -> dict:
     """The paper's reward: r = r_alive + w_p r_position + w_o r_orientation + w_c r_contact (+ w_y r_yaw, ours).
 
@@ -292,8 +298,7 @@ def reward_terms(cfg: EnvConfig, pos_xy, target, jump_xy, rpy, foot_contact, des
     -(roll^2 + pitch^2); r_contact = -sum_i 1(c_i != c_hat_i) over the four feet (actual vs scheduled contact);
     r_yaw = -wrap(target_yaw - yaw)^2 (weight `w_yaw`, 0 in the paper's reward).
     """
-    dist = jnp.maximum(jnp.linalg.norm(jump_xy), cfg.min_jump_distance)
-    r_pos = -jnp.sum((pos_xy - target[:2]) ** 2) / dist
+    r_pos = -jnp.sum((pos_xy - target[:2]) ** 2) / jump_normaliser(cfg, jump_xy)
     r_ori = -(rpy[0] ** 2 + rpy[1] ** 2)
     r_contact = -jnp.sum(jnp.asarray(foot_contact, jnp.float32) != jnp.asarray(desired_contact, jnp.float32))
     r_yaw = -wrap_angle(target[2] - rpy[2]) ** 2
@@ -305,8 +310,7 @@ def reward_terms(cfg: EnvConfig, pos_xy, target, jump_xy, rpy, foot_contact, des
 def landing_term(cfg: EnvConfig, landing_error, yaw_change, task):
     """r_landing = -(landing_error^2 / D + wrap(yaw_change - task yaw)^2) for a scored jump of `task` (dx, dy, dyaw),
     D = max(|(dx, dy)|, min_jump_distance) as in the position term (weight `w_landing`, 0 in the paper's reward)."""
-    dist = jnp.maximum(jnp.linalg.norm(task[:2]), cfg.min_jump_distance)
-    return -(landing_error**2 / dist + wrap_angle(yaw_change - task[2]) ** 2)
+    return -(landing_error**2 / jump_normaliser(cfg, task[:2]) + wrap_angle(yaw_change - task[2]) ** 2)
 
 
 def terminated(cfg: EnvConfig, height, upright_cos, body_clearance):
