@@ -57,6 +57,9 @@ class EstimatorConfig(Checked):
     foot_velocity_noise: float = bounded(0.05, 1e-6, 100.0)  # leg-odometry velocity measurement, m/s
     foot_height_noise: float = bounded(0.005, 1e-6, 100.0)  # stance foot at floor height, m
     swing_measurement_scale: float = bounded(1e4, 1.0, 1e8)  # noise multiplier for measurements of swing feet
+    # s; 0: a foot's leg-odometry row (its velocity measurement) counts from its first step of contact. > 0: only
+    # once the foot has been in contact this long, since at touch-down it is still moving (estimator module note).
+    touchdown_velocity_delay: float = bounded(0.0, 0.0, 0.5)
     use_ground_truth: bool = flag(False)  # tests/ablations only: controllers see the true state
 
 

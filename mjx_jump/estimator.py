@@ -17,7 +17,10 @@ from mjx_jump.robot import FOOT_RADIUS, GRAVITY, quat_to_rot
 #   p - p_foot_i = -R r_i                    (leg kinematics, r_i = foot in trunk frame)
 #   v            = -R (w x r_i + J_i qd_i)   (leg odometry: a stance foot does not move)
 #   p_foot_i,z   = FOOT_RADIUS               (a stance foot is on the floor)
-# Swing feet give no measurement, so only stance legs correct the state. The filter reads the
+# Swing feet give no measurement, so only stance legs correct the state. With
+# EstimatorConfig.touchdown_velocity_delay > 0 a foot's odometry row waits that long after its touch-down: in the
+# first steps of contact the foot is still moving (impact, bounce, the swing's own velocity), so the "does not move"
+# row is false there, and at the filter's trust it snaps the estimate toward the swing leg's velocity. The filter reads the
 # accelerometer of the previous step (the one that integrated into the current velocity), as a real IMU lags.
 #
 # Every matrix of this model acts on the x, y and z components alike and separately (A, B, C, Q and the noise R
@@ -39,6 +42,8 @@ _XYZ = (0, 0, 1)  # those two blocks -> the three axes
 class EstimatorState:
     x: jnp.ndarray  # (18,) [p (3), v (3), feet (12)]
     P: jnp.ndarray  # (3, 6, 6) covariance of each axis' [p_a, v_a, p_foot_1..4,a] (cross-axis blocks are 0)
+    # (4,) s each foot has been trusted without a break (EstimatorConfig.touchdown_velocity_delay > 0; else None)
+    contact_time: jnp.ndarray | None = None
 
     @property
     def position(self):
@@ -55,7 +60,19 @@ def init(base_pos, base_quat, q, cfg: EstimatorConfig = EstimatorConfig()) -> Es
     feet = base_pos + kinematics.foot_positions(q) @ R.T
     x = jnp.concatenate([base_pos, jnp.zeros(3), feet.reshape(12)])
     P = jnp.broadcast_to(jnp.diag(jnp.array([1e-4, 1e-2, 1e-4, 1e-4, 1e-4, 1e-4])), (3, NA, NA))
-    return EstimatorState(x=x, P=P)
+    contact_time = None
+    if cfg.touchdown_velocity_delay > 0.0:  # static config: the robot starts standing, its feet settled
+        contact_time = jnp.full(4, cfg.touchdown_velocity_delay, x.dtype)
+    return EstimatorState(x=x, P=P, contact_time=contact_time)
+
+
+def odometry_feet(state: EstimatorState, cfg: EstimatorConfig, dt: float, used):
+    """((4,) contact times after this step, (4,) 0/1 feet whose leg-odometry row is used): every trusted foot
+    (`used`) where cfg.touchdown_velocity_delay is 0, else those trusted for longer than it."""
+    if cfg.touchdown_velocity_delay <= 0.0:  # static config
+        return state.contact_time, used
+    contact_time = jnp.where(used > 0.0, state.contact_time + dt, 0.0)
+    return contact_time, used * (contact_time > cfg.touchdown_velocity_delay + 0.5 * dt)
 
 
 def full_covariance(P_axes) -> jnp.ndarray:
@@ -140,12 +157,13 @@ def update(state: EstimatorState, cfg: EstimatorConfig, dt: float, base_quat, gy
     # Correct: feet with contact < 0.5 give no measurement; contact in [0.5, 1) inflates the measurement noise.
     y_pos, y_vel = _measure(q, qd, gyro, R)  # (4, 3) each, world frame
     used = (contact >= 0.5).astype(dtype)
+    contact_time, vel_used = odometry_feet(state, cfg, dt, used)
     trust = 1.0 + (cfg.swing_measurement_scale - 1.0) * swing  # noise variance multiplier per foot
     both, z_only = jnp.ones(2, dtype), jnp.array([0.0, 1.0], dtype)  # the height rows exist for z only
     for i in range(4):  # p - p_foot_i
         P, x = _correct_row(P, x, [(0, used[i] * both), (2 + i, -used[i] * both)], y_pos[i],
                             trust[i] * cfg.foot_position_noise**2)
-    w = used / (trust * cfg.foot_velocity_noise**2)  # (4,) precisions of the velocity rows
+    w = vel_used / (trust * cfg.foot_velocity_noise**2)  # (4,) precisions of the velocity rows
     w_sum = jnp.sum(w)
     seen = (w_sum > 0).astype(dtype)
     w_sum = jnp.where(w_sum > 0, w_sum, 1.0)
@@ -158,7 +176,7 @@ def update(state: EstimatorState, cfg: EstimatorConfig, dt: float, base_quat, gy
     x = x.T.reshape(NX)
     ok = jnp.all(jnp.isfinite(x)) & jnp.all(jnp.isfinite(P))
     # Non-finite sensor input: keep the prediction-free previous estimate (documented safe output).
-    return EstimatorState(x=jnp.where(ok, x, state.x), P=jnp.where(ok, P, state.P))
+    return EstimatorState(x=jnp.where(ok, x, state.x), P=jnp.where(ok, P, state.P), contact_time=contact_time)
 
 
 def update_joint(state: EstimatorState, cfg: EstimatorConfig, dt: float, base_quat, gyro, accel, q, qd,
@@ -186,7 +204,8 @@ def update_joint(state: EstimatorState, cfg: EstimatorConfig, dt: float, base_qu
     # Feet with contact < 0.5 give no measurement (their rows of C are zeroed: an exact "not measured");
     # contact in [0.5, 1) (e.g. the edges of stance) inflates the measurement noise.
     used = (contact >= 0.5).astype(x.dtype)
-    rows = jnp.concatenate([jnp.repeat(used, 3), jnp.repeat(used, 3), used])
+    contact_time, vel_used = odometry_feet(state, cfg, dt, used)
+    rows = jnp.concatenate([jnp.repeat(used, 3), jnp.repeat(vel_used, 3), used])
     C = C * rows[:, None]
     y = y * rows
     trust = 1.0 + (cfg.swing_measurement_scale - 1.0) * swing  # noise variance multiplier per foot
@@ -204,7 +223,7 @@ def update_joint(state: EstimatorState, cfg: EstimatorConfig, dt: float, base_qu
     P = IKC @ P @ IKC.T + K @ Rn @ K.T
     P = axis_covariance(0.5 * (P + P.T))
     ok = jnp.all(jnp.isfinite(x)) & jnp.all(jnp.isfinite(P))
-    return EstimatorState(x=jnp.where(ok, x, state.x), P=jnp.where(ok, P, state.P))
+    return EstimatorState(x=jnp.where(ok, x, state.x), P=jnp.where(ok, P, state.P), contact_time=contact_time)
 
 
 def body_velocity(state: EstimatorState, base_quat):

@@ -2,6 +2,7 @@
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 from mjx_jump import estimator, kinematics
 from mjx_jump.config import EstimatorConfig
@@ -52,6 +53,40 @@ def test_flight_integrates_accelerometer():
     np.testing.assert_allclose(np.asarray(s.position), [t, 0.0, 0.4 + 2.0 * t - 0.5 * 9.81 * t * t], atol=0.02)
 
 
+def test_touchdown_velocity_delay_waits_for_the_landing_foot_to_settle():
+    """A foot's odometry row says the body moves as the leg does relative to a still foot. At touch-down the foot
+    is still moving, so the row is wrong there: from a flight falling at 1.3 m/s, feet touching with joints at rest
+    (odometry: body still) snap the estimate to rest at once without the delay; with it, the first
+    touchdown_velocity_delay seconds integrate the accelerometer instead, and then the row corrects as before."""
+    q = jnp.asarray(STAND_JOINTS, jnp.float32)
+    v0 = jnp.array([0.6, -0.4, -1.3])
+    out = {}
+    for delay in (0.0, 0.02):
+        cfg = EstimatorConfig(touchdown_velocity_delay=delay)
+        s = estimator.init(jnp.array([0.0, 0.0, 0.3]), QUAT, q, cfg)
+        s = s.replace(x=s.x.at[3:6].set(v0))
+        upd = jax.jit(lambda s, c, cfg=cfg: estimator.update(s, cfg, DT, QUAT, jnp.zeros(3), jnp.zeros(3), q,
+                                                             jnp.zeros(12), c))
+        for _ in range(20):  # the flight: no foot trusted, the accelerometer reads 0 (free fall)
+            s = upd(s, jnp.zeros(4))
+        v_flight = np.asarray(s.velocity)
+        traj = []
+        for _ in range(30):  # touch-down on all feet
+            s = upd(s, jnp.ones(4))
+            traj.append(np.asarray(s.velocity))
+        out[delay] = (v_flight, np.asarray(traj))
+    v_flight, plain = out[0.0]
+    np.testing.assert_allclose(v_flight, np.asarray(v0) + [0.0, 0.0, -9.81 * 20 * DT], atol=1e-3)
+    assert np.linalg.norm(plain[0]) < 0.3 * np.linalg.norm(v_flight)  # snapped toward the odometry at once
+    _, gated = out[0.02]
+    # the first 10 steps (0.02 s) of contact: no odometry row; the estimate moves only as the legs' position rows (the
+    # body not moving over its feet, joints at rest) pull it through the covariance; the 11th step's row snaps it
+    speed = np.linalg.norm(gated, axis=1) / np.linalg.norm(v_flight)
+    assert np.all(speed[:3] > 0.8) and speed[9] > 0.4 and speed[10] < 0.1, speed[:12]
+    assert np.linalg.norm(gated[-1]) < 0.05
+    assert EstimatorConfig().touchdown_velocity_delay == 0.0  # off by default: the paper's filter
+
+
 def test_nonfinite_sensor_keeps_previous_estimate():
     q = jnp.asarray(STAND_JOINTS, jnp.float32)
     s = estimator.init(jnp.array([0.0, 0.0, 0.27]), QUAT, q, CFG)
@@ -60,14 +95,17 @@ def test_nonfinite_sensor_keeps_previous_estimate():
     np.testing.assert_array_equal(np.asarray(bad.x), np.asarray(s.x))
 
 
-def test_per_axis_filter_equals_the_joint_18_state_filter():
+@pytest.mark.parametrize("delay", [0.0, 0.005])
+def test_per_axis_filter_equals_the_joint_18_state_filter(delay):
     """`update` (three 6-state filters) and `update_joint` (one 18-state, 28-row filter) give the same estimate
-    over a sequence of random tilted poses, joint motions and partial / fractional contacts."""
+    over a sequence of random tilted poses, joint motions and partial / fractional contacts (with a touch-down
+    delay of the odometry rows: feet that just touched are gated in both)."""
     rng = np.random.default_rng(0)
     q0 = np.asarray(STAND_JOINTS, np.float32)
     cfg = EstimatorConfig(accel_noise=0.4, position_process_noise=0.007, foot_process_noise=0.003,
                           swing_foot_process_noise=0.8, foot_position_noise=0.006, foot_velocity_noise=0.04,
-                          foot_height_noise=0.009, swing_measurement_scale=300.0)  # all distinct
+                          foot_height_noise=0.009, swing_measurement_scale=300.0,  # all distinct
+                          touchdown_velocity_delay=delay)
     s_axes = s_joint = estimator.init(jnp.array([0.1, -0.2, 0.3]), QUAT, jnp.asarray(q0), cfg)
     f_axes = jax.jit(lambda s, *a: estimator.update(s, cfg, DT, *a))
     f_joint = jax.jit(lambda s, *a: estimator.update_joint(s, cfg, DT, *a))
@@ -78,7 +116,7 @@ def test_per_axis_filter_equals_the_joint_18_state_filter():
                 jnp.asarray(G + rng.normal(size=3), jnp.float32),
                 jnp.asarray(q0 + 0.1 * rng.normal(size=12), jnp.float32),
                 jnp.asarray(rng.normal(size=12), jnp.float32),
-                jnp.asarray(rng.choice([0.0, 0.3, 0.7, 1.0], size=4), jnp.float32))
+                jnp.asarray(rng.choice([0.0, 0.3, 0.7, 1.0], size=4, p=[0.2, 0.1, 0.2, 0.5]), jnp.float32))
         s_axes, s_joint = f_axes(s_axes, *args), f_joint(s_joint, *args)
         np.testing.assert_allclose(np.asarray(s_axes.x), np.asarray(s_joint.x), rtol=1e-4, atol=1e-5,
                                    err_msg=f"step {k}")
