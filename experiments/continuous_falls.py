@@ -19,7 +19,10 @@ Per landing (the first step with a foot on the ground after a flight), in the he
 Per fall: the step, the lowest non-foot body (what touched the floor in a body contact), the scheduled phase
 (stance / flight of its cycle), the time since the last touch-down, the number of feet down, the jump just landed
 (for a fall in a flight: that flight's jump) and the jump being prepared (their targets: direction, distance, yaw),
-and the stance's commanded horizontal acceleration along the landing velocity (negative: a brake).
+and the stance's commanded horizontal acceleration along the landing velocity (negative: a brake), the largest error
+of the filter's velocity estimate (what the controller acts on) against the true velocity since that touch-down, and
+with --trace-every K > 0 a per-step trace every K steps from 10 steps before that touch-down to the fall: feet down,
+height, true and estimated velocity, roll and pitch, the commanded base acceleration, the lowest body's clearance.
 
 Writes OUT/continuous_falls.json (default runs/continuous_falls).
 """
@@ -64,7 +67,7 @@ def record(env: JumpEnv, keys, tasks, extra=None) -> dict[str, np.ndarray]:
         feet = d.qpos[0:3] + kinematics.foot_positions(d.qpos[7:]) @ R.T
         clearance = env.stack.ground.clearance(d.geom_xpos, d.geom_xmat)
         out = {"lowest_geom": jnp.argmin(clearance), "lowest_clearance": jnp.min(clearance), "pos": d.qpos[0:3],
-               "vel": d.qvel[0:3], "rpy": rot_to_rpy(R), "feet": feet,
+               "vel": d.qvel[0:3], "est_vel": p.state.stack.est.velocity, "rpy": rot_to_rpy(R), "feet": feet,
                "contact": env.stack.foot_contact(p.state.stack), "a_cmd": p.act.wbc.base_acc_cmd[:3],
                "done": s2.done, "clock": p.state.info.clock}
         return out if extra is None else {**out, **extra(t, clearance)}
@@ -134,8 +137,22 @@ def _clock_steps(tr: dict, i: int):
     return lambda c: int(np.searchsorted(clock, c, side="left"))
 
 
+def fall_trace(tr: dict, i: int, lo: int, hi: int, every: int, dt: float, geom_names: list[str]) -> list[dict]:
+    """Rows every `every` steps of episode i from step lo to hi (hi always included), times relative to lo + 10."""
+    rows = []
+    for k in sorted(set(range(max(lo, 0), hi + 1, every)) | {hi}):
+        r = lambda a: [round(float(x), 3) for x in a]  # noqa: E731
+        rows.append({"step": k, "t_s": round((k - lo - 10) * dt, 3), "feet_down": "".join(
+            str(int(c)) for c in tr["contact"][i, k]), "height": round(float(tr["pos"][i, k, 2]), 3),
+            "vel": r(tr["vel"][i, k]), "est_vel": r(tr["est_vel"][i, k]) if "est_vel" in tr else None,
+            "roll_pitch": r(tr["rpy"][i, k, :2]), "a_cmd": r(tr["a_cmd"][i, k]),
+            "lowest_body": geom_names[int(tr["lowest_geom"][i, k])],
+            "lowest_clearance": round(float(tr["lowest_clearance"][i, k]), 4)})
+    return rows
+
+
 def fall(tr: dict, i: int, tasks: np.ndarray, lands: list[dict], n_stance: int, n_cycle: int, dt: float,
-         geom_names: list[str]) -> dict | None:
+         geom_names: list[str], trace_every: int = 0) -> dict | None:
     step = int(tr["term_step"][i])
     if step < 0:
         return None
@@ -167,6 +184,11 @@ def fall(tr: dict, i: int, tasks: np.ndarray, lands: list[dict], n_stance: int, 
                     "v_along_at_fall": round(float(v_along[-1]), 3),
                     "roll_at_fall": round(float(tr["rpy"][i, step, 0]), 3),
                     "pitch_at_fall": round(float(tr["rpy"][i, step, 1]), 3)})
+        if "est_vel" in tr:  # the filter's error since the touch-down, per axis
+            err = np.abs(tr["est_vel"][i, seg] - tr["vel"][i, seg]).max(axis=0)
+            out["est_vel_error_max_since_touchdown"] = [round(float(x), 3) for x in err]
+        if trace_every > 0:
+            out["trace"] = fall_trace(tr, i, last["step"] - 10, step, trace_every, dt, geom_names)
     landed = cycle - 1 if k < n_stance else cycle  # the jump whose landing the fall follows (flight: the jump itself)
     if k < n_stance and last is not None and last["jump"] == cycle:  # an early touch-down then a fall in its flight
         landed = cycle
@@ -206,6 +228,8 @@ def main(argv=None) -> dict:
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     trial_arguments(p, trials=6)
     p.add_argument("--out", default=os.path.join("runs", "continuous_falls"))
+    p.add_argument("--trace-every", type=int, default=0, metavar="K",
+                   help="per fall, a step trace every K steps from its last touch-down (0: none)")
     args = p.parse_args(argv)
     t0 = time.perf_counter()
     cfg, env, keys, tasks = trials_of(args)
@@ -218,7 +242,7 @@ def main(argv=None) -> dict:
     for i in range(args.trials):
         lands = landings(tr, i, n_stance, n_cycle, env.n_jumps)
         trials.append({"trial": i, "tasks": [task_label(t) for t in tasks[i]], "landings": lands,
-                       "fall": fall(tr, i, tasks, lands, n_stance, n_cycle, env.dt, names)})
+                       "fall": fall(tr, i, tasks, lands, n_stance, n_cycle, env.dt, names, args.trace_every)})
     report = {"command": T.command_line(SCRIPT, argv), "preset": args.preset, "sets": args.set,
               "git_revision": git_revision(), "trials": trials,
               "wall_s": round(time.perf_counter() - t0, 1)}
@@ -245,7 +269,8 @@ def summary(report: dict) -> str:
             f"edge {ll.get('edge_along_v')}, capture {ll.get('capture')}, margin {ll.get('margin')}, roll/pitch "
             f"{ll.get('roll')}/{ll.get('pitch')}; a_cmd along v mean {f.get('a_cmd_along_v_mean')} min "
             f"{f.get('a_cmd_along_v_min')}; v along at fall {f.get('v_along_at_fall')}; roll/pitch at fall "
-            f"{f.get('roll_at_fall')}/{f.get('pitch_at_fall')}")
+            f"{f.get('roll_at_fall')}/{f.get('pitch_at_fall')}; filter's velocity error since touch-down (max, "
+            f"x y z) {f.get('est_vel_error_max_since_touchdown')}")
     ok = [d for t in report["trials"] for d in t["landings"]]
     if ok:
         m = np.array([d["margin"] for d in ok])

@@ -60,6 +60,9 @@ class EstimatorConfig(Checked):
     # s; 0: a foot's leg-odometry row (its velocity measurement) counts from its first step of contact. > 0: only
     # once the foot has been in contact this long, since at touch-down it is still moving (estimator module note).
     touchdown_velocity_delay: float = bounded(0.0, 0.0, 0.5)
+    # m/s; 0: off. > 0: a foot's odometry row is also left out where it differs from the predicted velocity by more
+    # than this (a foot that slides or bounces; the row's noise, foot_velocity_noise, assumes it does not).
+    odometry_gate: float = bounded(0.0, 0.0, 100.0)
     use_ground_truth: bool = flag(False)  # tests/ablations only: controllers see the true state
 
 
@@ -790,7 +793,10 @@ ENV_PRESETS: dict[str, EnvConfig] = {
     # each foot's own hip toward the midline (inward_max): with the capture offset the far side's feet otherwise
     # sweep across under the body, which rolls the trunk toward the travel in flight, and land last on steep legs
     # that put a calf on the floor as the trunk rolls back over them (RESULTS, "the inward clip on the preset with
-    # the knee clearance").
+    # the knee clearance"). The filter leaves out a foot's odometry where it disagrees with the predicted velocity
+    # by more than 0.5 m/s (odometry_gate): a rolled landing on one foot otherwise snaps the velocity estimate
+    # toward rest, and when the far side's feet touch toward rising, so the stance commands a trunk that is still
+    # falling at 1.2 m/s down onto a front calf (RESULTS, "the landing's velocity estimate").
     "versatile": EnvConfig(desired_yaw_rate="liftoff", landing_yaw_hold=True, landing_yaw_hold_feedforward=True,
                            landing_yaw_hold_feedforward_from=0.8, w_yaw=1.0,
                            accel=AccelConfig(feasibility="reach", per_axis_fallback=True, reach=0.88,
@@ -799,7 +805,8 @@ ENV_PRESETS: dict[str, EnvConfig] = {
                                              prep_kd=28.0, yaw_spin_time=0.15, angmom_gain=50.0,
                                              angmom_lateral=3.0, angmom_pitch_forward=0.0, knee_clearance=0.02),
                            swing=SwingConfig(raibert_time=0.05, capture_gain=(0.0, 0.5), inward_max=0.02),
-                           stack=StackConfig(wbc=WBCConfig(friction_coef=0.7, w_base_ang=10.0)),
+                           stack=StackConfig(wbc=WBCConfig(friction_coef=0.7, w_base_ang=10.0),
+                                             estimator=EstimatorConfig(odometry_gate=0.5)),
                            task_space=TaskSpaceConfig(enabled=True, fixed_sequence_prob=0.2, in_place_fraction=0.1,
                                                       turn_fraction=0.2)),
 }

@@ -20,7 +20,9 @@ from mjx_jump.robot import FOOT_RADIUS, GRAVITY, quat_to_rot
 # Swing feet give no measurement, so only stance legs correct the state. With
 # EstimatorConfig.touchdown_velocity_delay > 0 a foot's odometry row waits that long after its touch-down: in the
 # first steps of contact the foot is still moving (impact, bounce, the swing's own velocity), so the "does not move"
-# row is false there, and at the filter's trust it snaps the estimate toward the swing leg's velocity. The filter reads the
+# row is false there, and at the filter's trust it snaps the estimate toward the swing leg's velocity. With
+# EstimatorConfig.odometry_gate > 0 a row is also left out where it disagrees with the predicted velocity by more than
+# the gate (a foot that bounces or slides at any time). The filter reads the
 # accelerometer of the previous step (the one that integrated into the current velocity), as a real IMU lags.
 #
 # Every matrix of this model acts on the x, y and z components alike and separately (A, B, C, Q and the noise R
@@ -66,13 +68,18 @@ def init(base_pos, base_quat, q, cfg: EstimatorConfig = EstimatorConfig()) -> Es
     return EstimatorState(x=x, P=P, contact_time=contact_time)
 
 
-def odometry_feet(state: EstimatorState, cfg: EstimatorConfig, dt: float, used):
+def odometry_feet(state: EstimatorState, cfg: EstimatorConfig, dt: float, used, y_vel, v_pred):
     """((4,) contact times after this step, (4,) 0/1 feet whose leg-odometry row is used): every trusted foot
-    (`used`) where cfg.touchdown_velocity_delay is 0, else those trusted for longer than it."""
-    if cfg.touchdown_velocity_delay <= 0.0:  # static config
-        return state.contact_time, used
-    contact_time = jnp.where(used > 0.0, state.contact_time + dt, 0.0)
-    return contact_time, used * (contact_time > cfg.touchdown_velocity_delay + 0.5 * dt)
+    (`used`), less, with cfg.touchdown_velocity_delay > 0, those not yet trusted for longer than it, and with
+    cfg.odometry_gate > 0 those whose odometry (y_vel (4, 3)) differs from the predicted velocity v_pred (3,) by
+    more than it."""
+    contact_time = state.contact_time
+    if cfg.touchdown_velocity_delay > 0.0:  # static config
+        contact_time = jnp.where(used > 0.0, state.contact_time + dt, 0.0)
+        used = used * (contact_time > cfg.touchdown_velocity_delay + 0.5 * dt)
+    if cfg.odometry_gate > 0.0:  # static config
+        used = used * (jnp.linalg.norm(y_vel - v_pred, axis=1) <= cfg.odometry_gate)
+    return contact_time, used
 
 
 def full_covariance(P_axes) -> jnp.ndarray:
@@ -157,7 +164,7 @@ def update(state: EstimatorState, cfg: EstimatorConfig, dt: float, base_quat, gy
     # Correct: feet with contact < 0.5 give no measurement; contact in [0.5, 1) inflates the measurement noise.
     y_pos, y_vel = _measure(q, qd, gyro, R)  # (4, 3) each, world frame
     used = (contact >= 0.5).astype(dtype)
-    contact_time, vel_used = odometry_feet(state, cfg, dt, used)
+    contact_time, vel_used = odometry_feet(state, cfg, dt, used, y_vel, x[:, 1])
     trust = 1.0 + (cfg.swing_measurement_scale - 1.0) * swing  # noise variance multiplier per foot
     both, z_only = jnp.ones(2, dtype), jnp.array([0.0, 1.0], dtype)  # the height rows exist for z only
     for i in range(4):  # p - p_foot_i
@@ -204,7 +211,7 @@ def update_joint(state: EstimatorState, cfg: EstimatorConfig, dt: float, base_qu
     # Feet with contact < 0.5 give no measurement (their rows of C are zeroed: an exact "not measured");
     # contact in [0.5, 1) (e.g. the edges of stance) inflates the measurement noise.
     used = (contact >= 0.5).astype(x.dtype)
-    contact_time, vel_used = odometry_feet(state, cfg, dt, used)
+    contact_time, vel_used = odometry_feet(state, cfg, dt, used, y_vel, x[3:6])
     rows = jnp.concatenate([jnp.repeat(used, 3), jnp.repeat(vel_used, 3), used])
     C = C * rows[:, None]
     y = y * rows

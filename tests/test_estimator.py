@@ -87,6 +87,25 @@ def test_touchdown_velocity_delay_waits_for_the_landing_foot_to_settle():
     assert EstimatorConfig().touchdown_velocity_delay == 0.0  # off by default: the paper's filter
 
 
+def test_odometry_gate_leaves_out_a_sliding_foot():
+    """A standing robot with one stance foot sliding backward at 2 m/s relative to the body (its odometry row: the
+    body moves forward at 2 m/s; the other three: at rest). The plain filter averages the four rows and drifts
+    forward; with odometry_gate = 0.5 m/s the sliding foot's row is left out and the estimate stays at rest."""
+    q = jnp.asarray(STAND_JOINTS, jnp.float32)
+    J = kinematics.leg_jacobians(q)
+    qd = kinematics.solve_legs(J, jnp.zeros((4, 3)).at[0, 0].set(-2.0), 0.0).reshape(12)
+    v = {}
+    for gate in (0.0, 0.5):
+        cfg = EstimatorConfig(odometry_gate=gate)
+        upd = jax.jit(lambda s, cfg=cfg: estimator.update(s, cfg, DT, QUAT, jnp.zeros(3), G, q, qd, jnp.ones(4)))
+        s = estimator.init(jnp.array([0.0, 0.0, 0.27]), QUAT, q, cfg)
+        for _ in range(50):
+            s = upd(s)
+        v[gate] = np.asarray(s.velocity)
+    assert v[0.0][0] > 0.3  # a quarter of the sliding foot's 2 m/s, and more
+    assert np.linalg.norm(v[0.5]) < 0.02
+
+
 def test_nonfinite_sensor_keeps_previous_estimate():
     q = jnp.asarray(STAND_JOINTS, jnp.float32)
     s = estimator.init(jnp.array([0.0, 0.0, 0.27]), QUAT, q, CFG)
@@ -95,17 +114,17 @@ def test_nonfinite_sensor_keeps_previous_estimate():
     np.testing.assert_array_equal(np.asarray(bad.x), np.asarray(s.x))
 
 
-@pytest.mark.parametrize("delay", [0.0, 0.005])
-def test_per_axis_filter_equals_the_joint_18_state_filter(delay):
+@pytest.mark.parametrize("delay, gate", [(0.0, 0.0), (0.005, 2.0)])
+def test_per_axis_filter_equals_the_joint_18_state_filter(delay, gate):
     """`update` (three 6-state filters) and `update_joint` (one 18-state, 28-row filter) give the same estimate
     over a sequence of random tilted poses, joint motions and partial / fractional contacts (with a touch-down
-    delay of the odometry rows: feet that just touched are gated in both)."""
+    delay and an innovation gate of the odometry rows: the same feet are left out in both)."""
     rng = np.random.default_rng(0)
     q0 = np.asarray(STAND_JOINTS, np.float32)
     cfg = EstimatorConfig(accel_noise=0.4, position_process_noise=0.007, foot_process_noise=0.003,
                           swing_foot_process_noise=0.8, foot_position_noise=0.006, foot_velocity_noise=0.04,
                           foot_height_noise=0.009, swing_measurement_scale=300.0,  # all distinct
-                          touchdown_velocity_delay=delay)
+                          touchdown_velocity_delay=delay, odometry_gate=gate)
     s_axes = s_joint = estimator.init(jnp.array([0.1, -0.2, 0.3]), QUAT, jnp.asarray(q0), cfg)
     f_axes = jax.jit(lambda s, *a: estimator.update(s, cfg, DT, *a))
     f_joint = jax.jit(lambda s, *a: estimator.update_joint(s, cfg, DT, *a))

@@ -346,6 +346,20 @@ def test_continuous_falls_landing_and_fall_on_a_hand_built_trajectory():
     assert f["jump_landed"]["index"] == 2 and f["jump_prepared"] is None  # it fell in jump 2's flight window
     assert f["since_touchdown_s"] == pytest.approx(13 * 0.002) and f["a_cmd_along_v_mean"] == pytest.approx(-15.0)
     assert mod.task_label(tasks[0, 0]) == {"direction_deg": 90.0, "distance_m": 0.9, "yaw_deg": 28.6}
+    assert "est_vel_error_max_since_touchdown" not in f and "trace" not in f  # no filter record, no trace asked
+    # the filter's estimate: right in flight, snapped to rest at the touch-down (step 12), off upward at step 20
+    est = vel.copy()
+    est[0, 12:] = 0.0
+    est[0, 20, 2] = 0.7
+    lowest = np.zeros((1, steps))
+    lowest[0, 25] = -0.001
+    f = mod.fall({**tr, "est_vel": est, "lowest_clearance": lowest}, 0, tasks, lands, n_stance, n_cycle, 0.002,
+                 ["RL_thigh"], trace_every=4)
+    assert f["est_vel_error_max_since_touchdown"] == [0.0, 1.2, 0.7]
+    rows = f["trace"]
+    assert [r["step"] for r in rows] == [2, 6, 10, 14, 18, 22, 25]  # from 10 steps before the touch-down to the fall
+    assert rows[0]["t_s"] == pytest.approx(-0.02) and rows[-1]["lowest_clearance"] == -0.001
+    assert rows[1]["feet_down"] == "0000" and rows[3]["feet_down"] == "1111" and rows[3]["est_vel"] == [0.0, 0.0, 0.0]
 
 
 def test_continuous_falls_reads_the_gait_clock():

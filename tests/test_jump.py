@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from mjx_jump import accel, gait, kinematics, swing
-from mjx_jump.config import AccelConfig, ConfigError, GaitConfig, SwingConfig, env_preset
+from mjx_jump.config import AccelConfig, ConfigError, EstimatorConfig, GaitConfig, SwingConfig, env_preset
 from mjx_jump.env import make_env, reward_terms, terminated
 
 DT = 0.002
@@ -815,14 +815,17 @@ def test_versatile_preset_leaves_the_paper_presets_alone():
                        landing_yaw_hold_feedforward_from=v.landing_yaw_hold_feedforward_from,
                        landing_yaw_hold_feedforward_ramp=v.landing_yaw_hold_feedforward_ramp,
                        **{"stack.wbc.friction_coef": v.stack.wbc.friction_coef,
-                          "stack.wbc.w_base_ang": v.stack.wbc.w_base_ang})
+                          "stack.wbc.w_base_ang": v.stack.wbc.w_base_ang,
+                          "stack.estimator.odometry_gate": v.stack.estimator.odometry_gate})
     assert v == expected
+    assert v.stack.estimator.odometry_gate > 0.0  # a landing or sliding foot's odometry is left out
     for name in ("controller_only", "residual", "policy_only", "e2e", "residual_plus"):
         cfg = ENV_PRESETS[name]
         assert cfg.accel.feasibility == "box" and cfg.accel == AccelConfig(), name
         assert cfg.stack.wbc.friction_coef == 0.5, name
         assert cfg.swing == SwingConfig(), name
         assert cfg.w_yaw == 0.0, name  # the paper's reward
+        assert cfg.stack.estimator == EstimatorConfig(), name  # the paper's filter
 
 
 def test_versatile_controller_jumps_forward_finite():
