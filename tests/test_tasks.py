@@ -95,7 +95,8 @@ def test_versatile_preset_and_train_size():
     # besides the task space, only the controller options the preset names differ from residual_plus
     plus = ENV_PRESETS["residual_plus"]
     assert dataclasses.replace(cfg, task_space=TaskSpaceConfig()) == dataclasses.replace(
-        plus, accel=cfg.accel, swing=cfg.swing, stack=dataclasses.replace(plus.stack, wbc=cfg.stack.wbc),
+        plus, accel=cfg.accel, swing=cfg.swing,
+        stack=dataclasses.replace(plus.stack, wbc=cfg.stack.wbc, estimator=cfg.stack.estimator),
         landing_yaw_hold=cfg.landing_yaw_hold, landing_yaw_hold_feedforward=cfg.landing_yaw_hold_feedforward,
         landing_yaw_hold_pose_below=cfg.landing_yaw_hold_pose_below, w_yaw=cfg.w_yaw,
         landing_yaw_hold_feedforward_from=cfg.landing_yaw_hold_feedforward_from,
@@ -103,6 +104,8 @@ def test_versatile_preset_and_train_size():
     assert cfg.w_yaw > 0.0 and plus.w_yaw == 0.0  # the heading term is the versatile preset's, not the paper's
     assert cfg.stack.wbc == dataclasses.replace(plus.stack.wbc, friction_coef=cfg.stack.wbc.friction_coef,
                                                 w_base_ang=cfg.stack.wbc.w_base_ang)
+    assert cfg.stack.estimator == dataclasses.replace(plus.stack.estimator,
+                                                      odometry_gate=cfg.stack.estimator.odometry_gate)
     assert all(not p.task_space.enabled for n, p in ENV_PRESETS.items() if n != "versatile")
     args = train.build_parser().parse_args(["--preset", "versatile", "--size", "gpu_versatile", "--out", "x"])
     run = train.resolve(args)
