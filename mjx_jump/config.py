@@ -61,7 +61,8 @@ class EstimatorConfig(Checked):
     # once the foot has been in contact this long, since at touch-down it is still moving (estimator module note).
     touchdown_velocity_delay: float = bounded(0.0, 0.0, 0.5)
     # m/s; 0: off. > 0: a foot's odometry row is also left out where it differs from the predicted velocity by more
-    # than this (a foot that slides or bounces; the row's noise, foot_velocity_noise, assumes it does not).
+    # than this (a foot that slides or bounces; the row's noise, foot_velocity_noise, assumes it does not). An
+    # estimate that has drifted past the gate on every foot is pulled back only by the position rows, slowly.
     odometry_gate: float = bounded(0.0, 0.0, 100.0)
     use_ground_truth: bool = flag(False)  # tests/ablations only: controllers see the true state
 

@@ -151,9 +151,10 @@ def update(state: EstimatorState, cfg: EstimatorConfig, dt: float, base_quat, gy
 
     # Predict (per axis: p += dt v, v += dt a_a, feet constant): P <- A P A^T + Q with A = I + dt e_p e_v^T.
     x = x.at[:, 0].add(dt * x[:, 1]).at[:, 1].add(dt * a_world)
-    # The covariance and gain depend on the contact weights alone, and the x and y filters share their model,
-    # noise and initial covariance (`init`), so their covariances stay equal: they are propagated once, for x
-    # (reused for y), and once for z. state.P[1] (y) is read as equal to state.P[0].
+    # The covariance and gain depend on the contact weights and the feet's odometry use alone (one choice for all
+    # three axes), and the x and y filters share their model, noise and initial covariance (`init`), so their
+    # covariances stay equal: they are propagated once, for x (reused for y), and once for z. state.P[1] (y) is read
+    # as equal to state.P[0].
     P = state.P[jnp.asarray(_COV_AXES)]  # (2, 6, 6)
     P = P.at[:, 0, :].add(dt * P[:, 1, :])
     P = P.at[:, :, 0].add(dt * P[:, :, 1])
