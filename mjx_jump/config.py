@@ -797,7 +797,7 @@ ENV_PRESETS: dict[str, EnvConfig] = {
     # the knee clearance"). The filter leaves out a foot's odometry where it disagrees with the predicted velocity
     # by more than 0.5 m/s (odometry_gate): a rolled landing on one foot otherwise snaps the velocity estimate
     # toward rest, and when the far side's feet touch toward rising, so the stance commands a trunk that is still
-    # falling at 1.2 m/s down onto a front calf (RESULTS, "the landing's velocity estimate").
+    # falling fast down onto a front calf (RESULTS, "the landing's velocity estimate").
     "versatile": EnvConfig(desired_yaw_rate="liftoff", landing_yaw_hold=True, landing_yaw_hold_feedforward=True,
                            landing_yaw_hold_feedforward_from=0.8, w_yaw=1.0,
                            accel=AccelConfig(feasibility="reach", per_axis_fallback=True, reach=0.88,
