@@ -139,9 +139,11 @@ def _clock_steps(tr: dict, i: int):
 
 def fall_trace(tr: dict, i: int, lo: int, hi: int, every: int, dt: float, geom_names: list[str]) -> list[dict]:
     """Rows every `every` steps of episode i from step lo to hi (hi always included), times relative to lo + 10."""
+    def r(a):
+        return [round(float(x), 3) for x in a]
+
     rows = []
     for k in sorted(set(range(max(lo, 0), hi + 1, every)) | {hi}):
-        r = lambda a: [round(float(x), 3) for x in a]  # noqa: E731
         rows.append({"step": k, "t_s": round((k - lo - 10) * dt, 3), "feet_down": "".join(
             str(int(c)) for c in tr["contact"][i, k]), "height": round(float(tr["pos"][i, k, 2]), 3),
             "vel": r(tr["vel"][i, k]), "est_vel": r(tr["est_vel"][i, k]) if "est_vel" in tr else None,
