@@ -180,6 +180,11 @@ def accel_controller(cfg: AccelConfig, pos, vel, yaw_rate, feet_center, displace
     or crouch_lateral != 1 or a lift-off lean (yaw).
     """
     v_lo = liftoff_velocity(displacement, t_swing)
+    if cfg.plan_flight > 0.0:  # static config (off: the paper's p / t_swing)
+        v_xy = displacement[0:2] / cfg.plan_flight
+        if cfg.plan_speed_max > 0.0:  # static config
+            v_xy = v_xy * jnp.minimum(1.0, cfg.plan_speed_max / jnp.maximum(jnp.linalg.norm(v_xy), 1e-9))
+        v_lo = v_lo.at[0:2].set(v_xy)
     if cfg.govern_speed > 0.0:  # static config (off: every jump planned at p / t_swing)
         v_lo = governed_liftoff(v_lo, cfg.govern_speed, cfg.govern_yaw_from, cfg.govern_yaw_full)
     t = jnp.maximum(t_left, cfg.min_time_left)

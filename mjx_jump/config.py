@@ -292,6 +292,13 @@ class AccelConfig(Checked):
     """Point-mass acceleration controller (paper, Manually-designed Acceleration Controller)."""
 
     min_time_left: float = bounded(0.05, 0.002, 0.5)  # s; a_des = (v_liftoff - v) / max(t_left, min_time_left)
+    # s; 0: the lift-off velocity's planar part covers the remaining displacement in the scheduled flight (the paper's
+    # p / t_swing). > 0: in this flight instead: a push that cannot reach the paper's vertical speed g t_swing / 2
+    # flies shorter than scheduled, and the planar speed planned for the schedule then lands short.
+    plan_flight: float = bounded(0.0, 0.0, 2.0)
+    # m/s; 0: no cap. > 0 (with plan_flight): the planar lift-off speed plan_flight gives is capped at this
+    # (direction kept): the long jumps' landings, not their push, are what limits them.
+    plan_speed_max: float = bounded(0.0, 0.0, 10.0)
     max_lin_acc: tuple[float, float, float] = bounded((15.0, 15.0, 25.0), 0.1, 200.0, length=3)  # clip, m/s^2
     max_yaw_acc: float = bounded(60.0, 0.1, 1000.0)  # rad/s^2
     # Kinematic bounding box for the predicted lift-off position, relative to the centre of the stance feet.

@@ -1062,6 +1062,34 @@ def test_govern_speed_plans_long_jump_turns_slower_and_leaves_the_rest():
         assert env_cfg.accel.govern_speed == 0.0, name
 
 
+def test_plan_flight_plans_the_planar_speed_for_the_flight_the_push_gives():
+    """accel.plan_flight: the lift-off velocity's planar part covers the displacement in plan_flight seconds instead
+    of the scheduled flight (vertical and yaw parts unchanged); plan_speed_max caps that planar speed, direction
+    kept, and leaves slower jumps as plan_flight makes them; plan_flight 0 is the paper's plan to the bit."""
+    import dataclasses
+    base = AccelConfig()
+    pf = dataclasses.replace(base, plan_flight=0.4).validate()
+    cap = dataclasses.replace(pf, plan_speed_max=2.0).validate()
+    pos, vel = [0.0, 0.0, 0.25], [0.0, 0.0, 0.0]
+    for disp in ([0.3, 0.0, 0.0], [-0.36, 0.48, 0.5], [0.6, -0.8, 0.0]):
+        v0 = np.asarray(_ctrl(base, pos, vel, disp, 0.25).v_liftoff)
+        v = np.asarray(_ctrl(pf, pos, vel, disp, 0.25).v_liftoff)
+        np.testing.assert_allclose(v[0:2], np.asarray(disp[0:2]) / 0.4, rtol=1e-6)
+        np.testing.assert_array_equal(v[2:], v0[2:])
+        vc = np.asarray(_ctrl(cap, pos, vel, disp, 0.25).v_liftoff)
+        speed = min(np.hypot(disp[0], disp[1]) / 0.4, 2.0)
+        np.testing.assert_allclose(np.hypot(vc[0], vc[1]), speed, rtol=1e-5)
+        np.testing.assert_allclose(vc[0:2] / np.hypot(*vc[0:2]), v[0:2] / np.hypot(*v[0:2]), rtol=1e-6)
+    # the push is planned for it: the commanded planar acceleration grows with the planned speed
+    a0 = np.asarray(_ctrl(base, pos, vel, [0.3, 0.0, 0.0], 0.25).action)
+    a = np.asarray(_ctrl(pf, pos, vel, [0.3, 0.0, 0.0], 0.25).action)
+    np.testing.assert_allclose(a[0], a0[0] * 0.5 / 0.4, rtol=1e-5)
+    with pytest.raises(ConfigError, match="plan_flight"):
+        dataclasses.replace(base, plan_flight=-0.1).validate()
+    with pytest.raises(ConfigError, match="plan_speed_max"):
+        dataclasses.replace(base, plan_speed_max=-1.0).validate()
+    assert base.plan_flight == 0.0 and base.plan_speed_max == 0.0  # off by default: the paper's plan
+
 def test_inward_max_keeps_the_far_sides_feet_from_crossing_under_the_trunk():
     """swing.inward_max: a sideways landing offset toward the body's midline moves each foot past its own hip by
     at most inward_max; outward offsets and the forward offset are kept, and the default (1: off) leaves the
