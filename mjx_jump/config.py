@@ -801,10 +801,11 @@ ENV_PRESETS: dict[str, EnvConfig] = {
     # each foot's own hip toward the midline (inward_max): with the capture offset the far side's feet otherwise
     # sweep across under the body, which rolls the trunk toward the travel in flight, and land last on steep legs
     # that put a calf on the floor as the trunk rolls back over them (RESULTS, "the inward clip on the preset with
-    # the knee clearance"). The filter leaves out a foot's odometry where it disagrees with the predicted velocity
-    # by more than 0.5 m/s (odometry_gate): a rolled landing on one foot otherwise snaps the velocity estimate
-    # toward rest, and when the far side's feet touch toward rising, so the stance commands a trunk that is still
-    # falling fast down onto a front calf (RESULTS, "the landing's velocity estimate").
+    # the knee clearance"). The filter weighs a foot's leg odometry as a 0.5 m/s measurement (foot_velocity_noise,
+    # the paper's filter 0.05): a landing foot keeps sliding and rolling for about 0.1 s after its touch-down, and
+    # a filter that trusts it at 0.05 m/s follows it, so a rolled landing on one foot snaps the velocity estimate
+    # toward rest and the stance commands a trunk that is still falling fast down onto a front calf (RESULTS, "the
+    # landing's velocity estimate" and "falls against reach").
     "versatile": EnvConfig(desired_yaw_rate="liftoff", landing_yaw_hold=True, landing_yaw_hold_feedforward=True,
                            landing_yaw_hold_feedforward_from=0.8, w_yaw=1.0,
                            accel=AccelConfig(feasibility="reach", per_axis_fallback=True, reach=0.88,
@@ -814,7 +815,7 @@ ENV_PRESETS: dict[str, EnvConfig] = {
                                              angmom_lateral=3.0, angmom_pitch_forward=0.0, knee_clearance=0.02),
                            swing=SwingConfig(raibert_time=0.05, capture_gain=(0.0, 0.5), inward_max=0.02),
                            stack=StackConfig(wbc=WBCConfig(friction_coef=0.7, w_base_ang=10.0),
-                                             estimator=EstimatorConfig(odometry_gate=0.5)),
+                                             estimator=EstimatorConfig(foot_velocity_noise=0.5)),
                            task_space=TaskSpaceConfig(enabled=True, fixed_sequence_prob=0.2, in_place_fraction=0.1,
                                                       turn_fraction=0.2)),
 }

@@ -816,9 +816,10 @@ def test_versatile_preset_leaves_the_paper_presets_alone():
                        landing_yaw_hold_feedforward_ramp=v.landing_yaw_hold_feedforward_ramp,
                        **{"stack.wbc.friction_coef": v.stack.wbc.friction_coef,
                           "stack.wbc.w_base_ang": v.stack.wbc.w_base_ang,
-                          "stack.estimator.odometry_gate": v.stack.estimator.odometry_gate})
+                          "stack.estimator.foot_velocity_noise": v.stack.estimator.foot_velocity_noise})
     assert v == expected
-    assert v.stack.estimator.odometry_gate > 0.0  # a landing or sliding foot's odometry is left out
+    # a landing foot's odometry is trusted less than the paper's filter does
+    assert v.stack.estimator.foot_velocity_noise > EstimatorConfig().foot_velocity_noise
     for name in ("controller_only", "residual", "policy_only", "e2e", "residual_plus"):
         cfg = ENV_PRESETS[name]
         assert cfg.accel.feasibility == "box" and cfg.accel == AccelConfig(), name

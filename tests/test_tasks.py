@@ -105,7 +105,7 @@ def test_versatile_preset_and_train_size():
     assert cfg.stack.wbc == dataclasses.replace(plus.stack.wbc, friction_coef=cfg.stack.wbc.friction_coef,
                                                 w_base_ang=cfg.stack.wbc.w_base_ang)
     assert cfg.stack.estimator == dataclasses.replace(plus.stack.estimator,
-                                                      odometry_gate=cfg.stack.estimator.odometry_gate)
+                                                      foot_velocity_noise=cfg.stack.estimator.foot_velocity_noise)
     assert all(not p.task_space.enabled for n, p in ENV_PRESETS.items() if n != "versatile")
     args = train.build_parser().parse_args(["--preset", "versatile", "--size", "gpu_versatile", "--out", "x"])
     run = train.resolve(args)
