@@ -802,7 +802,7 @@ ENV_PRESETS: dict[str, EnvConfig] = {
     # sweep across under the body, which rolls the trunk toward the travel in flight, and land last on steep legs
     # that put a calf on the floor as the trunk rolls back over them (RESULTS, "the inward clip on the preset with
     # the knee clearance"). The filter weighs a foot's leg odometry as a 0.5 m/s measurement (foot_velocity_noise,
-    # the paper's filter 0.05): a landing foot keeps sliding and rolling for about 0.1 s after its touch-down, and
+    # the paper's filter 0.05): a landing foot keeps sliding and rolling well after its touch-down, and
     # a filter that trusts it at 0.05 m/s follows it, so a rolled landing on one foot snaps the velocity estimate
     # toward rest and the stance commands a trunk that is still falling fast down onto a front calf (RESULTS, "the
     # landing's velocity estimate" and "falls against reach").
