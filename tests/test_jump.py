@@ -1091,6 +1091,7 @@ def test_plan_flight_plans_the_planar_speed_for_the_flight_the_push_gives():
         dataclasses.replace(base, plan_speed_max=-1.0).validate()
     assert base.plan_flight == 0.0 and base.plan_speed_max == 0.0  # off by default: the paper's plan
 
+
 def test_inward_max_keeps_the_far_sides_feet_from_crossing_under_the_trunk():
     """swing.inward_max: a sideways landing offset toward the body's midline moves each foot past its own hip by
     at most inward_max; outward offsets and the forward offset are kept, and the default (1: off) leaves the
